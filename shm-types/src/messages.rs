@@ -1,0 +1,338 @@
+//! The messages of the contract. Field order is the wire order; see `CONTRACT.md`.
+
+use iceoryx2::prelude::ZeroCopySend;
+use schemars::JsonSchema;
+use serde::Serialize;
+
+use crate::{Name32, MAX_FEATURES, MAX_WEIGHT_MODELS, MAX_WEIGHT_PARAMS, N_CYLINDERS};
+
+/// What every message type of the contract provides.
+pub trait Message:
+    ZeroCopySend + Copy + Default + std::fmt::Debug + Serialize + JsonSchema + 'static
+{
+    /// Stable cross-language type name; equal to the `#[type_name]` given to iceoryx2.
+    const TYPE_NAME: &'static str;
+    /// The common header.
+    fn header(&self) -> &Header;
+    /// The common header, for stamping.
+    fn header_mut(&mut self) -> &mut Header;
+}
+
+/// Common header of every message (32 bytes). Times are CLOCK_MONOTONIC in ns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, JsonSchema, ZeroCopySend)]
+#[repr(C)]
+pub struct Header {
+    /// Per-publisher sequence number, starting at 0; a gap means a lost sample.
+    pub seq: u64,
+    /// The plant tick this message belongs to.
+    pub tick: u64,
+    /// When the sensor sample that caused this message was taken.
+    pub t_origin_ns: u64,
+    /// When this message was published.
+    pub t_pub_ns: u64,
+}
+
+/// Plant fault bit: commands were stale, the plant holds the safe state (zero commands).
+pub const FAULT_STALE_COMMANDS: u32 = 1;
+/// Plant fault bit: a lockstep participant stopped acknowledging and was dropped from the barrier.
+pub const FAULT_PARTICIPANT_LOST: u32 = 2;
+/// Plant fault bit: a cylinder is at an end stop.
+pub const FAULT_END_STOP: u32 = 4;
+
+/// Plant mode value for a simulated normal-mode machine.
+pub const MODE_NORMAL: u32 = 0;
+/// Plant mode value for a simulated power-mode machine.
+pub const MODE_POWER: u32 = 1;
+/// Plant mode value for a plant that does not report a mode (e.g. hardware).
+pub const MODE_UNKNOWN: u32 = 255;
+
+/// `xcav/plant/state`: what the machine's sensors measured at tick `header.tick`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[type_name("xcav.v1.PlantState")]
+#[repr(C)]
+pub struct PlantState {
+    /// Common header; `t_origin_ns` is the sampling instant.
+    pub header: Header,
+    /// Measured cylinder lengths [m].
+    pub s: [f64; N_CYLINDERS],
+    /// Measured piston-side pressures [bar].
+    pub p_a: [f64; N_CYLINDERS],
+    /// Measured rod-side pressures [bar].
+    pub p_b: [f64; N_CYLINDERS],
+    /// Pump pressure [bar].
+    pub p_pump: f64,
+    /// Load-sensing pressure [bar].
+    pub p_ls: f64,
+    /// System pressure Δp_sys = p_pump − p_ls [bar].
+    pub dp_sys: f64,
+    /// Plant time of the sample since the start of the run [s].
+    pub time_s: f64,
+    /// Tick of the command applied to each cylinder during the last period (`u64::MAX` = none).
+    pub cmd_tick_applied: [u64; N_CYLINDERS],
+    /// Cumulative count of commands that arrived too late for their tick.
+    pub late_commands: u64,
+    /// Cumulative count of plant periods that started after their deadline (realtime mode).
+    pub overruns: u64,
+    /// `MODE_NORMAL`, `MODE_POWER` or `MODE_UNKNOWN`.
+    pub mode: u32,
+    /// Bit set of `FAULT_*` flags.
+    pub faults: u32,
+}
+
+/// `xcav/plant/truth`: true simulator state, for evaluation only, never for control.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[type_name("xcav.v1.PlantTruth")]
+#[repr(C)]
+pub struct PlantTruth {
+    /// Common header, same tick as the matching [`PlantState`].
+    pub header: Header,
+    /// True cylinder lengths [m].
+    pub s: [f64; N_CYLINDERS],
+    /// True cylinder velocities [m/s].
+    pub v: [f64; N_CYLINDERS],
+    /// True cylinder accelerations [m/s²].
+    pub a: [f64; N_CYLINDERS],
+    /// TCP pose: x [m], z [m], bucket angle φ [rad], boom-foot frame.
+    pub tcp: [f64; 3],
+    /// True system pressure [bar].
+    pub dp_sys: f64,
+    /// Pump flow [l/min].
+    pub pump_flow_lpm: f64,
+    /// 1 when the pump was flow- or power-saturated during the last period.
+    pub saturated: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+}
+
+/// Planner phase: approaching the start pose.
+pub const PHASE_APPROACH: u32 = 0;
+/// Planner phase: tracking the TCP path (metrics are computed over this phase).
+pub const PHASE_TRACKING: u32 = 1;
+/// Planner phase: pause between strokes.
+pub const PHASE_PAUSE: u32 = 2;
+/// Planner phase: task finished, holding.
+pub const PHASE_DONE: u32 = 3;
+/// Planner phase: no trajectory yet (waiting for the first plant state).
+pub const PHASE_IDLE: u32 = 4;
+
+/// `xcav/plan/setpoint`: cylinder references for tick `header.tick`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[type_name("xcav.v1.Setpoint")]
+#[repr(C)]
+pub struct Setpoint {
+    /// Common header; `tick` is the tick these references are for.
+    pub header: Header,
+    /// Reference cylinder lengths s_R at the tick [m].
+    pub s: [f64; N_CYLINDERS],
+    /// Reference cylinder velocities v_R at the tick [m/s].
+    pub v: [f64; N_CYLINDERS],
+    /// Reference cylinder accelerations a_R at the tick [m/s²].
+    pub a: [f64; N_CYLINDERS],
+    /// v_R at tick time + `preview_s`, for the feed-forward to lead the plant's dead time [m/s].
+    pub v_preview: [f64; N_CYLINDERS],
+    /// a_R at tick time + `preview_s` [m/s²].
+    pub a_preview: [f64; N_CYLINDERS],
+    /// TCP reference: x [m], z [m], bucket angle φ [rad].
+    pub tcp: [f64; 3],
+    /// Preview horizon [s].
+    pub preview_s: f64,
+    /// One of the `PHASE_*` values.
+    pub phase: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+}
+
+/// `xcav/ctrl/<cylinder>/command`: the joystick command for one cylinder at tick `header.tick`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[type_name("xcav.v1.Command")]
+#[repr(C)]
+pub struct Command {
+    /// Common header; `t_origin_ns` is copied from the plant state that caused it.
+    pub header: Header,
+    /// Command to apply [% of full deflection], saturated to ±100.
+    pub u: f64,
+    /// Feed-forward part (LMN output) [%].
+    pub u_ff: f64,
+    /// Feedback part [%].
+    pub u_fb: f64,
+    /// Model features used (in the model's feature order; unused entries 0).
+    pub features: [f64; MAX_FEATURES],
+    /// Number of valid entries in `features`.
+    pub n_features: u32,
+    /// Cylinder index (0 boom, 1 arm, 2 bucket).
+    pub cylinder: u32,
+    /// Version of the weights the LMN evaluated with (0 = the model file's weights).
+    pub weights_version: u64,
+    /// 1 when `u` was saturated.
+    pub saturated: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+}
+
+/// `xcav/learn/<cylinder>/weights`: adapted local-model weights for one cylinder.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("xcav.v1.Weights")]
+#[repr(C)]
+pub struct Weights {
+    /// Common header.
+    pub header: Header,
+    /// Monotonic weights version, starting at 1 for the first adapted set.
+    pub version: u64,
+    /// Partition fingerprint of the model these weights belong to.
+    pub fingerprint: u64,
+    /// Number of RLS updates folded into these weights.
+    pub updates: u64,
+    /// Cylinder index.
+    pub cylinder: u32,
+    /// Number of local models in use.
+    pub n_models: u32,
+    /// Parameters per local model in use.
+    pub n_params: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+    /// Row-major `n_models × n_params` weights; the rest is 0.
+    pub w: [f64; MAX_WEIGHT_MODELS * MAX_WEIGHT_PARAMS],
+}
+
+impl Default for Weights {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            version: 0,
+            fingerprint: 0,
+            updates: 0,
+            cylinder: 0,
+            n_models: 0,
+            n_params: 0,
+            reserved: 0,
+            w: [0.0; MAX_WEIGHT_MODELS * MAX_WEIGHT_PARAMS],
+        }
+    }
+}
+
+impl Weights {
+    /// The weights in use (`n_models × n_params`), clamped to the wire capacity.
+    pub fn used(&self) -> &[f64] {
+        let n = (self.n_models as usize * self.n_params as usize).min(self.w.len());
+        &self.w[..n]
+    }
+}
+
+/// JSON view of [`Weights`]: only the used weights are serialized.
+#[derive(Serialize, JsonSchema)]
+struct WeightsJson<'a> {
+    header: Header,
+    version: u64,
+    fingerprint: u64,
+    updates: u64,
+    cylinder: u32,
+    n_models: u32,
+    n_params: u32,
+    w: &'a [f64],
+}
+
+impl<'a> From<&'a Weights> for WeightsJson<'a> {
+    fn from(m: &'a Weights) -> Self {
+        Self {
+            header: m.header,
+            version: m.version,
+            fingerprint: m.fingerprint,
+            updates: m.updates,
+            cylinder: m.cylinder,
+            n_models: m.n_models,
+            n_params: m.n_params,
+            w: m.used(),
+        }
+    }
+}
+
+impl Serialize for Weights {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        WeightsJson::from(self).serialize(s)
+    }
+}
+
+impl JsonSchema for Weights {
+    fn schema_name() -> String {
+        "Weights".into()
+    }
+    fn json_schema(gen: &mut schemars::gen::SchemaGenerator) -> schemars::schema::Schema {
+        WeightsJson::json_schema(gen)
+    }
+}
+
+/// `xcav/sys/done`: a lockstep participant finished its work for tick `header.tick`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[type_name("xcav.v1.TickDone")]
+#[repr(C)]
+pub struct TickDone {
+    /// Common header.
+    pub header: Header,
+    /// Participant id, e.g. `planner`, `ctrl-boom`.
+    pub participant: Name32,
+}
+
+/// Life-cycle state: the process is setting up its ports.
+pub const STATE_STARTING: u32 = 1;
+/// Life-cycle state: ports are up, the process waits for data.
+pub const STATE_READY: u32 = 2;
+/// Life-cycle state: the process finished its work (e.g. the plant ran all ticks).
+pub const STATE_DONE: u32 = 3;
+/// Life-cycle state: the process is shutting down after an error.
+pub const STATE_FAILED: u32 = 4;
+
+/// `xcav/sys/status`: life-cycle reports of every process.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[type_name("xcav.v1.Status")]
+#[repr(C)]
+pub struct Status {
+    /// Common header.
+    pub header: Header,
+    /// Process role id, e.g. `plant`, `ctrl-arm`.
+    pub role: Name32,
+    /// Operating-system process id.
+    pub pid: u32,
+    /// One of the `STATE_*` values.
+    pub state: u32,
+    /// 1 when the process acknowledges ticks in lockstep mode.
+    pub lockstep: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+}
+
+/// Run-control command: start ticking.
+pub const RUN_START: u32 = 1;
+
+/// `xcav/sys/control`: published by the launcher once every process is ready.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[type_name("xcav.v1.RunControl")]
+#[repr(C)]
+pub struct RunControl {
+    /// Common header.
+    pub header: Header,
+    /// `RUN_START`.
+    pub command: u32,
+    /// Number of lockstep participants the plant waits for each tick (0 in realtime mode).
+    pub participants: u32,
+}
+
+macro_rules! impl_message {
+    ($($t:ty => $name:literal),* $(,)?) => {$(
+        impl Message for $t {
+            const TYPE_NAME: &'static str = $name;
+            fn header(&self) -> &Header { &self.header }
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+        }
+    )*};
+}
+
+impl_message! {
+    PlantState => "xcav.v1.PlantState",
+    PlantTruth => "xcav.v1.PlantTruth",
+    Setpoint => "xcav.v1.Setpoint",
+    Command => "xcav.v1.Command",
+    Weights => "xcav.v1.Weights",
+    TickDone => "xcav.v1.TickDone",
+    Status => "xcav.v1.Status",
+    RunControl => "xcav.v1.RunControl",
+}
