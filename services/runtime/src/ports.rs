@@ -1,0 +1,319 @@
+//! The process node and typed ports.
+
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::*;
+use shm_types::{Message, EVENT_SUFFIX};
+
+use crate::{clock, Domain, RuntimeError, Shutdown};
+
+/// Per-service quality of service. Every process opening a service uses the same values, so
+/// `open_or_create` never finds an incompatible service.
+#[derive(Debug, Clone, Copy)]
+pub struct ServiceQos {
+    /// Maximum publishers; 1 for actuator commands so a second controller for a cylinder is
+    /// refused instead of mixing commands.
+    pub max_publishers: usize,
+}
+
+impl ServiceQos {
+    /// One publisher (state, setpoints, commands, weights, run control).
+    pub const SINGLE: Self = Self { max_publishers: 1 };
+    /// Many publishers (status reports, lockstep acks).
+    pub const SHARED: Self = Self { max_publishers: 16 };
+}
+
+/// Largest subscriber buffer any process may ask for (the recorder's).
+const MAX_BUFFER: usize = 256;
+const MAX_SUBSCRIBERS: usize = 16;
+const MAX_NODES: usize = 32;
+const HISTORY: usize = 1;
+
+/// One iceoryx2 node per process, inside a [`Domain`].
+pub struct Runtime {
+    node: Node<ipc::Service>,
+    domain: Domain,
+    role: String,
+    shutdown: Shutdown,
+}
+
+impl Runtime {
+    /// Creates the node `role` in `domain` and installs SIGINT/SIGTERM handling.
+    pub fn new(domain: &Domain, role: &str) -> Result<Self, RuntimeError> {
+        Self::with_shutdown(domain, role, Shutdown::install()?)
+    }
+
+    /// Like [`Runtime::new`] with a caller-provided shutdown flag.
+    pub fn with_shutdown(
+        domain: &Domain,
+        role: &str,
+        shutdown: Shutdown,
+    ) -> Result<Self, RuntimeError> {
+        let node_err = |reason: String| RuntimeError::Node {
+            node: role.to_string(),
+            reason,
+        };
+        let name: NodeName = role.try_into().map_err(|e| node_err(format!("{e:?}")))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(domain.config())
+            // Signals are ours (see `Shutdown`); iceoryx2 must not install a second handler.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| node_err(format!("{e:?}")))?;
+        Ok(Self {
+            node,
+            domain: domain.clone(),
+            role: role.to_string(),
+            shutdown,
+        })
+    }
+
+    /// The process role (node name).
+    pub fn role(&self) -> &str {
+        &self.role
+    }
+
+    /// The domain this node lives in.
+    pub fn domain(&self) -> &Domain {
+        &self.domain
+    }
+
+    /// The shutdown flag of this process.
+    pub fn shutdown(&self) -> &Shutdown {
+        &self.shutdown
+    }
+
+    fn service<T: Message>(
+        &self,
+        name: &str,
+        qos: ServiceQos,
+    ) -> Result<
+        (
+            iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+            iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+        ),
+        RuntimeError,
+    > {
+        let err = |service: &str, reason: String| RuntimeError::Service {
+            service: service.to_string(),
+            reason,
+        };
+        let sname: ServiceName = name.try_into().map_err(|e| err(name, format!("{e:?}")))?;
+        let data = self
+            .node
+            .service_builder(&sname)
+            .publish_subscribe::<T>()
+            .max_publishers(qos.max_publishers)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .history_size(HISTORY)
+            .subscriber_max_buffer_size(MAX_BUFFER)
+            .subscriber_max_borrowed_samples(2)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| err(name, format!("{e:?} (payload {})", T::TYPE_NAME)))?;
+        let ev_name = format!("{name}{EVENT_SUFFIX}");
+        let ev_sname: ServiceName = ev_name
+            .as_str()
+            .try_into()
+            .map_err(|e| err(&ev_name, format!("{e:?}")))?;
+        let event = self
+            .node
+            .service_builder(&ev_sname)
+            .event()
+            .max_notifiers(MAX_SUBSCRIBERS)
+            .max_listeners(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| err(&ev_name, format!("{e:?}")))?;
+        Ok((data, event))
+    }
+
+    /// Opens (or creates) `service` and a publisher on it.
+    pub fn publisher<T: Message>(
+        &self,
+        service: &str,
+        qos: ServiceQos,
+    ) -> Result<Publisher<T>, RuntimeError> {
+        let (data, event) = self.service::<T>(service, qos)?;
+        let err = |reason: String| RuntimeError::Service {
+            service: service.to_string(),
+            reason,
+        };
+        let publisher = data
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| err(format!("cannot create publisher: {e:?}")))?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| err(format!("cannot create notifier: {e:?}")))?;
+        Ok(Publisher {
+            service: service.to_string(),
+            publisher,
+            notifier,
+            seq: 0,
+        })
+    }
+
+    /// Opens (or creates) `service` and a subscriber on it that buffers up to `buffer` samples
+    /// (older ones are overwritten when the subscriber falls behind; header `seq` gaps show it).
+    pub fn subscriber<T: Message>(
+        &self,
+        service: &str,
+        qos: ServiceQos,
+        buffer: usize,
+    ) -> Result<Subscriber<T>, RuntimeError> {
+        let (data, event) = self.service::<T>(service, qos)?;
+        let err = |reason: String| RuntimeError::Service {
+            service: service.to_string(),
+            reason,
+        };
+        let subscriber = data
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, MAX_BUFFER))
+            .create()
+            .map_err(|e| err(format!("cannot create subscriber: {e:?}")))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| err(format!("cannot create listener: {e:?}")))?;
+        Ok(Subscriber {
+            service: service.to_string(),
+            subscriber,
+            listener,
+            shutdown: self.shutdown.clone(),
+            next_seq: None,
+            lost: 0,
+        })
+    }
+}
+
+/// A typed publisher that stamps `seq` and `t_pub_ns` and wakes subscribers after each send.
+pub struct Publisher<T: Message> {
+    service: String,
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    seq: u64,
+}
+
+impl<T: Message> Publisher<T> {
+    /// Publishes `msg` after stamping its header's `seq` and `t_pub_ns`; `tick` and
+    /// `t_origin_ns` are the caller's. The message is written straight into shared memory.
+    pub fn publish(&mut self, mut msg: T) -> Result<(), RuntimeError> {
+        let h = msg.header_mut();
+        h.seq = self.seq;
+        h.t_pub_ns = clock::now_ns();
+        self.seq += 1;
+        let io = |op, reason: String| RuntimeError::Io {
+            service: self.service.clone(),
+            op,
+            reason,
+        };
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| io("loan", format!("{e:?}")))?;
+        sample
+            .write_payload(msg)
+            .send()
+            .map_err(|e| io("send", format!("{e:?}")))?;
+        self.notifier
+            .notify()
+            .map_err(|e| io("notify", format!("{e:?}")))?;
+        Ok(())
+    }
+
+    /// Number of messages published so far.
+    pub fn published(&self) -> u64 {
+        self.seq
+    }
+
+    /// The service name.
+    pub fn service(&self) -> &str {
+        &self.service
+    }
+}
+
+/// A typed subscriber with an event listener to sleep on.
+pub struct Subscriber<T: Message> {
+    service: String,
+    subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+    shutdown: Shutdown,
+    next_seq: Option<u64>,
+    lost: u64,
+}
+
+/// Longest single sleep, so that a shutdown request is seen within this time.
+const WAIT_SLICE: Duration = Duration::from_millis(50);
+
+impl<T: Message> Subscriber<T> {
+    /// The next buffered message, if any (oldest first).
+    pub fn try_recv(&mut self) -> Result<Option<T>, RuntimeError> {
+        let sample = self.subscriber.receive().map_err(|e| RuntimeError::Io {
+            service: self.service.clone(),
+            op: "receive",
+            reason: format!("{e:?}"),
+        })?;
+        Ok(sample.map(|s| {
+            let msg = *s;
+            let seq = msg.header().seq;
+            if let Some(expected) = self.next_seq {
+                // A restarted publisher starts again at 0; only forward gaps are losses.
+                if seq > expected {
+                    self.lost += seq - expected;
+                }
+            }
+            self.next_seq = Some(seq + 1);
+            msg
+        }))
+    }
+
+    /// Drains the buffer and returns the newest message, if any arrived.
+    pub fn latest(&mut self) -> Result<Option<T>, RuntimeError> {
+        let mut newest = None;
+        while let Some(m) = self.try_recv()? {
+            newest = Some(m);
+        }
+        Ok(newest)
+    }
+
+    /// Waits up to `timeout` for the next message (oldest first). Returns `None` on timeout or
+    /// when shutdown was requested. Sleeps on the event listener, never spins.
+    pub fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<T>, RuntimeError> {
+        let start = std::time::Instant::now();
+        loop {
+            if let Some(m) = self.try_recv()? {
+                return Ok(Some(m));
+            }
+            let elapsed = start.elapsed();
+            if self.shutdown.requested() || elapsed >= timeout {
+                return Ok(None);
+            }
+            let slice = (timeout - elapsed).min(WAIT_SLICE);
+            self.listener
+                .timed_wait(|_| {}, slice)
+                .map_err(|e| RuntimeError::Io {
+                    service: self.service.clone(),
+                    op: "wait",
+                    reason: format!("{e:?}"),
+                })?;
+        }
+    }
+
+    /// Samples lost so far to buffer overflow (gaps in the publisher's `seq`).
+    pub fn lost(&self) -> u64 {
+        self.lost
+    }
+
+    /// The service name.
+    pub fn service(&self) -> &str {
+        &self.service
+    }
+}
