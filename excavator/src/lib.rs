@@ -1,1 +1,16 @@
-//! placeholder
+//! Machine model of an 11 t class hydraulic excavator for learned cylinder-velocity control.
+//!
+//! Pure library, no IPC: machine files ([`machine`]), kinematics and IK ([`kinematics`]), TCP
+//! trajectories ([`trajectory`]), the hydraulic plant with its sensor model ([`plant`],
+//! [`hydraulics`], [`sensors`]), excitation signals with a workspace guard ([`excitation`]),
+//! velocity / acceleration estimation ([`estimation`]) and evaluation metrics ([`metrics`]).
+//!
+//! Cylinders are indexed boom = 0, arm = 1, bucket = 2. Units are SI except joystick commands
+//! (percent of full deflection, −100..100) and pressures (bar).
+#![warn(missing_docs)]
+
+pub mod machine;
+pub mod kinematics;
+
+pub use kinematics::{Kinematics, KinematicsError, Pose};
+pub use machine::{MachineConfig, MachineError, Mode, CYLINDERS};

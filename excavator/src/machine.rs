@@ -1,0 +1,655 @@
+//! Machine file: geometry, masses, cylinders, hydraulics per mode, sensors and randomisation.
+//!
+//! Every parameter of the simulated machine lives in a TOML file (`configs/machines/*.toml`).
+//! Parsing refuses unknown keys; [`MachineConfig::validate`] refuses physically meaningless
+//! values and names the offending key.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use thiserror::Error;
+
+/// The shipped default machine file.
+const DEFAULT_MACHINE: &str = include_str!("../../configs/machines/xcav11.toml");
+
+/// Cylinder names, indexed boom = 0, arm = 1, bucket = 2 everywhere in this crate.
+pub const CYLINDERS: [&str; 3] = ["boom", "arm", "bucket"];
+
+/// Hydraulic operating mode of the machine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Nominal engine speed and joystick curve (the golden-sample mode).
+    #[default]
+    Normal,
+    /// Higher engine speed, more flow and a different joystick-to-flow curve.
+    Power,
+}
+
+impl Mode {
+    /// Lower-case name as used in machine and stack files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Normal => "normal",
+            Mode::Power => "power",
+        }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "normal" => Ok(Mode::Normal),
+            "power" => Ok(Mode::Power),
+            other => Err(format!("unknown mode `{other}` (expected normal or power)")),
+        }
+    }
+}
+
+/// Errors from loading or validating a machine file.
+#[derive(Debug, Error)]
+pub enum MachineError {
+    /// The file could not be read.
+    #[error("cannot read machine file {path}: {source}")]
+    Io {
+        /// Path that was read.
+        path: String,
+        /// Underlying I/O error.
+        source: std::io::Error,
+    },
+    /// TOML syntax error, unknown key, missing key or wrong type (the message names the key).
+    #[error("machine file {origin}: {message}")]
+    Parse {
+        /// File name or other origin of the text.
+        origin: String,
+        /// Parser message including the key and position.
+        message: String,
+    },
+    /// A value is out of its physical range.
+    #[error("machine file {origin}: invalid `{key}`: {reason}")]
+    Invalid {
+        /// File name or other origin of the text.
+        origin: String,
+        /// Dotted key path, e.g. `cylinders.boom.area_a`.
+        key: String,
+        /// Why the value is refused.
+        reason: String,
+    },
+}
+
+/// Triangle joint: cylinder between two pins at distances a and b from the joint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TriangleCylinder {
+    /// Pin distance a from the joint [m].
+    pub a_m: f64,
+    /// Pin distance b from the joint [m].
+    pub b_m: f64,
+    /// ψ = angle_sign·θ + angle_offset; ±1.
+    pub angle_sign: f64,
+    /// Constant part of ψ [deg].
+    pub angle_offset_deg: f64,
+    /// Fully retracted pin-to-pin length [m].
+    pub stroke_min_m: f64,
+    /// Fully extended pin-to-pin length [m].
+    pub stroke_max_m: f64,
+}
+
+/// Bucket four-bar linkage in the arm frame (origin at the bucket pin).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BucketLinkage {
+    /// Bucket-cylinder base pin E on the arm [m].
+    pub cylinder_base_m: [f64; 2],
+    /// Rocker pivot F on the arm [m].
+    pub rocker_pivot_m: [f64; 2],
+    /// Rocker length |FH| [m].
+    pub rocker_length_m: f64,
+    /// Link length |HG| [m].
+    pub link_length_m: f64,
+    /// Bucket crank length |O3 G| [m].
+    pub crank_length_m: f64,
+    /// θ3 = angle(O3 G) + tip_offset [deg].
+    pub tip_offset_deg: f64,
+    /// Assembly branch of the rocker (±1).
+    pub rocker_branch: i32,
+    /// Assembly branch of the crank (±1).
+    pub crank_branch: i32,
+    /// Fully retracted length [m].
+    pub stroke_min_m: f64,
+    /// Fully extended length [m].
+    pub stroke_max_m: f64,
+}
+
+/// Link lengths and cylinder attachment geometry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geometry {
+    /// Boom foot to arm pin [m].
+    pub boom_length_m: f64,
+    /// Arm pin to bucket pin [m].
+    pub arm_length_m: f64,
+    /// Bucket pin to TCP [m].
+    pub bucket_length_m: f64,
+    /// Boom cylinder triangle.
+    pub boom_cylinder: TriangleCylinder,
+    /// Arm cylinder triangle.
+    pub arm_cylinder: TriangleCylinder,
+    /// Bucket four-bar.
+    pub bucket_linkage: BucketLinkage,
+}
+
+/// Link masses and centres of mass.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Masses {
+    /// Boom mass [kg].
+    pub boom_kg: f64,
+    /// Arm mass [kg].
+    pub arm_kg: f64,
+    /// Bucket mass [kg].
+    pub bucket_kg: f64,
+    /// Boom centre of mass as a fraction of its length.
+    pub boom_com: f64,
+    /// Arm centre of mass as a fraction of its length.
+    pub arm_com: f64,
+    /// Bucket centre of mass as a fraction of its length.
+    pub bucket_com: f64,
+}
+
+/// One hydraulic cylinder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CylinderParams {
+    /// Piston-side area [m²].
+    pub area_a: f64,
+    /// Rod-side area [m²] (smaller than `area_a`).
+    pub area_b: f64,
+    /// Meter-out flow at full opening and 100 bar outlet pressure [l/min].
+    pub meter_out_lpm: f64,
+}
+
+/// The three cylinders.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cylinders {
+    /// Boom cylinder(s).
+    pub boom: CylinderParams,
+    /// Arm cylinder.
+    pub arm: CylinderParams,
+    /// Bucket cylinder.
+    pub bucket: CylinderParams,
+}
+
+impl Cylinders {
+    /// Cylinder `i` (boom = 0, arm = 1, bucket = 2).
+    pub fn get(&self, i: usize) -> &CylinderParams {
+        match i {
+            0 => &self.boom,
+            1 => &self.arm,
+            _ => &self.bucket,
+        }
+    }
+}
+
+/// Hydraulic parameters common to both modes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Hydraulics {
+    /// Spool overlap as a fraction of full spool travel.
+    pub spool_overlap: f64,
+    /// Exponent κ of the opening characteristic.
+    pub opening_exponent: f64,
+    /// Spool first-order time constant [s].
+    pub spool_time_constant_s: f64,
+    /// Spool rate limit [full strokes / s].
+    pub spool_rate_limit: f64,
+    /// Transport delay of the command [s].
+    pub delay_s: f64,
+    /// Pump displacement-control time constant [s].
+    pub pump_time_constant_s: f64,
+    /// Cylinder velocity lag (oil compressibility + inertia) [s].
+    pub cylinder_time_constant_s: f64,
+    /// LS margin Δp_m [bar].
+    pub dp_margin_bar: f64,
+    /// Relief pressure [bar].
+    pub relief_bar: f64,
+    /// Tank / meter-out back pressure [bar].
+    pub back_pressure_bar: f64,
+    /// Pressure band below relief over which a function stalls [bar].
+    pub stall_band_bar: f64,
+}
+
+/// Parameters that differ between [`Mode::Normal`] and [`Mode::Power`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModeParams {
+    /// Engine speed [rpm].
+    pub engine_rpm: f64,
+    /// Pump displacement [cm³/rev].
+    pub pump_displacement_cc: f64,
+    /// Volumetric efficiency of the pump.
+    pub volumetric_efficiency: f64,
+    /// Hydraulic power limit [kW].
+    pub power_limit_kw: f64,
+    /// Joystick dead band (fraction of full deflection, < 1).
+    pub deadband: f64,
+    /// Spool command at the dead band edge.
+    pub spool_start: f64,
+    /// Exponent of the joystick-to-spool curve.
+    pub curve_exponent: f64,
+    /// Spool command at full deflection.
+    pub k_max: f64,
+    /// Section flow at full opening, extending (boom up, arm in, bucket curl) [l/min].
+    pub extend_lpm: [f64; 3],
+    /// Section flow at full opening, retracting [l/min].
+    pub retract_lpm: [f64; 3],
+}
+
+impl ModeParams {
+    /// Maximum pump flow V_p·n_e·η_v [l/min].
+    pub fn pump_max_lpm(&self) -> f64 {
+        self.pump_displacement_cc * self.engine_rpm * self.volumetric_efficiency / 1000.0
+    }
+}
+
+/// Both modes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Modes {
+    /// Normal mode.
+    pub normal: ModeParams,
+    /// Power mode.
+    pub power: ModeParams,
+}
+
+/// Sensor model parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorParams {
+    /// Position noise standard deviation [m].
+    pub position_noise_m: f64,
+    /// Position quantisation step [m] (0 = none).
+    pub position_quantum_m: f64,
+    /// Pressure noise standard deviation [bar].
+    pub pressure_noise_bar: f64,
+    /// Pressure quantisation step [bar] (0 = none).
+    pub pressure_quantum_bar: f64,
+}
+
+/// Per-run randomisation ranges (production tolerances), drawn once per plant from its seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Randomisation {
+    /// ± relative section flow gain.
+    pub gain_rel: f64,
+    /// ± absolute joystick dead band.
+    pub deadband_abs: f64,
+    /// ± relative spool time constant.
+    pub time_constant_rel: f64,
+    /// Payload range in the bucket [kg].
+    pub payload_kg: [f64; 2],
+}
+
+/// Parsed and validated machine file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MachineConfig {
+    /// Machine name.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Kinematic geometry.
+    pub geometry: Geometry,
+    /// Link masses.
+    pub masses: Masses,
+    /// Cylinder areas and meter-out coefficients.
+    pub cylinders: Cylinders,
+    /// Hydraulics common to both modes.
+    pub hydraulics: Hydraulics,
+    /// Mode-specific hydraulics.
+    pub modes: Modes,
+    /// Sensor model.
+    pub sensors: SensorParams,
+    /// Per-run randomisation.
+    pub randomisation: Randomisation,
+}
+
+/// Collects the first validation failure with its key path.
+struct Checker<'a> {
+    origin: &'a str,
+}
+
+impl Checker<'_> {
+    fn err(&self, key: &str, reason: impl Into<String>) -> MachineError {
+        MachineError::Invalid {
+            origin: self.origin.to_string(),
+            key: key.to_string(),
+            reason: reason.into(),
+        }
+    }
+    fn finite(&self, key: &str, v: f64) -> Result<(), MachineError> {
+        if v.is_finite() {
+            Ok(())
+        } else {
+            Err(self.err(key, format!("must be a finite number, got {v}")))
+        }
+    }
+    fn positive(&self, key: &str, v: f64) -> Result<(), MachineError> {
+        self.finite(key, v)?;
+        if v > 0.0 {
+            Ok(())
+        } else {
+            Err(self.err(key, format!("must be > 0, got {v}")))
+        }
+    }
+    fn non_negative(&self, key: &str, v: f64) -> Result<(), MachineError> {
+        self.finite(key, v)?;
+        if v >= 0.0 {
+            Ok(())
+        } else {
+            Err(self.err(key, format!("must be >= 0, got {v}")))
+        }
+    }
+    /// `lo <= v < hi`.
+    fn in_range(&self, key: &str, v: f64, lo: f64, hi: f64) -> Result<(), MachineError> {
+        self.finite(key, v)?;
+        if v >= lo && v < hi {
+            Ok(())
+        } else {
+            Err(self.err(key, format!("must be in [{lo}, {hi}), got {v}")))
+        }
+    }
+    fn sign(&self, key: &str, v: f64) -> Result<(), MachineError> {
+        if v == 1.0 || v == -1.0 {
+            Ok(())
+        } else {
+            Err(self.err(key, format!("must be 1 or -1, got {v}")))
+        }
+    }
+}
+
+impl MachineConfig {
+    /// Parse and validate a machine file; `origin` (usually the file name) is used in errors.
+    pub fn from_toml_str(s: &str, origin: &str) -> Result<Self, MachineError> {
+        let cfg: MachineConfig = toml::from_str(s).map_err(|e| MachineError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        cfg.validate(origin)?;
+        Ok(cfg)
+    }
+
+    /// Read, parse and validate a machine file.
+    pub fn load(path: &Path) -> Result<Self, MachineError> {
+        let text = std::fs::read_to_string(path).map_err(|source| MachineError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The shipped `configs/machines/xcav11.toml`.
+    pub fn default_machine() -> Self {
+        match Self::from_toml_str(DEFAULT_MACHINE, "configs/machines/xcav11.toml") {
+            Ok(cfg) => cfg,
+            // The shipped file is checked by the unit tests; failing here is a build defect.
+            Err(e) => panic!("shipped machine file is invalid: {e}"),
+        }
+    }
+
+    /// The text of the shipped default machine file.
+    pub fn default_machine_toml() -> &'static str {
+        DEFAULT_MACHINE
+    }
+
+    /// Parameters of one mode.
+    pub fn mode(&self, mode: Mode) -> &ModeParams {
+        match mode {
+            Mode::Normal => &self.modes.normal,
+            Mode::Power => &self.modes.power,
+        }
+    }
+
+    /// Check every value; the error names the first offending key.
+    pub fn validate(&self, origin: &str) -> Result<(), MachineError> {
+        let c = Checker { origin };
+        if self.name.trim().is_empty() {
+            return Err(c.err("name", "must not be empty"));
+        }
+        let g = &self.geometry;
+        c.positive("geometry.boom_length_m", g.boom_length_m)?;
+        c.positive("geometry.arm_length_m", g.arm_length_m)?;
+        c.positive("geometry.bucket_length_m", g.bucket_length_m)?;
+        for (name, t) in [
+            ("geometry.boom_cylinder", &g.boom_cylinder),
+            ("geometry.arm_cylinder", &g.arm_cylinder),
+        ] {
+            c.positive(&format!("{name}.a_m"), t.a_m)?;
+            c.positive(&format!("{name}.b_m"), t.b_m)?;
+            c.sign(&format!("{name}.angle_sign"), t.angle_sign)?;
+            c.finite(&format!("{name}.angle_offset_deg"), t.angle_offset_deg)?;
+            c.positive(&format!("{name}.stroke_min_m"), t.stroke_min_m)?;
+            c.positive(&format!("{name}.stroke_max_m"), t.stroke_max_m)?;
+            if t.stroke_max_m <= t.stroke_min_m {
+                return Err(c.err(
+                    &format!("{name}.stroke_max_m"),
+                    format!("must exceed stroke_min_m ({})", t.stroke_min_m),
+                ));
+            }
+            // Triangle inequality: both stroke ends must be realisable lengths.
+            let (lo, hi) = ((t.a_m - t.b_m).abs(), t.a_m + t.b_m);
+            if t.stroke_min_m <= lo || t.stroke_max_m >= hi {
+                return Err(c.err(
+                    &format!("{name}.stroke_min_m"),
+                    format!("strokes must lie strictly inside ({lo:.3}, {hi:.3}) m for pins a, b"),
+                ));
+            }
+        }
+        let b = &g.bucket_linkage;
+        let k = "geometry.bucket_linkage";
+        for (i, v) in b.cylinder_base_m.iter().enumerate() {
+            c.finite(&format!("{k}.cylinder_base_m[{i}]"), *v)?;
+        }
+        for (i, v) in b.rocker_pivot_m.iter().enumerate() {
+            c.finite(&format!("{k}.rocker_pivot_m[{i}]"), *v)?;
+        }
+        c.positive(&format!("{k}.rocker_length_m"), b.rocker_length_m)?;
+        c.positive(&format!("{k}.link_length_m"), b.link_length_m)?;
+        c.positive(&format!("{k}.crank_length_m"), b.crank_length_m)?;
+        c.finite(&format!("{k}.tip_offset_deg"), b.tip_offset_deg)?;
+        c.sign(&format!("{k}.rocker_branch"), b.rocker_branch as f64)?;
+        c.sign(&format!("{k}.crank_branch"), b.crank_branch as f64)?;
+        c.positive(&format!("{k}.stroke_min_m"), b.stroke_min_m)?;
+        c.positive(&format!("{k}.stroke_max_m"), b.stroke_max_m)?;
+        if b.stroke_max_m <= b.stroke_min_m {
+            return Err(c.err(
+                &format!("{k}.stroke_max_m"),
+                format!("must exceed stroke_min_m ({})", b.stroke_min_m),
+            ));
+        }
+        // The four-bar must assemble, monotonically and away from toggle, over the whole stroke.
+        crate::kinematics::check_linkage(b).map_err(|reason| c.err(k, reason))?;
+
+        let m = &self.masses;
+        c.non_negative("masses.boom_kg", m.boom_kg)?;
+        c.non_negative("masses.arm_kg", m.arm_kg)?;
+        c.non_negative("masses.bucket_kg", m.bucket_kg)?;
+        c.in_range("masses.boom_com", m.boom_com, 0.0, 1.0 + 1e-12)?;
+        c.in_range("masses.arm_com", m.arm_com, 0.0, 1.0 + 1e-12)?;
+        c.in_range("masses.bucket_com", m.bucket_com, 0.0, 1.0 + 1e-12)?;
+
+        for (i, name) in CYLINDERS.iter().enumerate() {
+            let cy = self.cylinders.get(i);
+            let key = format!("cylinders.{name}");
+            c.positive(&format!("{key}.area_a"), cy.area_a)?;
+            c.positive(&format!("{key}.area_b"), cy.area_b)?;
+            if cy.area_b >= cy.area_a {
+                return Err(c.err(
+                    &format!("{key}.area_b"),
+                    format!("rod-side area must be smaller than area_a ({})", cy.area_a),
+                ));
+            }
+            c.non_negative(&format!("{key}.meter_out_lpm"), cy.meter_out_lpm)?;
+        }
+
+        let h = &self.hydraulics;
+        c.in_range("hydraulics.spool_overlap", h.spool_overlap, 0.0, 1.0)?;
+        c.positive("hydraulics.opening_exponent", h.opening_exponent)?;
+        c.positive("hydraulics.spool_time_constant_s", h.spool_time_constant_s)?;
+        c.positive("hydraulics.spool_rate_limit", h.spool_rate_limit)?;
+        c.in_range("hydraulics.delay_s", h.delay_s, 0.0, 2.0)?;
+        c.positive("hydraulics.pump_time_constant_s", h.pump_time_constant_s)?;
+        c.positive(
+            "hydraulics.cylinder_time_constant_s",
+            h.cylinder_time_constant_s,
+        )?;
+        c.positive("hydraulics.dp_margin_bar", h.dp_margin_bar)?;
+        c.positive("hydraulics.relief_bar", h.relief_bar)?;
+        c.non_negative("hydraulics.back_pressure_bar", h.back_pressure_bar)?;
+        c.positive("hydraulics.stall_band_bar", h.stall_band_bar)?;
+        if h.relief_bar <= h.dp_margin_bar + h.stall_band_bar {
+            return Err(c.err(
+                "hydraulics.relief_bar",
+                "must exceed dp_margin_bar + stall_band_bar",
+            ));
+        }
+
+        for (mname, mp) in [("normal", &self.modes.normal), ("power", &self.modes.power)] {
+            let key = format!("modes.{mname}");
+            c.positive(&format!("{key}.engine_rpm"), mp.engine_rpm)?;
+            c.positive(&format!("{key}.pump_displacement_cc"), mp.pump_displacement_cc)?;
+            c.in_range(
+                &format!("{key}.volumetric_efficiency"),
+                mp.volumetric_efficiency,
+                1e-3,
+                1.0 + 1e-12,
+            )?;
+            c.positive(&format!("{key}.power_limit_kw"), mp.power_limit_kw)?;
+            c.in_range(&format!("{key}.deadband"), mp.deadband, 0.0, 1.0)?;
+            c.positive(&format!("{key}.curve_exponent"), mp.curve_exponent)?;
+            c.in_range(&format!("{key}.k_max"), mp.k_max, 1e-6, 1.0 + 1e-12)?;
+            c.in_range(&format!("{key}.spool_start"), mp.spool_start, 0.0, mp.k_max)?;
+            for i in 0..3 {
+                c.positive(&format!("{key}.extend_lpm[{i}]"), mp.extend_lpm[i])?;
+                c.positive(&format!("{key}.retract_lpm[{i}]"), mp.retract_lpm[i])?;
+            }
+            if mp.deadband + self.randomisation.deadband_abs.abs() >= 1.0 {
+                return Err(c.err(
+                    &format!("{key}.deadband"),
+                    "dead band plus randomisation.deadband_abs must stay below 1",
+                ));
+            }
+        }
+
+        let s = &self.sensors;
+        c.non_negative("sensors.position_noise_m", s.position_noise_m)?;
+        c.non_negative("sensors.position_quantum_m", s.position_quantum_m)?;
+        c.non_negative("sensors.pressure_noise_bar", s.pressure_noise_bar)?;
+        c.non_negative("sensors.pressure_quantum_bar", s.pressure_quantum_bar)?;
+
+        let r = &self.randomisation;
+        c.in_range("randomisation.gain_rel", r.gain_rel, 0.0, 0.5)?;
+        c.in_range("randomisation.deadband_abs", r.deadband_abs, 0.0, 0.5)?;
+        c.in_range("randomisation.time_constant_rel", r.time_constant_rel, 0.0, 0.9)?;
+        c.non_negative("randomisation.payload_kg[0]", r.payload_kg[0])?;
+        c.non_negative("randomisation.payload_kg[1]", r.payload_kg[1])?;
+        if r.payload_kg[1] < r.payload_kg[0] {
+            return Err(c.err("randomisation.payload_kg", "upper bound below lower bound"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(replace: &str, by: &str) -> Result<MachineConfig, MachineError> {
+        let text = DEFAULT_MACHINE.replacen(replace, by, 1);
+        assert_ne!(text, DEFAULT_MACHINE, "replacement `{replace}` not found");
+        MachineConfig::from_toml_str(&text, "test.toml")
+    }
+
+    fn key_of(e: MachineError) -> String {
+        match e {
+            MachineError::Invalid { key, .. } => key,
+            other => panic!("expected Invalid, got {other}"),
+        }
+    }
+
+    #[test]
+    fn shipped_machine_parses() {
+        let cfg = MachineConfig::default_machine();
+        assert_eq!(cfg.name, "xcav11");
+        assert!((cfg.modes.normal.pump_max_lpm() - 153.9).abs() < 0.1);
+        assert!(cfg.modes.power.pump_max_lpm() > cfg.modes.normal.pump_max_lpm());
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = with("[masses]\n", "[masses]\nboom_kgs = 3.0\n").unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("boom_kgs"), "{msg}");
+        assert!(msg.contains("test.toml"), "{msg}");
+    }
+
+    #[test]
+    fn negative_area_is_named() {
+        let e = with("area_a = 0.0104", "area_a = -0.0104").unwrap_err();
+        assert_eq!(key_of(e), "cylinders.arm.area_a");
+    }
+
+    #[test]
+    fn rod_area_larger_than_piston_is_refused() {
+        let e = with("area_b = 0.0038", "area_b = 0.0090").unwrap_err();
+        assert_eq!(key_of(e), "cylinders.bucket.area_b");
+    }
+
+    #[test]
+    fn deadband_of_one_is_refused() {
+        let e = with("deadband = 0.12", "deadband = 1.0").unwrap_err();
+        assert_eq!(key_of(e), "modes.power.deadband");
+    }
+
+    #[test]
+    fn nan_is_refused() {
+        let e = with("relief_bar = 280.0", "relief_bar = nan").unwrap_err();
+        assert_eq!(key_of(e), "hydraulics.relief_bar");
+        let e = with("boom_kg = 900.0", "boom_kg = inf").unwrap_err();
+        assert_eq!(key_of(e), "masses.boom_kg");
+    }
+
+    #[test]
+    fn missing_key_is_named() {
+        let e = with("relief_bar = 280.0\n", "").unwrap_err();
+        assert!(e.to_string().contains("relief_bar"), "{e}");
+    }
+
+    #[test]
+    fn impossible_stroke_is_refused() {
+        let e = with("stroke_max_m = 2.56", "stroke_max_m = 2.90").unwrap_err();
+        assert_eq!(key_of(e), "geometry.boom_cylinder.stroke_min_m");
+        let e = with("stroke_max_m = 2.12", "stroke_max_m = 2.40").unwrap_err();
+        assert_eq!(key_of(e), "geometry.bucket_linkage");
+    }
+
+    #[test]
+    fn mode_round_trips() {
+        assert_eq!("power".parse::<Mode>(), Ok(Mode::Power));
+        assert!("turbo".parse::<Mode>().is_err());
+        #[derive(Deserialize)]
+        struct W {
+            m: Mode,
+        }
+        let w: W = toml::from_str("m = \"normal\"").unwrap();
+        assert_eq!(w.m, Mode::Normal);
+    }
+}
