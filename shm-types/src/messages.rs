@@ -2,13 +2,20 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 use schemars::JsonSchema;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::{Name32, MAX_FEATURES, MAX_WEIGHT_MODELS, MAX_WEIGHT_PARAMS, N_CYLINDERS};
 
 /// What every message type of the contract provides.
 pub trait Message:
-    ZeroCopySend + Copy + Default + std::fmt::Debug + Serialize + JsonSchema + 'static
+    ZeroCopySend
+    + Copy
+    + Default
+    + std::fmt::Debug
+    + Serialize
+    + for<'de> Deserialize<'de>
+    + JsonSchema
+    + 'static
 {
     /// Stable cross-language type name; equal to the `#[type_name]` given to iceoryx2.
     const TYPE_NAME: &'static str;
@@ -19,7 +26,9 @@ pub trait Message:
 }
 
 /// Common header of every message (32 bytes). Times are CLOCK_MONOTONIC in ns.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, JsonSchema, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
+)]
 #[repr(C)]
 pub struct Header {
     /// Per-publisher sequence number, starting at 0; a gap means a lost sample.
@@ -47,7 +56,9 @@ pub const MODE_POWER: u32 = 1;
 pub const MODE_UNKNOWN: u32 = 255;
 
 /// `xcav/plant/state`: what the machine's sensors measured at tick `header.tick`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
+)]
 #[type_name("xcav.v1.PlantState")]
 #[repr(C)]
 pub struct PlantState {
@@ -80,7 +91,9 @@ pub struct PlantState {
 }
 
 /// `xcav/plant/truth`: true simulator state, for evaluation only, never for control.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
+)]
 #[type_name("xcav.v1.PlantTruth")]
 #[repr(C)]
 pub struct PlantTruth {
@@ -116,7 +129,9 @@ pub const PHASE_DONE: u32 = 3;
 pub const PHASE_IDLE: u32 = 4;
 
 /// `xcav/plan/setpoint`: cylinder references for tick `header.tick`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
+)]
 #[type_name("xcav.v1.Setpoint")]
 #[repr(C)]
 pub struct Setpoint {
@@ -143,7 +158,9 @@ pub struct Setpoint {
 }
 
 /// `xcav/ctrl/<cylinder>/command`: the joystick command for one cylinder at tick `header.tick`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
+)]
 #[type_name("xcav.v1.Command")]
 #[repr(C)]
 pub struct Command {
@@ -252,6 +269,47 @@ impl Serialize for Weights {
     }
 }
 
+/// Owned JSON view, for reading recordings back.
+#[derive(Deserialize)]
+struct WeightsJsonOwned {
+    header: Header,
+    version: u64,
+    fingerprint: u64,
+    updates: u64,
+    cylinder: u32,
+    n_models: u32,
+    n_params: u32,
+    w: Vec<f64>,
+}
+
+impl<'de> Deserialize<'de> for Weights {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let j = WeightsJsonOwned::deserialize(d)?;
+        let mut m = Weights {
+            header: j.header,
+            version: j.version,
+            fingerprint: j.fingerprint,
+            updates: j.updates,
+            cylinder: j.cylinder,
+            n_models: j.n_models,
+            n_params: j.n_params,
+            ..Weights::default()
+        };
+        let n = m.n_models as usize * m.n_params as usize;
+        if n > m.w.len() || j.w.len() != n {
+            return Err(serde::de::Error::custom(format!(
+                "weights: {} values for {} models x {} params (capacity {})",
+                j.w.len(),
+                m.n_models,
+                m.n_params,
+                m.w.len()
+            )));
+        }
+        m.w[..n].copy_from_slice(&j.w);
+        Ok(m)
+    }
+}
+
 impl JsonSchema for Weights {
     fn schema_name() -> String {
         "Weights".into()
@@ -262,7 +320,9 @@ impl JsonSchema for Weights {
 }
 
 /// `xcav/sys/done`: a lockstep participant finished its work for tick `header.tick`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
+)]
 #[type_name("xcav.v1.TickDone")]
 #[repr(C)]
 pub struct TickDone {
@@ -282,7 +342,9 @@ pub const STATE_DONE: u32 = 3;
 pub const STATE_FAILED: u32 = 4;
 
 /// `xcav/sys/status`: life-cycle reports of every process.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
+)]
 #[type_name("xcav.v1.Status")]
 #[repr(C)]
 pub struct Status {
@@ -304,7 +366,9 @@ pub struct Status {
 pub const RUN_START: u32 = 1;
 
 /// `xcav/sys/control`: published by the launcher once every process is ready.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
+)]
 #[type_name("xcav.v1.RunControl")]
 #[repr(C)]
 pub struct RunControl {

@@ -86,6 +86,13 @@ impl serde::Serialize for Name32 {
     }
 }
 
+impl<'de> serde::Deserialize<'de> for Name32 {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        Ok(Name32::new(&s))
+    }
+}
+
 impl schemars::JsonSchema for Name32 {
     fn schema_name() -> String {
         "Name32".into()

@@ -229,3 +229,25 @@ fn json_views_serialize() {
         "plant"
     );
 }
+
+#[test]
+fn json_round_trips() {
+    let mut w = Weights {
+        n_models: 2,
+        n_params: 3,
+        version: 7,
+        ..Weights::default()
+    };
+    w.w[4] = -2.5;
+    let back: Weights = serde_json::from_str(&serde_json::to_string(&w).expect("ser")).expect("de");
+    assert_eq!(back, w);
+    let bad = r#"{"header":{"seq":0,"tick":0,"t_origin_ns":0,"t_pub_ns":0},"version":1,"fingerprint":1,"updates":0,"cylinder":0,"n_models":2,"n_params":3,"w":[1.0]}"#;
+    assert!(serde_json::from_str::<Weights>(bad).is_err());
+    let st = PlantState {
+        s: [1.0, 2.0, 3.0],
+        ..PlantState::default()
+    };
+    let back: PlantState =
+        serde_json::from_str(&serde_json::to_string(&st).expect("ser")).expect("de");
+    assert_eq!(back, st);
+}

@@ -1,0 +1,133 @@
+//! Reading an xcav MCAP recording back into typed messages.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use shm_types::*;
+
+/// Errors while reading a recording; each names the file and, where known, the topic.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not a valid MCAP file.
+    #[error("{path}: not a valid MCAP recording: {reason}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// What the MCAP reader reported.
+        reason: String,
+    },
+    /// A message did not decode as its contract type.
+    #[error("{path}: topic `{topic}`, message {index}: {reason}")]
+    Message {
+        /// The file.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// Index of the message within its topic.
+        index: usize,
+        /// What the JSON decoder reported.
+        reason: String,
+    },
+}
+
+/// All messages of a recording, per topic, in recording order.
+#[derive(Debug, Default, Clone)]
+pub struct Recording {
+    /// `xcav/plant/state`.
+    pub states: Vec<PlantState>,
+    /// `xcav/plant/truth`.
+    pub truths: Vec<PlantTruth>,
+    /// `xcav/plan/setpoint`.
+    pub setpoints: Vec<Setpoint>,
+    /// `xcav/ctrl/<cylinder>/command`, indexed by cylinder.
+    pub commands: [Vec<Command>; N_CYLINDERS],
+    /// `xcav/learn/<cylinder>/weights`, indexed by cylinder.
+    pub weights: [Vec<Weights>; N_CYLINDERS],
+    /// `xcav/sys/done`.
+    pub acks: Vec<TickDone>,
+    /// `xcav/sys/status`.
+    pub statuses: Vec<Status>,
+    /// Number of messages per topic.
+    pub counts: BTreeMap<String, usize>,
+    /// Samples the recorder lost per topic (from the `xcav.drops` metadata).
+    pub drops: BTreeMap<String, u64>,
+}
+
+impl Recording {
+    /// Reads a whole recording.
+    pub fn open(path: &Path) -> Result<Self, RecordingError> {
+        let bytes = std::fs::read(path).map_err(|source| RecordingError::Io {
+            path: path.into(),
+            source,
+        })?;
+        let mcap_err = |e: mcap::McapError| RecordingError::Mcap {
+            path: path.into(),
+            reason: e.to_string(),
+        };
+        let mut rec = Recording::default();
+        let stream = mcap::MessageStream::new(&bytes).map_err(mcap_err)?;
+        for msg in stream {
+            let msg = msg.map_err(mcap_err)?;
+            let topic = msg.channel.topic.clone();
+            let index = *rec.counts.get(&topic).unwrap_or(&0);
+            rec.counts.insert(topic.clone(), index + 1);
+            let data = &msg.data[..];
+            let de_err = |e: serde_json::Error| RecordingError::Message {
+                path: path.into(),
+                topic: topic.clone(),
+                index,
+                reason: e.to_string(),
+            };
+            match topic.as_str() {
+                PLANT_STATE => rec
+                    .states
+                    .push(serde_json::from_slice(data).map_err(de_err)?),
+                PLANT_TRUTH => rec
+                    .truths
+                    .push(serde_json::from_slice(data).map_err(de_err)?),
+                SETPOINT => rec
+                    .setpoints
+                    .push(serde_json::from_slice(data).map_err(de_err)?),
+                TICK_DONE => rec.acks.push(serde_json::from_slice(data).map_err(de_err)?),
+                STATUS => rec
+                    .statuses
+                    .push(serde_json::from_slice(data).map_err(de_err)?),
+                t => {
+                    for c in 0..N_CYLINDERS {
+                        if t == command_service(c) {
+                            rec.commands[c].push(serde_json::from_slice(data).map_err(de_err)?);
+                        } else if t == weights_service(c) {
+                            rec.weights[c].push(serde_json::from_slice(data).map_err(de_err)?);
+                        }
+                    }
+                }
+            }
+        }
+        if let Ok(Some(summary)) = mcap::Summary::read(&bytes) {
+            for idx in &summary.metadata_indexes {
+                let Ok(meta) = mcap::read::metadata(&bytes, idx) else {
+                    continue;
+                };
+                if meta.name == "xcav.drops" {
+                    for (k, v) in meta.metadata {
+                        rec.drops.insert(k, v.parse().unwrap_or(0));
+                    }
+                }
+            }
+        }
+        Ok(rec)
+    }
+
+    /// Total samples the recorder lost.
+    pub fn total_drops(&self) -> u64 {
+        self.drops.values().sum()
+    }
+}
