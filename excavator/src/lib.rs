@@ -14,3 +14,9 @@ pub mod kinematics;
 
 pub use kinematics::{Kinematics, KinematicsError, Pose};
 pub use machine::{MachineConfig, MachineError, Mode, CYLINDERS};
+pub mod hydraulics;
+pub mod plant;
+pub mod sensors;
+
+pub use plant::{Plant, PlantParams, Truth};
+pub use sensors::Measurement;

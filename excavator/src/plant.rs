@@ -1,0 +1,483 @@
+//! The simulated machine: joystick → ECU shaping → transport delay → spool → flow sharing with an
+//! LS pump → cylinder velocity (meter-in, or meter-out for overrunning gravity loads) → lag →
+//! position with end stops, integrated at a fixed h = 1 ms. Sensors via [`crate::sensors`].
+//!
+//! `step`/`advance`/`measure`/`truth` never allocate: all buffers are sized in [`Plant::new`].
+
+use crate::hydraulics::{self, LPM};
+use crate::kinematics::{Kinematics, Pose};
+use crate::machine::{MachineConfig, MachineError, Mode};
+use crate::sensors::{Measurement, SensorModel};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Internal integration step [s].
+pub const STEP: f64 = 0.001;
+
+/// Ground truth for evaluation (never for control).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Truth {
+    /// Plant time [s].
+    pub time: f64,
+    /// Cylinder lengths [m].
+    pub s: [f64; 3],
+    /// Cylinder velocities [m/s].
+    pub v: [f64; 3],
+    /// Cylinder accelerations [m/s²].
+    pub a: [f64; 3],
+    /// TCP pose.
+    pub tcp: Pose,
+    /// Δp_sys = p_pump − p_LS [bar].
+    pub dp_sys: f64,
+    /// Pump flow [m³/s].
+    pub pump_flow: f64,
+    /// Flow sharing active (demand exceeds the pump).
+    pub saturated: bool,
+    /// Share factor s = min(1, Q_P / ΣQ_dem).
+    pub share: f64,
+    /// Spool positions (−1..1).
+    pub spool: [f64; 3],
+    /// Gravity holding forces of the cylinders [N] (positive = push).
+    pub gravity_force: [f64; 3],
+    /// Piston-side pressures [bar].
+    pub p_a: [f64; 3],
+    /// Rod-side pressures [bar].
+    pub p_b: [f64; 3],
+    /// Pump pressure [bar].
+    pub p_pump: f64,
+    /// Load-sensing pressure [bar].
+    pub p_ls: f64,
+}
+
+/// Parameters of one section after mode selection and per-run randomisation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SectionParams {
+    /// Joystick dead band (fraction).
+    pub deadband: f64,
+    /// Flow at full opening, extending [m³/s].
+    pub q_extend: f64,
+    /// Flow at full opening, retracting [m³/s].
+    pub q_retract: f64,
+    /// Piston area [m²].
+    pub area_a: f64,
+    /// Rod area [m²].
+    pub area_b: f64,
+    /// Meter-out coefficient [m³/s at full opening and 100 bar].
+    pub k_out: f64,
+    /// Spool time constant [s].
+    pub tau_spool: f64,
+}
+
+/// Everything the plant integrates with, after randomisation (for reports and tests).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantParams {
+    /// Mode in use.
+    pub mode: Mode,
+    /// Per-section parameters.
+    pub sections: [SectionParams; 3],
+    /// Spool command at the dead band edge.
+    pub spool_start: f64,
+    /// Joystick curve exponent.
+    pub curve_exponent: f64,
+    /// Spool command at full deflection.
+    pub k_max: f64,
+    /// Spool overlap.
+    pub overlap: f64,
+    /// Opening exponent κ.
+    pub kappa: f64,
+    /// Spool rate limit [1/s].
+    pub spool_rate: f64,
+    /// Delay in steps of h.
+    pub delay_steps: usize,
+    /// Pump time constant [s].
+    pub tau_pump: f64,
+    /// Cylinder velocity lag [s].
+    pub tau_cyl: f64,
+    /// Displacement flow limit [m³/s].
+    pub pump_max: f64,
+    /// Power limit [W].
+    pub power_limit: f64,
+    /// LS margin [bar].
+    pub dp_margin: f64,
+    /// Relief [bar].
+    pub relief: f64,
+    /// Back pressure [bar].
+    pub back_pressure: f64,
+    /// Stall band [bar].
+    pub stall_band: f64,
+    /// Payload in the bucket [kg].
+    pub payload_kg: f64,
+}
+
+impl PlantParams {
+    /// Resolve mode parameters and draw this run's tolerances from `machine_seed`
+    /// (`randomise = false` gives the nominal machine).
+    pub fn new(cfg: &MachineConfig, mode: Mode, machine_seed: u64, randomise: bool) -> Self {
+        let mp = cfg.mode(mode);
+        let h = &cfg.hydraulics;
+        let r = &cfg.randomisation;
+        let mut rng = ChaCha8Rng::seed_from_u64(machine_seed);
+        let mut sym = |w: f64| -> f64 {
+            let x: f64 = rng.gen_range(-1.0..=1.0);
+            if randomise {
+                x * w
+            } else {
+                0.0
+            }
+        };
+        let mut sections = [SectionParams {
+            deadband: 0.0,
+            q_extend: 0.0,
+            q_retract: 0.0,
+            area_a: 1.0,
+            area_b: 1.0,
+            k_out: 0.0,
+            tau_spool: 0.1,
+        }; 3];
+        for (i, sec) in sections.iter_mut().enumerate() {
+            let c = cfg.cylinders.get(i);
+            let gain = 1.0 + sym(r.gain_rel);
+            *sec = SectionParams {
+                deadband: (mp.deadband + sym(r.deadband_abs)).clamp(0.0, 0.99),
+                q_extend: mp.extend_lpm[i] * LPM * gain,
+                q_retract: mp.retract_lpm[i] * LPM * gain,
+                area_a: c.area_a,
+                area_b: c.area_b,
+                k_out: c.meter_out_lpm * LPM * gain,
+                tau_spool: h.spool_time_constant_s * (1.0 + sym(r.time_constant_rel)),
+            };
+        }
+        let u: f64 = sym(1.0);
+        let payload = if randomise {
+            r.payload_kg[0] + 0.5 * (u + 1.0) * (r.payload_kg[1] - r.payload_kg[0])
+        } else {
+            r.payload_kg[0]
+        };
+        PlantParams {
+            mode,
+            sections,
+            spool_start: mp.spool_start,
+            curve_exponent: mp.curve_exponent,
+            k_max: mp.k_max,
+            overlap: h.spool_overlap,
+            kappa: h.opening_exponent,
+            spool_rate: h.spool_rate_limit,
+            delay_steps: (h.delay_s / STEP).round() as usize,
+            tau_pump: h.pump_time_constant_s,
+            tau_cyl: h.cylinder_time_constant_s,
+            pump_max: mp.pump_max_lpm() * LPM,
+            power_limit: mp.power_limit_kw * 1000.0,
+            dp_margin: h.dp_margin_bar,
+            relief: h.relief_bar,
+            back_pressure: h.back_pressure_bar,
+            stall_band: h.stall_band_bar,
+            payload_kg: payload,
+        }
+    }
+
+    /// Free-flow steady speed [m/s] of cylinder `i` for spool command magnitude at full
+    /// deflection in direction `dir` (meter-in only, no sharing) — a planning bound.
+    pub fn max_speed(&self, i: usize, dir: f64) -> f64 {
+        let s = &self.sections[i.min(2)];
+        let open = hydraulics::opening(self.k_max, self.overlap, self.kappa);
+        if dir >= 0.0 {
+            s.q_extend * open / s.area_a
+        } else {
+            s.q_retract * open / s.area_b
+        }
+    }
+}
+
+/// The simulated excavator.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    p: PlantParams,
+    kin: Kinematics,
+    sensors: SensorModel,
+    steps: u64,
+    u: [f64; 3],
+    /// Shaped spool command of the last apply.
+    cmd: [f64; 3],
+    /// Transport delay ring buffer of spool commands.
+    delay: Vec<[f64; 3]>,
+    head: usize,
+    spool: [f64; 3],
+    pump_flow: f64,
+    s: [f64; 3],
+    v: [f64; 3],
+    a: [f64; 3],
+    last: Truth,
+}
+
+impl Plant {
+    /// Plant with per-run randomisation drawn from `seed` and sensor noise seeded from it.
+    pub fn new(cfg: &MachineConfig, mode: Mode, seed: u64) -> Result<Plant, MachineError> {
+        Self::with_seeds(cfg, mode, seed, seed, true)
+    }
+
+    /// Plant with separate seeds for the machine tolerances and the sensor noise; `randomise =
+    /// false` gives the nominal machine.
+    pub fn with_seeds(
+        cfg: &MachineConfig,
+        mode: Mode,
+        machine_seed: u64,
+        noise_seed: u64,
+        randomise: bool,
+    ) -> Result<Plant, MachineError> {
+        cfg.validate(&cfg.name)?;
+        let p = PlantParams::new(cfg, mode, machine_seed, randomise);
+        let kin = Kinematics::new(cfg);
+        let mid = [0, 1, 2].map(|i| {
+            let (lo, hi) = kin.stroke(i);
+            0.5 * (lo + hi)
+        });
+        let mut plant = Plant {
+            delay: vec![[0.0; 3]; p.delay_steps.max(1)],
+            p,
+            kin,
+            sensors: SensorModel::new(&cfg.sensors, noise_seed ^ 0x5EED_5EED_5EED_5EED),
+            steps: 0,
+            u: [0.0; 3],
+            cmd: [0.0; 3],
+            head: 0,
+            spool: [0.0; 3],
+            pump_flow: 0.0,
+            s: mid,
+            v: [0.0; 3],
+            a: [0.0; 3],
+            last: Truth::default(),
+        };
+        plant.evaluate();
+        Ok(plant)
+    }
+
+    /// Parameters in use (after randomisation).
+    pub fn params(&self) -> &PlantParams {
+        &self.p
+    }
+
+    /// The plant's kinematics.
+    pub fn kinematics(&self) -> &Kinematics {
+        &self.kin
+    }
+
+    /// Put the cylinders at rest at `s` (clamped into the strokes); clears spool, delay, pump.
+    pub fn set_initial_lengths(&mut self, s: [f64; 3]) {
+        let s = s.map(|x| if x.is_finite() { x } else { 0.0 });
+        self.s = self.kin.clamp_strokes(s);
+        self.v = [0.0; 3];
+        self.a = [0.0; 3];
+        self.spool = [0.0; 3];
+        self.cmd = [0.0; 3];
+        self.u = [0.0; 3];
+        self.pump_flow = 0.0;
+        self.delay.iter_mut().for_each(|d| *d = [0.0; 3]);
+        self.evaluate();
+    }
+
+    /// Apply joystick commands [%] (clamped to ±100, NaN → 0), held until the next apply.
+    pub fn apply(&mut self, u_percent: [f64; 3]) {
+        for i in 0..3 {
+            let u = if u_percent[i].is_finite() {
+                u_percent[i].clamp(-100.0, 100.0)
+            } else {
+                0.0
+            };
+            self.u[i] = u;
+            self.cmd[i] = hydraulics::shape_command(
+                u,
+                self.p.sections[i].deadband,
+                self.p.spool_start,
+                self.p.curve_exponent,
+                self.p.k_max,
+            );
+        }
+    }
+
+    /// Commands currently applied [%].
+    pub fn command(&self) -> [f64; 3] {
+        self.u
+    }
+
+    /// Plant time [s].
+    pub fn time(&self) -> f64 {
+        self.steps as f64 * STEP
+    }
+
+    /// Integrate for `dt` seconds in steps of h = 1 ms (`dt` rounded to whole steps).
+    pub fn advance(&mut self, dt: f64) {
+        if !dt.is_finite() || dt <= 0.0 {
+            return;
+        }
+        let n = (dt / STEP).round() as u64;
+        for _ in 0..n {
+            self.step();
+        }
+    }
+
+    /// One integration step of h = 1 ms.
+    pub fn step(&mut self) {
+        let p = &self.p;
+        let h = STEP;
+        // Transport delay: the command pushed now reaches the spool `delay_steps` later.
+        let delayed = if p.delay_steps == 0 {
+            self.cmd
+        } else {
+            let out = self.delay[self.head];
+            self.delay[self.head] = self.cmd;
+            self.head = (self.head + 1) % self.delay.len();
+            out
+        };
+        for (i, x) in self.spool.iter_mut().enumerate() {
+            let dx = ((delayed[i] - *x) / p.sections[i].tau_spool * h).clamp(-p.spool_rate * h, p.spool_rate * h);
+            *x += dx;
+        }
+        let forces = self.kin.gravity_forces(self.s, p.payload_kg);
+
+        // Demand and load pressure of each section.
+        let mut demand = [0.0; 3];
+        let mut open = [0.0; 3];
+        let mut p_ls: f64 = 0.0;
+        for i in 0..3 {
+            let sec = &p.sections[i];
+            let x = self.spool[i];
+            open[i] = hydraulics::opening(x, p.overlap, p.kappa);
+            if open[i] <= 0.0 {
+                continue;
+            }
+            let dir = x.signum();
+            let (lo, hi) = self.kin.stroke(i);
+            let at_stop = (dir > 0.0 && self.s[i] >= hi) || (dir < 0.0 && self.s[i] <= lo);
+            if at_stop {
+                // Dead-headed function: LS relief caps its load pressure, no flow path.
+                p_ls = p_ls.max(p.relief - p.dp_margin);
+                continue;
+            }
+            let (pa, pb) = hydraulics::chamber_pressures(forces[i], sec.area_a, sec.area_b, p.back_pressure);
+            let p_in = if dir > 0.0 { pa } else { pb };
+            p_ls = p_ls.max(p_in.min(p.relief - p.dp_margin));
+            let q = if dir > 0.0 { sec.q_extend } else { sec.q_retract };
+            demand[i] = q * open[i] * hydraulics::stall_factor(p_in, p.relief, p.stall_band);
+        }
+        let total: f64 = demand.iter().sum();
+
+        // LS pump: pressure = p_LS + margin, flow limited by displacement and power, with lag.
+        let p_pump_target = (p_ls + p.dp_margin).min(p.relief);
+        let q_lim = hydraulics::pump_limit(p.pump_max, p.power_limit, p_pump_target);
+        self.pump_flow += (total.min(q_lim) - self.pump_flow) * h / p.tau_pump;
+        let sharing = hydraulics::flow_sharing(total, self.pump_flow, p.dp_margin);
+
+        // Cylinder velocity targets and first-order lag; end stops absorb the motion.
+        for i in 0..3 {
+            let sec = &p.sections[i];
+            let dir = self.spool[i].signum();
+            let q = sharing.share * demand[i];
+            let v_in = if dir > 0.0 { q / sec.area_a } else { -q / sec.area_b };
+            let v_out = hydraulics::meter_out_speed(dir, forces[i], open[i], sec.k_out, sec.area_a, sec.area_b);
+            let mut v_star = if v_out.abs() > v_in.abs() { v_out } else { v_in };
+            let (lo, hi) = self.kin.stroke(i);
+            if (self.s[i] >= hi && v_star > 0.0) || (self.s[i] <= lo && v_star < 0.0) {
+                v_star = 0.0;
+            }
+            let acc = (v_star - self.v[i]) / p.tau_cyl;
+            self.v[i] += acc * h;
+            self.a[i] = acc;
+            self.s[i] += self.v[i] * h;
+            if self.s[i] >= hi {
+                self.s[i] = hi;
+                if self.v[i] > 0.0 {
+                    self.v[i] = 0.0;
+                    self.a[i] = 0.0;
+                }
+            } else if self.s[i] <= lo {
+                self.s[i] = lo;
+                if self.v[i] < 0.0 {
+                    self.v[i] = 0.0;
+                    self.a[i] = 0.0;
+                }
+            }
+        }
+        self.steps += 1;
+        self.record(forces, sharing, total, p_ls);
+    }
+
+    /// Recompute the cached truth at the current state without stepping (after a reset).
+    fn evaluate(&mut self) {
+        let forces = self.kin.gravity_forces(self.s, self.p.payload_kg);
+        let sharing = hydraulics::flow_sharing(0.0, self.pump_flow, self.p.dp_margin);
+        self.record(forces, sharing, 0.0, 0.0);
+    }
+
+    fn record(&mut self, forces: [f64; 3], sharing: hydraulics::Sharing, total: f64, p_ls: f64) {
+        let p = &self.p;
+        let mut t = Truth {
+            time: self.time(),
+            s: self.s,
+            v: self.v,
+            a: self.a,
+            tcp: self.kin.forward_clamped(self.s),
+            dp_sys: sharing.dp_sys,
+            pump_flow: self.pump_flow,
+            saturated: total > 0.0 && sharing.share < 0.999,
+            share: sharing.share,
+            spool: self.spool,
+            gravity_force: forces,
+            p_a: [0.0; 3],
+            p_b: [0.0; 3],
+            p_pump: p_ls + sharing.dp_sys,
+            p_ls,
+        };
+        for i in 0..3 {
+            let sec = &p.sections[i];
+            let (mut pa, mut pb) = hydraulics::chamber_pressures(forces[i], sec.area_a, sec.area_b, p.back_pressure);
+            let (lo, hi) = self.kin.stroke(i);
+            // Dead-headed against an end stop, the inlet chamber sees the LS relief.
+            if self.spool[i] > p.overlap && self.s[i] >= hi {
+                pa = pa.max(t.p_pump);
+            } else if self.spool[i] < -p.overlap && self.s[i] <= lo {
+                pb = pb.max(t.p_pump);
+            }
+            t.p_a[i] = pa;
+            t.p_b[i] = pb;
+        }
+        self.last = t;
+    }
+
+    /// Sensor sample (noise, quantisation) of the current state.
+    pub fn measure(&mut self) -> Measurement {
+        let t = self.last;
+        self.sensors.measure(t.time, t.s, t.p_a, t.p_b, t.p_pump, t.p_ls)
+    }
+
+    /// True state (evaluation only).
+    pub fn truth(&self) -> Truth {
+        self.last
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rest_stays_at_rest() {
+        let cfg = MachineConfig::default_machine();
+        let mut p = Plant::new(&cfg, Mode::Normal, 1).unwrap();
+        let s0 = p.truth().s;
+        p.advance(2.0);
+        assert_eq!(p.truth().s, s0);
+        assert!((p.time() - 2.0).abs() < 1e-12);
+        assert!((p.truth().dp_sys - 25.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn nan_command_is_ignored() {
+        let cfg = MachineConfig::default_machine();
+        let mut p = Plant::new(&cfg, Mode::Normal, 1).unwrap();
+        p.apply([f64::NAN, f64::INFINITY, -1e9]);
+        assert_eq!(p.command(), [0.0, 0.0, -100.0]);
+        p.advance(0.5);
+        assert!(p.truth().s.iter().all(|x| x.is_finite()));
+    }
+}
