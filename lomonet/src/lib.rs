@@ -1,1 +1,38 @@
-//! placeholder
+//! # lomonet — local model networks (LoLiMoT) with allocation-free evaluation and local RLS
+//!
+//! * [`train`] builds a network `ŷ = Σ Φ_i(z)·x̃ᵀw_i` with the LoLiMoT algorithm from a
+//!   [`Dataset`], with separate x (local model) and z (validity) inputs.
+//! * [`Lmn::predict`] evaluates one sample without heap allocation (capacity
+//!   [`MAX_MODELS`] local models, [`MAX_INPUTS`] inputs each for x and z).
+//! * [`LocalRls`] adapts the local weights online on the frozen partition.
+//! * Models are versioned JSON files ([`Lmn::save`], [`Lmn::load`]); weights travel on their
+//!   own as [`WeightsFile`], checked against the partition [`Lmn::fingerprint`].
+//!
+//! Smoothness convention: `σ_ij = k_σ·Δ_ij` with `k_σ = smoothness/2.5` (LMN-Tool), see
+//! [`TrainConfig`].
+#![warn(missing_docs)]
+
+mod config;
+mod dataset;
+mod error;
+mod file;
+mod fingerprint;
+mod model;
+pub mod partition;
+mod rls;
+mod train;
+pub mod wls;
+
+pub use config::{LocalLoss, TrainConfig};
+pub use dataset::Dataset;
+pub use error::LmnError;
+pub use file::{WeightsFile, MODEL_FORMAT_VERSION, WEIGHTS_FORMAT_VERSION};
+pub use model::{HistoryEntry, InputLayout, Lmn, TrainSummary};
+pub use partition::Partition;
+pub use rls::{LocalRls, RlsConfig, RlsUpdate};
+pub use train::{train, TrainProgress};
+
+/// Capacity of local linear models in one network.
+pub const MAX_MODELS: usize = 128;
+/// Capacity of x inputs and of z inputs (each).
+pub const MAX_INPUTS: usize = 8;

@@ -1,0 +1,457 @@
+//! Versioned JSON model files, weights files and atomic writes.
+
+use crate::model::{InputLayout, Lmn, TrainSummary};
+use crate::partition::Partition;
+use crate::{LmnError, TrainConfig};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+
+/// Model file format version written and accepted by this build.
+pub const MODEL_FORMAT_VERSION: u32 = 1;
+/// Weights file format version written and accepted by this build.
+pub const WEIGHTS_FORMAT_VERSION: u32 = 1;
+const MODEL_FORMAT_TAG: &str = "lomonet-lmn";
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModelFile {
+    format: String,
+    format_version: u32,
+    /// Hex string so that JavaScript-based viewers keep all 64 bits.
+    fingerprint: String,
+    inputs: Vec<InputFile>,
+    output: OutputFile,
+    x_inputs: Vec<String>,
+    z_inputs: Vec<String>,
+    partition: PartitionFile,
+    weights: WeightsBlock,
+    hyper_parameters: TrainConfig,
+    training: TrainSummary,
+    metadata: BTreeMap<String, String>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InputFile {
+    name: String,
+    unit: String,
+    /// Training-box lower bound; also the scaling offset.
+    lower: f64,
+    /// Training-box upper bound; scale = upper − lower (1 if equal).
+    upper: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OutputFile {
+    name: String,
+    unit: String,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PartitionFile {
+    coordinates: String,
+    k_sigma: f64,
+    leaves: Vec<LeafFile>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LeafFile {
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    centre: Vec<f64>,
+    sigma: Vec<f64>,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WeightsBlock {
+    coordinates: String,
+    /// One row `[w0, w1, …]` per local model.
+    values: Vec<Vec<f64>>,
+}
+
+#[derive(Deserialize)]
+struct VersionProbe {
+    format: Option<String>,
+    format_version: Option<u32>,
+}
+
+const SCALED: &str = "scaled: s = (v - lower) / (upper - lower)";
+
+impl Lmn {
+    /// Serialises the model as pretty JSON (deterministic: fixed field order, BTreeMaps).
+    pub fn to_json_string(&self) -> String {
+        let nz = self.z_idx.len();
+        let p = self.n_params();
+        let part = &self.partition;
+        let leaf = |i: usize, v: &Vec<f64>| v[i * nz..(i + 1) * nz].to_vec();
+        let file = ModelFile {
+            format: MODEL_FORMAT_TAG.into(),
+            format_version: MODEL_FORMAT_VERSION,
+            fingerprint: format!("{:#018x}", self.fingerprint),
+            inputs: (0..self.n_features())
+                .map(|j| InputFile {
+                    name: self.feature_names[j].clone(),
+                    unit: self.feature_units[j].clone(),
+                    lower: self.lower[j],
+                    upper: self.upper[j],
+                })
+                .collect(),
+            output: OutputFile {
+                name: self.output_name.clone(),
+                unit: self.output_unit.clone(),
+            },
+            x_inputs: self
+                .x_idx
+                .iter()
+                .map(|&j| self.feature_names[j].clone())
+                .collect(),
+            z_inputs: self
+                .z_idx
+                .iter()
+                .map(|&j| self.feature_names[j].clone())
+                .collect(),
+            partition: PartitionFile {
+                coordinates: SCALED.into(),
+                k_sigma: self.k_sigma,
+                leaves: (0..self.n_models())
+                    .map(|i| LeafFile {
+                        lower: leaf(i, &part.lower),
+                        upper: leaf(i, &part.upper),
+                        centre: leaf(i, &part.centre),
+                        sigma: leaf(i, &part.sigma),
+                    })
+                    .collect(),
+            },
+            weights: WeightsBlock {
+                coordinates: SCALED.into(),
+                values: self.weights.chunks(p).map(|c| c.to_vec()).collect(),
+            },
+            hyper_parameters: self.config.clone(),
+            training: self.summary.clone(),
+            metadata: self.metadata.clone(),
+        };
+        // Serialising plain structs of strings/finite floats cannot fail.
+        serde_json::to_string_pretty(&file).unwrap_or_default() + "\n"
+    }
+
+    /// Parses and validates a model (version, dimensions, finiteness, σ > 0, fingerprint).
+    pub fn from_json_str(s: &str) -> Result<Lmn, LmnError> {
+        Self::from_json_named(s, "model JSON")
+    }
+
+    fn from_json_named(s: &str, what: &str) -> Result<Lmn, LmnError> {
+        let probe: VersionProbe = serde_json::from_str(s).map_err(|source| LmnError::Parse {
+            what: what.into(),
+            source,
+        })?;
+        if probe.format.as_deref() != Some(MODEL_FORMAT_TAG) {
+            return Err(LmnError::field(
+                "format",
+                format!(
+                    "expected \"{MODEL_FORMAT_TAG}\", got {:?} ({what})",
+                    probe.format
+                ),
+            ));
+        }
+        match probe.format_version {
+            Some(MODEL_FORMAT_VERSION) => {}
+            Some(v) => {
+                return Err(LmnError::Version {
+                    what: what.into(),
+                    found: v,
+                    supported: MODEL_FORMAT_VERSION,
+                })
+            }
+            None => return Err(LmnError::field("format_version", "missing")),
+        }
+        let f: ModelFile = serde_json::from_str(s).map_err(|source| LmnError::Parse {
+            what: what.into(),
+            source,
+        })?;
+        let names: Vec<String> = f.inputs.iter().map(|i| i.name.clone()).collect();
+        for (j, n) in names.iter().enumerate() {
+            if names[..j].contains(n) {
+                return Err(LmnError::field(
+                    format!("inputs[{j}].name"),
+                    format!("duplicate feature name `{n}`"),
+                ));
+            }
+        }
+        let resolve = |field: &str, list: &[String]| -> Result<Vec<usize>, LmnError> {
+            list.iter()
+                .enumerate()
+                .map(|(k, n)| {
+                    names.iter().position(|x| x == n).ok_or_else(|| {
+                        LmnError::field(format!("{field}[{k}]"), format!("unknown input `{n}`"))
+                    })
+                })
+                .collect()
+        };
+        let x_idx = resolve("x_inputs", &f.x_inputs)?;
+        let z_idx = resolve("z_inputs", &f.z_inputs)?;
+        let nz = z_idx.len();
+        let p = x_idx.len() + 1;
+        if f.partition.leaves.is_empty() {
+            return Err(LmnError::field("partition.leaves", "no leaves"));
+        }
+        let (mut lo, mut up, mut ce, mut si) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for (i, leaf) in f.partition.leaves.iter().enumerate() {
+            for (name, v, dst) in [
+                ("lower", &leaf.lower, &mut lo),
+                ("upper", &leaf.upper, &mut up),
+                ("centre", &leaf.centre, &mut ce),
+                ("sigma", &leaf.sigma, &mut si),
+            ] {
+                if v.len() != nz {
+                    return Err(LmnError::field(
+                        format!("partition.leaves[{i}].{name}"),
+                        format!("has {} entries, expected {nz} (one per z input)", v.len()),
+                    ));
+                }
+                dst.extend_from_slice(v);
+            }
+        }
+        if nz == 0 && f.partition.leaves.len() != 1 {
+            return Err(LmnError::field(
+                "partition.leaves",
+                "a network without z inputs has exactly one leaf",
+            ));
+        }
+        let partition = Partition::new(nz, lo, up, ce, si)?;
+        if f.weights.values.len() != partition.n_leaves() {
+            return Err(LmnError::field(
+                "weights.values",
+                format!(
+                    "{} rows but {} leaves",
+                    f.weights.values.len(),
+                    partition.n_leaves()
+                ),
+            ));
+        }
+        let mut w = Vec::with_capacity(partition.n_leaves() * p);
+        for (i, row) in f.weights.values.iter().enumerate() {
+            if row.len() != p {
+                return Err(LmnError::field(
+                    format!("weights.values[{i}]"),
+                    format!(
+                        "has {} entries, expected {p} (1 + number of x inputs)",
+                        row.len()
+                    ),
+                ));
+            }
+            w.extend_from_slice(row);
+        }
+        let layout = InputLayout {
+            feature_units: f.inputs.iter().map(|i| i.unit.clone()).collect(),
+            lower: f.inputs.iter().map(|i| i.lower).collect(),
+            upper: f.inputs.iter().map(|i| i.upper).collect(),
+            feature_names: names,
+            output_name: f.output.name,
+            output_unit: f.output.unit,
+            x_idx,
+            z_idx,
+        };
+        let lmn = Lmn::from_parts(
+            layout,
+            f.partition.k_sigma,
+            partition,
+            w,
+            f.hyper_parameters,
+            f.training,
+            f.metadata,
+        )?;
+        let stored = parse_hex_u64(&f.fingerprint).ok_or_else(|| {
+            LmnError::field(
+                "fingerprint",
+                format!("`{}` is not a hex u64", f.fingerprint),
+            )
+        })?;
+        if stored != lmn.fingerprint {
+            return Err(LmnError::field(
+                "fingerprint",
+                format!(
+                    "stored {stored:#018x} but the file's inputs and partition hash to {:#018x}: file corrupted or edited",
+                    lmn.fingerprint
+                ),
+            ));
+        }
+        Ok(lmn)
+    }
+
+    /// Loads and validates a model file.
+    pub fn load(path: &Path) -> Result<Lmn, LmnError> {
+        let s = read(path)?;
+        Self::from_json_named(&s, &path.display().to_string()).map_err(|e| match e {
+            LmnError::InvalidField { field, reason } => LmnError::InvalidField {
+                field,
+                reason: format!("{reason} (in {})", path.display()),
+            },
+            other => other,
+        })
+    }
+
+    /// Writes the model atomically (temporary file in the same folder, then rename).
+    pub fn save(&self, path: &Path) -> Result<(), LmnError> {
+        write_atomic(path, self.to_json_string().as_bytes())
+    }
+
+    /// The current weights as a stand-alone, fingerprint-tagged file (`updates = 0`).
+    pub fn export_weights(&self) -> WeightsFile {
+        WeightsFile {
+            format_version: WEIGHTS_FORMAT_VERSION,
+            fingerprint: self.fingerprint,
+            n_models: self.n_models(),
+            n_params: self.n_params(),
+            weights: self.weights.clone(),
+            updates: 0,
+        }
+    }
+
+    /// Takes weights from a weights file after checking version, fingerprint and shape.
+    pub fn import_weights(&mut self, w: &WeightsFile) -> Result<(), LmnError> {
+        w.validate()?;
+        if w.fingerprint != self.fingerprint {
+            return Err(LmnError::FingerprintMismatch {
+                expected: self.fingerprint,
+                found: w.fingerprint,
+            });
+        }
+        if w.n_models != self.n_models() || w.n_params != self.n_params() {
+            return Err(LmnError::field(
+                "n_models",
+                format!(
+                    "weights are {} × {}, model is {} × {}",
+                    w.n_models,
+                    w.n_params,
+                    self.n_models(),
+                    self.n_params()
+                ),
+            ));
+        }
+        self.set_weights(&w.weights)
+    }
+}
+
+/// Local-model weights on their own (publishing, checkpoints), tied to a partition.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WeightsFile {
+    /// Format version ([`WEIGHTS_FORMAT_VERSION`]).
+    pub format_version: u32,
+    /// [`Lmn::fingerprint`] of the partition the weights belong to.
+    pub fingerprint: u64,
+    /// Number of local models.
+    pub n_models: usize,
+    /// Parameters per local model.
+    pub n_params: usize,
+    /// Flat row-major `n_models × n_params`, scaled coordinates (see [`Lmn`]).
+    pub weights: Vec<f64>,
+    /// RLS updates applied since the offline model.
+    pub updates: u64,
+}
+
+impl WeightsFile {
+    /// Checks version, shape and finiteness.
+    pub fn validate(&self) -> Result<(), LmnError> {
+        if self.format_version != WEIGHTS_FORMAT_VERSION {
+            return Err(LmnError::Version {
+                what: "weights file".into(),
+                found: self.format_version,
+                supported: WEIGHTS_FORMAT_VERSION,
+            });
+        }
+        if self.weights.len() != self.n_models * self.n_params {
+            return Err(LmnError::field(
+                "weights",
+                format!(
+                    "length {} but n_models × n_params = {} × {}",
+                    self.weights.len(),
+                    self.n_models,
+                    self.n_params
+                ),
+            ));
+        }
+        if let Some(k) = self.weights.iter().position(|v| !v.is_finite()) {
+            return Err(LmnError::field(
+                format!("weights[{k}]"),
+                format!("must be finite, got {}", self.weights[k]),
+            ));
+        }
+        Ok(())
+    }
+
+    /// JSON text (deterministic).
+    pub fn to_json_string(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_default() + "\n"
+    }
+
+    /// Parses and validates.
+    pub fn from_json_str(s: &str) -> Result<WeightsFile, LmnError> {
+        let w: WeightsFile = serde_json::from_str(s).map_err(|source| LmnError::Parse {
+            what: "weights JSON".into(),
+            source,
+        })?;
+        w.validate()?;
+        Ok(w)
+    }
+
+    /// Writes atomically.
+    pub fn save(&self, path: &Path) -> Result<(), LmnError> {
+        write_atomic(path, self.to_json_string().as_bytes())
+    }
+
+    /// Loads and validates.
+    pub fn load(path: &Path) -> Result<WeightsFile, LmnError> {
+        let s = read(path)?;
+        let w: WeightsFile = serde_json::from_str(&s).map_err(|source| LmnError::Parse {
+            what: path.display().to_string(),
+            source,
+        })?;
+        w.validate()?;
+        Ok(w)
+    }
+}
+
+fn parse_hex_u64(s: &str) -> Option<u64> {
+    u64::from_str_radix(s.strip_prefix("0x")?, 16).ok()
+}
+
+fn read(path: &Path) -> Result<String, LmnError> {
+    std::fs::read_to_string(path).map_err(|source| LmnError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Writes `bytes` to a temporary sibling, syncs it and renames it over `path`, so readers
+/// see either the old or the new file, never a half-written one.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LmnError> {
+    let io = |source| LmnError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let name = path
+        .file_name()
+        .ok_or_else(|| io(std::io::Error::other("path has no file name")))?;
+    let tmp = path.with_file_name(format!(
+        ".{}.tmp.{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(io)
+}

@@ -1,0 +1,200 @@
+//! Axis-orthogonal partition of the (scaled) z space and its normalised Gaussian validities.
+//!
+//! Leaf `i` has a hyper-rectangle `[lower_i, upper_i]`, a centre `c_i` and standard
+//! deviations `σ_i` (LoLiMoT: `c = (lower+upper)/2`, `σ = k_σ·(upper−lower)`).
+//! `μ_i(z) = exp(−½ Σ_d (z_d − c_id)²/σ_id²)` and `Φ_i = μ_i / Σ_j μ_j`.
+
+use crate::{LmnError, MAX_MODELS};
+
+/// Leaves of a partition in scaled z coordinates, stored flat (`n_leaves × nz`, row-major).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Partition {
+    pub(crate) nz: usize,
+    pub(crate) lower: Vec<f64>,
+    pub(crate) upper: Vec<f64>,
+    pub(crate) centre: Vec<f64>,
+    pub(crate) sigma: Vec<f64>,
+    /// Derived: `1/σ²`, so evaluation multiplies instead of divides.
+    pub(crate) inv_var: Vec<f64>,
+}
+
+impl Partition {
+    /// Builds a partition from explicit leaves; checks shapes, finiteness and `σ > 0`.
+    pub fn new(
+        nz: usize,
+        lower: Vec<f64>,
+        upper: Vec<f64>,
+        centre: Vec<f64>,
+        sigma: Vec<f64>,
+    ) -> Result<Partition, LmnError> {
+        let m = if nz == 0 { 1 } else { centre.len() / nz };
+        let fields = [
+            ("lower", &lower),
+            ("upper", &upper),
+            ("centre", &centre),
+            ("sigma", &sigma),
+        ];
+        for (name, v) in fields {
+            if v.len() != m * nz || (nz > 0 && centre.len() % nz != 0) {
+                return Err(LmnError::field(
+                    format!("partition.{name}"),
+                    format!(
+                        "length {} does not match {m} leaves × {nz} z inputs",
+                        v.len()
+                    ),
+                ));
+            }
+            for (k, x) in v.iter().enumerate() {
+                if !x.is_finite() {
+                    return Err(LmnError::field(
+                        format!("partition.leaves[{}].{name}[{}]", k / nz, k % nz),
+                        format!("must be finite, got {x}"),
+                    ));
+                }
+            }
+        }
+        for (k, s) in sigma.iter().enumerate() {
+            if *s <= 0.0 {
+                return Err(LmnError::field(
+                    format!("partition.leaves[{}].sigma[{}]", k / nz, k % nz),
+                    format!("must be > 0, got {s}"),
+                ));
+            }
+        }
+        for (k, (l, u)) in lower.iter().zip(&upper).enumerate() {
+            if l > u {
+                return Err(LmnError::field(
+                    format!("partition.leaves[{}].lower[{}]", k / nz, k % nz),
+                    format!("lower bound {l} exceeds upper bound {u}"),
+                ));
+            }
+        }
+        if m > MAX_MODELS {
+            return Err(LmnError::field(
+                "partition.leaves",
+                format!("{m} leaves exceed the capacity MAX_MODELS = {MAX_MODELS}"),
+            ));
+        }
+        let inv_var = sigma.iter().map(|s| 1.0 / (s * s)).collect();
+        Ok(Partition {
+            nz,
+            lower,
+            upper,
+            centre,
+            sigma,
+            inv_var,
+        })
+    }
+
+    /// LoLiMoT leaves from boxes: centre = box middle, `σ = k_sigma·extent`.
+    pub fn from_boxes(
+        nz: usize,
+        lower: Vec<f64>,
+        upper: Vec<f64>,
+        k_sigma: f64,
+    ) -> Result<Partition, LmnError> {
+        let centre = lower
+            .iter()
+            .zip(&upper)
+            .map(|(l, u)| 0.5 * (l + u))
+            .collect();
+        let sigma = lower
+            .iter()
+            .zip(&upper)
+            .map(|(l, u)| k_sigma * (u - l))
+            .collect();
+        Partition::new(nz, lower, upper, centre, sigma)
+    }
+
+    /// Number of leaves (local models).
+    pub fn n_leaves(&self) -> usize {
+        if self.nz == 0 {
+            1
+        } else {
+            self.centre.len() / self.nz
+        }
+    }
+
+    /// Writes `Φ_i(zs)` for all leaves into `out[..n_leaves]`; `zs` are scaled, clamped z values.
+    ///
+    /// Uses the minimum exponent as a shift, so the sum never underflows to 0 even for
+    /// narrow Gaussians. Allocation-free.
+    pub(crate) fn validities_scaled(&self, zs: &[f64], out: &mut [f64]) {
+        let m = self.n_leaves();
+        let nz = self.nz;
+        if nz == 0 {
+            out[0] = 1.0;
+            return;
+        }
+        let mut qmin = f64::INFINITY;
+        for i in 0..m {
+            let c = &self.centre[i * nz..(i + 1) * nz];
+            let h = &self.inv_var[i * nz..(i + 1) * nz];
+            let mut q = 0.0;
+            for d in 0..nz {
+                let t = zs[d] - c[d];
+                q += t * t * h[d];
+            }
+            out[i] = q;
+            qmin = qmin.min(q);
+        }
+        let mut sum = 0.0;
+        for o in out[..m].iter_mut() {
+            let mu = (-0.5 * (*o - qmin)).exp();
+            *o = mu;
+            sum += mu;
+        }
+        let inv = 1.0 / sum;
+        for o in out[..m].iter_mut() {
+            *o *= inv;
+        }
+    }
+
+    /// `∂ ln μ_i / ∂ zs_d = −(zs_d − c_id)/σ_id²`.
+    pub(crate) fn dlog_mu(&self, i: usize, d: usize, zs_d: f64) -> f64 {
+        let k = i * self.nz + d;
+        -(zs_d - self.centre[k]) * self.inv_var[k]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validities_sum_to_one_and_peak_at_own_centre() {
+        let p = Partition::from_boxes(2, vec![0.0, 0.0, 0.5, 0.0], vec![0.5, 1.0, 1.0, 1.0], 0.4)
+            .unwrap();
+        let mut out = [0.0; 2];
+        p.validities_scaled(&[0.25, 0.5], &mut out);
+        assert!((out[0] + out[1] - 1.0).abs() < 1e-15);
+        assert!(out[0] > 0.9);
+        p.validities_scaled(&[0.5, 0.5], &mut out);
+        assert!((out[0] - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn rejects_bad_sigma_and_shapes() {
+        let e = Partition::new(1, vec![0.0], vec![1.0], vec![0.5], vec![0.0])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("partition.leaves[0].sigma[0]"), "{e}");
+        let e = Partition::new(1, vec![0.0], vec![1.0, 2.0], vec![0.5], vec![0.1])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("partition.upper"), "{e}");
+        let e = Partition::new(1, vec![0.0], vec![1.0], vec![f64::NAN], vec![0.1])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("centre") && e.contains("finite"), "{e}");
+    }
+
+    #[test]
+    fn narrow_gaussians_do_not_underflow() {
+        let p = Partition::from_boxes(1, vec![0.0, 0.5], vec![0.5, 1.0], 1e-4).unwrap();
+        let mut out = [0.0; 2];
+        p.validities_scaled(&[0.0], &mut out);
+        assert!(out.iter().all(|v| v.is_finite()));
+        assert!((out[0] - 1.0).abs() < 1e-12);
+    }
+}

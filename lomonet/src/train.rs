@@ -1,0 +1,721 @@
+//! LoLiMoT: grow the partition by halving the worst leaf, re-fitting only the two children.
+//!
+//! Cost control: per sample we keep `S = Σ_j μ_j` and `Num = Σ_j μ_j ŷ_j`, so a split trial
+//! only evaluates the parent and the two children (`S' = S − μ_p + μ_1 + μ_2`) and costs
+//! O(N) instead of O(N·M). The μ of every leaf is cached (as f32: it only ranks leaves by
+//! local loss), so choosing the worst leaf needs no exponentials.
+
+use crate::model::{HistoryEntry, InputLayout, Lmn, TrainSummary};
+use crate::partition::Partition;
+use crate::wls::WlsAccumulator;
+use crate::{Dataset, LmnError, LocalLoss, TrainConfig, MAX_INPUTS, MAX_MODELS};
+use std::collections::BTreeMap;
+
+/// Reported after the initial fit and after every accepted split.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainProgress {
+    /// Local models in the current network.
+    pub n_models: usize,
+    /// The configured maximum.
+    pub max_models: usize,
+    /// Training NRMSE (RMSE / std of y).
+    pub train_loss: f64,
+    /// Validation NRMSE, when validation data were given.
+    pub validation_loss: Option<f64>,
+}
+
+#[derive(Clone)]
+struct Leaf {
+    lo: [f64; MAX_INPUTS],
+    up: [f64; MAX_INPUTS],
+    w: [f64; MAX_INPUTS + 1],
+}
+
+/// Training data in scaled coordinates: x row-major (`k*nx + a`), z column-major.
+struct Scaled {
+    n: usize,
+    nx: usize,
+    x: Vec<f64>,
+    z: Vec<Vec<f64>>,
+    y: Vec<f64>,
+    /// For each x input, the z dimension it coincides with (to centre the WLS moments).
+    x_as_z: [Option<usize>; MAX_INPUTS],
+}
+
+impl Scaled {
+    #[inline]
+    fn x(&self, k: usize) -> &[f64] {
+        &self.x[k * self.nx..(k + 1) * self.nx]
+    }
+}
+
+struct Geometry {
+    nz: usize,
+    k_sigma: f64,
+}
+
+impl Geometry {
+    /// Centre and `1/σ²` of a box in dimension `d`.
+    #[inline]
+    fn gauss(&self, lo: f64, up: f64) -> (f64, f64) {
+        let s = self.k_sigma * (up - lo);
+        (0.5 * (lo + up), 1.0 / (s * s))
+    }
+
+    fn q(&self, leaf: &Leaf, data: &Scaled, k: usize) -> f64 {
+        let mut q = 0.0;
+        for d in 0..self.nz {
+            let (c, h) = self.gauss(leaf.lo[d], leaf.up[d]);
+            let t = data.z[d][k] - c;
+            q += t * t * h;
+        }
+        q
+    }
+}
+
+fn yhat(w: &[f64; MAX_INPUTS + 1], x: &[f64]) -> f64 {
+    let mut y = w[0];
+    for (a, xa) in x.iter().enumerate() {
+        y += w[a + 1] * xa;
+    }
+    y
+}
+
+fn shift_for(leaf: &Leaf, data: &Scaled) -> [f64; MAX_INPUTS] {
+    std::array::from_fn(|a| match data.x_as_z[a] {
+        Some(d) if a < data.nx => 0.5 * (leaf.lo[d] + leaf.up[d]),
+        _ => 0.5,
+    })
+}
+
+fn nrmse(sse: f64, sst: f64, n: usize) -> f64 {
+    if sst > 0.0 {
+        (sse / sst).sqrt()
+    } else {
+        (sse / n.max(1) as f64).sqrt()
+    }
+}
+
+/// Trains a LoLiMoT network on `data`; `validation` (same feature names) enables validation
+/// stopping and returns the best network of the history instead of the last.
+///
+/// The model's feature vector is the x inputs followed by the z inputs not already among
+/// them, in the order given in `cfg`. Deterministic: same data and settings, same model.
+pub fn train(
+    data: &Dataset,
+    validation: Option<&Dataset>,
+    cfg: &TrainConfig,
+    progress: &mut dyn FnMut(&TrainProgress),
+) -> Result<Lmn, LmnError> {
+    check_config(cfg)?;
+    data.validate()?;
+    if !data.has_output() || data.is_empty() {
+        return Err(LmnError::Training(
+            "training data need an output column and at least one row".into(),
+        ));
+    }
+    // Feature layout of the model.
+    let mut names: Vec<String> = Vec::new();
+    for n in cfg.x_inputs.iter().chain(&cfg.z_inputs) {
+        if !names.contains(n) {
+            names.push(n.clone());
+        }
+    }
+    let src: Vec<usize> = names
+        .iter()
+        .map(|n| {
+            data.feature_index(n).ok_or_else(|| {
+                LmnError::config(
+                    "x_inputs/z_inputs",
+                    format!(
+                        "unknown feature `{n}` (training data have: {})",
+                        data.feature_names.join(", ")
+                    ),
+                )
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    let pos = |n: &String| names.iter().position(|m| m == n).unwrap_or(0);
+    let x_idx: Vec<usize> = cfg.x_inputs.iter().map(pos).collect();
+    let z_idx: Vec<usize> = cfg.z_inputs.iter().map(pos).collect();
+    let (nx, nz, n) = (x_idx.len(), z_idx.len(), data.len());
+    let p = nx + 1;
+    let min_child = cfg.points_per_param * p as f64;
+    if (n as f64) < min_child {
+        return Err(LmnError::Training(format!(
+            "{n} samples are fewer than points_per_param × n_params = {min_child}"
+        )));
+    }
+    // Training box and scaling.
+    let nf = names.len();
+    let mut lower = vec![f64::INFINITY; nf];
+    let mut upper = vec![f64::NEG_INFINITY; nf];
+    for k in 0..n {
+        let row = data.row(k);
+        for j in 0..nf {
+            lower[j] = lower[j].min(row[src[j]]);
+            upper[j] = upper[j].max(row[src[j]]);
+        }
+    }
+    for &j in &z_idx {
+        if lower[j] >= upper[j] {
+            return Err(LmnError::Training(format!(
+                "z input `{}` is constant ({}) in the training data; it cannot be partitioned",
+                names[j], lower[j]
+            )));
+        }
+    }
+    let scale: Vec<f64> = (0..nf)
+        .map(|j| {
+            if upper[j] > lower[j] {
+                upper[j] - lower[j]
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let scaled = |d: &Dataset, map: &[usize], clamp_z: bool| -> Scaled {
+        let n = d.len();
+        let mut x = Vec::with_capacity(n * nx);
+        let mut z = vec![Vec::with_capacity(n); nz];
+        for k in 0..n {
+            let row = d.row(k);
+            for &j in &x_idx {
+                x.push((row[map[j]] - lower[j]) / scale[j]);
+            }
+            for (dd, &j) in z_idx.iter().enumerate() {
+                let v = (row[map[j]] - lower[j]) / scale[j];
+                z[dd].push(if clamp_z { v.clamp(0.0, 1.0) } else { v });
+            }
+        }
+        let mut x_as_z = [None; MAX_INPUTS];
+        for (a, j) in x_idx.iter().enumerate() {
+            x_as_z[a] = z_idx.iter().position(|zj| zj == j);
+        }
+        Scaled {
+            n,
+            nx,
+            x,
+            z,
+            y: d.y.clone(),
+            x_as_z,
+        }
+    };
+    let train_data = scaled(data, &src, false);
+    let val_data = match validation {
+        None => None,
+        Some(v) => {
+            v.validate()?;
+            if !v.has_output() || v.is_empty() {
+                return Err(LmnError::Training(
+                    "validation data need an output column and at least one row".into(),
+                ));
+            }
+            let map: Vec<usize> = names
+                .iter()
+                .map(|nm| {
+                    v.feature_index(nm).ok_or_else(|| {
+                        LmnError::config(
+                            "validation",
+                            format!("validation data lack feature column `{nm}`"),
+                        )
+                    })
+                })
+                .collect::<Result<_, _>>()?;
+            Some(scaled(v, &map, true))
+        }
+    };
+    let geo = Geometry {
+        nz,
+        k_sigma: cfg.k_sigma(),
+    };
+    let mut t = Trainer::new(&train_data, val_data.as_ref(), &geo, cfg, min_child)?;
+    let history_net = t.run(progress);
+    // Assemble the returned network.
+    let leaves = history_net;
+    let mut plo = Vec::with_capacity(leaves.len() * nz);
+    let mut pup = Vec::with_capacity(leaves.len() * nz);
+    let mut w = Vec::with_capacity(leaves.len() * p);
+    for l in &leaves {
+        plo.extend_from_slice(&l.lo[..nz]);
+        pup.extend_from_slice(&l.up[..nz]);
+        w.extend_from_slice(&l.w[..p]);
+    }
+    let partition = Partition::from_boxes(nz, plo, pup, geo.k_sigma)?;
+    let unit = |n: &str| cfg.units.get(n).cloned().unwrap_or_default();
+    let layout = InputLayout {
+        feature_units: names.iter().map(|n| unit(n)).collect(),
+        feature_names: names,
+        output_name: data.output_name.clone(),
+        output_unit: unit(&data.output_name),
+        x_idx,
+        z_idx,
+        lower,
+        upper,
+    };
+    let mut lmn = Lmn::from_parts(
+        layout,
+        geo.k_sigma,
+        partition,
+        w,
+        cfg.clone(),
+        TrainSummary::default(),
+        BTreeMap::new(),
+    )?;
+    let (rmse, r2) = fit_stats(&lmn, data);
+    let (vr, vr2) = match validation {
+        Some(v) => {
+            let (a, b) = fit_stats(&lmn, v);
+            (Some(a), Some(b))
+        }
+        None => (None, None),
+    };
+    lmn.summary = TrainSummary {
+        n_samples: n,
+        n_validation: validation.map_or(0, |v| v.len()),
+        train_rmse: rmse,
+        train_r2: r2,
+        validation_rmse: vr,
+        validation_r2: vr2,
+        stop_reason: t.stop_reason,
+        history: t.history,
+    };
+    Ok(lmn)
+}
+
+/// RMSE and R² of `lmn` on `d` (R² := 1 for a perfect fit of constant data, else 0).
+fn fit_stats(lmn: &Lmn, d: &Dataset) -> (f64, f64) {
+    let pred = lmn.predict_batch(d);
+    let n = d.len().max(1) as f64;
+    let mean = d.y.iter().sum::<f64>() / n;
+    let sse: f64 = pred.iter().zip(&d.y).map(|(p, y)| (y - p).powi(2)).sum();
+    let sst: f64 = d.y.iter().map(|y| (y - mean).powi(2)).sum();
+    let r2 = if sst > 0.0 {
+        1.0 - sse / sst
+    } else if sse == 0.0 {
+        1.0
+    } else {
+        0.0
+    };
+    let rmse = (sse / n).sqrt();
+    if rmse.is_finite() && r2.is_finite() {
+        (rmse, r2)
+    } else {
+        (f64::MAX, 0.0)
+    }
+}
+
+fn check_config(cfg: &TrainConfig) -> Result<(), LmnError> {
+    if cfg.max_models == 0 || cfg.max_models > MAX_MODELS {
+        return Err(LmnError::config(
+            "max_models",
+            format!("must be in 1..={MAX_MODELS}, got {}", cfg.max_models),
+        ));
+    }
+    for (name, list) in [("x_inputs", &cfg.x_inputs), ("z_inputs", &cfg.z_inputs)] {
+        if list.len() > MAX_INPUTS {
+            return Err(LmnError::config(
+                name,
+                format!("{} inputs exceed MAX_INPUTS = {MAX_INPUTS}", list.len()),
+            ));
+        }
+        for (k, n) in list.iter().enumerate() {
+            if list[..k].contains(n) {
+                return Err(LmnError::config(name, format!("`{n}` is listed twice")));
+            }
+        }
+    }
+    let ks = cfg.k_sigma();
+    if !(0.05..=10.0).contains(&ks) {
+        return Err(LmnError::config(
+            if cfg.sigma_factor.is_some() {
+                "sigma_factor"
+            } else {
+                "smoothness"
+            },
+            format!("k_sigma must be in [0.05, 10], got {ks}"),
+        ));
+    }
+    let finite_nonneg = [
+        ("ridge", cfg.ridge),
+        ("min_error", cfg.min_error),
+        ("min_improvement", cfg.min_improvement),
+    ];
+    for (name, v) in finite_nonneg {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(LmnError::config(
+                name,
+                format!("must be finite and ≥ 0, got {v}"),
+            ));
+        }
+    }
+    if !(cfg.points_per_param.is_finite() && cfg.points_per_param > 0.0) {
+        return Err(LmnError::config(
+            "points_per_param",
+            format!("must be > 0, got {}", cfg.points_per_param),
+        ));
+    }
+    Ok(())
+}
+
+/// Split buffers of one trial.
+struct Trial {
+    sse: f64,
+    dim: usize,
+    left: Leaf,
+    right: Leaf,
+    mu_l: Vec<f64>,
+    mu_r: Vec<f64>,
+}
+
+struct Trainer<'a> {
+    d: &'a Scaled,
+    v: Option<&'a Scaled>,
+    geo: &'a Geometry,
+    cfg: &'a TrainConfig,
+    min_child: f64,
+    leaves: Vec<Leaf>,
+    /// μ of each leaf per training sample (ranking only).
+    mu: Vec<Vec<f32>>,
+    s: Vec<f64>,
+    num: Vec<f64>,
+    sst: f64,
+    vs: Vec<f64>,
+    vnum: Vec<f64>,
+    vsst: f64,
+    history: Vec<HistoryEntry>,
+    stop_reason: String,
+    // scratch
+    qp: Vec<f64>,
+    mup: Vec<f64>,
+    yp: Vec<f64>,
+    best: Option<Trial>,
+    cand: Trial,
+}
+
+impl<'a> Trainer<'a> {
+    fn new(
+        d: &'a Scaled,
+        v: Option<&'a Scaled>,
+        geo: &'a Geometry,
+        cfg: &'a TrainConfig,
+        min_child: f64,
+    ) -> Result<Self, LmnError> {
+        let n = d.n;
+        let mut root = Leaf {
+            lo: [0.0; MAX_INPUTS],
+            up: [1.0; MAX_INPUTS],
+            w: [0.0; MAX_INPUTS + 1],
+        };
+        let mut acc = WlsAccumulator::new(d.nx, &shift_for(&root, d));
+        for k in 0..n {
+            acc.add(1.0, d.x(k), d.y[k]);
+        }
+        root.w = acc
+            .solve(cfg.ridge)
+            .ok_or_else(|| LmnError::Training("the global linear model cannot be fitted".into()))?;
+        let mut mu0 = Vec::with_capacity(n);
+        let mut s = Vec::with_capacity(n);
+        let mut num = Vec::with_capacity(n);
+        for k in 0..n {
+            let m = (-0.5 * geo.q(&root, d, k)).exp();
+            mu0.push(m as f32);
+            s.push(m);
+            num.push(m * yhat(&root.w, d.x(k)));
+        }
+        let sst_of = |y: &[f64]| {
+            let mean = y.iter().sum::<f64>() / y.len().max(1) as f64;
+            y.iter().map(|v| (v - mean).powi(2)).sum::<f64>()
+        };
+        let (vs, vnum, vsst) = match v {
+            Some(v) => {
+                let mut vs = Vec::with_capacity(v.n);
+                let mut vnum = Vec::with_capacity(v.n);
+                for k in 0..v.n {
+                    let m = (-0.5 * geo.q(&root, v, k)).exp();
+                    vs.push(m);
+                    vnum.push(m * yhat(&root.w, v.x(k)));
+                }
+                (vs, vnum, sst_of(&v.y))
+            }
+            None => (Vec::new(), Vec::new(), 0.0),
+        };
+        let empty_trial = || Trial {
+            sse: f64::INFINITY,
+            dim: 0,
+            left: root.clone(),
+            right: root.clone(),
+            mu_l: vec![0.0; n],
+            mu_r: vec![0.0; n],
+        };
+        Ok(Trainer {
+            d,
+            v,
+            geo,
+            cfg,
+            min_child,
+            leaves: vec![root.clone()],
+            mu: vec![mu0],
+            s,
+            num,
+            sst: sst_of(&d.y),
+            vs,
+            vnum,
+            vsst,
+            history: Vec::new(),
+            stop_reason: String::new(),
+            qp: vec![0.0; n],
+            mup: vec![0.0; n],
+            yp: vec![0.0; n],
+            best: Some(empty_trial()),
+            cand: empty_trial(),
+        })
+    }
+
+    fn train_sse(&self) -> f64 {
+        (0..self.d.n)
+            .map(|k| (self.d.y[k] - self.num[k] / self.s[k]).powi(2))
+            .sum()
+    }
+
+    fn val_nrmse(&self) -> Option<f64> {
+        let v = self.v?;
+        let sse: f64 = (0..v.n)
+            .map(|k| (v.y[k] - self.vnum[k] / self.vs[k]).powi(2))
+            .sum();
+        Some(nrmse(sse, self.vsst, v.n))
+    }
+
+    /// Runs the split loop; returns the leaves of the network to keep.
+    fn run(&mut self, progress: &mut dyn FnMut(&TrainProgress)) -> Vec<Leaf> {
+        let mut sse = self.train_sse();
+        let mut best_val = f64::INFINITY;
+        let mut best_net = self.leaves.clone();
+        let mut deteriorations = 0usize;
+        loop {
+            let loss = nrmse(sse, self.sst, self.d.n);
+            let vloss = self.val_nrmse();
+            self.history.push(HistoryEntry {
+                n_models: self.leaves.len(),
+                train_nrmse: loss,
+                validation_nrmse: vloss,
+            });
+            progress(&TrainProgress {
+                n_models: self.leaves.len(),
+                max_models: self.cfg.max_models,
+                train_loss: loss,
+                validation_loss: vloss,
+            });
+            match vloss {
+                Some(vl) if vl < best_val => {
+                    best_val = vl;
+                    best_net = self.leaves.clone();
+                    deteriorations = 0;
+                }
+                Some(_) => deteriorations += 1,
+                None => {}
+            }
+            if self.geo.nz == 0 {
+                self.stop_reason = "no z inputs: a single global linear model".into();
+                break;
+            }
+            if self.leaves.len() >= self.cfg.max_models {
+                self.stop_reason = format!("reached max_models = {}", self.cfg.max_models);
+                break;
+            }
+            if loss <= self.cfg.min_error {
+                self.stop_reason = format!("training NRMSE {loss:.3e} ≤ min_error");
+                break;
+            }
+            if self.cfg.max_validation_deterioration > 0
+                && deteriorations >= self.cfg.max_validation_deterioration
+            {
+                self.stop_reason =
+                    format!("validation NRMSE did not improve for {deteriorations} splits");
+                break;
+            }
+            match self.best_split(sse, loss) {
+                Some((j, new_sse)) => {
+                    self.apply(j);
+                    sse = new_sse;
+                }
+                None => {
+                    self.stop_reason = format!(
+                        "no allowed split improves the training NRMSE by more than {:e}",
+                        self.cfg.min_improvement
+                    );
+                    break;
+                }
+            }
+        }
+        if self.v.is_some() {
+            best_net
+        } else {
+            self.leaves.clone()
+        }
+    }
+
+    /// Leaves ordered worst first by local loss, with their effective sample counts.
+    fn ranked_leaves(&self) -> Vec<(usize, f64, f64)> {
+        let n = self.d.n;
+        let mut r = vec![0.0; n];
+        let mut inv_s = vec![0.0; n];
+        for k in 0..n {
+            inv_s[k] = 1.0 / self.s[k];
+            let e = self.d.y[k] - self.num[k] * inv_s[k];
+            r[k] = e * e * inv_s[k];
+        }
+        let mut out: Vec<(usize, f64, f64)> = self
+            .mu
+            .iter()
+            .enumerate()
+            .map(|(j, mu)| {
+                let (mut l, mut w) = (0.0, 0.0);
+                for k in 0..n {
+                    let m = mu[k] as f64;
+                    l += m * r[k];
+                    w += m * inv_s[k];
+                }
+                let loss = match self.cfg.local_loss {
+                    LocalLoss::Se => l,
+                    LocalLoss::Rse => l.sqrt(),
+                    LocalLoss::Drse => l.sqrt() / w.max(f64::MIN_POSITIVE),
+                };
+                (j, loss, w)
+            })
+            .collect();
+        out.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        out
+    }
+
+    /// Tries leaves worst-first; returns the first leaf whose best split improves enough.
+    fn best_split(&mut self, sse: f64, loss: f64) -> Option<(usize, f64)> {
+        let p = self.d.nx + 1;
+        for (j, _, eff) in self.ranked_leaves() {
+            if eff < 2.0 * self.cfg.points_per_param * p as f64 {
+                continue;
+            }
+            self.prepare_parent(j);
+            let mut best_sse = f64::INFINITY;
+            for dim in 0..self.geo.nz {
+                let leaf = &self.leaves[j];
+                if leaf.up[dim] - leaf.lo[dim] < 1e-9 {
+                    continue;
+                }
+                if let Some(s) = self.trial(j, dim) {
+                    if s < best_sse {
+                        best_sse = s;
+                        // keep the better candidate's buffers
+                        std::mem::swap(self.best.as_mut()?, &mut self.cand);
+                    }
+                }
+            }
+            let new_loss = nrmse(best_sse, self.sst, self.d.n);
+            if best_sse.is_finite() && new_loss < loss - self.cfg.min_improvement {
+                let _ = sse;
+                return Some((j, best_sse));
+            }
+        }
+        None
+    }
+
+    fn prepare_parent(&mut self, j: usize) {
+        let leaf = &self.leaves[j];
+        for k in 0..self.d.n {
+            let q = self.geo.q(leaf, self.d, k);
+            self.qp[k] = q;
+            self.mup[k] = (-0.5 * q).exp();
+            self.yp[k] = yhat(&leaf.w, self.d.x(k));
+        }
+    }
+
+    /// Splits leaf `j` in `dim`, fits both halves, returns the new training SSE.
+    fn trial(&mut self, j: usize, dim: usize) -> Option<f64> {
+        let d = self.d;
+        let parent = &self.leaves[j];
+        let mid = 0.5 * (parent.lo[dim] + parent.up[dim]);
+        let mut left = parent.clone();
+        let mut right = parent.clone();
+        left.up[dim] = mid;
+        right.lo[dim] = mid;
+        let (cp, hp) = self.geo.gauss(parent.lo[dim], parent.up[dim]);
+        let (cl, hl) = self.geo.gauss(left.lo[dim], left.up[dim]);
+        let (cr, hr) = self.geo.gauss(right.lo[dim], right.up[dim]);
+        let mut acc_l = WlsAccumulator::new(d.nx, &shift_for(&left, d));
+        let mut acc_r = WlsAccumulator::new(d.nx, &shift_for(&right, d));
+        let z = &d.z[dim];
+        let c = &mut self.cand;
+        for k in 0..d.n {
+            let zk = z[k];
+            let tp = (zk - cp) * (zk - cp) * hp;
+            let rest = (self.qp[k] - tp).max(0.0);
+            let ml = (-0.5 * (rest + (zk - cl) * (zk - cl) * hl)).exp();
+            let mr = (-0.5 * (rest + (zk - cr) * (zk - cr) * hr)).exp();
+            c.mu_l[k] = ml;
+            c.mu_r[k] = mr;
+            let inv = 1.0 / (self.s[k] - self.mup[k] + ml + mr);
+            let x = d.x(k);
+            acc_l.add(ml * inv, x, d.y[k]);
+            acc_r.add(mr * inv, x, d.y[k]);
+        }
+        if acc_l.weight_sum() < self.min_child || acc_r.weight_sum() < self.min_child {
+            return None;
+        }
+        left.w = acc_l.solve(self.cfg.ridge)?;
+        right.w = acc_r.solve(self.cfg.ridge)?;
+        let mut sse = 0.0;
+        for k in 0..d.n {
+            let (ml, mr) = (c.mu_l[k], c.mu_r[k]);
+            let x = d.x(k);
+            let s = self.s[k] - self.mup[k] + ml + mr;
+            let num = self.num[k] - self.mup[k] * self.yp[k]
+                + ml * yhat(&left.w, x)
+                + mr * yhat(&right.w, x);
+            let e = d.y[k] - num / s;
+            sse += e * e;
+        }
+        if !sse.is_finite() {
+            return None;
+        }
+        c.sse = sse;
+        c.dim = dim;
+        c.left = left;
+        c.right = right;
+        Some(sse)
+    }
+
+    /// Replaces leaf `j` by the best trial's children and updates the running sums.
+    fn apply(&mut self, j: usize) {
+        let Some(t) = self.best.as_ref() else { return };
+        let d = self.d;
+        let mut mu_l = Vec::with_capacity(d.n);
+        let mut mu_r = Vec::with_capacity(d.n);
+        for k in 0..d.n {
+            let x = d.x(k);
+            let (ml, mr) = (t.mu_l[k], t.mu_r[k]);
+            self.s[k] += ml + mr - self.mup[k];
+            self.num[k] +=
+                ml * yhat(&t.left.w, x) + mr * yhat(&t.right.w, x) - self.mup[k] * self.yp[k];
+            mu_l.push(ml as f32);
+            mu_r.push(mr as f32);
+        }
+        if let Some(v) = self.v {
+            let parent = &self.leaves[j];
+            for k in 0..v.n {
+                let x = v.x(k);
+                let mp = (-0.5 * self.geo.q(parent, v, k)).exp();
+                let ml = (-0.5 * self.geo.q(&t.left, v, k)).exp();
+                let mr = (-0.5 * self.geo.q(&t.right, v, k)).exp();
+                self.vs[k] += ml + mr - mp;
+                self.vnum[k] +=
+                    ml * yhat(&t.left.w, x) + mr * yhat(&t.right.w, x) - mp * yhat(&parent.w, x);
+            }
+        }
+        self.leaves[j] = t.left.clone();
+        self.leaves.push(t.right.clone());
+        self.mu[j] = mu_l;
+        self.mu.push(mu_r);
+        let _ = t.dim;
+        let _ = t.sse;
+    }
+}

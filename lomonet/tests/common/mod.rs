@@ -1,0 +1,75 @@
+//! Shared helpers for the integration tests: a tiny deterministic RNG and demo processes.
+#![allow(dead_code)]
+
+use lomonet::Dataset;
+
+/// SplitMix64: deterministic, dependency-free.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
+    }
+    /// Standard normal (Box–Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = self.uniform().max(1e-300);
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}
+
+/// Noise-free hydraulic-like inverse: joystick u [%] from speed v, acceleration a and
+/// system pressure difference dp. Dead band, saturation-like square-root flow law.
+pub fn hydraulic_u(v: f64, a: f64, dp: f64) -> f64 {
+    // Flow ∝ u·sqrt(dp) above a dead band of 8 %; invert for u; plus inertia term.
+    let q = v + 0.05 * a;
+    let k = (dp / 100.0).sqrt().max(0.2);
+    let core = q / k;
+    let dead = 8.0 * core.signum() * (1.0 - (-(core.abs() / 5.0)).exp());
+    (dead + 60.0 * core.signum() * (core.abs()).powf(0.7)).clamp(-100.0, 100.0)
+}
+
+/// `n` samples of the hydraulic-like process with Gaussian output noise of std `noise`.
+pub fn hydraulic_data(n: usize, noise: f64, seed: u64) -> Dataset {
+    let mut rng = Rng(seed);
+    let mut d = Dataset::new(
+        vec!["speed".into(), "accel".into(), "dp_sys".into()],
+        "u".into(),
+    );
+    for _ in 0..n {
+        let v = rng.range(-1.2, 1.2);
+        let a = rng.range(-4.0, 4.0);
+        let dp = rng.range(20.0, 250.0);
+        let y = hydraulic_u(v, a, dp) + noise * rng.normal();
+        d.push(&[v, a, dp], y).unwrap();
+    }
+    d
+}
+
+pub fn rmse(pred: &[f64], y: &[f64]) -> f64 {
+    (pred
+        .iter()
+        .zip(y)
+        .map(|(p, y)| (p - y).powi(2))
+        .sum::<f64>()
+        / y.len() as f64)
+        .sqrt()
+}
+
+pub fn r2(pred: &[f64], y: &[f64]) -> f64 {
+    let m = y.iter().sum::<f64>() / y.len() as f64;
+    let sst: f64 = y.iter().map(|v| (v - m).powi(2)).sum();
+    let sse: f64 = pred.iter().zip(y).map(|(p, y)| (p - y).powi(2)).sum();
+    1.0 - sse / sst
+}
