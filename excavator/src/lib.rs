@@ -20,3 +20,5 @@ pub mod sensors;
 
 pub use plant::{Plant, PlantParams, Truth};
 pub use sensors::Measurement;
+pub mod estimation;
+pub use estimation::{zero_phase_derivatives, CausalEstimator, LowPass};
