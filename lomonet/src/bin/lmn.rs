@@ -1,1 +1,196 @@
-fn main() {}
+//! `lmn`: train a local model network from CSV and predict with it.
+//!
+//! ```text
+//! lmn fit --csv train.csv --x speed,accel --z speed,accel --y u --max-models 90 --smoothness 1.2 --out model.json
+//! lmn predict --model model.json --csv test.csv > pred.csv
+//! ```
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use lomonet::{train, Dataset, Lmn, LocalLoss, TrainConfig};
+use std::io::Write;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "lmn", version, about = "LoLiMoT local model networks: fit and predict from CSV")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Loss {
+    Se,
+    Rse,
+    Drse,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Train a network and write it as JSON.
+    Fit {
+        /// Training CSV with a header line.
+        #[arg(long)]
+        csv: PathBuf,
+        /// Local-model (x) input columns, comma-separated.
+        #[arg(long, value_delimiter = ',', required = true)]
+        x: Vec<String>,
+        /// Validity (z) input columns, comma-separated (default: same as --x).
+        #[arg(long, value_delimiter = ',')]
+        z: Vec<String>,
+        /// Output column.
+        #[arg(long)]
+        y: String,
+        /// Maximum number of local models.
+        #[arg(long, default_value_t = 30)]
+        max_models: usize,
+        /// LMN-Tool smoothness (k_sigma = smoothness / 2.5).
+        #[arg(long, default_value_t = 1.0)]
+        smoothness: f64,
+        /// Give k_sigma directly instead of smoothness.
+        #[arg(long)]
+        sigma_factor: Option<f64>,
+        /// Local loss used to pick the worst leaf.
+        #[arg(long, value_enum, default_value = "rse")]
+        local_loss: Loss,
+        /// Ridge on the local slopes (scaled units, per effective sample).
+        #[arg(long, default_value_t = 1e-8)]
+        ridge: f64,
+        /// Stop when the training NRMSE reaches this.
+        #[arg(long, default_value_t = 0.0)]
+        min_error: f64,
+        /// Optional validation CSV (enables validation stopping, returns the best network).
+        #[arg(long)]
+        validation: Option<PathBuf>,
+        /// Metadata entries `key=value` to store in the model (repeatable).
+        #[arg(long = "meta")]
+        meta: Vec<String>,
+        /// Output model file (written atomically).
+        #[arg(long)]
+        out: PathBuf,
+        /// Do not print progress to stderr.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Predict with a model; CSV with header `prediction` on stdout.
+    Predict {
+        /// Model JSON file.
+        #[arg(long)]
+        model: PathBuf,
+        /// Input CSV with the model's input columns (by name).
+        #[arg(long)]
+        csv: PathBuf,
+    },
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().cmd {
+        Cmd::Fit {
+            csv,
+            x,
+            z,
+            y,
+            max_models,
+            smoothness,
+            sigma_factor,
+            local_loss,
+            ridge,
+            min_error,
+            validation,
+            meta,
+            out,
+            quiet,
+        } => {
+            let z = if z.is_empty() { x.clone() } else { z };
+            let mut cols: Vec<&str> = Vec::new();
+            for c in x.iter().chain(&z) {
+                if !cols.contains(&c.as_str()) {
+                    cols.push(c);
+                }
+            }
+            let data = Dataset::from_csv_path(&csv, &cols, Some(&y))?;
+            let val = validation
+                .as_ref()
+                .map(|p| Dataset::from_csv_path(p, &cols, Some(&y)))
+                .transpose()?;
+            let cfg = TrainConfig {
+                x_inputs: x,
+                z_inputs: z,
+                max_models,
+                smoothness,
+                sigma_factor,
+                local_loss: match local_loss {
+                    Loss::Se => LocalLoss::Se,
+                    Loss::Rse => LocalLoss::Rse,
+                    Loss::Drse => LocalLoss::Drse,
+                },
+                ridge,
+                min_error,
+                ..Default::default()
+            };
+            let mut err = std::io::stderr();
+            let mut model = train(&data, val.as_ref(), &cfg, &mut |p| {
+                if !quiet {
+                    let v = p
+                        .validation_loss
+                        .map(|v| format!(", validation NRMSE {v:.5}"))
+                        .unwrap_or_default();
+                    let _ = writeln!(
+                        err,
+                        "[{:>3}/{}] training NRMSE {:.5}{v}",
+                        p.n_models, p.max_models, p.train_loss
+                    );
+                }
+            })
+            .with_context(|| format!("training on {}", csv.display()))?;
+            for kv in meta {
+                let Some((k, v)) = kv.split_once('=') else {
+                    bail!("--meta `{kv}`: expected key=value");
+                };
+                model.set_metadata(k, v);
+            }
+            model.save(&out)?;
+            let s = model.train_summary();
+            eprintln!(
+                "wrote {} ({} local models; training RMSE {:.6}, R² {:.6}; {})",
+                out.display(),
+                model.n_models(),
+                s.train_rmse,
+                s.train_r2,
+                s.stop_reason
+            );
+        }
+        Cmd::Predict { model, csv } => {
+            let m = Lmn::load(&model)?;
+            let header = std::fs::read_to_string(&csv)
+                .with_context(|| format!("reading {}", csv.display()))?;
+            let has_y = header
+                .lines()
+                .find(|l| !l.trim().is_empty())
+                .map(|h| {
+                    h.split(',')
+                        .any(|c| c.trim().trim_matches('"') == m.output_name())
+                })
+                .unwrap_or(false);
+            let cols: Vec<&str> = m.feature_names().iter().map(|s| s.as_str()).collect();
+            let data = Dataset::from_csv_path(&csv, &cols, has_y.then_some(m.output_name()))?;
+            let pred = m.predict_batch(&data);
+            let stdout = std::io::stdout();
+            let mut out = std::io::BufWriter::new(stdout.lock());
+            writeln!(out, "prediction")?;
+            for p in &pred {
+                writeln!(out, "{p}")?;
+            }
+            out.flush()?;
+            if has_y {
+                let n = pred.len() as f64;
+                let mean = data.y.iter().sum::<f64>() / n;
+                let sse: f64 = pred.iter().zip(&data.y).map(|(p, y)| (y - p).powi(2)).sum();
+                let sst: f64 = data.y.iter().map(|y| (y - mean).powi(2)).sum();
+                let r2 = if sst > 0.0 { 1.0 - sse / sst } else { f64::NAN };
+                eprintln!("RMSE {:.6}  R² {:.6}  (n = {})", (sse / n).sqrt(), r2, pred.len());
+            }
+        }
+    }
+    Ok(())
+}

@@ -73,3 +73,33 @@ pub fn r2(pred: &[f64], y: &[f64]) -> f64 {
     let sse: f64 = pred.iter().zip(y).map(|(p, y)| (p - y).powi(2)).sum();
     1.0 - sse / sst
 }
+
+/// 2-D test process on [0,1]²: y = 1/(0.1+u1) + (2 u2)².
+pub fn f2(a: f64, b: f64) -> f64 {
+    1.0 / (0.1 + a) + (2.0 * b).powi(2)
+}
+
+pub fn data2(n: usize, seed: u64, f: impl Fn(f64, f64) -> f64) -> Dataset {
+    let mut rng = Rng(seed);
+    let mut d = Dataset::new(vec!["u1".into(), "u2".into()], "y".into());
+    for _ in 0..n {
+        let (a, b) = (rng.uniform(), rng.uniform());
+        d.push(&[a, b], f(a, b)).unwrap();
+    }
+    d
+}
+
+pub fn cfg2(max_models: usize) -> lomonet::TrainConfig {
+    lomonet::TrainConfig {
+        x_inputs: vec!["u1".into(), "u2".into()],
+        z_inputs: vec!["u1".into(), "u2".into()],
+        max_models,
+        smoothness: 1.2,
+        ..Default::default()
+    }
+}
+
+/// A trained 2-D model with `m` local models on 2000 samples.
+pub fn model2(m: usize) -> lomonet::Lmn {
+    lomonet::train(&data2(2000, 11, f2), None, &cfg2(m), &mut |_| {}).unwrap()
+}
