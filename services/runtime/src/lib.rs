@@ -74,3 +74,17 @@ pub fn init_logging(role: &str) {
         .try_init();
     tracing::debug!(role, "logging initialised");
 }
+
+/// Command-line arguments every stack process takes (the launcher passes them as environment).
+#[derive(Debug, Clone, clap::Args)]
+pub struct CommonArgs {
+    /// The (resolved) stack file.
+    #[arg(long, env = "XCAV_STACK")]
+    pub stack: std::path::PathBuf,
+    /// iceoryx2 domain of the stack.
+    #[arg(long, env = "XCAV_DOMAIN")]
+    pub domain: String,
+    /// Acknowledge every tick on `xcav/sys/done` (lockstep mode).
+    #[arg(long, env = "XCAV_LOCKSTEP", default_value_t = false)]
+    pub lockstep: bool,
+}

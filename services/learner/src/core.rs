@@ -1,0 +1,197 @@
+//! The per-cylinder learning step (allocation free after construction).
+
+use excavator::CausalEstimator;
+use lomonet::{Lmn, LmnError, LocalRls, RlsConfig};
+use shm_types::{Command, MAX_FEATURES};
+use xcav_controller::Feature;
+
+/// Length of the command history ring (ticks); must exceed dead time + filter lag.
+const HISTORY: usize = 64;
+
+/// Why a sample was or was not learned from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Gate {
+    /// Used for an RLS update.
+    Learned,
+    /// No command recorded for the aligned tick (start-up, lost sample).
+    NoCommand,
+    /// |u| inside the dead band: the inverse is ambiguous there.
+    DeadBand,
+    /// The command was saturated: the speed it produced says little about u.
+    Saturated,
+    /// A feature outside the training box: the partition does not cover it.
+    OutsideBox,
+    /// A non-finite value.
+    NonFinite,
+    /// Learning is switched off.
+    Disabled,
+}
+
+/// Counts of gate decisions.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct GateCounts {
+    /// Samples learned from.
+    pub learned: u64,
+    /// Samples refused for any reason.
+    pub refused: u64,
+}
+
+/// Online learner of one cylinder.
+pub struct CylinderLearner {
+    cylinder: usize,
+    model: Lmn,
+    rls: LocalRls,
+    estimator: CausalEstimator,
+    features: [Feature; MAX_FEATURES],
+    n_features: usize,
+    u_ring: [f64; HISTORY],
+    tick_ring: [u64; HISTORY],
+    dp_ring: [f64; HISTORY],
+    align_ticks: u64,
+    lag_ticks: u64,
+    min_command: f64,
+    enabled: bool,
+    started: bool,
+    counts: GateCounts,
+}
+
+impl CylinderLearner {
+    /// A learner for `model` (its metadata `delay_ticks` gives the dead time the model was
+    /// trained with), sampled every `period_s`.
+    pub fn new(
+        cylinder: usize,
+        model: Lmn,
+        rls: RlsConfig,
+        period_s: f64,
+        bandwidth_hz: f64,
+        min_command: f64,
+        enabled: bool,
+    ) -> Result<Self, LmnError> {
+        let delay: u64 = model.metadata().get("delay_ticks").and_then(|d| d.parse().ok()).unwrap_or(0);
+        let estimator = CausalEstimator::new(period_s, bandwidth_hz);
+        let lag_ticks = (estimator.lag() / period_s).round() as u64;
+        let mut features = [Feature::Speed; MAX_FEATURES];
+        for (slot, name) in features.iter_mut().zip(model.feature_names()) {
+            *slot = Feature::from_name(name).ok_or_else(|| LmnError::config("inputs", format!("unknown feature `{name}`")))?;
+        }
+        let n_features = model.n_features().min(MAX_FEATURES);
+        Ok(Self {
+            cylinder,
+            rls: LocalRls::new(&model, rls)?,
+            model,
+            estimator,
+            features,
+            n_features,
+            u_ring: [0.0; HISTORY],
+            tick_ring: [u64::MAX; HISTORY],
+            dp_ring: [0.0; HISTORY],
+            align_ticks: (delay + lag_ticks).min(HISTORY as u64 - 1),
+            lag_ticks,
+            min_command,
+            enabled,
+            started: false,
+            counts: GateCounts::default(),
+        })
+    }
+
+    /// Records the command this cylinder received for its tick.
+    pub fn record_command(&mut self, cmd: &Command) {
+        let i = (cmd.header.tick % HISTORY as u64) as usize;
+        self.u_ring[i] = cmd.u;
+        self.tick_ring[i] = cmd.header.tick;
+    }
+
+    /// Processes the measurement of tick `tick`: estimates, aligns, gates and maybe updates.
+    pub fn step(&mut self, tick: u64, s: f64, dp_sys: f64) -> Gate {
+        let i = (tick % HISTORY as u64) as usize;
+        self.dp_ring[i] = dp_sys;
+        if !self.started {
+            self.estimator.reset(s);
+            self.started = true;
+        }
+        let (v, a) = self.estimator.update(s);
+        let gate = self.gate_and_learn(tick, v, a);
+        if gate == Gate::Learned {
+            self.counts.learned += 1;
+        } else {
+            self.counts.refused += 1;
+        }
+        gate
+    }
+
+    fn gate_and_learn(&mut self, tick: u64, v: f64, a: f64) -> Gate {
+        if !self.enabled {
+            return Gate::Disabled;
+        }
+        let Some(j) = tick.checked_sub(self.align_ticks) else { return Gate::NoCommand };
+        let ji = (j % HISTORY as u64) as usize;
+        if self.tick_ring[ji] != j {
+            return Gate::NoCommand;
+        }
+        let u = self.u_ring[ji];
+        // Δp at the instant the estimates refer to (the filter lags by `lag_ticks`).
+        let dp_tick = tick.saturating_sub(self.lag_ticks);
+        let dp = self.dp_ring[(dp_tick % HISTORY as u64) as usize];
+        if !(u.is_finite() && v.is_finite() && a.is_finite() && dp.is_finite()) {
+            return Gate::NonFinite;
+        }
+        if u.abs() < self.min_command {
+            return Gate::DeadBand;
+        }
+        if u.abs() >= 99.5 {
+            return Gate::Saturated;
+        }
+        let mut x = [0.0; MAX_FEATURES];
+        for (xi, f) in x.iter_mut().zip(&self.features[..self.n_features]) {
+            *xi = match f {
+                Feature::Speed => v,
+                Feature::Acceleration => a,
+                Feature::DpSys => dp,
+            };
+        }
+        if !self.model.in_training_box(&x[..self.n_features]) {
+            return Gate::OutsideBox;
+        }
+        let r = self.rls.update(&x[..self.n_features], u);
+        if r.rejected {
+            Gate::NonFinite
+        } else {
+            Gate::Learned
+        }
+    }
+
+    /// The adapted weights (row-major `n_models × n_params`).
+    pub fn weights(&self) -> &[f64] {
+        self.rls.weights()
+    }
+
+    /// RLS updates so far.
+    pub fn updates(&self) -> u64 {
+        self.rls.updates()
+    }
+
+    /// Gate statistics.
+    pub fn counts(&self) -> GateCounts {
+        self.counts
+    }
+
+    /// The model (partition, fingerprint).
+    pub fn model(&self) -> &Lmn {
+        &self.model
+    }
+
+    /// The RLS state (for checkpoints).
+    pub fn rls(&self) -> &LocalRls {
+        &self.rls
+    }
+
+    /// Cylinder index.
+    pub fn cylinder(&self) -> usize {
+        self.cylinder
+    }
+
+    /// Ticks between a command and the measurement it is paired with.
+    pub fn align_ticks(&self) -> u64 {
+        self.align_ticks
+    }
+}

@@ -1,0 +1,95 @@
+//! The lockstep tick barrier.
+
+use std::collections::BTreeSet;
+
+use shm_types::{Name32, TickDone};
+
+/// Result of waiting for one tick.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BarrierOutcome {
+    /// Every expected participant acknowledged.
+    Complete,
+    /// The timeout passed; these participants (if known) were dropped from the barrier.
+    Dropped(Vec<String>),
+}
+
+/// Counts distinct acknowledgements per tick. Participants that stop acknowledging (a dead
+/// process) are dropped after a timeout so the rest of the stack keeps running; the plant
+/// reports that as a fault.
+#[derive(Debug, Clone)]
+pub struct Barrier {
+    expected: usize,
+    tick: u64,
+    acked: BTreeSet<Name32>,
+    known: BTreeSet<Name32>,
+}
+
+impl Barrier {
+    /// A barrier over `expected` participants.
+    pub fn new(expected: usize) -> Self {
+        Self { expected, tick: 0, acked: BTreeSet::new(), known: BTreeSet::new() }
+    }
+
+    /// Starts waiting for `tick`.
+    pub fn begin(&mut self, tick: u64) {
+        self.tick = tick;
+        self.acked.clear();
+    }
+
+    /// Feeds an acknowledgement; returns true once the tick is complete.
+    pub fn offer(&mut self, ack: &TickDone) -> bool {
+        self.known.insert(ack.participant);
+        if ack.header.tick == self.tick {
+            self.acked.insert(ack.participant);
+        }
+        self.complete()
+    }
+
+    /// True when every expected participant acknowledged the current tick.
+    pub fn complete(&self) -> bool {
+        self.acked.len() >= self.expected
+    }
+
+    /// Gives up on the current tick: participants that acknowledged before but not now are
+    /// dropped; the barrier continues with those that did acknowledge.
+    pub fn time_out(&mut self) -> BarrierOutcome {
+        let missing: Vec<String> =
+            self.known.difference(&self.acked).map(|n| n.as_str().to_string()).collect();
+        for m in &missing {
+            self.known.remove(&Name32::new(m));
+        }
+        self.expected = self.acked.len();
+        BarrierOutcome::Dropped(missing)
+    }
+
+    /// Participants still expected.
+    pub fn expected(&self) -> usize {
+        self.expected
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shm_types::Header;
+
+    fn ack(who: &str, tick: u64) -> TickDone {
+        TickDone { header: Header { tick, ..Header::default() }, participant: Name32::new(who) }
+    }
+
+    #[test]
+    fn completes_on_distinct_acks_of_the_current_tick_and_drops_the_silent() {
+        let mut b = Barrier::new(2);
+        b.begin(0);
+        assert!(!b.offer(&ack("a", 0)));
+        assert!(!b.offer(&ack("a", 0)), "a duplicate does not count twice");
+        assert!(b.offer(&ack("b", 0)));
+        b.begin(1);
+        assert!(!b.offer(&ack("b", 0)), "an old tick does not count");
+        assert!(!b.offer(&ack("a", 1)));
+        assert_eq!(b.time_out(), BarrierOutcome::Dropped(vec!["b".into()]));
+        assert_eq!(b.expected(), 1);
+        b.begin(2);
+        assert!(b.offer(&ack("a", 2)));
+    }
+}

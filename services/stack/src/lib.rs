@@ -1,0 +1,474 @@
+//! The xcav stack file.
+//!
+//! One TOML file describes a whole run: the clock, the plant (machine file, mode), the task, the
+//! controllers' model files, the learner, an optional exciter, the recording and the processes to
+//! start. Every process of a stack reads the same (resolved) file and takes its own section, so
+//! there is one source of truth and the launcher can validate everything before starting anything.
+//! Unknown keys are refused; errors name the file and the field.
+
+#![warn(missing_docs)]
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+pub use excavator::{ExcitationConfig, Mode, TaskConfig};
+pub use lomonet::RlsConfig;
+
+/// The embedded default stack: leveling in power mode with online learning, realtime.
+pub const DEFAULT_STACK: &str = include_str!("../../../configs/leveling.toml");
+/// The embedded golden-sample collection stack (normal mode, excitation, lockstep).
+pub const COLLECT_STACK: &str = include_str!("../../../configs/collect.toml");
+
+/// Errors reading or checking a stack file.
+#[derive(Debug, thiserror::Error)]
+pub enum StackError {
+    /// The file could not be read.
+    #[error("{file}: {source}")]
+    Io {
+        /// The stack file.
+        file: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The TOML did not parse into a stack (unknown field, wrong type, ...).
+    #[error("{file}: {message}")]
+    Parse {
+        /// The stack file.
+        file: String,
+        /// The TOML error, which names the field and line.
+        message: String,
+    },
+    /// A value is out of range or inconsistent.
+    #[error("{file}: field `{field}`: {reason}")]
+    Invalid {
+        /// The stack file.
+        file: String,
+        /// Dotted path of the field.
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Clock mode of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// The plant ticks on an absolute wall-clock schedule; late commands are counted.
+    Realtime,
+    /// The plant advances when every participant acknowledged the tick; deterministic.
+    Lockstep,
+}
+
+/// `[run]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    /// Clock mode.
+    pub clock: Clock,
+    /// Control period [ms].
+    #[serde(default = "default_period_ms")]
+    pub period_ms: f64,
+    /// Run length [s] of plant time.
+    pub duration_s: f64,
+    /// Seed of the plant's randomisation and noise (and of the exciter).
+    #[serde(default)]
+    pub seed: u64,
+    /// How long the launcher waits for every process to report ready [s].
+    #[serde(default = "default_ready_timeout")]
+    pub ready_timeout_s: f64,
+    /// Lockstep: how long the plant waits for a participant's ack before dropping it [s].
+    #[serde(default = "default_barrier_timeout")]
+    pub barrier_timeout_s: f64,
+}
+
+fn default_period_ms() -> f64 {
+    10.0
+}
+fn default_ready_timeout() -> f64 {
+    20.0
+}
+fn default_barrier_timeout() -> f64 {
+    2.0
+}
+
+/// `[plant]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSection {
+    /// Machine file (relative to the stack file).
+    pub machine: PathBuf,
+    /// Hydraulic mode.
+    pub mode: Mode,
+    /// Initial cylinder lengths [m]; default: mid-stroke.
+    #[serde(default)]
+    pub initial: Option<[f64; 3]>,
+    /// A cylinder whose newest command is older than this many ticks gets the safe command 0.
+    #[serde(default = "default_stale_ticks")]
+    pub stale_ticks: u64,
+}
+
+fn default_stale_ticks() -> u64 {
+    5
+}
+
+/// `[planner]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerSection {
+    /// The TCP task.
+    pub task: TaskConfig,
+    /// Preview horizon for the feed-forward [s]; about the plant's dead time.
+    #[serde(default = "default_preview")]
+    pub preview_s: f64,
+}
+
+fn default_preview() -> f64 {
+    0.06
+}
+
+/// Per-cylinder values, boom / arm / bucket.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerCylinder<T> {
+    /// Boom cylinder.
+    pub boom: T,
+    /// Arm cylinder.
+    pub arm: T,
+    /// Bucket cylinder.
+    pub bucket: T,
+}
+
+impl<T> PerCylinder<T> {
+    /// The value of cylinder `i` (0 boom, 1 arm, 2 bucket).
+    pub fn get(&self, i: usize) -> Option<&T> {
+        match i {
+            0 => Some(&self.boom),
+            1 => Some(&self.arm),
+            2 => Some(&self.bucket),
+            _ => None,
+        }
+    }
+
+    fn get_mut(&mut self, i: usize) -> Option<&mut T> {
+        match i {
+            0 => Some(&mut self.boom),
+            1 => Some(&mut self.arm),
+            2 => Some(&mut self.bucket),
+            _ => None,
+        }
+    }
+}
+
+/// `[controller]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// Model file of each cylinder (relative to the stack file).
+    pub models: PerCylinder<PathBuf>,
+    /// Proportional feedback gain on the position error [% per m]; 0 = pure feed-forward.
+    #[serde(default)]
+    pub feedback_gain: [f64; 3],
+}
+
+/// `[learner]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnerSection {
+    /// Adapt online (false: the learner only estimates and never publishes weights).
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Publish weights every this many ticks.
+    #[serde(default = "default_publish_every")]
+    pub publish_every_ticks: u64,
+    /// RLS settings.
+    #[serde(default)]
+    pub rls: RlsConfig,
+    /// Commands with |u| below this are not learned from (dead band: the inverse is ambiguous) [%].
+    #[serde(default = "default_min_command")]
+    pub min_command: f64,
+    /// Bandwidth of the causal velocity/acceleration estimator [Hz].
+    #[serde(default = "default_bandwidth")]
+    pub estimator_bandwidth_hz: f64,
+    /// Directory for atomic weight checkpoints (relative to the stack file); none = no checkpoints.
+    #[serde(default)]
+    pub checkpoint_dir: Option<PathBuf>,
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_publish_every() -> u64 {
+    10
+}
+fn default_min_command() -> f64 {
+    20.0
+}
+fn default_bandwidth() -> f64 {
+    8.0
+}
+
+impl Default for LearnerSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            publish_every_ticks: default_publish_every(),
+            rls: RlsConfig::default(),
+            min_command: default_min_command(),
+            estimator_bandwidth_hz: default_bandwidth(),
+            checkpoint_dir: None,
+        }
+    }
+}
+
+/// `[exciter]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExciterSection {
+    /// Excitation signal segments, played one after another.
+    pub segments: Vec<ExcitationSegment>,
+    /// Keep the cylinders this far from their end stops [m].
+    #[serde(default = "default_guard_margin")]
+    pub guard_margin_m: f64,
+}
+
+/// One segment of an excitation programme.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExcitationSegment {
+    /// Segment length [s].
+    pub duration_s: f64,
+    /// The signal.
+    pub signal: ExcitationConfig,
+}
+
+fn default_guard_margin() -> f64 {
+    0.05
+}
+
+/// Role of a process in the stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Role {
+    /// The plant: owns the clock (simulator or hardware).
+    Plant,
+    /// Any other process.
+    Participant,
+}
+
+/// One `[[process]]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessSpec {
+    /// Name used in messages and logs.
+    pub name: String,
+    /// Command line. `{xcav}` is replaced by the launcher's own executable.
+    pub command: Vec<String>,
+    /// Extra environment variables.
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+    /// When a critical process dies, the launcher stops the stack with an error.
+    #[serde(default = "yes")]
+    pub critical: bool,
+    /// Plant or participant.
+    #[serde(default = "default_role")]
+    pub role: Role,
+    /// Whether this participant acknowledges ticks in lockstep mode.
+    #[serde(default = "yes")]
+    pub lockstep: bool,
+}
+
+fn default_role() -> Role {
+    Role::Participant
+}
+
+/// `[record]`.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordSection {
+    /// MCAP file to record to (relative to the stack file); none = no recording.
+    #[serde(default)]
+    pub path: Option<PathBuf>,
+}
+
+/// A whole stack file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stack {
+    /// `[run]`.
+    pub run: RunSection,
+    /// `[plant]`.
+    pub plant: PlantSection,
+    /// `[planner]`.
+    #[serde(default)]
+    pub planner: Option<PlannerSection>,
+    /// `[controller]`.
+    #[serde(default)]
+    pub controller: Option<ControllerSection>,
+    /// `[learner]`.
+    #[serde(default)]
+    pub learner: LearnerSection,
+    /// `[exciter]`.
+    #[serde(default)]
+    pub exciter: Option<ExciterSection>,
+    /// `[record]`.
+    #[serde(default)]
+    pub record: RecordSection,
+    /// `[[process]]` entries.
+    #[serde(default, rename = "process")]
+    pub processes: Vec<ProcessSpec>,
+}
+
+impl Stack {
+    /// Parses a stack from TOML; `file` names it in errors; relative paths are resolved against
+    /// `base`.
+    pub fn from_toml(text: &str, file: &str, base: &Path) -> Result<Self, StackError> {
+        let mut stack: Stack = toml::from_str(text)
+            .map_err(|e| StackError::Parse { file: file.into(), message: e.to_string() })?;
+        stack.resolve(base);
+        stack.check(file)?;
+        Ok(stack)
+    }
+
+    /// Reads a stack file; relative paths are resolved against its directory.
+    pub fn load(path: &Path) -> Result<Self, StackError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| StackError::Io { file: file.clone(), source })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Self::from_toml(&text, &file, base)
+    }
+
+    /// Serialises the (resolved) stack back to TOML, for the children of a launcher.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Number of plant ticks of the run.
+    pub fn ticks(&self) -> u64 {
+        (self.run.duration_s * 1000.0 / self.run.period_ms).round() as u64
+    }
+
+    /// Control period [s].
+    pub fn period_s(&self) -> f64 {
+        self.run.period_ms / 1000.0
+    }
+
+    fn resolve(&mut self, base: &Path) {
+        let abs = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        abs(&mut self.plant.machine);
+        if let Some(c) = self.controller.as_mut() {
+            for i in 0..3 {
+                if let Some(p) = c.models.get_mut(i) {
+                    abs(p);
+                }
+            }
+        }
+        if let Some(p) = self.learner.checkpoint_dir.as_mut() {
+            abs(p);
+        }
+        if let Some(p) = self.record.path.as_mut() {
+            abs(p);
+        }
+    }
+
+    fn check(&self, file: &str) -> Result<(), StackError> {
+        let bad = |field: &str, reason: String| StackError::Invalid {
+            file: file.into(),
+            field: field.into(),
+            reason,
+        };
+        let r = &self.run;
+        if !(r.period_ms.is_finite() && r.period_ms >= 1.0 && r.period_ms <= 1000.0) {
+            return Err(bad("run.period_ms", format!("must be in [1, 1000], got {}", r.period_ms)));
+        }
+        if (r.period_ms - r.period_ms.round()).abs() > 1e-9 {
+            return Err(bad("run.period_ms", "must be a whole number of 1 ms plant steps".into()));
+        }
+        if !(r.duration_s.is_finite() && r.duration_s > 0.0) {
+            return Err(bad("run.duration_s", format!("must be > 0, got {}", r.duration_s)));
+        }
+        for (f, v) in [("run.ready_timeout_s", r.ready_timeout_s), ("run.barrier_timeout_s", r.barrier_timeout_s)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(f, format!("must be > 0, got {v}")));
+            }
+        }
+        if let Some(p) = &self.planner {
+            if !(p.preview_s.is_finite() && (0.0..=1.0).contains(&p.preview_s)) {
+                return Err(bad("planner.preview_s", format!("must be in [0, 1], got {}", p.preview_s)));
+            }
+        }
+        if let Some(c) = &self.controller {
+            if c.feedback_gain.iter().any(|g| !g.is_finite() || *g < 0.0) {
+                return Err(bad("controller.feedback_gain", "must be finite and ≥ 0".into()));
+            }
+        }
+        let l = &self.learner;
+        if l.publish_every_ticks == 0 {
+            return Err(bad("learner.publish_every_ticks", "must be ≥ 1".into()));
+        }
+        if !(l.min_command.is_finite() && (0.0..100.0).contains(&l.min_command)) {
+            return Err(bad("learner.min_command", format!("must be in [0, 100), got {}", l.min_command)));
+        }
+        if !(l.estimator_bandwidth_hz.is_finite() && l.estimator_bandwidth_hz > 0.0) {
+            return Err(bad("learner.estimator_bandwidth_hz", "must be > 0".into()));
+        }
+        if self.processes.is_empty() {
+            return Err(bad("process", "the stack names no processes".into()));
+        }
+        let plants = self.processes.iter().filter(|p| p.role == Role::Plant).count();
+        if plants != 1 {
+            return Err(bad("process", format!("exactly one process must have role = \"plant\", found {plants}")));
+        }
+        let mut names = std::collections::BTreeSet::new();
+        for (i, p) in self.processes.iter().enumerate() {
+            if p.command.is_empty() {
+                return Err(bad(&format!("process[{i}].command"), "is empty".into()));
+            }
+            if !names.insert(p.name.as_str()) {
+                return Err(bad(&format!("process[{i}].name"), format!("`{}` is used twice", p.name)));
+            }
+        }
+        Ok(())
+    }
+
+    /// Lockstep participants: the processes the plant waits for each tick.
+    pub fn lockstep_participants(&self) -> usize {
+        if self.run.clock != Clock::Lockstep {
+            return 0;
+        }
+        self.processes.iter().filter(|p| p.role != Role::Plant && p.lockstep).count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_stacks_parse() {
+        let s = Stack::from_toml(DEFAULT_STACK, "leveling.toml", Path::new(".")).expect("default stack");
+        assert_eq!(s.run.clock, Clock::Realtime);
+        assert_eq!(s.plant.mode, Mode::Power);
+        assert!(s.learner.enabled);
+        let c = Stack::from_toml(COLLECT_STACK, "collect.toml", Path::new(".")).expect("collect stack");
+        assert_eq!(c.plant.mode, Mode::Normal);
+        assert!(c.exciter.is_some());
+    }
+
+    #[test]
+    fn unknown_fields_and_bad_values_name_the_field() {
+        let bad = DEFAULT_STACK.replacen("[run]", "[run]\nbogus = 1", 1);
+        let e = Stack::from_toml(&bad, "x.toml", Path::new(".")).expect_err("unknown field refused").to_string();
+        assert!(e.contains("x.toml") && e.contains("bogus"), "{e}");
+        let bad = DEFAULT_STACK.replacen("duration_s = ", "duration_s = -", 1);
+        let e = Stack::from_toml(&bad, "x.toml", Path::new(".")).expect_err("negative duration refused").to_string();
+        assert!(e.contains("run.duration_s"), "{e}");
+    }
+}
