@@ -414,6 +414,17 @@ impl Kinematics {
         Ok(s)
     }
 
+    /// Cylinder lengths for joint angles without the stroke check (a four-bar that cannot
+    /// assemble gives the mid-stroke length). For sampling plans already checked at planning.
+    pub fn cylinder_lengths_unchecked(&self, theta: [f64; 3]) -> [f64; 3] {
+        let t3 = self.theta3_mid + wrap(theta[2] - self.theta3_mid);
+        let s2 = self
+            .link
+            .length(t3)
+            .unwrap_or(0.5 * (self.link.min + self.link.max));
+        [self.tri[0].length(theta[0]), self.tri[1].length(theta[1]), s2]
+    }
+
     /// Cylinder moment arms D = [dL_i/dθ_i] [m/rad].
     pub fn cylinder_rates(&self, theta: [f64; 3]) -> Result<[f64; 3], KinematicsError> {
         let d2 = self

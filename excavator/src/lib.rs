@@ -22,3 +22,5 @@ pub use plant::{Plant, PlantParams, Truth};
 pub use sensors::Measurement;
 pub mod estimation;
 pub use estimation::{zero_phase_derivatives, CausalEstimator, LowPass};
+pub mod trajectory;
+pub use trajectory::{Phase, Reference, TaskConfig, Trajectory, TrajectoryError};

@@ -1,0 +1,646 @@
+//! TCP tasks (leveling, sloping) turned into cylinder-space references s_R, v_R, a_R.
+//!
+//! A plan is: an approach from the current cylinder lengths (quintic in cylinder space), a pause,
+//! then back-and-forth straight-line strokes with smooth speed profiles (acceleration ramps are
+//! smoothsteps, so the acceleration is continuous), separated by pauses. Planning checks every
+//! point against the strokes; sampling is closed form (analytic IK) and never allocates.
+
+use crate::kinematics::{Kinematics, KinematicsError, Pose};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+fn default_approach_speed() -> f64 {
+    0.08
+}
+fn default_approach_accel() -> f64 {
+    0.2
+}
+
+/// A TCP task, as written in a stack file (`kind = "leveling"` or `kind = "sloping"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum TaskConfig {
+    /// Horizontal line at height `z` with a fixed bucket angle.
+    Leveling {
+        /// Height of the line [m] (boom-foot frame).
+        z: f64,
+        /// Reach where the first stroke starts [m].
+        x_start: f64,
+        /// Reach where the first stroke ends [m].
+        x_end: f64,
+        /// Cruise TCP speed [m/s].
+        speed: f64,
+        /// Peak TCP acceleration [m/s²].
+        accel: f64,
+        /// Absolute bucket angle φ [rad].
+        bucket_angle: f64,
+        /// Number of one-way strokes (odd ones start → end, even ones back).
+        strokes: usize,
+        /// Pause before, between and after strokes [s].
+        pause: f64,
+        /// Peak cylinder speed of the approach [m/s].
+        #[serde(default = "default_approach_speed")]
+        approach_speed: f64,
+        /// Peak cylinder acceleration of the approach [m/s²].
+        #[serde(default = "default_approach_accel")]
+        approach_accel: f64,
+    },
+    /// Straight line rising `slope_percent` per 100 m of reach (z = z_start + slope·(x − x_start)).
+    Sloping {
+        /// Height at `x_start` [m].
+        z_start: f64,
+        /// Reach where the first stroke starts [m].
+        x_start: f64,
+        /// Reach where the first stroke ends [m].
+        x_end: f64,
+        /// Slope dz/dx in percent.
+        slope_percent: f64,
+        /// Cruise TCP speed [m/s].
+        speed: f64,
+        /// Peak TCP acceleration [m/s²].
+        accel: f64,
+        /// Absolute bucket angle φ [rad].
+        bucket_angle: f64,
+        /// Number of one-way strokes.
+        strokes: usize,
+        /// Pause before, between and after strokes [s].
+        pause: f64,
+        /// Peak cylinder speed of the approach [m/s].
+        #[serde(default = "default_approach_speed")]
+        approach_speed: f64,
+        /// Peak cylinder acceleration of the approach [m/s²].
+        #[serde(default = "default_approach_accel")]
+        approach_accel: f64,
+    },
+}
+
+impl TaskConfig {
+    /// The default leveling task: z = −1.6 m, x 6.7 → 4.0 m at 0.3 m/s, bucket at −45°.
+    pub fn default_leveling() -> Self {
+        TaskConfig::Leveling {
+            z: -1.6,
+            x_start: 6.7,
+            x_end: 4.0,
+            speed: 0.3,
+            accel: 0.3,
+            bucket_angle: -std::f64::consts::FRAC_PI_4,
+            strokes: 4,
+            pause: 1.0,
+            approach_speed: default_approach_speed(),
+            approach_accel: default_approach_accel(),
+        }
+    }
+
+    /// A 20 % slope over the same reach.
+    pub fn default_sloping() -> Self {
+        TaskConfig::Sloping {
+            z_start: -1.6,
+            x_start: 6.7,
+            x_end: 4.0,
+            slope_percent: 20.0,
+            speed: 0.3,
+            accel: 0.3,
+            bucket_angle: -std::f64::consts::FRAC_PI_4,
+            strokes: 4,
+            pause: 1.0,
+            approach_speed: default_approach_speed(),
+            approach_accel: default_approach_accel(),
+        }
+    }
+
+    /// Line end points, speed, accel, strokes, pause, approach limits.
+    fn parts(&self) -> (Pose, Pose, f64, f64, usize, f64, f64, f64) {
+        match *self {
+            TaskConfig::Leveling {
+                z,
+                x_start,
+                x_end,
+                speed,
+                accel,
+                bucket_angle,
+                strokes,
+                pause,
+                approach_speed,
+                approach_accel,
+            } => (
+                Pose::new(x_start, z, bucket_angle),
+                Pose::new(x_end, z, bucket_angle),
+                speed,
+                accel,
+                strokes,
+                pause,
+                approach_speed,
+                approach_accel,
+            ),
+            TaskConfig::Sloping {
+                z_start,
+                x_start,
+                x_end,
+                slope_percent,
+                speed,
+                accel,
+                bucket_angle,
+                strokes,
+                pause,
+                approach_speed,
+                approach_accel,
+            } => (
+                Pose::new(x_start, z_start, bucket_angle),
+                Pose::new(x_end, z_start + slope_percent / 100.0 * (x_end - x_start), bucket_angle),
+                speed,
+                accel,
+                strokes,
+                pause,
+                approach_speed,
+                approach_accel,
+            ),
+        }
+    }
+
+    /// Height of the design surface at reach `x` (the line extended).
+    pub fn surface_z(&self, x: f64) -> f64 {
+        match *self {
+            TaskConfig::Leveling { z, .. } => z,
+            TaskConfig::Sloping {
+                z_start,
+                x_start,
+                slope_percent,
+                ..
+            } => z_start + slope_percent / 100.0 * (x - x_start),
+        }
+    }
+}
+
+/// Planning failures.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum TrajectoryError {
+    /// A task parameter is out of range.
+    #[error("task: invalid `{key}`: {reason}")]
+    Invalid {
+        /// Field name.
+        key: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// A point of the path is outside the workspace.
+    #[error("task path not reachable at x = {x:.3} m, z = {z:.3} m: {source}")]
+    Unreachable {
+        /// Reach [m].
+        x: f64,
+        /// Height [m].
+        z: f64,
+        /// Kinematic reason.
+        source: KinematicsError,
+    },
+    /// The start lengths are invalid.
+    #[error("start lengths invalid: {0}")]
+    Start(KinematicsError),
+    /// A cylinder would have to move faster than allowed.
+    #[error("{cylinder} cylinder needs {needed:.3} m/s, limit {limit:.3} m/s")]
+    SpeedLimit {
+        /// Cylinder name.
+        cylinder: &'static str,
+        /// Peak speed of the plan [m/s].
+        needed: f64,
+        /// Allowed [m/s].
+        limit: f64,
+    },
+}
+
+/// Phase of the reference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Phase {
+    /// Moving from the start pose to the first stroke.
+    #[default]
+    Approach,
+    /// On the design line — metrics are computed over this phase.
+    Tracking,
+    /// Holding between strokes.
+    Pause,
+    /// The plan is finished; holding the end.
+    Done,
+}
+
+impl Phase {
+    /// Stable numeric code for wire formats (0..=3).
+    pub fn code(self) -> u8 {
+        match self {
+            Phase::Approach => 0,
+            Phase::Tracking => 1,
+            Phase::Pause => 2,
+            Phase::Done => 3,
+        }
+    }
+    /// Inverse of [`Phase::code`].
+    pub fn from_code(c: u8) -> Option<Phase> {
+        match c {
+            0 => Some(Phase::Approach),
+            1 => Some(Phase::Tracking),
+            2 => Some(Phase::Pause),
+            3 => Some(Phase::Done),
+            _ => None,
+        }
+    }
+}
+
+/// Reference at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Reference {
+    /// Cylinder lengths [m].
+    pub s: [f64; 3],
+    /// Cylinder velocities [m/s].
+    pub v: [f64; 3],
+    /// Cylinder accelerations [m/s²].
+    pub a: [f64; 3],
+    /// TCP pose.
+    pub tcp: Pose,
+    /// Phase.
+    pub phase: Phase,
+}
+
+/// Smooth rest-to-rest speed profile over distance `d`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Profile {
+    d: f64,
+    v: f64,
+    ta: f64,
+    total: f64,
+}
+
+impl Profile {
+    fn new(d: f64, speed: f64, accel: f64) -> Self {
+        // Smoothstep ramp: peak acceleration 1.5·V/T_a.
+        let mut v = speed;
+        let mut ta = 1.5 * v / accel;
+        if d < v * ta {
+            v = (d * accel / 1.5).sqrt();
+            ta = 1.5 * v / accel;
+        }
+        let tc = (d - v * ta) / v;
+        Profile {
+            d,
+            v,
+            ta,
+            total: 2.0 * ta + tc.max(0.0),
+        }
+    }
+
+    fn ramp(&self, t: f64) -> (f64, f64, f64) {
+        let tau = (t / self.ta).clamp(0.0, 1.0);
+        let p = self.v * self.ta * (tau.powi(3) - 0.5 * tau.powi(4));
+        let v = self.v * (3.0 * tau * tau - 2.0 * tau.powi(3));
+        let a = self.v / self.ta * (6.0 * tau - 6.0 * tau * tau);
+        (p, v, a)
+    }
+
+    /// (distance, speed, acceleration) along the path at time `t` into the stroke.
+    fn eval(&self, t: f64) -> (f64, f64, f64) {
+        let t = t.clamp(0.0, self.total);
+        if t <= self.ta {
+            self.ramp(t)
+        } else if t >= self.total - self.ta {
+            let (p, v, a) = self.ramp(self.total - t);
+            (self.d - p, v, -a)
+        } else {
+            (0.5 * self.v * self.ta + self.v * (t - self.ta), self.v, 0.0)
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Kind {
+    /// Quintic rest-to-rest in cylinder space.
+    Approach { s0: [f64; 3], s1: [f64; 3] },
+    /// Hold cylinder lengths.
+    Hold { s: [f64; 3] },
+    /// Straight TCP line.
+    Line { p0: Pose, dir: [f64; 2], profile: Profile },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Segment {
+    t0: f64,
+    t1: f64,
+    kind: Kind,
+    phase: Phase,
+}
+
+/// A planned reference.
+#[derive(Debug, Clone)]
+pub struct Trajectory {
+    kin: Kinematics,
+    segments: Vec<Segment>,
+    duration: f64,
+    peak_speed: [f64; 3],
+}
+
+fn finite_pos(key: &'static str, v: f64) -> Result<(), TrajectoryError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(TrajectoryError::Invalid {
+            key,
+            reason: format!("must be a finite number > 0, got {v}"),
+        })
+    }
+}
+
+impl Trajectory {
+    /// Plan `task` starting from cylinder lengths `start` (the current plant state).
+    pub fn plan(task: &TaskConfig, kin: &Kinematics, start: [f64; 3]) -> Result<Trajectory, TrajectoryError> {
+        let (pa, pb, speed, accel, strokes, pause, app_v, app_a) = task.parts();
+        for (k, v) in [("x_start", pa.x), ("x_end", pb.x), ("z", pa.z), ("z_end", pb.z), ("bucket_angle", pa.phi)] {
+            if !v.is_finite() {
+                return Err(TrajectoryError::Invalid {
+                    key: k,
+                    reason: format!("must be finite, got {v}"),
+                });
+            }
+        }
+        finite_pos("speed", speed)?;
+        finite_pos("accel", accel)?;
+        finite_pos("approach_speed", app_v)?;
+        finite_pos("approach_accel", app_a)?;
+        if strokes == 0 {
+            return Err(TrajectoryError::Invalid {
+                key: "strokes",
+                reason: "must be at least 1".into(),
+            });
+        }
+        if !(pause.is_finite() && pause >= 0.0) {
+            return Err(TrajectoryError::Invalid {
+                key: "pause",
+                reason: format!("must be a finite number >= 0, got {pause}"),
+            });
+        }
+        let dx = pb.x - pa.x;
+        let dz = pb.z - pa.z;
+        let d = (dx * dx + dz * dz).sqrt();
+        if d < 1e-3 {
+            return Err(TrajectoryError::Invalid {
+                key: "x_end",
+                reason: "stroke shorter than 1 mm".into(),
+            });
+        }
+        kin.check_strokes(start).map_err(TrajectoryError::Start)?;
+
+        // Every centimetre of the line must be inside the strokes.
+        let n = (d / 0.01).ceil() as usize;
+        for k in 0..=n {
+            let f = k as f64 / n as f64;
+            let p = Pose::new(pa.x + f * dx, pa.z + f * dz, pa.phi);
+            kin.inverse(p).map_err(|source| TrajectoryError::Unreachable { x: p.x, z: p.z, source })?;
+        }
+        let s_a = kin
+            .inverse(pa)
+            .map_err(|source| TrajectoryError::Unreachable { x: pa.x, z: pa.z, source })?;
+        let s_b = kin
+            .inverse(pb)
+            .map_err(|source| TrajectoryError::Unreachable { x: pb.x, z: pb.z, source })?;
+
+        // Quintic: peak speed 1.875·Δ/T, peak acceleration 5.7735·Δ/T².
+        let mut t_app: f64 = 1.0;
+        for i in 0..3 {
+            let ds = (s_a[i] - start[i]).abs();
+            t_app = t_app.max(1.875 * ds / app_v).max((5.7735 * ds / app_a).sqrt());
+        }
+        let mut segs = Vec::with_capacity(2 * strokes + 2);
+        let mut t = 0.0;
+        segs.push(Segment {
+            t0: t,
+            t1: t + t_app,
+            kind: Kind::Approach { s0: start, s1: s_a },
+            phase: Phase::Approach,
+        });
+        t += t_app;
+        segs.push(Segment {
+            t0: t,
+            t1: t + pause,
+            kind: Kind::Hold { s: s_a },
+            phase: Phase::Pause,
+        });
+        t += pause;
+        let profile = Profile::new(d, speed, accel);
+        for k in 0..strokes {
+            let forward = k % 2 == 0;
+            let (p0, dir, s_end) = if forward {
+                (pa, [dx / d, dz / d], s_b)
+            } else {
+                (pb, [-dx / d, -dz / d], s_a)
+            };
+            segs.push(Segment {
+                t0: t,
+                t1: t + profile.total,
+                kind: Kind::Line { p0, dir, profile },
+                phase: Phase::Tracking,
+            });
+            t += profile.total;
+            segs.push(Segment {
+                t0: t,
+                t1: t + pause,
+                kind: Kind::Hold { s: s_end },
+                phase: Phase::Pause,
+            });
+            t += pause;
+        }
+        let mut traj = Trajectory {
+            kin: kin.clone(),
+            segments: segs,
+            duration: t,
+            peak_speed: [0.0; 3],
+        };
+        let steps = (t / 0.01).ceil() as usize;
+        for k in 0..=steps {
+            let r = traj.sample(k as f64 * 0.01);
+            for i in 0..3 {
+                traj.peak_speed[i] = traj.peak_speed[i].max(r.v[i].abs());
+            }
+        }
+        Ok(traj)
+    }
+
+    /// Plan and refuse plans whose cylinder speeds exceed `limits` [m/s].
+    pub fn plan_with_limits(
+        task: &TaskConfig,
+        kin: &Kinematics,
+        start: [f64; 3],
+        limits: [f64; 3],
+    ) -> Result<Trajectory, TrajectoryError> {
+        let t = Self::plan(task, kin, start)?;
+        for i in 0..3 {
+            if t.peak_speed[i] > limits[i] {
+                return Err(TrajectoryError::SpeedLimit {
+                    cylinder: crate::machine::CYLINDERS[i],
+                    needed: t.peak_speed[i],
+                    limit: limits[i],
+                });
+            }
+        }
+        Ok(t)
+    }
+
+    /// Total duration [s].
+    pub fn duration(&self) -> f64 {
+        self.duration
+    }
+
+    /// Peak |v| per cylinder over the plan [m/s].
+    pub fn peak_speeds(&self) -> [f64; 3] {
+        self.peak_speed
+    }
+
+    /// (start, end) times of every tracking stroke.
+    pub fn tracking_windows(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.segments
+            .iter()
+            .filter(|s| s.phase == Phase::Tracking)
+            .map(|s| (s.t0, s.t1))
+    }
+
+    /// Reference `preview` seconds ahead of `t` (feed-forward leads the plant's dead time).
+    pub fn sample_preview(&self, t: f64, preview: f64) -> Reference {
+        self.sample(t + preview)
+    }
+
+    fn line_state(&self, p0: &Pose, dir: &[f64; 2], profile: &Profile, tau: f64) -> (Pose, [f64; 3], [f64; 3]) {
+        let (d, v, _) = profile.eval(tau);
+        let pose = Pose::new(p0.x + d * dir[0], p0.z + d * dir[1], p0.phi);
+        let th = self.kin.inverse_joints(pose).unwrap_or([0.0; 3]);
+        let s = self.kin.cylinder_lengths_unchecked(th);
+        let rate = [v * dir[0], v * dir[1], 0.0];
+        let vel = match (self.kin.joint_velocity(th, rate), self.kin.cylinder_rates(th)) {
+            (Ok(td), Ok(dd)) => [dd[0] * td[0], dd[1] * td[1], dd[2] * td[2]],
+            _ => [0.0; 3],
+        };
+        (pose, s, vel)
+    }
+
+    /// Reference at time `t` since the start (holds the end after [`Self::duration`]).
+    pub fn sample(&self, t: f64) -> Reference {
+        let t = if t.is_finite() { t.max(0.0) } else { 0.0 };
+        let idx = self.segments.partition_point(|s| s.t1 < t);
+        let Some(seg) = self.segments.get(idx) else {
+            let mut r = self.sample(self.duration);
+            r.phase = Phase::Done;
+            r.v = [0.0; 3];
+            r.a = [0.0; 3];
+            return r;
+        };
+        let tau = t - seg.t0;
+        match &seg.kind {
+            Kind::Approach { s0, s1 } => {
+                let dur = seg.t1 - seg.t0;
+                let x = (tau / dur).clamp(0.0, 1.0);
+                let f = x * x * x * (10.0 - 15.0 * x + 6.0 * x * x);
+                let fd = 30.0 * x * x * (1.0 - x) * (1.0 - x) / dur;
+                let fdd = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / (dur * dur);
+                let mut r = Reference {
+                    phase: seg.phase,
+                    ..Default::default()
+                };
+                for i in 0..3 {
+                    let ds = s1[i] - s0[i];
+                    r.s[i] = s0[i] + ds * f;
+                    r.v[i] = ds * fd;
+                    r.a[i] = ds * fdd;
+                }
+                r.tcp = self.kin.forward_clamped(r.s);
+                r
+            }
+            Kind::Hold { s } => Reference {
+                s: *s,
+                v: [0.0; 3],
+                a: [0.0; 3],
+                tcp: self.kin.forward_clamped(*s),
+                phase: seg.phase,
+            },
+            Kind::Line { p0, dir, profile } => {
+                let (pose, s, v) = self.line_state(p0, dir, profile, tau);
+                // a = d/dt(D·J⁻¹·ẏ): central difference of the closed-form velocity.
+                let h = 1e-4;
+                let (lo, hi) = ((tau - h).max(0.0), (tau + h).min(profile.total));
+                let (_, _, v_lo) = self.line_state(p0, dir, profile, lo);
+                let (_, _, v_hi) = self.line_state(p0, dir, profile, hi);
+                let mut a = [0.0; 3];
+                if hi > lo {
+                    for i in 0..3 {
+                        a[i] = (v_hi[i] - v_lo[i]) / (hi - lo);
+                    }
+                }
+                Reference {
+                    s,
+                    v,
+                    a,
+                    tcp: pose,
+                    phase: seg.phase,
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::machine::MachineConfig;
+
+    #[test]
+    fn profile_integrates() {
+        let p = Profile::new(2.7, 0.3, 0.3);
+        let (d, v, a) = p.eval(p.total);
+        assert!((d - 2.7).abs() < 1e-12 && v.abs() < 1e-12 && a.abs() < 1e-12);
+        // Speed is the derivative of distance, acceleration the derivative of speed.
+        for k in 1..100 {
+            let t = p.total * k as f64 / 100.0;
+            let h = 1e-6;
+            let (d1, v1, _) = p.eval(t + h);
+            let (d0, v0, _) = p.eval(t - h);
+            let (_, v, a) = p.eval(t);
+            assert!(((d1 - d0) / (2.0 * h) - v).abs() < 1e-6);
+            assert!(((v1 - v0) / (2.0 * h) - a).abs() < 1e-4);
+            assert!(v <= 0.3 + 1e-12 && a.abs() <= 0.3 + 1e-9);
+        }
+        // Short strokes never reach cruise speed but keep the acceleration limit.
+        let s = Profile::new(0.01, 0.3, 0.3);
+        assert!(s.v < 0.3 && (s.eval(s.total).0 - 0.01).abs() < 1e-12);
+    }
+
+    #[test]
+    fn task_toml_round_trip_and_unknown_key() {
+        let t: TaskConfig = toml::from_str(
+            "kind = \"sloping\"\nz_start = -1.6\nx_start = 6.7\nx_end = 4.0\nslope_percent = 20.0\n\
+             speed = 0.3\naccel = 0.3\nbucket_angle = -0.8\nstrokes = 2\npause = 1.0\n",
+        )
+        .unwrap();
+        assert!(matches!(t, TaskConfig::Sloping { strokes: 2, .. }));
+        let e = toml::from_str::<TaskConfig>(
+            "kind = \"leveling\"\nz = -1.6\nx_start = 6.7\nx_end = 4.0\nspeed = 0.3\naccel = 0.3\n\
+             bucket_angle = -0.8\nstrokes = 2\npause = 1.0\nsped = 3\n",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("sped"), "{e}");
+    }
+
+    #[test]
+    fn bad_tasks_are_refused() {
+        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let start = kin.inverse(Pose::new(6.0, -1.0, -0.8)).unwrap();
+        let mut t = TaskConfig::default_leveling();
+        if let TaskConfig::Leveling { speed, .. } = &mut t {
+            *speed = f64::NAN;
+        }
+        assert!(matches!(
+            Trajectory::plan(&t, &kin, start),
+            Err(TrajectoryError::Invalid { key: "speed", .. })
+        ));
+        let mut t = TaskConfig::default_leveling();
+        if let TaskConfig::Leveling { x_start, .. } = &mut t {
+            *x_start = 9.5;
+        }
+        assert!(matches!(
+            Trajectory::plan(&t, &kin, start),
+            Err(TrajectoryError::Unreachable { .. })
+        ));
+    }
+}
