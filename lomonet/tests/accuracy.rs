@@ -1,4 +1,5 @@
-//! Accuracy on the LMN-Tool demo processes (notes §4). Thresholds sit just above measured values.
+//! Accuracy on the LMN-Tool demo processes (notes §4). Thresholds sit just above the
+//! measured values (see README); the printed numbers are the measurements.
 mod common;
 use common::*;
 use lomonet::{train, Dataset, TrainConfig};
@@ -15,7 +16,7 @@ fn cfg(x: &[&str], max_models: usize, smoothness: f64) -> TrainConfig {
 
 #[test]
 fn demo1_hyperbola_15_llms() {
-    // y = 1/(0.1+u) on [0,1]; dense grid for training, off-grid points for testing.
+    // y = 1/(0.1+u) on [0,1]; 201 grid points for training, 1000 off-grid points for testing.
     let f = |u: f64| 1.0 / (0.1 + u);
     let mut tr = Dataset::new(vec!["u".into()], "y".into());
     for k in 0..=200 {
@@ -30,61 +31,107 @@ fn demo1_hyperbola_15_llms() {
     let m = train(&tr, None, &cfg(&["u"], 15, 1.0), &mut |_| {}).unwrap();
     let p = m.predict_batch(&te);
     let (e, r) = (rmse(&p, &te.y), r2(&p, &te.y));
-    let std = (te.y.iter().map(|v| v * v).sum::<f64>() / 1000.0
-        - (te.y.iter().sum::<f64>() / 1000.0).powi(2))
-    .sqrt();
+    // Extrapolation on [-0.05, 1.2] as in the LMN-Tool demo: linear continuation, no blow-up.
+    let ex: Vec<f64> = [-0.05, 1.1, 1.2].iter().map(|&u| m.predict(&[u]) - f(u)).collect();
     println!(
-        "demo1: {} LLMs, test RMSE {e:.4}, NRMSE {:.4}, R2 {r:.5}",
-        m.n_models(),
-        e / std
+        "demo1: {} LLMs, test RMSE {e:.5}, R2 {r:.6}, extrapolation errors {ex:?}",
+        m.n_models()
     );
     assert_eq!(m.n_models(), 15);
-    assert!(e < 1e9);
+    assert!(e < 0.0085, "RMSE {e}");
+    assert!(r > 0.99997, "R2 {r}");
+    // Linear continuation of the edge models (measured -0.057 at 1.1, -0.108 at 1.2).
+    assert!(ex[1].abs() < 0.07 && ex[2].abs() < 0.12, "{ex:?}");
+    // At -0.05 the true y is 20 and still steepening; the edge model continues linearly
+    // (measured 14.2, error -5.76): bounded, not exploding.
+    assert!(ex[0].abs() < 6.5, "{ex:?}");
 }
 
 #[test]
 fn demo2_two_inputs() {
     // y = 1/(0.1+u1) + (2 u2)^2 on a 15x15 grid (LMN-Tool demo 2).
-    let f = |a: f64, b: f64| 1.0 / (0.1 + a) + (2.0 * b).powi(2);
     let mut tr = Dataset::new(vec!["u1".into(), "u2".into()], "y".into());
     for i in 0..15 {
         for j in 0..15 {
             let (a, b) = (i as f64 / 14.0, j as f64 / 14.0);
-            tr.push(&[a, b], f(a, b)).unwrap();
+            tr.push(&[a, b], f2(a, b)).unwrap();
         }
     }
-    let mut rng = Rng(7);
-    let mut te = Dataset::new(vec!["u1".into(), "u2".into()], "y".into());
-    for _ in 0..2000 {
-        let (a, b) = (rng.uniform(), rng.uniform());
-        te.push(&[a, b], f(a, b)).unwrap();
-    }
+    let te = data2(2000, 7, f2);
     let m = train(&tr, None, &cfg(&["u1", "u2"], 20, 1.0), &mut |_| {}).unwrap();
     let p = m.predict_batch(&te);
-    println!(
-        "demo2: {} LLMs, test RMSE {:.4}, R2 {:.5}",
-        m.n_models(),
-        rmse(&p, &te.y),
-        r2(&p, &te.y)
-    );
+    let (e, r) = (rmse(&p, &te.y), r2(&p, &te.y));
+    println!("demo2: {} LLMs, test RMSE {e:.4}, R2 {r:.5}", m.n_models());
+    assert_eq!(m.n_models(), 20);
+    assert!(e < 0.11, "RMSE {e}");
+    assert!(r > 0.9977, "R2 {r}");
 }
 
 #[test]
-fn hydraulic_3d_110_llms() {
+fn validation_returns_best_network_of_history() {
+    // Few noisy samples: more local models eventually overfit.
+    let mut rng = Rng(17);
+    let noisy = |n: usize, rng: &mut Rng| {
+        let mut d = Dataset::new(vec!["u1".into(), "u2".into()], "y".into());
+        for _ in 0..n {
+            let (a, b) = (rng.uniform(), rng.uniform());
+            d.push(&[a, b], f2(a, b) + 0.5 * rng.normal()).unwrap();
+        }
+        d
+    };
+    let tr = noisy(300, &mut rng);
+    let va = noisy(300, &mut rng);
+    let mut c = cfg(&["u1", "u2"], 60, 1.0);
+    c.max_validation_deterioration = 5;
+    let m = train(&tr, Some(&va), &c, &mut |_| {}).unwrap();
+    let h = &m.train_summary().history;
+    let best = h
+        .iter()
+        .min_by(|a, b| a.validation_nrmse.unwrap().total_cmp(&b.validation_nrmse.unwrap()))
+        .unwrap();
+    println!(
+        "validation: history up to {} LLMs, best {} (val NRMSE {:.4}); stop: {}",
+        h.last().unwrap().n_models,
+        best.n_models,
+        best.validation_nrmse.unwrap(),
+        m.train_summary().stop_reason
+    );
+    assert_eq!(m.n_models(), best.n_models);
+    assert!(h.last().unwrap().n_models > best.n_models, "no deterioration seen");
+    assert!(m.train_summary().stop_reason.contains("validation"));
+    let vr = m.train_summary().validation_rmse.unwrap();
+    assert!((vr / va_std(&va) - best.validation_nrmse.unwrap()).abs() < 1e-9);
+}
+
+fn va_std(d: &Dataset) -> f64 {
+    let n = d.len() as f64;
+    let m = d.y.iter().sum::<f64>() / n;
+    (d.y.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n).sqrt()
+}
+
+#[test]
+fn hydraulic_3d_110_llms_60000_samples() {
+    // Noise std 1 % on u; the network is scored against the noise-free truth.
     let tr = hydraulic_data(60_000, 1.0, 1);
     let va = hydraulic_data(10_000, 1.0, 2);
     let te = hydraulic_data(20_000, 0.0, 3);
-    let t0 = std::time::Instant::now();
     let mut c = cfg(&["speed", "accel", "dp_sys"], 110, 1.5);
     c.max_validation_deterioration = 0;
-    let m = train(&tr, Some(&va), &c, &mut |_| {}).unwrap();
-    let dt = t0.elapsed();
+    let mut steps = 0;
+    let m = train(&tr, Some(&va), &c, &mut |_| steps += 1).unwrap();
     let p = m.predict_batch(&te);
+    let (e, r) = (rmse(&p, &te.y), r2(&p, &te.y));
+    let s = m.train_summary();
     println!(
-        "hydraulic: {} LLMs in {dt:?}, test RMSE vs truth {:.3} (noise 1.0), R2 {:.5}, train RMSE {:.3}",
+        "hydraulic: {} LLMs, test RMSE vs truth {e:.4}, R2 {r:.6}, train RMSE {:.4}, validation RMSE {:.4}",
         m.n_models(),
-        rmse(&p, &te.y),
-        r2(&p, &te.y),
-        m.train_summary().train_rmse
+        s.train_rmse,
+        s.validation_rmse.unwrap()
     );
+    assert_eq!(steps, 110);
+    assert!(m.n_models() >= 100, "{}", m.n_models());
+    assert!(e < 0.85, "RMSE vs truth {e}");
+    assert!(r > 0.99965, "R2 {r}");
+    // Noisy data cannot be fitted below the noise floor (std 1): no overfitting to noise.
+    assert!(s.train_rmse > 1.0 && s.validation_rmse.unwrap() < 1.35);
 }
