@@ -1,0 +1,84 @@
+//! `xcav`: the launcher and every service of the stack in one executable.
+//!
+//! `xcav run [STACK]` starts a stack (its embedded default: leveling in power mode with online
+//! learning, realtime, shipped models), `xcav collect` records golden-sample excitation data,
+//! `xcav train` fits the three cylinder models, `xcav report` summarises a recording. The service
+//! subcommands (`plant-sim`, `planner`, `controller`, `learner`, `exciter`, `recorder`) are what
+//! the launcher spawns; a stack file may name any other executable instead.
+
+mod report;
+mod supervisor;
+mod train;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "xcav", version, about = "Learned, self-calibrating cylinder-velocity control for excavators")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a stack (default: the embedded leveling stack).
+    Run(supervisor::RunArgs),
+    /// Golden-sample excitation run in normal mode → MCAP.
+    Collect(supervisor::CollectArgs),
+    /// Fit the three cylinder models from recordings (paper Table 1 settings).
+    Train(train::TrainArgs),
+    /// Summarise a recording: ticks, late commands, weights, speed tracking, height error.
+    Report {
+        /// The MCAP recording.
+        recording: PathBuf,
+    },
+    /// Service: the simulated plant.
+    PlantSim(xcav_plant_sim::PlantArgs),
+    /// Service: TCP planner + inverse kinematics.
+    Planner(xcav_planner::PlannerArgs),
+    /// Service: one cylinder controller.
+    Controller(xcav_controller::ControllerArgs),
+    /// Service: the online learner.
+    Learner(xcav_learner::LearnerArgs),
+    /// Service: excitation for data collection.
+    Exciter(xcav_exciter::ExciterArgs),
+    /// Service: record every topic to MCAP.
+    Recorder(xcav_recorder::RecorderArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let role = match &cli.cmd {
+        Cmd::PlantSim(_) => "plant",
+        Cmd::Planner(_) => "planner",
+        Cmd::Controller(_) => "controller",
+        Cmd::Learner(_) => "learner",
+        Cmd::Exciter(_) => "exciter",
+        Cmd::Recorder(_) => "recorder",
+        _ => "xcav",
+    };
+    xcav_runtime::init_logging(role);
+    let result: Result<ExitCode> = match cli.cmd {
+        Cmd::Run(a) => supervisor::run(a),
+        Cmd::Collect(a) => supervisor::collect(a),
+        Cmd::Train(a) => train::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Report { recording } => report::print(&recording).map(|_| ExitCode::SUCCESS),
+        Cmd::PlantSim(a) => xcav_plant_sim::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Planner(a) => xcav_planner::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Controller(a) => xcav_controller::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Learner(a) => xcav_learner::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Exciter(a) => xcav_exciter::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Recorder(a) => xcav_recorder::run(a).map(|_| ExitCode::SUCCESS),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("xcav {role}: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

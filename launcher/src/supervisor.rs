@@ -1,0 +1,346 @@
+//! Starting, supervising and stopping a stack.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use shm_types::{Header, RunControl, Status, RUN_CONTROL, RUN_START, STATE_READY, STATUS};
+use xcav_runtime::{Domain, Runtime, ServiceQos};
+use xcav_stack::{Clock, ProcessSpec, Role, Stack, COLLECT_STACK, DEFAULT_STACK};
+
+/// `xcav run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Stack file; default: the embedded leveling stack (paths relative to the current directory).
+    pub stack: Option<PathBuf>,
+    #[command(flatten)]
+    pub common: LaunchOptions,
+}
+
+/// `xcav collect`.
+#[derive(Debug, clap::Args)]
+pub struct CollectArgs {
+    /// Stack file; default: the embedded golden-sample collection stack.
+    #[arg(long)]
+    pub stack: Option<PathBuf>,
+    #[command(flatten)]
+    pub common: LaunchOptions,
+}
+
+/// Options shared by `run` and `collect`.
+#[derive(Debug, clap::Args)]
+pub struct LaunchOptions {
+    /// iceoryx2 domain (default: one of its own per launcher).
+    #[arg(long)]
+    pub domain: Option<String>,
+    /// Record to this MCAP file instead of the stack's `[record] path`.
+    #[arg(long, alias = "out")]
+    pub record: Option<PathBuf>,
+    /// Run length [s], overriding `run.duration_s`.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Clock mode, overriding `run.clock`.
+    #[arg(long, value_parser = ["realtime", "lockstep"])]
+    pub clock: Option<String>,
+    /// Seed, overriding `run.seed`.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Control period [ms], overriding `run.period_ms`.
+    #[arg(long)]
+    pub period_ms: Option<f64>,
+    /// Do not print the summary.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs a stack.
+pub fn run(a: RunArgs) -> Result<ExitCode> {
+    let stack = load(a.stack.as_deref(), DEFAULT_STACK, "embedded leveling stack", &a.common)?;
+    launch(stack, &a.common)
+}
+
+/// Runs a collection stack.
+pub fn collect(a: CollectArgs) -> Result<ExitCode> {
+    let stack = load(a.stack.as_deref(), COLLECT_STACK, "embedded collection stack", &a.common)?;
+    if stack.exciter.is_none() {
+        bail!("the collection stack has no [exciter] section");
+    }
+    launch(stack, &a.common)
+}
+
+fn load(path: Option<&Path>, embedded: &str, embedded_name: &str, o: &LaunchOptions) -> Result<Stack> {
+    let mut stack = match path {
+        Some(p) => Stack::load(p)?,
+        // The embedded stacks refer to `machines/…` and `../models/…` as seen from `configs/`.
+        None => Stack::from_toml(embedded, embedded_name, Path::new("configs"))?,
+    };
+    if let Some(d) = o.duration {
+        stack.run.duration_s = d;
+    }
+    if let Some(c) = &o.clock {
+        stack.run.clock = if c == "lockstep" { Clock::Lockstep } else { Clock::Realtime };
+    }
+    if let Some(s) = o.seed {
+        stack.run.seed = s;
+    }
+    if let Some(p) = o.period_ms {
+        stack.run.period_ms = p;
+    }
+    if let Some(r) = &o.record {
+        stack.record.path = Some(r.clone());
+    }
+    // Re-check the overridden values through the same validation as a file.
+    let text = stack.to_toml();
+    let name = path.map(|p| p.display().to_string()).unwrap_or_else(|| embedded_name.to_string());
+    Ok(Stack::from_toml(&text, &name, Path::new("."))?)
+}
+
+/// Checks everything the processes will load, before any of them starts.
+fn preflight(stack: &Stack, file: &Path) -> Result<()> {
+    excavator::MachineConfig::load(&stack.plant.machine)
+        .with_context(|| format!("field `plant.machine` ({})", stack.plant.machine.display()))?;
+    if stack.controller.is_some() {
+        for c in 0..shm_types::N_CYLINDERS {
+            xcav_controller::run_support::load_model(stack, file, c)?;
+        }
+    }
+    Ok(())
+}
+
+struct Running {
+    spec: ProcessSpec,
+    child: Child,
+    exit: Option<std::process::ExitStatus>,
+}
+
+fn spawn(spec: &ProcessSpec, stack: &Stack, stack_file: &Path, domain: &Domain) -> Result<Child> {
+    let me = std::env::current_exe().context("locating the xcav executable")?;
+    let record = stack.record.path.clone().unwrap_or_else(|| PathBuf::from("run.mcap"));
+    let expand = |s: &str| {
+        s.replace("{xcav}", &me.display().to_string())
+            .replace("{record}", &record.display().to_string())
+            .replace("{stack}", &stack_file.display().to_string())
+            .replace("{domain}", domain.name())
+    };
+    let argv: Vec<String> = spec.command.iter().map(|s| expand(s)).collect();
+    let lockstep = stack.run.clock == Clock::Lockstep && spec.lockstep && spec.role != Role::Plant;
+    let mut cmd = Command::new(&argv[0]);
+    cmd.args(&argv[1..])
+        .env("XCAV_DOMAIN", domain.name())
+        .env("XCAV_STACK", stack_file)
+        .env("XCAV_LOCKSTEP", if lockstep { "true" } else { "false" })
+        .envs(&spec.env)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let parent = std::process::id() as libc::pid_t;
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            // Children never outlive the launcher, even when it is killed with SIGKILL.
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+    let mut child = cmd
+        .spawn()
+        .with_context(|| format!("process `{}`: cannot start `{}`", spec.name, argv.join(" ")))?;
+    for stream in [child.stdout.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>), child.stderr.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>)]
+        .into_iter()
+        .flatten()
+    {
+        let name = spec.name.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stream).lines().map_while(Result::ok) {
+                eprintln!("[{name}] {line}");
+            }
+        });
+    }
+    Ok(child)
+}
+
+fn signal(child: &Child, sig: libc::c_int) {
+    // SAFETY: plain kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as libc::pid_t, sig) };
+}
+
+/// Stops every process still running: SIGTERM, then SIGKILL after a grace period. Recorders stop
+/// last so they capture the others' final messages.
+fn stop_all(procs: &mut [Running]) {
+    let is_recorder = |p: &Running| p.spec.command.iter().any(|c| c == "recorder");
+    for pass in [false, true] {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        for p in procs.iter_mut().filter(|p| is_recorder(p) == pass && p.exit.is_none()) {
+            signal(&p.child, libc::SIGTERM);
+        }
+        for p in procs.iter_mut().filter(|p| is_recorder(p) == pass) {
+            while p.exit.is_none() {
+                match p.child.try_wait() {
+                    Ok(Some(st)) => p.exit = Some(st),
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
+                    _ => {
+                        tracing::warn!(process = %p.spec.name, "did not stop within 5 s; killing it");
+                        let _ = p.child.kill();
+                        p.exit = p.child.wait().ok();
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
+    let domain_name = o.domain.clone().unwrap_or_else(|| format!("run{}", std::process::id()));
+    let domain = Domain::new(&domain_name)?;
+    let (removed, _) = domain.remove_stale_resources();
+    if removed > 0 {
+        tracing::info!(removed, "removed stale resources of dead nodes");
+    }
+    let run_dir = std::env::temp_dir().join(format!("xcav-{domain_name}"));
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+    let stack_file = run_dir.join("stack.toml");
+    std::fs::write(&stack_file, stack.to_toml()).with_context(|| format!("writing {}", stack_file.display()))?;
+    preflight(&stack, &stack_file)?;
+    if let Some(rec) = &stack.record.path {
+        if let Some(dir) = rec.parent() {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+    }
+
+    let rt = Runtime::new(&domain, "launcher")?;
+    let mut statuses = rt.subscriber::<Status>(STATUS, ServiceQos::SHARED, 128)?;
+    let mut control = rt.publisher::<RunControl>(RUN_CONTROL, ServiceQos::SINGLE)?;
+
+    let mut procs: Vec<Running> = Vec::new();
+    for spec in &stack.processes {
+        match spawn(spec, &stack, &stack_file, &domain) {
+            Ok(child) => procs.push(Running { spec: spec.clone(), child, exit: None }),
+            Err(e) => {
+                stop_all(&mut procs);
+                return Err(e);
+            }
+        }
+    }
+    let outcome = supervise(&stack, &rt, &mut statuses, &mut control, &mut procs);
+    stop_all(&mut procs);
+    let mut failed: Vec<String> = Vec::new();
+    for p in &procs {
+        if let Some(st) = p.exit {
+            if !st.success() && p.spec.critical {
+                failed.push(format!("{} ({st})", p.spec.name));
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&run_dir);
+    let code = match outcome {
+        Ok(Outcome::Finished) if failed.is_empty() => ExitCode::SUCCESS,
+        Ok(Outcome::Finished) => {
+            eprintln!("xcav: processes failed: {}", failed.join(", "));
+            ExitCode::FAILURE
+        }
+        Ok(Outcome::Interrupted) => {
+            eprintln!("xcav: stopped by signal");
+            ExitCode::from(130)
+        }
+        Err(e) => {
+            eprintln!("xcav: {e:#}");
+            ExitCode::FAILURE
+        }
+    };
+    if !o.quiet {
+        if let Some(rec) = stack.record.path.as_deref().filter(|p| p.exists()) {
+            match crate::report::summarize(rec) {
+                Ok(s) => println!("{s}"),
+                Err(e) => eprintln!("xcav: cannot summarise {}: {e:#}", rec.display()),
+            }
+        }
+    }
+    Ok(code)
+}
+
+enum Outcome {
+    Finished,
+    Interrupted,
+}
+
+fn supervise(
+    stack: &Stack,
+    rt: &Runtime,
+    statuses: &mut xcav_runtime::Subscriber<Status>,
+    control: &mut xcav_runtime::Publisher<RunControl>,
+    procs: &mut [Running],
+) -> Result<Outcome> {
+    // 1. Readiness: every process reports STATE_READY (matched by pid, so any executable works).
+    let deadline = Instant::now() + Duration::from_secs_f64(stack.run.ready_timeout_s);
+    let mut ready: BTreeMap<u32, bool> = procs.iter().map(|p| (p.child.id(), false)).collect();
+    while ready.values().any(|r| !r) {
+        if rt.shutdown().requested() {
+            return Ok(Outcome::Interrupted);
+        }
+        check_children(procs, true)?;
+        if Instant::now() > deadline {
+            let waiting: Vec<&str> = procs
+                .iter()
+                .filter(|p| !ready.get(&p.child.id()).copied().unwrap_or(false))
+                .map(|p| p.spec.name.as_str())
+                .collect();
+            bail!("processes not ready after {} s: {}", stack.run.ready_timeout_s, waiting.join(", "));
+        }
+        while let Some(st) = statuses.recv_timeout(Duration::from_millis(20))? {
+            if st.state == STATE_READY {
+                if let Some(r) = ready.get_mut(&st.pid) {
+                    *r = true;
+                }
+            }
+        }
+    }
+    control.publish(RunControl {
+        header: Header::default(),
+        command: RUN_START,
+        participants: stack.lockstep_participants() as u32,
+    })?;
+    tracing::info!(processes = procs.len(), domain = rt.domain().name(), "stack running");
+    // 2. Supervision until the plant finishes, a critical process dies, or a signal arrives.
+    loop {
+        if rt.shutdown().requested() {
+            return Ok(Outcome::Interrupted);
+        }
+        if check_children(procs, false)? {
+            return Ok(Outcome::Finished);
+        }
+        while statuses.try_recv()?.is_some() {}
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Reaps exited children. Returns true when the plant has finished successfully. A critical
+/// process that exits otherwise is an error naming it.
+fn check_children(procs: &mut [Running], starting: bool) -> Result<bool> {
+    let mut plant_done = false;
+    for p in procs.iter_mut() {
+        if p.exit.is_some() {
+            continue;
+        }
+        if let Some(st) = p.child.try_wait().with_context(|| format!("waiting for `{}`", p.spec.name))? {
+            p.exit = Some(st);
+            let is_plant = p.spec.role == Role::Plant;
+            if is_plant && st.success() && !starting {
+                plant_done = true;
+            } else if p.spec.critical {
+                bail!("critical process `{}` exited ({st}){}", p.spec.name, if starting { " during start-up" } else { "" });
+            } else {
+                tracing::warn!(process = %p.spec.name, %st, "non-critical process exited; the stack continues");
+            }
+        }
+    }
+    Ok(plant_done)
+}
