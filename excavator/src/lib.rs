@@ -24,3 +24,6 @@ pub mod estimation;
 pub use estimation::{zero_phase_derivatives, CausalEstimator, LowPass};
 pub mod trajectory;
 pub use trajectory::{Phase, Reference, TaskConfig, Trajectory, TrajectoryError};
+pub mod excitation;
+pub mod metrics;
+pub use excitation::{Excitation, ExcitationConfig, ExcitationError, WorkspaceGuard};

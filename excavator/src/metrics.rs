@@ -1,0 +1,145 @@
+//! Evaluation metrics, one definition everywhere (see DESIGN.md "Metrics").
+//!
+//! Slices of unequal length are compared over their common prefix. Empty input gives NaN
+//! (documented, so a caller can tell "no data" from a real value).
+
+use serde::{Deserialize, Serialize};
+
+/// Root-mean-square of `a − b`.
+pub fn rmse(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    if n == 0 {
+        return f64::NAN;
+    }
+    let ss: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+    (ss / n as f64).sqrt()
+}
+
+/// RMSE in percent of max |reference| (speed tracking, model accuracy in % of full scale).
+pub fn rmse_percent(reference: &[f64], measured: &[f64]) -> f64 {
+    let n = reference.len().min(measured.len());
+    let peak = reference[..n].iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    if n == 0 || peak == 0.0 {
+        return f64::NAN;
+    }
+    rmse(reference, measured) / peak * 100.0
+}
+
+/// Coefficient of determination R² = 1 − SS_res / SS_tot of `prediction` against `reference`
+/// (1 for a perfect fit; a constant reference gives 1 if matched exactly, −∞ otherwise).
+pub fn r2(reference: &[f64], prediction: &[f64]) -> f64 {
+    let n = reference.len().min(prediction.len());
+    if n == 0 {
+        return f64::NAN;
+    }
+    let mean = reference[..n].iter().sum::<f64>() / n as f64;
+    let ss_tot: f64 = reference[..n].iter().map(|y| (y - mean) * (y - mean)).sum();
+    let ss_res: f64 = reference.iter().zip(prediction).map(|(y, p)| (y - p) * (y - p)).sum();
+    if ss_tot <= 0.0 {
+        return if ss_res <= 0.0 { 1.0 } else { f64::NEG_INFINITY };
+    }
+    1.0 - ss_res / ss_tot
+}
+
+/// Leveling height-error statistics over the tracking phase.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HeightErrorStats {
+    /// RMSE of e_z [cm].
+    pub rmse_cm: f64,
+    /// max |e_z| [cm].
+    pub max_abs_cm: f64,
+    /// Share of samples with |e_z| ≤ 2 cm (0..1).
+    pub within_2cm: f64,
+    /// Share of samples with |e_z| ≤ 3 cm (0..1).
+    pub within_3cm: f64,
+    /// First time (from t[0]) after which the trailing 2 s moving RMSE stays below 2 cm;
+    /// `None` if it never settles.
+    pub convergence_time_s: Option<f64>,
+    /// Number of samples.
+    pub samples: usize,
+}
+
+/// Height-error statistics of e_z = z_TCP − z_ref [m] sampled at times `t` [s].
+pub fn height_error_stats(t: &[f64], e_z_m: &[f64]) -> HeightErrorStats {
+    let n = t.len().min(e_z_m.len());
+    if n == 0 {
+        return HeightErrorStats {
+            rmse_cm: f64::NAN,
+            max_abs_cm: f64::NAN,
+            within_2cm: f64::NAN,
+            within_3cm: f64::NAN,
+            convergence_time_s: None,
+            samples: 0,
+        };
+    }
+    let e = &e_z_m[..n];
+    let zeros = vec![0.0; n];
+    let rmse_cm = rmse(e, &zeros) * 100.0;
+    let max_abs_cm = e.iter().fold(0.0f64, |m, x| m.max(x.abs())) * 100.0;
+    let within = |lim: f64| e.iter().filter(|x| x.abs() <= lim).count() as f64 / n as f64;
+
+    // Trailing-window moving RMSE with two pointers (windows shorter at the start).
+    let window = 2.0;
+    let mut mov = vec![0.0; n];
+    let mut lo = 0;
+    let mut ss = 0.0;
+    for k in 0..n {
+        ss += e[k] * e[k];
+        while t[k] - t[lo] > window {
+            ss -= e[lo] * e[lo];
+            lo += 1;
+        }
+        mov[k] = (ss.max(0.0) / (k - lo + 1) as f64).sqrt();
+    }
+    let mut conv = None;
+    for k in (0..n).rev() {
+        if mov[k] >= 0.02 {
+            break;
+        }
+        conv = Some(t[k] - t[0]);
+    }
+    HeightErrorStats {
+        rmse_cm,
+        max_abs_cm,
+        within_2cm: within(0.02),
+        within_3cm: within(0.03),
+        convergence_time_s: conv,
+        samples: n,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rmse_and_percent() {
+        assert!((rmse(&[1.0, 2.0, 3.0], &[1.0, 2.0, 5.0]) - (4.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert!((rmse_percent(&[0.0, -2.0, 1.0], &[0.0, -1.0, 1.0]) - (1.0f64 / 3.0).sqrt() / 2.0 * 100.0).abs() < 1e-9);
+        assert!(rmse(&[], &[]).is_nan());
+    }
+
+    #[test]
+    fn r2_values() {
+        let y = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(r2(&y, &y), 1.0);
+        assert!((r2(&y, &[2.5; 4]) - 0.0).abs() < 1e-12);
+        assert!(r2(&y, &[1.1, 1.9, 3.2, 3.9]) > 0.9);
+    }
+
+    #[test]
+    fn height_stats() {
+        let t: Vec<f64> = (0..1000).map(|k| k as f64 * 0.01).collect();
+        // 5 cm error for the first 3 s, then 1 cm.
+        let e: Vec<f64> = t.iter().map(|&x| if x < 3.0 { 0.05 } else { 0.01 }).collect();
+        let s = height_error_stats(&t, &e);
+        assert!((s.max_abs_cm - 5.0).abs() < 1e-9);
+        assert!((s.within_2cm - 0.7).abs() < 1e-9);
+        // The moving RMSE falls below 2 cm once ≥ ~86 % of the 2 s window is at 1 cm.
+        let c = s.convergence_time_s.unwrap();
+        assert!(c > 3.0 && c < 5.0, "{c}");
+        let bad: Vec<f64> = t.iter().map(|&x| if x > 9.0 { 0.05 } else { 0.0 }).collect();
+        assert_eq!(height_error_stats(&t, &bad).convergence_time_s, None);
+        assert_eq!(height_error_stats(&t, &vec![0.0; 1000]).convergence_time_s, Some(0.0));
+    }
+}
