@@ -1,0 +1,94 @@
+//! The per-tick paths must not allocate: plant step/advance/apply/measure/truth, the causal
+//! estimator, the Δp low-pass, trajectory sampling, excitation sampling and the workspace guard.
+use excavator::*;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    // Count only on the thread under test, so the harness cannot disturb the result.
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if ARMED.try_with(|a| a.get()).unwrap_or(false) {
+            ALLOCS.fetch_add(1, Ordering::SeqCst);
+        }
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if ARMED.try_with(|a| a.get()).unwrap_or(false) {
+            ALLOCS.fetch_add(1, Ordering::SeqCst);
+        }
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn counted<R>(f: impl FnOnce() -> R) -> (R, usize) {
+    let before = ALLOCS.load(Ordering::SeqCst);
+    ARMED.with(|a| a.set(true));
+    let r = f();
+    ARMED.with(|a| a.set(false));
+    (r, ALLOCS.load(Ordering::SeqCst) - before)
+}
+
+#[test]
+fn tick_paths_do_not_allocate() {
+    let cfg = MachineConfig::default_machine();
+    let mut plant = Plant::new(&cfg, Mode::Normal, 1).unwrap();
+    let kin = Kinematics::new(&cfg);
+    let start = plant.truth().s;
+    let traj = Trajectory::plan(&TaskConfig::default_leveling(), &kin, start).unwrap();
+    let mut est = [CausalEstimator::new(0.01, 5.0), CausalEstimator::new(0.01, 5.0), CausalEstimator::new(0.01, 5.0)];
+    let mut lp = LowPass::new(0.01, 5.0);
+    let mut aprbs = Excitation::new(
+        &ExcitationConfig::Aprbs { hold_min: 0.2, hold_max: 1.5, amplitude: 100.0, cylinders: vec![0, 1, 2], zero_probability: 0.1 },
+        3,
+        0.01,
+    )
+    .unwrap();
+    let mut ms = Excitation::new(
+        &ExcitationConfig::Multisine { f_min: 0.05, f_max: 3.0, period: 20.0, amplitude: 80.0, cylinders: vec![0, 1, 2] },
+        3,
+        0.01,
+    )
+    .unwrap();
+    let mut guard = WorkspaceGuard::new(&kin, 0.1);
+
+    // Sanity check that the counter works at all.
+    let (_, n) = counted(|| vec![1u8; 16]);
+    assert!(n >= 1);
+
+    let (checksum, n) = counted(|| {
+        let mut acc = 0.0;
+        for k in 0..3000 {
+            let t = k as f64 * 0.01;
+            let m = plant.measure();
+            let r = traj.sample(t);
+            let r2 = traj.sample_preview(t, 0.05);
+            let u = guard.filter(m.s, aprbs.sample(t));
+            let u2 = ms.sample(t);
+            plant.apply([u[0] + 0.0 * u2[0], u[1], u[2]]);
+            plant.advance(0.01);
+            plant.step();
+            let tr = plant.truth();
+            for (i, e) in est.iter_mut().enumerate() {
+                let (v, a) = e.update(m.s[i]);
+                acc += v + a;
+            }
+            acc += lp.update(m.dp_sys) + r.s[0] + r2.v[1] + tr.tcp.z;
+        }
+        acc
+    });
+    assert!(checksum.is_finite());
+    assert_eq!(n, 0, "{n} allocations on the tick path");
+}
