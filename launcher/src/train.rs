@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use excavator::{zero_phase_derivatives, zero_phase_lowpass};
+use excavator::estimation::{zero_phase_derivatives, zero_phase_lowpass};
 use indicatif::{ProgressBar, ProgressStyle};
 use lomonet::{Dataset, TrainConfig};
 use shm_types::{cylinder_name, N_CYLINDERS};

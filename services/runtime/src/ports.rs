@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use shm_types::{Message, EVENT_SUFFIX};
@@ -297,13 +297,18 @@ impl<T: Message> Subscriber<T> {
                 return Ok(None);
             }
             let slice = (timeout - elapsed).min(WAIT_SLICE);
-            self.listener
-                .timed_wait(|_| {}, slice)
-                .map_err(|e| RuntimeError::Io {
-                    service: self.service.clone(),
-                    op: "wait",
-                    reason: format!("{e:?}"),
-                })?;
+            match self.listener.timed_wait(|_| {}, slice) {
+                Ok(_) => {}
+                // A signal woke us: loop, and the shutdown flag decides.
+                Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => {
+                    return Err(RuntimeError::Io {
+                        service: self.service.clone(),
+                        op: "wait",
+                        reason: format!("{e:?}"),
+                    })
+                }
+            }
         }
     }
 

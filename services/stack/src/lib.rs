@@ -357,9 +357,15 @@ impl Stack {
     }
 
     fn resolve(&mut self, base: &Path) {
+        // Absolute paths, so that the resolved stack means the same from any directory.
+        let base = if base.is_absolute() {
+            base.to_path_buf()
+        } else {
+            std::env::current_dir().map(|d| d.join(base)).unwrap_or_else(|_| base.to_path_buf())
+        };
         let abs = |p: &mut PathBuf| {
             if p.is_relative() {
-                *p = base.join(&*p);
+                *p = normalize(&base.join(&*p));
             }
         };
         abs(&mut self.plant.machine);
@@ -445,6 +451,24 @@ impl Stack {
         }
         self.processes.iter().filter(|p| p.role != Role::Plant && p.lockstep).count()
     }
+}
+
+/// Removes `.` and `..` components lexically (the files may not exist yet).
+fn normalize(p: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out = PathBuf::new();
+    for c in p.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => {
+                if !out.pop() {
+                    out.push("..");
+                }
+            }
+            other => out.push(other.as_os_str()),
+        }
+    }
+    out
 }
 
 #[cfg(test)]
