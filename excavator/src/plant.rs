@@ -338,7 +338,8 @@ impl Plant {
         // Demand and load pressure of each section.
         let mut demand = [0.0; 3];
         let mut open = [0.0; 3];
-        let mut p_ls: f64 = 0.0;
+        // An idle LS line drains to tank, so it never reads below the back pressure.
+        let mut p_ls: f64 = p.back_pressure;
         for i in 0..3 {
             let sec = &p.sections[i];
             let x = self.spool[i];
@@ -406,7 +407,7 @@ impl Plant {
     fn evaluate(&mut self) {
         let forces = self.kin.gravity_forces(self.s, self.p.payload_kg);
         let sharing = hydraulics::flow_sharing(0.0, self.pump_flow, self.p.dp_margin);
-        self.record(forces, sharing, 0.0, 0.0);
+        self.record(forces, sharing, 0.0, self.p.back_pressure);
     }
 
     fn record(&mut self, forces: [f64; 3], sharing: hydraulics::Sharing, total: f64, p_ls: f64) {
