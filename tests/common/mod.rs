@@ -1,0 +1,156 @@
+//! Shared helpers of the end-to-end tests: unique domains, stack files in temp dirs, child
+//! processes that are always cleaned up.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The xcav binary under test.
+pub fn xcav() -> &'static str {
+    env!("CARGO_BIN_EXE_xcav")
+}
+
+/// Repository root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A domain no other test (or test run) uses.
+pub fn domain(tag: &str) -> String {
+    format!("e2e{}_{tag}", std::process::id())
+}
+
+/// A temporary directory removed on drop.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(tag: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("xcav-e2e-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).expect("temp dir");
+        Self(p)
+    }
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The default leveling stack rewritten for a test: absolute paths, the given clock and
+/// duration, recording into `dir`.
+pub fn leveling_stack(dir: &TempDir, clock: &str, duration_s: f64) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("configs/leveling.toml")).expect("default stack");
+    let configs = root().join("configs");
+    let text = text
+        .replace("clock = \"realtime\"", &format!("clock = \"{clock}\""))
+        .replace("duration_s = 60.0", &format!("duration_s = {duration_s}"))
+        .replace("\"machines/", &format!("\"{}/machines/", configs.display()))
+        .replace("\"../models/", &format!("\"{}/models/", root().display()))
+        .replace("\"../runs/leveling.mcap\"", &format!("{:?}", dir.path("run.mcap").display().to_string()));
+    let path = dir.path("stack.toml");
+    std::fs::write(&path, text).expect("write stack");
+    path
+}
+
+/// A running launcher that is killed (with its whole process group) if the test fails.
+pub struct Launcher {
+    pub child: Option<Child>,
+}
+
+impl Launcher {
+    pub fn start(args: &[&str]) -> Self {
+        let child = Command::new(xcav())
+            .args(args)
+            .current_dir(root())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start xcav");
+        Self { child: Some(child) }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map(|c| c.id()).unwrap_or(0)
+    }
+
+    /// Waits for the launcher with a generous timeout (it is killed if it hangs).
+    pub fn finish(mut self, timeout: Duration) -> Output {
+        let mut child = self.child.take().expect("running");
+        let start = Instant::now();
+        loop {
+            if let Ok(Some(_)) = child.try_wait() {
+                return child.wait_with_output().expect("output");
+            }
+            if start.elapsed() > timeout {
+                let _ = child.kill();
+                let out = child.wait_with_output().expect("output");
+                panic!(
+                    "xcav did not finish within {timeout:?}\nstdout:\n{}\nstderr:\n{}",
+                    String::from_utf8_lossy(&out.stdout),
+                    String::from_utf8_lossy(&out.stderr)
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        if let Some(c) = self.child.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Runs `xcav` to completion.
+pub fn run_xcav(args: &[&str], timeout: Duration) -> Output {
+    Launcher::start(args).finish(timeout)
+}
+
+/// Processes (other than us) whose environment names `domain`.
+pub fn processes_in_domain(domain: &str) -> Vec<u32> {
+    let needle = format!("XCAV_DOMAIN={domain}");
+    let mut found = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else { return found };
+    for e in entries.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        if let Ok(env) = std::fs::read(e.path().join("environ")) {
+            if env.split(|b| *b == 0).any(|kv| kv == needle.as_bytes()) {
+                // Zombies already exited; only count live processes.
+                let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+                if !stat.contains(") Z ") {
+                    found.push(pid);
+                }
+            }
+        }
+    }
+    found
+}
+
+/// Waits until no process of `domain` is left (children exit asynchronously after the launcher).
+pub fn assert_no_processes_left(domain: &str) {
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(10) {
+        if processes_in_domain(domain).is_empty() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    panic!("processes left behind in domain {domain}: {:?}", processes_in_domain(domain));
+}
+
+pub fn text(out: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+}
+
+pub fn exists(p: &Path) -> bool {
+    p.exists()
+}
