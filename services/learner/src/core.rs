@@ -105,6 +105,11 @@ impl CylinderLearner {
     pub fn step(&mut self, tick: u64, s: f64, dp_sys: f64) -> Gate {
         let i = (tick % HISTORY as u64) as usize;
         self.dp_ring[i] = dp_sys;
+        if !s.is_finite() {
+            // A broken position reading must not reach the filter state.
+            self.counts.refused += 1;
+            return Gate::NonFinite;
+        }
         if !self.started {
             self.estimator.reset(s);
             self.started = true;
