@@ -7,10 +7,15 @@ use std::time::Duration;
 fn data(n: usize, seed: u64) -> Dataset {
     let mut s = seed;
     let mut rnd = || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (s >> 11) as f64 / (1u64 << 53) as f64
     };
-    let mut d = Dataset::new(vec!["speed".into(), "accel".into(), "dp_sys".into()], "u".into());
+    let mut d = Dataset::new(
+        vec!["speed".into(), "accel".into(), "dp_sys".into()],
+        "u".into(),
+    );
     for _ in 0..n {
         let (v, a, p) = (2.4 * rnd() - 1.2, 8.0 * rnd() - 4.0, 20.0 + 230.0 * rnd());
         let q = (v + 0.05 * a) / (p / 100.0).sqrt().max(0.2);
@@ -21,7 +26,10 @@ fn data(n: usize, seed: u64) -> Dataset {
 }
 
 fn cfg() -> TrainConfig {
-    let n: Vec<String> = ["speed", "accel", "dp_sys"].iter().map(|s| s.to_string()).collect();
+    let n: Vec<String> = ["speed", "accel", "dp_sys"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
     TrainConfig {
         x_inputs: n.clone(),
         z_inputs: n,

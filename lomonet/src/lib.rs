@@ -15,6 +15,7 @@
 mod config;
 mod dataset;
 mod error;
+mod fastexp;
 mod file;
 mod fingerprint;
 mod model;

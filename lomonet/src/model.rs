@@ -1,5 +1,6 @@
 //! The trained network `Lmn`: scaling, partition, weights, metadata, and its evaluation.
 
+use crate::fastexp::exp_nonpos;
 use crate::fingerprint::Fnv1a;
 use crate::partition::Partition;
 use crate::{Dataset, LmnError, TrainConfig, MAX_INPUTS, MAX_MODELS};
@@ -382,19 +383,26 @@ impl Lmn {
         if features.len() < self.n_features() {
             return f64::NAN;
         }
-        let mut phi = [0.0; MAX_MODELS];
-        let m = self.validities_into(features, &mut phi);
+        // Fused: Σ μ_i ŷ_i / Σ μ_i, without materialising normalised Φ.
+        let mut zs = [0.0; MAX_INPUTS];
+        self.scaled_z(features, &mut zs);
+        let mut q = [0.0; MAX_MODELS];
+        let qmin = self.partition.exponents(&zs[..self.z_idx.len()], &mut q);
         let mut xt = [0.0; MAX_INPUTS + 1];
         let p = self.regressor(features, &mut xt);
-        let mut y = 0.0;
-        for (i, w) in self.weights.chunks_exact(p).enumerate().take(m) {
-            let mut yi = 0.0;
-            for a in 0..p {
-                yi += w[a] * xt[a];
-            }
-            y += phi[i] * yi;
+        let xt = &xt[..p];
+        let m = self.n_models();
+        // Separate pass so the exponentials vectorise.
+        for qi in q[..m].iter_mut() {
+            *qi = exp_nonpos(-0.5 * (*qi - qmin));
         }
-        y
+        let (mut num, mut den) = (0.0, 0.0);
+        for (w, &mu) in self.weights.chunks_exact(p).zip(&q[..m]) {
+            let yi: f64 = w.iter().zip(xt).map(|(a, b)| a * b).sum();
+            num += mu * yi;
+            den += mu;
+        }
+        num / den
     }
 
     /// Like [`Lmn::predict`] but checks length and finiteness, naming the bad feature.

@@ -4,6 +4,7 @@
 //! deviations `σ_i` (LoLiMoT: `c = (lower+upper)/2`, `σ = k_σ·(upper−lower)`).
 //! `μ_i(z) = exp(−½ Σ_d (z_d − c_id)²/σ_id²)` and `Φ_i = μ_i / Σ_j μ_j`.
 
+use crate::fastexp::exp_nonpos;
 use crate::{LmnError, MAX_MODELS};
 
 /// Leaves of a partition in scaled z coordinates, stored flat (`n_leaves × nz`, row-major).
@@ -115,32 +116,57 @@ impl Partition {
         }
     }
 
+    /// Writes the exponents `q_i = Σ_d (zs_d − c_id)²/σ_id²` into `q[..n_leaves]` and returns
+    /// their minimum. Allocation-free; monomorphised on the z count so the inner loop unrolls.
+    #[inline]
+    pub(crate) fn exponents(&self, zs: &[f64], q: &mut [f64; MAX_MODELS]) -> f64 {
+        match self.nz {
+            0 => {
+                q[0] = 0.0;
+                0.0
+            }
+            1 => self.exponents_n::<1>(zs, q),
+            2 => self.exponents_n::<2>(zs, q),
+            3 => self.exponents_n::<3>(zs, q),
+            4 => self.exponents_n::<4>(zs, q),
+            5 => self.exponents_n::<5>(zs, q),
+            6 => self.exponents_n::<6>(zs, q),
+            7 => self.exponents_n::<7>(zs, q),
+            _ => self.exponents_n::<8>(zs, q),
+        }
+    }
+
+    #[inline]
+    fn exponents_n<const NZ: usize>(&self, zs: &[f64], q: &mut [f64; MAX_MODELS]) -> f64 {
+        let mut z = [0.0; NZ];
+        z.copy_from_slice(&zs[..NZ]);
+        let mut qmin = f64::INFINITY;
+        let leaves = self
+            .centre
+            .chunks_exact(NZ)
+            .zip(self.inv_var.chunks_exact(NZ));
+        for (qi, (c, h)) in q.iter_mut().zip(leaves) {
+            let mut acc = 0.0;
+            for d in 0..NZ {
+                let t = z[d] - c[d];
+                acc += t * t * h[d];
+            }
+            *qi = acc;
+            qmin = qmin.min(acc);
+        }
+        qmin
+    }
+
     /// Writes `Φ_i(zs)` for all leaves into `out[..n_leaves]`; `zs` are scaled, clamped z values.
     ///
     /// Uses the minimum exponent as a shift, so the sum never underflows to 0 even for
     /// narrow Gaussians. Allocation-free.
-    pub(crate) fn validities_scaled(&self, zs: &[f64], out: &mut [f64]) {
+    pub(crate) fn validities_scaled(&self, zs: &[f64], out: &mut [f64; MAX_MODELS]) {
         let m = self.n_leaves();
-        let nz = self.nz;
-        if nz == 0 {
-            out[0] = 1.0;
-            return;
-        }
-        let mut qmin = f64::INFINITY;
-        for i in 0..m {
-            let c = &self.centre[i * nz..(i + 1) * nz];
-            let h = &self.inv_var[i * nz..(i + 1) * nz];
-            let mut q = 0.0;
-            for d in 0..nz {
-                let t = zs[d] - c[d];
-                q += t * t * h[d];
-            }
-            out[i] = q;
-            qmin = qmin.min(q);
-        }
+        let qmin = self.exponents(zs, out);
         let mut sum = 0.0;
         for o in out[..m].iter_mut() {
-            let mu = (-0.5 * (*o - qmin)).exp();
+            let mu = exp_nonpos(-0.5 * (*o - qmin));
             *o = mu;
             sum += mu;
         }
@@ -165,7 +191,7 @@ mod tests {
     fn validities_sum_to_one_and_peak_at_own_centre() {
         let p = Partition::from_boxes(2, vec![0.0, 0.0, 0.5, 0.0], vec![0.5, 1.0, 1.0, 1.0], 0.4)
             .unwrap();
-        let mut out = [0.0; 2];
+        let mut out = [0.0; MAX_MODELS];
         p.validities_scaled(&[0.25, 0.5], &mut out);
         assert!((out[0] + out[1] - 1.0).abs() < 1e-15);
         assert!(out[0] > 0.9);
@@ -192,7 +218,7 @@ mod tests {
     #[test]
     fn narrow_gaussians_do_not_underflow() {
         let p = Partition::from_boxes(1, vec![0.0, 0.5], vec![0.5, 1.0], 1e-4).unwrap();
-        let mut out = [0.0; 2];
+        let mut out = [0.0; MAX_MODELS];
         p.validities_scaled(&[0.0], &mut out);
         assert!(out.iter().all(|v| v.is_finite()));
         assert!((out[0] - 1.0).abs() < 1e-12);

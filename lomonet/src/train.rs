@@ -5,6 +5,7 @@
 //! O(N) instead of O(N·M). The μ of every leaf is cached (as f32: it only ranks leaves by
 //! local loss), so choosing the worst leaf needs no exponentials.
 
+use crate::fastexp::exp_nonpos;
 use crate::model::{HistoryEntry, InputLayout, Lmn, TrainSummary};
 use crate::partition::Partition;
 use crate::wls::WlsAccumulator;
@@ -86,6 +87,13 @@ fn shift_for(leaf: &Leaf, data: &Scaled) -> [f64; MAX_INPUTS] {
         Some(d) if a < data.nx => 0.5 * (leaf.lo[d] + leaf.up[d]),
         _ => 0.5,
     })
+}
+
+/// Row accessor returning fixed-size arrays (row-major `n × NX` data).
+fn fixed_rows<'a, const NX: usize>(x: &'a [f64], n: usize) -> impl Fn(usize) -> &'a [f64; NX] {
+    let x = &x[..n * NX];
+    // A slice of exactly NX elements always converts; this cannot fail.
+    move |k| <&[f64; NX]>::try_from(&x[k * NX..k * NX + NX]).expect("row of NX inputs")
 }
 
 fn nrmse(sse: f64, sst: f64, n: usize) -> f64 {
@@ -418,7 +426,7 @@ impl<'a> Trainer<'a> {
         let mut s = Vec::with_capacity(n);
         let mut num = Vec::with_capacity(n);
         for k in 0..n {
-            let m = (-0.5 * geo.q(&root, d, k)).exp();
+            let m = exp_nonpos(-0.5 * geo.q(&root, d, k));
             mu0.push(m as f32);
             s.push(m);
             num.push(m * yhat(&root.w, d.x(k)));
@@ -432,7 +440,7 @@ impl<'a> Trainer<'a> {
                 let mut vs = Vec::with_capacity(v.n);
                 let mut vnum = Vec::with_capacity(v.n);
                 for k in 0..v.n {
-                    let m = (-0.5 * geo.q(&root, v, k)).exp();
+                    let m = exp_nonpos(-0.5 * geo.q(&root, v, k));
                     vs.push(m);
                     vnum.push(m * yhat(&root.w, v.x(k)));
                 }
@@ -624,13 +632,28 @@ impl<'a> Trainer<'a> {
         for k in 0..self.d.n {
             let q = self.geo.q(leaf, self.d, k);
             self.qp[k] = q;
-            self.mup[k] = (-0.5 * q).exp();
+            self.mup[k] = exp_nonpos(-0.5 * q);
             self.yp[k] = yhat(&leaf.w, self.d.x(k));
         }
     }
 
     /// Splits leaf `j` in `dim`, fits both halves, returns the new training SSE.
     fn trial(&mut self, j: usize, dim: usize) -> Option<f64> {
+        // Monomorphise on the number of x inputs so the per-sample loops unroll.
+        match self.d.nx {
+            0 => self.trial_n::<0>(j, dim),
+            1 => self.trial_n::<1>(j, dim),
+            2 => self.trial_n::<2>(j, dim),
+            3 => self.trial_n::<3>(j, dim),
+            4 => self.trial_n::<4>(j, dim),
+            5 => self.trial_n::<5>(j, dim),
+            6 => self.trial_n::<6>(j, dim),
+            7 => self.trial_n::<7>(j, dim),
+            _ => self.trial_n::<8>(j, dim),
+        }
+    }
+
+    fn trial_n<const NX: usize>(&mut self, j: usize, dim: usize) -> Option<f64> {
         let d = self.d;
         let parent = &self.leaves[j];
         let mid = 0.5 * (parent.lo[dim] + parent.up[dim]);
@@ -641,37 +664,46 @@ impl<'a> Trainer<'a> {
         let (cp, hp) = self.geo.gauss(parent.lo[dim], parent.up[dim]);
         let (cl, hl) = self.geo.gauss(left.lo[dim], left.up[dim]);
         let (cr, hr) = self.geo.gauss(right.lo[dim], right.up[dim]);
-        let mut acc_l = WlsAccumulator::new(d.nx, &shift_for(&left, d));
-        let mut acc_r = WlsAccumulator::new(d.nx, &shift_for(&right, d));
-        let z = &d.z[dim];
+        let mut acc_l = WlsAccumulator::new(NX, &shift_for(&left, d));
+        let mut acc_r = WlsAccumulator::new(NX, &shift_for(&right, d));
+        let z = &d.z[dim][..d.n];
         let c = &mut self.cand;
+        let (mu_l, mu_r) = (&mut c.mu_l[..d.n], &mut c.mu_r[..d.n]);
+        let (qp, mup, s) = (&self.qp[..d.n], &self.mup[..d.n], &self.s[..d.n]);
+        let xs = fixed_rows::<NX>(&d.x, d.n);
         for k in 0..d.n {
             let zk = z[k];
             let tp = (zk - cp) * (zk - cp) * hp;
-            let rest = (self.qp[k] - tp).max(0.0);
-            let ml = (-0.5 * (rest + (zk - cl) * (zk - cl) * hl)).exp();
-            let mr = (-0.5 * (rest + (zk - cr) * (zk - cr) * hr)).exp();
-            c.mu_l[k] = ml;
-            c.mu_r[k] = mr;
-            let inv = 1.0 / (self.s[k] - self.mup[k] + ml + mr);
-            let x = d.x(k);
-            acc_l.add(ml * inv, x, d.y[k]);
-            acc_r.add(mr * inv, x, d.y[k]);
+            let rest = (qp[k] - tp).max(0.0);
+            let ml = exp_nonpos(-0.5 * (rest + (zk - cl) * (zk - cl) * hl));
+            let mr = exp_nonpos(-0.5 * (rest + (zk - cr) * (zk - cr) * hr));
+            mu_l[k] = ml;
+            mu_r[k] = mr;
+            let inv = 1.0 / (s[k] - mup[k] + ml + mr);
+            let x = xs(k);
+            acc_l.add_fixed::<NX>(ml * inv, x, d.y[k]);
+            acc_r.add_fixed::<NX>(mr * inv, x, d.y[k]);
         }
         if acc_l.weight_sum() < self.min_child || acc_r.weight_sum() < self.min_child {
             return None;
         }
         left.w = acc_l.solve(self.cfg.ridge)?;
         right.w = acc_r.solve(self.cfg.ridge)?;
+        let (num, yp, y) = (&self.num[..d.n], &self.yp[..d.n], &d.y[..d.n]);
+        let yh = |w: &[f64; MAX_INPUTS + 1], x: &[f64; NX]| {
+            let mut v = w[0];
+            for a in 0..NX {
+                v += w[a + 1] * x[a];
+            }
+            v
+        };
         let mut sse = 0.0;
         for k in 0..d.n {
-            let (ml, mr) = (c.mu_l[k], c.mu_r[k]);
-            let x = d.x(k);
-            let s = self.s[k] - self.mup[k] + ml + mr;
-            let num = self.num[k] - self.mup[k] * self.yp[k]
-                + ml * yhat(&left.w, x)
-                + mr * yhat(&right.w, x);
-            let e = d.y[k] - num / s;
+            let (ml, mr) = (mu_l[k], mu_r[k]);
+            let x = xs(k);
+            let sk = s[k] - mup[k] + ml + mr;
+            let nk = num[k] - mup[k] * yp[k] + ml * yh(&left.w, x) + mr * yh(&right.w, x);
+            let e = y[k] - nk / sk;
             sse += e * e;
         }
         if !sse.is_finite() {
@@ -703,9 +735,9 @@ impl<'a> Trainer<'a> {
             let parent = &self.leaves[j];
             for k in 0..v.n {
                 let x = v.x(k);
-                let mp = (-0.5 * self.geo.q(parent, v, k)).exp();
-                let ml = (-0.5 * self.geo.q(&t.left, v, k)).exp();
-                let mr = (-0.5 * self.geo.q(&t.right, v, k)).exp();
+                let mp = exp_nonpos(-0.5 * self.geo.q(parent, v, k));
+                let ml = exp_nonpos(-0.5 * self.geo.q(&t.left, v, k));
+                let mr = exp_nonpos(-0.5 * self.geo.q(&t.right, v, k));
                 self.vs[k] += ml + mr - mp;
                 self.vnum[k] +=
                     ml * yhat(&t.left.w, x) + mr * yhat(&t.right.w, x) - mp * yhat(&parent.w, x);

@@ -56,6 +56,26 @@ impl WlsAccumulator {
         }
     }
 
+    /// [`WlsAccumulator::add`] with the input count fixed at compile time (`NX == nx`), so
+    /// the loops unroll; used by the training hot loop.
+    #[inline(always)]
+    pub fn add_fixed<const NX: usize>(&mut self, w: f64, x: &[f64; NX], y: f64) {
+        let mut u = [0.0; NX];
+        for a in 0..NX {
+            u[a] = x[a] - self.shift[a];
+        }
+        self.sw += w;
+        self.sy += w * y;
+        for a in 0..NX {
+            let wu = w * u[a];
+            self.sx[a] += wu;
+            self.sxy[a] += wu * y;
+            for b in a..NX {
+                self.sxx[a * MAX_INPUTS + b] += wu * u[b];
+            }
+        }
+    }
+
     /// Sum of weights `Σφ` (the effective number of samples).
     pub fn weight_sum(&self) -> f64 {
         self.sw

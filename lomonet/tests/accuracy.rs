@@ -32,7 +32,10 @@ fn demo1_hyperbola_15_llms() {
     let p = m.predict_batch(&te);
     let (e, r) = (rmse(&p, &te.y), r2(&p, &te.y));
     // Extrapolation on [-0.05, 1.2] as in the LMN-Tool demo: linear continuation, no blow-up.
-    let ex: Vec<f64> = [-0.05, 1.1, 1.2].iter().map(|&u| m.predict(&[u]) - f(u)).collect();
+    let ex: Vec<f64> = [-0.05, 1.1, 1.2]
+        .iter()
+        .map(|&u| m.predict(&[u]) - f(u))
+        .collect();
     println!(
         "demo1: {} LLMs, test RMSE {e:.5}, R2 {r:.6}, extrapolation errors {ex:?}",
         m.n_models()
@@ -87,7 +90,11 @@ fn validation_returns_best_network_of_history() {
     let h = &m.train_summary().history;
     let best = h
         .iter()
-        .min_by(|a, b| a.validation_nrmse.unwrap().total_cmp(&b.validation_nrmse.unwrap()))
+        .min_by(|a, b| {
+            a.validation_nrmse
+                .unwrap()
+                .total_cmp(&b.validation_nrmse.unwrap())
+        })
         .unwrap();
     println!(
         "validation: history up to {} LLMs, best {} (val NRMSE {:.4}); stop: {}",
@@ -97,7 +104,10 @@ fn validation_returns_best_network_of_history() {
         m.train_summary().stop_reason
     );
     assert_eq!(m.n_models(), best.n_models);
-    assert!(h.last().unwrap().n_models > best.n_models, "no deterioration seen");
+    assert!(
+        h.last().unwrap().n_models > best.n_models,
+        "no deterioration seen"
+    );
     assert!(m.train_summary().stop_reason.contains("validation"));
     let vr = m.train_summary().validation_rmse.unwrap();
     assert!((vr / va_std(&va) - best.validation_nrmse.unwrap()).abs() < 1e-9);

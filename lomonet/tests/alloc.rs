@@ -30,12 +30,15 @@ fn hot_paths_do_not_allocate() {
     let mut d = Dataset::new(vec!["v".into(), "a".into(), "dp".into()], "u".into());
     let mut s = 1u64;
     let mut rnd = || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (s >> 11) as f64 / (1u64 << 53) as f64
     };
     for _ in 0..6000 {
         let (v, a, p) = (rnd() * 2.0 - 1.0, rnd() * 2.0 - 1.0, 20.0 + 200.0 * rnd());
-        d.push(&[v, a, p], 50.0 * v / (p / 100.0).sqrt() + 3.0 * a).unwrap();
+        d.push(&[v, a, p], 50.0 * v / (p / 100.0).sqrt() + 3.0 * a)
+            .unwrap();
     }
     let names = vec!["v".to_string(), "a".to_string(), "dp".to_string()];
     let cfg = TrainConfig {
@@ -67,5 +70,10 @@ fn hot_paths_do_not_allocate() {
     m.set_weights(&w).unwrap();
     let after = ALLOCS.load(Ordering::SeqCst);
     assert!(acc.is_finite());
-    assert_eq!(after - before, 0, "hot paths allocated {} times", after - before);
+    assert_eq!(
+        after - before,
+        0,
+        "hot paths allocated {} times",
+        after - before
+    );
 }

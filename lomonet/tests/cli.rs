@@ -26,15 +26,38 @@ fn fit_then_predict() {
     let out = lmn()
         .args(["fit", "--csv"])
         .arg(dir.join("train.csv"))
-        .args(["--x", "speed,accel", "--z", "speed,accel", "--y", "u", "--max-models", "8"])
+        .args([
+            "--x",
+            "speed,accel",
+            "--z",
+            "speed,accel",
+            "--y",
+            "u",
+            "--max-models",
+            "8",
+        ])
         .args(["--smoothness", "1.2", "--meta", "cylinder=arm", "--out"])
         .arg(&model)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stderr).contains("[  8/8]"));
-    let out = lmn().args(["predict", "--model"]).arg(&model).arg("--csv").arg(dir.join("test.csv")).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = lmn()
+        .args(["predict", "--model"])
+        .arg(&model)
+        .arg("--csv")
+        .arg(dir.join("test.csv"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = String::from_utf8(out.stdout).unwrap();
     let mut lines = stdout.lines();
     assert_eq!(lines.next(), Some("prediction"));
@@ -46,16 +69,34 @@ fn fit_then_predict() {
     assert!(rmse < 0.3, "{stderr}");
     // Bad CSV: non-numeric cell names line and column.
     std::fs::write(dir.join("bad.csv"), "accel,speed\n0.1,0.2\n0.3,abc\n").unwrap();
-    let out = lmn().args(["predict", "--model"]).arg(&model).arg("--csv").arg(dir.join("bad.csv")).output().unwrap();
+    let out = lmn()
+        .args(["predict", "--model"])
+        .arg(&model)
+        .arg("--csv")
+        .arg(dir.join("bad.csv"))
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("line 3") && e.contains("column `speed`"), "{e}");
     // Missing column and empty file.
     std::fs::write(dir.join("miss.csv"), "accel\n0.1\n").unwrap();
-    let out = lmn().args(["predict", "--model"]).arg(&model).arg("--csv").arg(dir.join("miss.csv")).output().unwrap();
+    let out = lmn()
+        .args(["predict", "--model"])
+        .arg(&model)
+        .arg("--csv")
+        .arg(dir.join("miss.csv"))
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing column `speed`"));
     std::fs::write(dir.join("empty.csv"), "").unwrap();
-    let out = lmn().args(["fit", "--csv"]).arg(dir.join("empty.csv")).args(["--x", "a", "--y", "u", "--out"]).arg(dir.join("m2.json")).output().unwrap();
+    let out = lmn()
+        .args(["fit", "--csv"])
+        .arg(dir.join("empty.csv"))
+        .args(["--x", "a", "--y", "u", "--out"])
+        .arg(dir.join("m2.json"))
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("empty file"));
     std::fs::remove_dir_all(dir).unwrap();
 }

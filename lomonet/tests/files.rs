@@ -20,14 +20,20 @@ fn round_trip_is_byte_identical_and_predicts_the_same() {
     assert_eq!(back, m);
     assert_eq!(back.to_json_string(), m.to_json_string());
     assert_eq!(back.fingerprint(), m.fingerprint());
-    assert_eq!(back.metadata().get("cylinder").map(String::as_str), Some("boom"));
+    assert_eq!(
+        back.metadata().get("cylinder").map(String::as_str),
+        Some("boom")
+    );
     let mut rng = Rng(3);
     for _ in 0..100 {
         let f = [rng.range(-0.2, 1.2), rng.range(-0.2, 1.2)];
         assert_eq!(back.predict(&f).to_bits(), m.predict(&f).to_bits());
     }
     // No temporary file is left behind by the atomic write.
-    let names: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+    let names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
     assert_eq!(names.len(), 1, "{names:?}");
     std::fs::remove_dir_all(dir).unwrap();
 }
@@ -68,14 +74,24 @@ fn corrupted_truncated_and_nan_files_are_refused() {
     let rest = &json[first_sigma..];
     let end = rest.find(|c: char| c == ',' || c == ']').unwrap();
     let num = rest[..end].trim();
-    let with = |s: &str| format!("{}{}{}", &json[..first_sigma], rest[..end].replacen(num, s, 1), &rest[end..]);
+    let with = |s: &str| {
+        format!(
+            "{}{}{}",
+            &json[..first_sigma],
+            rest[..end].replacen(num, s, 1),
+            &rest[end..]
+        )
+    };
     let e = err_of(&with("NaN"));
     assert!(e.contains("line"), "{e}");
     let e = err_of(&with("null"));
     assert!(e.contains("null") && e.contains("f64"), "{e}");
     // Negative sigma names the leaf and dimension.
     let e = err_of(&with("-0.25"));
-    assert!(e.contains("partition.leaves[0].sigma[0]") && e.contains("> 0"), "{e}");
+    assert!(
+        e.contains("partition.leaves[0].sigma[0]") && e.contains("> 0"),
+        "{e}"
+    );
     // Changed centre: the fingerprint no longer matches.
     let mut j: serde_json::Value = serde_json::from_str(&json).unwrap();
     j["partition"]["leaves"][1]["centre"][0] = serde_json::json!(0.123);
@@ -102,7 +118,9 @@ fn corrupted_truncated_and_nan_files_are_refused() {
     let e = err_of(&j.to_string());
     assert!(e.contains("partition"), "{e}");
     // A file that is not there names the path.
-    let e = Lmn::load(std::path::Path::new("/nonexistent/m.json")).unwrap_err().to_string();
+    let e = Lmn::load(std::path::Path::new("/nonexistent/m.json"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("/nonexistent/m.json"), "{e}");
 }
 
@@ -121,7 +139,11 @@ fn weights_export_import_and_fingerprint_mismatch() {
     w2.weights.iter_mut().for_each(|v| *v += 1.0);
     m2.import_weights(&w2).unwrap();
     assert!((m2.predict(&[0.3, 0.3]) - m.predict(&[0.3, 0.3]) - 1.0).abs() > 0.0);
-    assert_eq!(m2.fingerprint(), m.fingerprint(), "weights are not part of the fingerprint");
+    assert_eq!(
+        m2.fingerprint(),
+        m.fingerprint(),
+        "weights are not part of the fingerprint"
+    );
     // Files.
     let dir = tmpdir("w");
     let p = dir.join("w.json");
@@ -129,10 +151,16 @@ fn weights_export_import_and_fingerprint_mismatch() {
     assert_eq!(WeightsFile::load(&p).unwrap(), w2);
     let mut bad = w2.clone();
     bad.weights[3] = f64::NAN;
-    assert!(m2.import_weights(&bad).unwrap_err().to_string().contains("weights[3]"));
+    assert!(m2
+        .import_weights(&bad)
+        .unwrap_err()
+        .to_string()
+        .contains("weights[3]"));
     bad.weights.pop();
     assert!(bad.validate().unwrap_err().to_string().contains("length"));
-    let e = WeightsFile::from_json_str("{\"format_version\": 1").unwrap_err().to_string();
+    let e = WeightsFile::from_json_str("{\"format_version\": 1")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("EOF"), "{e}");
     std::fs::remove_dir_all(dir).unwrap();
     // set_weights validates too.
@@ -140,5 +168,9 @@ fn weights_export_import_and_fingerprint_mismatch() {
     assert!(m2.set_weights(&vec![0.0; n - 1]).is_err());
     let mut ws = m2.weights().to_vec();
     ws[0] = f64::INFINITY;
-    assert!(m2.set_weights(&ws).unwrap_err().to_string().contains("weights[0][0]"));
+    assert!(m2
+        .set_weights(&ws)
+        .unwrap_err()
+        .to_string()
+        .contains("weights[0][0]"));
 }

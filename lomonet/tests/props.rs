@@ -74,7 +74,11 @@ proptest! {
 fn short_or_nan_input_is_reported() {
     let m = model();
     assert!(m.predict(&[0.5]).is_nan());
-    assert!(m.try_predict(&[0.5]).unwrap_err().to_string().contains("expected 2 features"));
+    assert!(m
+        .try_predict(&[0.5])
+        .unwrap_err()
+        .to_string()
+        .contains("expected 2 features"));
     let e = m.try_predict(&[0.5, f64::NAN]).unwrap_err().to_string();
     assert!(e.contains("column `u2`"), "{e}");
     let mut out = [0.0; 1];

@@ -28,7 +28,9 @@ fn lambda_one_converges_to_batch_wls() {
     let g = |a: f64, b: f64| 3.0 * a - 2.0 * b * b + 0.5 + (5.0 * a).sin();
     let stream = data2(4000, 99, g);
     let (n_m, p) = (m.n_models(), m.n_params());
-    let mut accs: Vec<WlsAccumulator> = (0..n_m).map(|_| WlsAccumulator::new(p - 1, &[0.5, 0.5])).collect();
+    let mut accs: Vec<WlsAccumulator> = (0..n_m)
+        .map(|_| WlsAccumulator::new(p - 1, &[0.5, 0.5]))
+        .collect();
     let mut phi = vec![0.0; n_m];
     for k in 0..stream.len() {
         let f = stream.row(k);
@@ -53,7 +55,11 @@ fn lambda_one_converges_to_batch_wls() {
     assert_eq!(rls.updates(), 4000);
 }
 
-fn grid_rmse(rls: &LocalRls, g: &dyn Fn(f64, f64) -> f64, region: &dyn Fn(f64, f64) -> bool) -> f64 {
+fn grid_rmse(
+    rls: &LocalRls,
+    g: &dyn Fn(f64, f64) -> f64,
+    region: &dyn Fn(f64, f64) -> bool,
+) -> f64 {
     let mut se = 0.0;
     let mut n = 0;
     for i in 0..=40 {
@@ -95,9 +101,15 @@ fn adapts_to_gain_and_offset_change() {
         trace.last().unwrap().1
     );
     let e_at = trace.iter().find(|(k, _)| *k == 500).map(|t| t.1).unwrap();
-    assert!(e_at <= e0 / 5.0, "after 500 samples RMSE {e_at} vs initial {e0}");
+    assert!(
+        e_at <= e0 / 5.0,
+        "after 500 samples RMSE {e_at} vs initial {e0}"
+    );
     let e_end = trace.last().unwrap().1;
-    assert!(e_end <= e0 / 20.0, "after 20000 samples RMSE {e_end} vs initial {e0}");
+    assert!(
+        e_end <= e0 / 20.0,
+        "after 20000 samples RMSE {e_end} vs initial {e0}"
+    );
 }
 
 #[test]
@@ -124,7 +136,10 @@ fn unvisited_models_do_not_drift() {
     for i in 0..n_m {
         if max_phi[i] <= cfg.activity_threshold {
             untouched += 1;
-            assert_eq!(&rls.weights()[i * p..(i + 1) * p], &m.weights()[i * p..(i + 1) * p]);
+            assert_eq!(
+                &rls.weights()[i * p..(i + 1) * p],
+                &m.weights()[i * p..(i + 1) * p]
+            );
         }
     }
     // Far from the excited region the adapted network still models the *old* process.
@@ -133,12 +148,21 @@ fn unvisited_models_do_not_drift() {
     let near = |a: f64, _: f64| a <= 0.25;
     let near_new = grid_rmse(&rls, &changed, &near);
     println!("untouched models {untouched}/{n_m}; far RMSE vs old f {far_old:.4}; near RMSE vs new f {near_new:.4}");
-    assert!(untouched >= n_m / 3, "only {untouched} of {n_m} models were out of reach");
+    assert!(
+        untouched >= n_m / 3,
+        "only {untouched} of {n_m} models were out of reach"
+    );
     let rls0 = LocalRls::new(&m, cfg).unwrap();
     let far_before = grid_rmse(&rls0, &f2, &far);
-    assert!(far_old <= far_before + 0.02, "far region drifted: {far_before} -> {far_old}");
+    assert!(
+        far_old <= far_before + 0.02,
+        "far region drifted: {far_before} -> {far_old}"
+    );
     let near_before = grid_rmse(&rls0, &changed, &near);
-    assert!(near_new < near_before / 5.0, "near region did not adapt: {near_before} -> {near_new}");
+    assert!(
+        near_new < near_before / 5.0,
+        "near region did not adapt: {near_before} -> {near_new}"
+    );
 }
 
 #[test]
@@ -160,7 +184,10 @@ fn covariance_bounded_under_low_excitation() {
         (rls, max_tr)
     };
     let (rls, max_tr) = run(cfg, 1_000_000);
-    println!("capped: max trace over 1e6 updates {max_tr:.1} (cap {})", cfg.trace_cap);
+    println!(
+        "capped: max trace over 1e6 updates {max_tr:.1} (cap {})",
+        cfg.trace_cap
+    );
     assert!(max_tr <= cfg.trace_cap * (1.0 + 1e-12) && max_tr.is_finite());
     assert!(rls.weights().iter().all(|w| w.is_finite()));
     // Models above the threshold fit the sample; the rest keep their offline weights.
@@ -169,7 +196,13 @@ fn covariance_bounded_under_low_excitation() {
     println!("error at the sample: before {before:.4}, after {after:.4}");
     assert!(after < before);
     // Without the cap the same stream winds up: the test above could fail.
-    let (_, wound) = run(RlsConfig { trace_cap: f64::INFINITY, ..cfg }, 2_000);
+    let (_, wound) = run(
+        RlsConfig {
+            trace_cap: f64::INFINITY,
+            ..cfg
+        },
+        2_000,
+    );
     println!("uncapped: max trace after 2000 updates {wound:.3e}");
     assert!(wound > 1e6 * cfg.trace_cap || !wound.is_finite());
 }
@@ -192,8 +225,14 @@ fn bad_samples_are_rejected_without_change() {
     rls.reset(&m);
     assert_eq!(rls.weights(), m.weights());
     assert_eq!(rls.updates(), 0);
-    assert!(LocalRls::new(&m, RlsConfig { forgetting: 1.5, ..RlsConfig::default() })
-        .unwrap_err()
-        .to_string()
-        .contains("forgetting"));
+    assert!(LocalRls::new(
+        &m,
+        RlsConfig {
+            forgetting: 1.5,
+            ..RlsConfig::default()
+        }
+    )
+    .unwrap_err()
+    .to_string()
+    .contains("forgetting"));
 }

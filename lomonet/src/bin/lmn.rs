@@ -12,7 +12,11 @@ use std::io::Write;
 use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(name = "lmn", version, about = "LoLiMoT local model networks: fit and predict from CSV")]
+#[command(
+    name = "lmn",
+    version,
+    about = "LoLiMoT local model networks: fit and predict from CSV"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -188,7 +192,12 @@ fn main() -> Result<()> {
                 let sse: f64 = pred.iter().zip(&data.y).map(|(p, y)| (y - p).powi(2)).sum();
                 let sst: f64 = data.y.iter().map(|y| (y - mean).powi(2)).sum();
                 let r2 = if sst > 0.0 { 1.0 - sse / sst } else { f64::NAN };
-                eprintln!("RMSE {:.6}  R² {:.6}  (n = {})", (sse / n).sqrt(), r2, pred.len());
+                eprintln!(
+                    "RMSE {:.6}  R² {:.6}  (n = {})",
+                    (sse / n).sqrt(),
+                    r2,
+                    pred.len()
+                );
             }
         }
     }
