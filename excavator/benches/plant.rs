@@ -1,1 +1,60 @@
-fn main(){}
+//! Plant speed: one simulated second (1000 steps of h = 1 ms, 100 control ticks with a new
+//! command and a sensor sample each). Realtime factor = 1 s / reported time.
+#![allow(clippy::needless_range_loop)]
+use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use excavator::*;
+
+fn plant_second(c: &mut Criterion) {
+    let cfg = MachineConfig::default_machine();
+    let mut plant = Plant::new(&cfg, Mode::Normal, 1).unwrap();
+    let mut exc = Excitation::new(
+        &ExcitationConfig::Aprbs {
+            hold_min: 0.2,
+            hold_max: 1.5,
+            amplitude: 100.0,
+            cylinders: vec![0, 1, 2],
+            zero_probability: 0.0,
+        },
+        1,
+        0.01,
+    )
+    .unwrap();
+    let mut guard = WorkspaceGuard::new(plant.kinematics(), 0.1);
+    let mut t = 0.0;
+    c.bench_function("plant: 1 simulated second (1000 x 1 ms, 100 ticks)", |b| {
+        b.iter(|| {
+            for _ in 0..100 {
+                let m = plant.measure();
+                plant.apply(guard.filter(m.s, exc.sample(t)));
+                plant.advance(0.01);
+                t += 0.01;
+            }
+            black_box(plant.truth())
+        })
+    });
+}
+
+fn estimator_and_reference(c: &mut Criterion) {
+    let cfg = MachineConfig::default_machine();
+    let kin = Kinematics::new(&cfg);
+    let start = kin.inverse(Pose::new(5.5, -0.5, -0.6)).unwrap();
+    let traj = Trajectory::plan(&TaskConfig::default_leveling(), &kin, start).unwrap();
+    let mut k = 0u64;
+    c.bench_function("trajectory: sample", |b| {
+        b.iter(|| {
+            k = (k + 1) % 5000;
+            black_box(traj.sample(k as f64 * 0.01))
+        })
+    });
+    let mut est = CausalEstimator::new(0.01, 5.0);
+    let mut x = 0.0;
+    c.bench_function("estimator: update", |b| {
+        b.iter(|| {
+            x += 1e-4;
+            black_box(est.update(black_box(x)))
+        })
+    });
+}
+
+criterion_group!(benches, plant_second, estimator_and_reference);
+criterion_main!(benches);

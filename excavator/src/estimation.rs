@@ -122,7 +122,10 @@ impl CausalEstimator {
         let ds = s - self.prev;
         let mut n = [0.0; 3];
         for (r, nr) in n.iter_mut().enumerate() {
-            *nr = -self.phi[r][0] * d + self.phi[r][1] * x[1] + self.phi[r][2] * x[2] + self.gamma[r] * ds;
+            *nr = -self.phi[r][0] * d
+                + self.phi[r][1] * x[1]
+                + self.phi[r][2] * x[2]
+                + self.gamma[r] * ds;
         }
         n[0] += self.prev;
         self.x = n;
@@ -204,7 +207,8 @@ impl Biquad {
         let Some(&x0) = x.first() else { return };
         let (mut x1, mut x2, mut y1, mut y2) = (x0, x0, x0, x0);
         for v in x.iter_mut() {
-            let y = self.b[0] * *v + self.b[1] * x1 + self.b[2] * x2 - self.a[0] * y1 - self.a[1] * y2;
+            let y =
+                self.b[0] * *v + self.b[1] * x1 + self.b[2] * x2 - self.a[0] * y1 - self.a[1] * y2;
             x2 = x1;
             x1 = *v;
             y2 = y1;
@@ -217,7 +221,7 @@ impl Biquad {
 /// Forward-backward (zero-phase) Butterworth low-pass with odd reflection padding at both ends.
 pub fn zero_phase_lowpass(s: &[f64], dt: f64, cutoff_hz: f64) -> Vec<f64> {
     let n = s.len();
-    if n < 3 || !(dt > 0.0) || !(cutoff_hz > 0.0) {
+    if n < 3 || !(dt.is_finite() && dt > 0.0 && cutoff_hz.is_finite() && cutoff_hz > 0.0) {
         return s.to_vec();
     }
     let bq = Biquad::butter_lowpass(dt, cutoff_hz);
@@ -255,7 +259,7 @@ fn gradient(y: &[f64], dt: f64) -> Vec<f64> {
 /// Offline velocity and acceleration: zero-phase low-pass of the positions at `cutoff_hz`, then
 /// central differences (the derivative of a zero-phase-filtered signal stays zero-phase).
 pub fn zero_phase_derivatives(s: &[f64], dt: f64, cutoff_hz: f64) -> (Vec<f64>, Vec<f64>) {
-    if s.is_empty() || !(dt > 0.0) {
+    if s.is_empty() || !(dt.is_finite() && dt > 0.0) {
         return (vec![0.0; s.len()], vec![0.0; s.len()]);
     }
     let f = zero_phase_lowpass(s, dt, cutoff_hz);

@@ -74,7 +74,10 @@ fn check_cylinders(c: &[usize]) -> Result<[bool; 3], ExcitationError> {
     let mut on = [false; 3];
     for &i in c {
         if i > 2 {
-            return Err(bad("cylinders", format!("index {i} (0 boom, 1 arm, 2 bucket)")));
+            return Err(bad(
+                "cylinders",
+                format!("index {i} (0 boom, 1 arm, 2 bucket)"),
+            ));
         }
         on[i] = true;
     }
@@ -95,7 +98,7 @@ enum Signal {
         hold: (f64, f64),
         amplitude: f64,
         zero_p: f64,
-        st: AprbsState,
+        st: Box<AprbsState>,
     },
     Multisine {
         /// Per cylinder: (angular frequency, phase) of each harmonic.
@@ -144,7 +147,7 @@ impl Excitation {
                         hold: (*hold_min, *hold_max),
                         amplitude: *amplitude,
                         zero_p: *zero_probability,
-                        st: Self::aprbs_start(seed),
+                        st: Box::new(Self::aprbs_start(seed)),
                     },
                 })
             }
@@ -170,7 +173,10 @@ impl Excitation {
                 let k_hi = (f_max * period).floor() as usize;
                 let n_on = on.iter().filter(|x| **x).count();
                 if k_hi < k_lo + n_on - 1 {
-                    return Err(bad("period", "too short for the band: fewer harmonics than cylinders"));
+                    return Err(bad(
+                        "period",
+                        "too short for the band: fewer harmonics than cylinders",
+                    ));
                 }
                 let mut terms: [Vec<(f64, f64)>; 3] = Default::default();
                 let mut slot = 0;
@@ -178,7 +184,9 @@ impl Excitation {
                     if !on[c] {
                         continue;
                     }
-                    let ks: Vec<usize> = (k_lo..=k_hi).filter(|k| (k - k_lo) % n_on == slot).collect();
+                    let ks: Vec<usize> = (k_lo..=k_hi)
+                        .filter(|k| (k - k_lo) % n_on == slot)
+                        .collect();
                     let kk = ks.len() as f64;
                     *t = ks
                         .iter()
@@ -237,7 +245,7 @@ impl Excitation {
                 st,
             } => {
                 if t < st.last_t {
-                    *st = Self::aprbs_start(self.seed);
+                    **st = Self::aprbs_start(self.seed);
                 }
                 st.last_t = t;
                 let mut out = [0.0; 3];
@@ -298,7 +306,11 @@ impl WorkspaceGuard {
             hi[i] = b;
             min_stroke = min_stroke.min(b - a);
         }
-        let margin = if margin_m.is_finite() { margin_m.clamp(0.0, 0.25 * min_stroke) } else { 0.1 };
+        let margin = if margin_m.is_finite() {
+            margin_m.clamp(0.0, 0.25 * min_stroke)
+        } else {
+            0.1
+        };
         WorkspaceGuard {
             lo,
             hi,

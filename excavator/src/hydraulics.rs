@@ -10,7 +10,13 @@ pub const BAR: f64 = 1e5;
 
 /// ECU joystick shaping: dead band, then a jump to `spool_start` (I_min) and a power curve up to
 /// `k_max`. Input in percent (−100..100, clamped), output spool command in −1..1.
-pub fn shape_command(u_percent: f64, deadband: f64, spool_start: f64, exponent: f64, k_max: f64) -> f64 {
+pub fn shape_command(
+    u_percent: f64,
+    deadband: f64,
+    spool_start: f64,
+    exponent: f64,
+    k_max: f64,
+) -> f64 {
     if !u_percent.is_finite() {
         return 0.0;
     }

@@ -99,12 +99,15 @@ impl Triangle {
         }
     }
     fn angle(&self, l: f64) -> f64 {
-        let c = ((self.a * self.a + self.b * self.b - l * l) / (2.0 * self.a * self.b)).clamp(-1.0, 1.0);
+        let c = ((self.a * self.a + self.b * self.b - l * l) / (2.0 * self.a * self.b))
+            .clamp(-1.0, 1.0);
         (c.acos() - self.offset) / self.sign
     }
     fn length(&self, theta: f64) -> f64 {
         let psi = self.sign * theta + self.offset;
-        (self.a * self.a + self.b * self.b - 2.0 * self.a * self.b * psi.cos()).max(0.0).sqrt()
+        (self.a * self.a + self.b * self.b - 2.0 * self.a * self.b * psi.cos())
+            .max(0.0)
+            .sqrt()
     }
     fn rate(&self, theta: f64) -> f64 {
         let psi = self.sign * theta + self.offset;
@@ -198,9 +201,8 @@ impl Linkage {
         let mid = 0.5 * (lk.min + lk.max);
         let (h, g) = lk.points(mid).ok_or("cannot assemble at mid-stroke")?;
         lk.g_mid = g[1].atan2(g[0]);
-        let pick = |br: f64| {
-            circle_intersection(lk.f, lk.rf, g, lk.rl, br).map(|hh| norm(sub(hh, h)))
-        };
+        let pick =
+            |br: f64| circle_intersection(lk.f, lk.rf, g, lk.rl, br).map(|hh| norm(sub(hh, h)));
         let e_pos = pick(1.0).unwrap_or(f64::INFINITY);
         let e_neg = pick(-1.0).unwrap_or(f64::INFINITY);
         lk.ib = if e_pos <= e_neg { 1.0 } else { -1.0 };
@@ -286,7 +288,9 @@ pub(crate) fn check_linkage(b: &BucketLinkage) -> Result<(), String> {
             if dir == 0.0 {
                 dir = d.signum();
             } else if d.signum() != dir {
-                return Err(format!("bucket angle not monotone at stroke length {l:.3} m"));
+                return Err(format!(
+                    "bucket angle not monotone at stroke length {l:.3} m"
+                ));
             }
         }
         prev = Some(th);
@@ -322,9 +326,13 @@ impl Kinematics {
     /// Build from a validated machine config.
     pub fn new(cfg: &MachineConfig) -> Self {
         let g = &cfg.geometry;
-        let tri = [Triangle::new(&g.boom_cylinder), Triangle::new(&g.arm_cylinder)];
+        let tri = [
+            Triangle::new(&g.boom_cylinder),
+            Triangle::new(&g.arm_cylinder),
+        ];
         // Validation already proved the linkage assembles; fall back to the raw one otherwise.
-        let link = Linkage::build(&g.bucket_linkage).unwrap_or_else(|_| Linkage::raw(&g.bucket_linkage));
+        let link =
+            Linkage::build(&g.bucket_linkage).unwrap_or_else(|_| Linkage::raw(&g.bucket_linkage));
         let arm_mid = tri[1].angle(0.5 * (tri[1].min + tri[1].max));
         let theta3_mid = link.angle(0.5 * (link.min + link.max)).unwrap_or(0.0);
         let m = &cfg.masses;
@@ -409,7 +417,11 @@ impl Kinematics {
             .link
             .length(t3)
             .ok_or(KinematicsError::LinkageUnreachable { theta3: theta[2] })?;
-        let s = [self.tri[0].length(theta[0]), self.tri[1].length(theta[1]), s2];
+        let s = [
+            self.tri[0].length(theta[0]),
+            self.tri[1].length(theta[1]),
+            s2,
+        ];
         self.check_strokes(s)?;
         Ok(s)
     }
@@ -422,7 +434,11 @@ impl Kinematics {
             .link
             .length(t3)
             .unwrap_or(0.5 * (self.link.min + self.link.max));
-        [self.tri[0].length(theta[0]), self.tri[1].length(theta[1]), s2]
+        [
+            self.tri[0].length(theta[0]),
+            self.tri[1].length(theta[1]),
+            s2,
+        ]
     }
 
     /// Cylinder moment arms D = [dL_i/dθ_i] [m/rad].
@@ -487,7 +503,11 @@ impl Kinematics {
     /// Pose Jacobian d(x, z, φ)/dθ.
     pub fn joint_jacobian(&self, theta: [f64; 3]) -> Matrix3<f64> {
         let [l1, l2, l3] = self.l;
-        let (t1, t12, t123) = (theta[0], theta[0] + theta[1], theta[0] + theta[1] + theta[2]);
+        let (t1, t12, t123) = (
+            theta[0],
+            theta[0] + theta[1],
+            theta[0] + theta[1] + theta[2],
+        );
         let (s1, s12, s123) = (t1.sin(), t12.sin(), t123.sin());
         let (c1, c12, c123) = (t1.cos(), t12.cos(), t123.cos());
         Matrix3::new(
@@ -515,7 +535,11 @@ impl Kinematics {
     }
 
     /// Joint rates for a pose rate: θ̇ = Jᵀ(JJᵀ + λ²I)⁻¹ẏ, λ > 0 only near the stretched arm.
-    pub fn joint_velocity(&self, theta: [f64; 3], pose_rate: [f64; 3]) -> Result<[f64; 3], KinematicsError> {
+    pub fn joint_velocity(
+        &self,
+        theta: [f64; 3],
+        pose_rate: [f64; 3],
+    ) -> Result<[f64; 3], KinematicsError> {
         if pose_rate.iter().any(|x| !x.is_finite()) {
             return Err(KinematicsError::NonFinite);
         }
@@ -537,7 +561,11 @@ impl Kinematics {
     }
 
     /// Cylinder velocities for a TCP pose rate (ẋ, ż, φ̇): ṡ = D·θ̇ with DLS near singularity.
-    pub fn cylinder_velocity(&self, s: [f64; 3], pose_rate: [f64; 3]) -> Result<[f64; 3], KinematicsError> {
+    pub fn cylinder_velocity(
+        &self,
+        s: [f64; 3],
+        pose_rate: [f64; 3],
+    ) -> Result<[f64; 3], KinematicsError> {
         let th = self.joint_angles(s)?;
         let td = self.joint_velocity(th, pose_rate)?;
         let d = self.cylinder_rates(th)?;
@@ -602,9 +630,11 @@ impl Kinematics {
         let m = [self.mass.m[0], self.mass.m[1], self.mass.m[2] + payload_kg];
         let joint_x = [0.0, x1, x2];
         let mut f = [0.0; 3];
-        let d = self
-            .cylinder_rates(th)
-            .unwrap_or([self.tri[0].rate(th[0]), self.tri[1].rate(th[1]), 1.0]);
+        let d = self.cylinder_rates(th).unwrap_or([
+            self.tri[0].rate(th[0]),
+            self.tri[1].rate(th[1]),
+            1.0,
+        ]);
         for j in 0..3 {
             let tau: f64 = (j..3).map(|k| m[k] * GRAVITY * (com[k] - joint_x[j])).sum();
             f[j] = if d[j].abs() > 1e-9 { tau / d[j] } else { 0.0 };
@@ -653,7 +683,11 @@ mod tests {
         for &t in &[-0.4, 0.3, 1.0] {
             let h = 1e-6;
             let fd = (k.link.length(t + h).unwrap() - k.link.length(t - h).unwrap()) / (2.0 * h);
-            assert!((fd - k.link.rate(t).unwrap()).abs() < 1e-6, "{fd} vs {:?}", k.link.rate(t));
+            assert!(
+                (fd - k.link.rate(t).unwrap()).abs() < 1e-6,
+                "{fd} vs {:?}",
+                k.link.rate(t)
+            );
         }
     }
 
@@ -662,9 +696,15 @@ mod tests {
         let k = kin();
         assert!(matches!(
             k.forward([1.0, 2.0, 1.6]),
-            Err(KinematicsError::OutOfStroke { cylinder: "boom", .. })
+            Err(KinematicsError::OutOfStroke {
+                cylinder: "boom",
+                ..
+            })
         ));
-        assert_eq!(k.forward([f64::NAN, 2.0, 1.6]), Err(KinematicsError::NonFinite));
+        assert_eq!(
+            k.forward([f64::NAN, 2.0, 1.6]),
+            Err(KinematicsError::NonFinite)
+        );
         assert!(matches!(
             k.inverse(Pose::new(30.0, 0.0, 0.0)),
             Err(KinematicsError::Unreachable { .. })
@@ -684,7 +724,9 @@ mod tests {
     #[test]
     fn dls_is_finite_when_stretched() {
         let k = kin();
-        let v = k.joint_velocity([0.2, -1e-4, 0.0], [0.1, 0.1, 0.0]).unwrap();
+        let v = k
+            .joint_velocity([0.2, -1e-4, 0.0], [0.1, 0.1, 0.0])
+            .unwrap();
         assert!(v.iter().all(|x| x.is_finite() && x.abs() < 100.0), "{v:?}");
     }
 }

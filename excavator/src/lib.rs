@@ -8,9 +8,11 @@
 //! Cylinders are indexed boom = 0, arm = 1, bucket = 2. Units are SI except joystick commands
 //! (percent of full deflection, −100..100) and pressures (bar).
 #![warn(missing_docs)]
+// Per-cylinder state lives in parallel [_; 3] arrays; indexing them by cylinder reads clearer.
+#![allow(clippy::needless_range_loop)]
 
-pub mod machine;
 pub mod kinematics;
+pub mod machine;
 
 pub use kinematics::{Kinematics, KinematicsError, Pose};
 pub use machine::{MachineConfig, MachineError, Mode, CYLINDERS};

@@ -525,7 +525,10 @@ impl MachineConfig {
         for (mname, mp) in [("normal", &self.modes.normal), ("power", &self.modes.power)] {
             let key = format!("modes.{mname}");
             c.positive(&format!("{key}.engine_rpm"), mp.engine_rpm)?;
-            c.positive(&format!("{key}.pump_displacement_cc"), mp.pump_displacement_cc)?;
+            c.positive(
+                &format!("{key}.pump_displacement_cc"),
+                mp.pump_displacement_cc,
+            )?;
             c.in_range(
                 &format!("{key}.volumetric_efficiency"),
                 mp.volumetric_efficiency,
@@ -558,7 +561,12 @@ impl MachineConfig {
         let r = &self.randomisation;
         c.in_range("randomisation.gain_rel", r.gain_rel, 0.0, 0.5)?;
         c.in_range("randomisation.deadband_abs", r.deadband_abs, 0.0, 0.5)?;
-        c.in_range("randomisation.time_constant_rel", r.time_constant_rel, 0.0, 0.9)?;
+        c.in_range(
+            "randomisation.time_constant_rel",
+            r.time_constant_rel,
+            0.0,
+            0.9,
+        )?;
         c.non_negative("randomisation.payload_kg[0]", r.payload_kg[0])?;
         c.non_negative("randomisation.payload_kg[1]", r.payload_kg[1])?;
         if r.payload_kg[1] < r.payload_kg[0] {

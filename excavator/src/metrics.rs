@@ -34,9 +34,17 @@ pub fn r2(reference: &[f64], prediction: &[f64]) -> f64 {
     }
     let mean = reference[..n].iter().sum::<f64>() / n as f64;
     let ss_tot: f64 = reference[..n].iter().map(|y| (y - mean) * (y - mean)).sum();
-    let ss_res: f64 = reference.iter().zip(prediction).map(|(y, p)| (y - p) * (y - p)).sum();
+    let ss_res: f64 = reference
+        .iter()
+        .zip(prediction)
+        .map(|(y, p)| (y - p) * (y - p))
+        .sum();
     if ss_tot <= 0.0 {
-        return if ss_res <= 0.0 { 1.0 } else { f64::NEG_INFINITY };
+        return if ss_res <= 0.0 {
+            1.0
+        } else {
+            f64::NEG_INFINITY
+        };
     }
     1.0 - ss_res / ss_tot
 }
@@ -115,7 +123,12 @@ mod tests {
     #[test]
     fn rmse_and_percent() {
         assert!((rmse(&[1.0, 2.0, 3.0], &[1.0, 2.0, 5.0]) - (4.0f64 / 3.0).sqrt()).abs() < 1e-12);
-        assert!((rmse_percent(&[0.0, -2.0, 1.0], &[0.0, -1.0, 1.0]) - (1.0f64 / 3.0).sqrt() / 2.0 * 100.0).abs() < 1e-9);
+        assert!(
+            (rmse_percent(&[0.0, -2.0, 1.0], &[0.0, -1.0, 1.0])
+                - (1.0f64 / 3.0).sqrt() / 2.0 * 100.0)
+                .abs()
+                < 1e-9
+        );
         assert!(rmse(&[], &[]).is_nan());
     }
 
@@ -131,15 +144,24 @@ mod tests {
     fn height_stats() {
         let t: Vec<f64> = (0..1000).map(|k| k as f64 * 0.01).collect();
         // 5 cm error for the first 3 s, then 1 cm.
-        let e: Vec<f64> = t.iter().map(|&x| if x < 3.0 { 0.05 } else { 0.01 }).collect();
+        let e: Vec<f64> = t
+            .iter()
+            .map(|&x| if x < 3.0 { 0.05 } else { 0.01 })
+            .collect();
         let s = height_error_stats(&t, &e);
         assert!((s.max_abs_cm - 5.0).abs() < 1e-9);
         assert!((s.within_2cm - 0.7).abs() < 1e-9);
         // The moving RMSE falls below 2 cm once ≥ ~86 % of the 2 s window is at 1 cm.
         let c = s.convergence_time_s.unwrap();
         assert!(c > 3.0 && c < 5.0, "{c}");
-        let bad: Vec<f64> = t.iter().map(|&x| if x > 9.0 { 0.05 } else { 0.0 }).collect();
+        let bad: Vec<f64> = t
+            .iter()
+            .map(|&x| if x > 9.0 { 0.05 } else { 0.0 })
+            .collect();
         assert_eq!(height_error_stats(&t, &bad).convergence_time_s, None);
-        assert_eq!(height_error_stats(&t, &vec![0.0; 1000]).convergence_time_s, Some(0.0));
+        assert_eq!(
+            height_error_stats(&t, &vec![0.0; 1000]).convergence_time_s,
+            Some(0.0)
+        );
     }
 }

@@ -330,7 +330,8 @@ impl Plant {
             out
         };
         for (i, x) in self.spool.iter_mut().enumerate() {
-            let dx = ((delayed[i] - *x) / p.sections[i].tau_spool * h).clamp(-p.spool_rate * h, p.spool_rate * h);
+            let dx = ((delayed[i] - *x) / p.sections[i].tau_spool * h)
+                .clamp(-p.spool_rate * h, p.spool_rate * h);
             *x += dx;
         }
         let forces = self.kin.gravity_forces(self.s, p.payload_kg);
@@ -355,10 +356,15 @@ impl Plant {
                 p_ls = p_ls.max(p.relief - p.dp_margin);
                 continue;
             }
-            let (pa, pb) = hydraulics::chamber_pressures(forces[i], sec.area_a, sec.area_b, p.back_pressure);
+            let (pa, pb) =
+                hydraulics::chamber_pressures(forces[i], sec.area_a, sec.area_b, p.back_pressure);
             let p_in = if dir > 0.0 { pa } else { pb };
             p_ls = p_ls.max(p_in.min(p.relief - p.dp_margin));
-            let q = if dir > 0.0 { sec.q_extend } else { sec.q_retract };
+            let q = if dir > 0.0 {
+                sec.q_extend
+            } else {
+                sec.q_retract
+            };
             demand[i] = q * open[i] * hydraulics::stall_factor(p_in, p.relief, p.stall_band);
         }
         let total: f64 = demand.iter().sum();
@@ -374,9 +380,19 @@ impl Plant {
             let sec = &p.sections[i];
             let dir = self.spool[i].signum();
             let q = sharing.share * demand[i];
-            let v_in = if dir > 0.0 { q / sec.area_a } else { -q / sec.area_b };
-            let v_out = hydraulics::meter_out_speed(dir, forces[i], open[i], sec.k_out, sec.area_a, sec.area_b);
-            let mut v_star = if v_out.abs() > v_in.abs() { v_out } else { v_in };
+            let v_in = if dir > 0.0 {
+                q / sec.area_a
+            } else {
+                -q / sec.area_b
+            };
+            let v_out = hydraulics::meter_out_speed(
+                dir, forces[i], open[i], sec.k_out, sec.area_a, sec.area_b,
+            );
+            let mut v_star = if v_out.abs() > v_in.abs() {
+                v_out
+            } else {
+                v_in
+            };
             let (lo, hi) = self.kin.stroke(i);
             if (self.s[i] >= hi && v_star > 0.0) || (self.s[i] <= lo && v_star < 0.0) {
                 v_star = 0.0;
@@ -431,7 +447,8 @@ impl Plant {
         };
         for i in 0..3 {
             let sec = &p.sections[i];
-            let (mut pa, mut pb) = hydraulics::chamber_pressures(forces[i], sec.area_a, sec.area_b, p.back_pressure);
+            let (mut pa, mut pb) =
+                hydraulics::chamber_pressures(forces[i], sec.area_a, sec.area_b, p.back_pressure);
             let (lo, hi) = self.kin.stroke(i);
             // Dead-headed against an end stop, the inlet chamber sees the LS relief.
             if self.spool[i] > p.overlap && self.s[i] >= hi {
@@ -448,7 +465,8 @@ impl Plant {
     /// Sensor sample (noise, quantisation) of the current state.
     pub fn measure(&mut self) -> Measurement {
         let t = self.last;
-        self.sensors.measure(t.time, t.s, t.p_a, t.p_b, t.p_pump, t.p_ls)
+        self.sensors
+            .measure(t.time, t.s, t.p_a, t.p_b, t.p_pump, t.p_ls)
     }
 
     /// True state (evaluation only).

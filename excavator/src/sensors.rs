@@ -93,7 +93,15 @@ impl SensorModel {
     }
 
     /// Sample every sensor from true values.
-    pub fn measure(&mut self, time: f64, s: [f64; 3], p_a: [f64; 3], p_b: [f64; 3], p_pump: f64, p_ls: f64) -> Measurement {
+    pub fn measure(
+        &mut self,
+        time: f64,
+        s: [f64; 3],
+        p_a: [f64; 3],
+        p_b: [f64; 3],
+        p_pump: f64,
+        p_ls: f64,
+    ) -> Measurement {
         let mut m = Measurement {
             time,
             ..Default::default()

@@ -146,7 +146,11 @@ impl TaskConfig {
                 approach_accel,
             } => (
                 Pose::new(x_start, z_start, bucket_angle),
-                Pose::new(x_end, z_start + slope_percent / 100.0 * (x_end - x_start), bucket_angle),
+                Pose::new(
+                    x_end,
+                    z_start + slope_percent / 100.0 * (x_end - x_start),
+                    bucket_angle,
+                ),
                 speed,
                 accel,
                 strokes,
@@ -315,7 +319,11 @@ enum Kind {
     /// Hold cylinder lengths.
     Hold { s: [f64; 3] },
     /// Straight TCP line.
-    Line { p0: Pose, dir: [f64; 2], profile: Profile },
+    Line {
+        p0: Pose,
+        dir: [f64; 2],
+        profile: Profile,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -348,9 +356,19 @@ fn finite_pos(key: &'static str, v: f64) -> Result<(), TrajectoryError> {
 
 impl Trajectory {
     /// Plan `task` starting from cylinder lengths `start` (the current plant state).
-    pub fn plan(task: &TaskConfig, kin: &Kinematics, start: [f64; 3]) -> Result<Trajectory, TrajectoryError> {
+    pub fn plan(
+        task: &TaskConfig,
+        kin: &Kinematics,
+        start: [f64; 3],
+    ) -> Result<Trajectory, TrajectoryError> {
         let (pa, pb, speed, accel, strokes, pause, app_v, app_a) = task.parts();
-        for (k, v) in [("x_start", pa.x), ("x_end", pb.x), ("z", pa.z), ("z_end", pb.z), ("bucket_angle", pa.phi)] {
+        for (k, v) in [
+            ("x_start", pa.x),
+            ("x_end", pb.x),
+            ("z", pa.z),
+            ("z_end", pb.z),
+            ("bucket_angle", pa.phi),
+        ] {
             if !v.is_finite() {
                 return Err(TrajectoryError::Invalid {
                     key: k,
@@ -390,20 +408,35 @@ impl Trajectory {
         for k in 0..=n {
             let f = k as f64 / n as f64;
             let p = Pose::new(pa.x + f * dx, pa.z + f * dz, pa.phi);
-            kin.inverse(p).map_err(|source| TrajectoryError::Unreachable { x: p.x, z: p.z, source })?;
+            kin.inverse(p)
+                .map_err(|source| TrajectoryError::Unreachable {
+                    x: p.x,
+                    z: p.z,
+                    source,
+                })?;
         }
         let s_a = kin
             .inverse(pa)
-            .map_err(|source| TrajectoryError::Unreachable { x: pa.x, z: pa.z, source })?;
+            .map_err(|source| TrajectoryError::Unreachable {
+                x: pa.x,
+                z: pa.z,
+                source,
+            })?;
         let s_b = kin
             .inverse(pb)
-            .map_err(|source| TrajectoryError::Unreachable { x: pb.x, z: pb.z, source })?;
+            .map_err(|source| TrajectoryError::Unreachable {
+                x: pb.x,
+                z: pb.z,
+                source,
+            })?;
 
         // Quintic: peak speed 1.875·Δ/T, peak acceleration 5.7735·Δ/T².
         let mut t_app: f64 = 1.0;
         for i in 0..3 {
             let ds = (s_a[i] - start[i]).abs();
-            t_app = t_app.max(1.875 * ds / app_v).max((5.7735 * ds / app_a).sqrt());
+            t_app = t_app
+                .max(1.875 * ds / app_v)
+                .max((5.7735 * ds / app_a).sqrt());
         }
         let mut segs = Vec::with_capacity(2 * strokes + 2);
         let mut t = 0.0;
@@ -503,13 +536,22 @@ impl Trajectory {
         self.sample(t + preview)
     }
 
-    fn line_state(&self, p0: &Pose, dir: &[f64; 2], profile: &Profile, tau: f64) -> (Pose, [f64; 3], [f64; 3]) {
+    fn line_state(
+        &self,
+        p0: &Pose,
+        dir: &[f64; 2],
+        profile: &Profile,
+        tau: f64,
+    ) -> (Pose, [f64; 3], [f64; 3]) {
         let (d, v, _) = profile.eval(tau);
         let pose = Pose::new(p0.x + d * dir[0], p0.z + d * dir[1], p0.phi);
         let th = self.kin.inverse_joints(pose).unwrap_or([0.0; 3]);
         let s = self.kin.cylinder_lengths_unchecked(th);
         let rate = [v * dir[0], v * dir[1], 0.0];
-        let vel = match (self.kin.joint_velocity(th, rate), self.kin.cylinder_rates(th)) {
+        let vel = match (
+            self.kin.joint_velocity(th, rate),
+            self.kin.cylinder_rates(th),
+        ) {
             (Ok(td), Ok(dd)) => [dd[0] * td[0], dd[1] * td[1], dd[2] * td[2]],
             _ => [0.0; 3],
         };

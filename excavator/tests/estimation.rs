@@ -1,4 +1,5 @@
 //! Estimator accuracy on a simulated APRBS run (numbers printed with --nocapture).
+#![allow(clippy::needless_range_loop)]
 use excavator::metrics::rmse;
 use excavator::*;
 
@@ -12,14 +13,24 @@ fn aprbs_run(seconds: f64) -> Run {
     let cfg = MachineConfig::default_machine();
     let mut p = Plant::new(&cfg, Mode::Normal, 11).unwrap();
     let mut e = Excitation::new(
-        &ExcitationConfig::Aprbs { hold_min: 0.2, hold_max: 1.5, amplitude: 100.0, cylinders: vec![0, 1, 2], zero_probability: 0.1 },
+        &ExcitationConfig::Aprbs {
+            hold_min: 0.2,
+            hold_max: 1.5,
+            amplitude: 100.0,
+            cylinders: vec![0, 1, 2],
+            zero_probability: 0.1,
+        },
         11,
         0.01,
     )
     .unwrap();
     let mut g = WorkspaceGuard::new(p.kinematics(), 0.1);
     let n = (seconds / 0.01) as usize;
-    let mut r = Run { s_meas: Vec::with_capacity(n), v_true: Vec::with_capacity(n), a_true: Vec::with_capacity(n) };
+    let mut r = Run {
+        s_meas: Vec::with_capacity(n),
+        v_true: Vec::with_capacity(n),
+        a_true: Vec::with_capacity(n),
+    };
     for k in 0..n {
         let m = p.measure();
         let t = p.truth();
@@ -61,7 +72,9 @@ fn causal_estimator_on_aprbs() {
                 ae.push(a);
             }
             let nominal = (est.lag() / dt).round() as usize;
-            let (best, best_err) = (0..30).map(|k| (k, err_pct(&ve, &vt, k))).fold((0, f64::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
+            let (best, best_err) = (0..30)
+                .map(|k| (k, err_pct(&ve, &vt, k)))
+                .fold((0, f64::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
             let raw = err_pct(&ve, &vt, 0);
             let comp = err_pct(&ve, &vt, nominal);
             let acc = err_pct(&ae, &at, nominal);
@@ -74,7 +87,10 @@ fn causal_estimator_on_aprbs() {
             if bw == 5.0 {
                 // Measured: about 1–2 % aligned; the documented lag is the best alignment ±10 ms.
                 assert!(comp < 4.0, "{} {comp}", CYLINDERS[i]);
-                assert!((best as f64 * dt - est.lag()).abs() <= 0.015, "best shift {best}");
+                assert!(
+                    (best as f64 * dt - est.lag()).abs() <= 0.015,
+                    "best shift {best}"
+                );
                 assert!(raw > comp);
             }
         }

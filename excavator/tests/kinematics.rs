@@ -1,5 +1,6 @@
 //! Kinematics over the workspace: FK∘IK identity, Jacobians vs finite differences, and the
 //! default leveling / sloping tasks inside the strokes.
+#![allow(clippy::needless_range_loop)]
 use excavator::*;
 
 fn kin() -> Kinematics {
@@ -30,7 +31,10 @@ fn fk_ik_round_trip_over_workspace() {
         let p = k.forward(s).unwrap();
         let s2 = k.inverse(p).unwrap();
         let p2 = k.forward(s2).unwrap();
-        worst_pose = worst_pose.max((p.x - p2.x).abs()).max((p.z - p2.z).abs()).max((p.phi - p2.phi).abs());
+        worst_pose = worst_pose
+            .max((p.x - p2.x).abs())
+            .max((p.z - p2.z).abs())
+            .max((p.phi - p2.phi).abs());
         for i in 0..3 {
             worst_len = worst_len.max((s[i] - s2[i]).abs());
         }
@@ -47,7 +51,11 @@ fn jacobians_match_finite_differences() {
     let mut worst_j: f64 = 0.0;
     let mut worst_c: f64 = 0.0;
     for s in grid(&k, 5) {
-        let s = k.clamp_strokes([s[0].clamp(k.stroke(0).0 + 2e-6, k.stroke(0).1 - 2e-6), s[1].clamp(k.stroke(1).0 + 2e-6, k.stroke(1).1 - 2e-6), s[2].clamp(k.stroke(2).0 + 2e-6, k.stroke(2).1 - 2e-6)]);
+        let s = k.clamp_strokes([
+            s[0].clamp(k.stroke(0).0 + 2e-6, k.stroke(0).1 - 2e-6),
+            s[1].clamp(k.stroke(1).0 + 2e-6, k.stroke(1).1 - 2e-6),
+            s[2].clamp(k.stroke(2).0 + 2e-6, k.stroke(2).1 - 2e-6),
+        ]);
         let th = k.joint_angles(s).unwrap();
         let j = k.joint_jacobian(th);
         let jc = k.cylinder_jacobian(s).unwrap();
@@ -56,12 +64,20 @@ fn jacobians_match_finite_differences() {
             tp[c] += h;
             tm[c] -= h;
             let (pp, pm) = (k.forward_joints(tp), k.forward_joints(tm));
-            let fd = [(pp.x - pm.x) / (2.0 * h), (pp.z - pm.z) / (2.0 * h), (pp.phi - pm.phi) / (2.0 * h)];
+            let fd = [
+                (pp.x - pm.x) / (2.0 * h),
+                (pp.z - pm.z) / (2.0 * h),
+                (pp.phi - pm.phi) / (2.0 * h),
+            ];
             let (mut sp, mut sm) = (s, s);
             sp[c] += h;
             sm[c] -= h;
             let (qp, qm) = (k.forward(sp).unwrap(), k.forward(sm).unwrap());
-            let fdc = [(qp.x - qm.x) / (2.0 * h), (qp.z - qm.z) / (2.0 * h), (qp.phi - qm.phi) / (2.0 * h)];
+            let fdc = [
+                (qp.x - qm.x) / (2.0 * h),
+                (qp.z - qm.z) / (2.0 * h),
+                (qp.phi - qm.phi) / (2.0 * h),
+            ];
             for r in 0..3 {
                 worst_j = worst_j.max((j[(r, c)] - fd[r]).abs());
                 worst_c = worst_c.max((jc[(r, c)] - fdc[r]).abs() / (1.0 + fdc[r].abs()));
@@ -94,7 +110,9 @@ fn check_task(task: &TaskConfig) -> Trajectory {
             n += 1;
             // Reference lengths reproduce the design line through FK.
             let p = k.forward(r.s).unwrap();
-            max_dev = max_dev.max((p.z - task.surface_z(p.x)).abs()).max((p.z - r.tcp.z).abs());
+            max_dev = max_dev
+                .max((p.z - task.surface_z(p.x)).abs())
+                .max((p.z - r.tcp.z).abs());
         }
         t += 0.01;
     }
@@ -107,15 +125,24 @@ fn check_task(task: &TaskConfig) -> Trajectory {
 fn default_leveling_is_inside_strokes() {
     let traj = check_task(&TaskConfig::default_leveling());
     let v = traj.peak_speeds();
-    println!("leveling duration {:.1} s, peak cylinder speeds {v:.3?} m/s", traj.duration());
+    println!(
+        "leveling duration {:.1} s, peak cylinder speeds {v:.3?} m/s",
+        traj.duration()
+    );
     // Notes §1: boom ≤ 0.10, arm 0.08–0.12, bucket 0.03–0.11 m/s at 0.3 m/s.
-    assert!(v[0] < 0.15 && v[1] > 0.06 && v[1] < 0.16 && v[2] < 0.16, "{v:?}");
+    assert!(
+        v[0] < 0.15 && v[1] > 0.06 && v[1] < 0.16 && v[2] < 0.16,
+        "{v:?}"
+    );
 }
 
 #[test]
 fn twenty_percent_slope_is_inside_strokes() {
     let traj = check_task(&TaskConfig::default_sloping());
-    println!("sloping peak cylinder speeds {:.3?} m/s", traj.peak_speeds());
+    println!(
+        "sloping peak cylinder speeds {:.3?} m/s",
+        traj.peak_speeds()
+    );
 }
 
 #[test]
@@ -153,7 +180,9 @@ fn differential_ik_follows_a_line() {
     for n in 0..900 {
         let t = n as f64 * dt;
         let target = Pose::new(6.7 - 0.3 * t, -1.6, -0.78);
-        let (next, _) = k.differential_ik_step(s, target, [-0.3, 0.0, 0.0], 2.0, [0.3; 3], dt).unwrap();
+        let (next, _) = k
+            .differential_ik_step(s, target, [-0.3, 0.0, 0.0], 2.0, [0.3; 3], dt)
+            .unwrap();
         s = next;
         let p = k.forward(s).unwrap();
         worst = worst.max((p.z + 1.6).abs());

@@ -1,5 +1,6 @@
 //! The per-tick paths must not allocate: plant step/advance/apply/measure/truth, the causal
 //! estimator, the Δp low-pass, trajectory sampling, excitation sampling and the workspace guard.
+#![allow(clippy::needless_range_loop)]
 use excavator::*;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -48,16 +49,32 @@ fn tick_paths_do_not_allocate() {
     let kin = Kinematics::new(&cfg);
     let start = plant.truth().s;
     let traj = Trajectory::plan(&TaskConfig::default_leveling(), &kin, start).unwrap();
-    let mut est = [CausalEstimator::new(0.01, 5.0), CausalEstimator::new(0.01, 5.0), CausalEstimator::new(0.01, 5.0)];
+    let mut est = [
+        CausalEstimator::new(0.01, 5.0),
+        CausalEstimator::new(0.01, 5.0),
+        CausalEstimator::new(0.01, 5.0),
+    ];
     let mut lp = LowPass::new(0.01, 5.0);
     let mut aprbs = Excitation::new(
-        &ExcitationConfig::Aprbs { hold_min: 0.2, hold_max: 1.5, amplitude: 100.0, cylinders: vec![0, 1, 2], zero_probability: 0.1 },
+        &ExcitationConfig::Aprbs {
+            hold_min: 0.2,
+            hold_max: 1.5,
+            amplitude: 100.0,
+            cylinders: vec![0, 1, 2],
+            zero_probability: 0.1,
+        },
         3,
         0.01,
     )
     .unwrap();
     let mut ms = Excitation::new(
-        &ExcitationConfig::Multisine { f_min: 0.05, f_max: 3.0, period: 20.0, amplitude: 80.0, cylinders: vec![0, 1, 2] },
+        &ExcitationConfig::Multisine {
+            f_min: 0.05,
+            f_max: 3.0,
+            period: 20.0,
+            amplitude: 80.0,
+            cylinders: vec![0, 1, 2],
+        },
         3,
         0.01,
     )

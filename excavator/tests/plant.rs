@@ -1,4 +1,5 @@
 //! Plant properties with numbers (run with --nocapture to see them).
+#![allow(clippy::needless_range_loop)]
 use excavator::*;
 
 fn nominal(mode: Mode) -> Plant {
@@ -47,12 +48,20 @@ fn steady_speed_is_monotone_beyond_dead_band() {
                     let u = sign * (20.0 + 5.0 * k as f64);
                     let v = steady(mode, i, u) * sign;
                     line += &format!(" {:.0}:{:.3}", u, v);
-                    assert!(v >= prev - 1e-12, "{mode} {} u={u}: {v} < {prev}", CYLINDERS[i]);
+                    assert!(
+                        v >= prev - 1e-12,
+                        "{mode} {} u={u}: {v} < {prev}",
+                        CYLINDERS[i]
+                    );
                     if v > 1e-4 && first_motion.is_none() {
                         first_motion = Some(u);
                     }
                     if first_motion.is_some() && k > 0 {
-                        assert!(v > prev, "{mode} {} u={u}: not strictly rising", CYLINDERS[i]);
+                        assert!(
+                            v > prev,
+                            "{mode} {} u={u}: not strictly rising",
+                            CYLINDERS[i]
+                        );
                     }
                     prev = v;
                 }
@@ -103,8 +112,16 @@ fn power_mode_is_faster() {
     for i in 0..3 {
         for u in [40.0, 60.0, 80.0, 100.0, -60.0, -100.0] {
             let (n, p) = (steady(Mode::Normal, i, u), steady(Mode::Power, i, u));
-            println!("{} u={u}: normal {n:.4} power {p:.4} ratio {:.2}", CYLINDERS[i], p / n);
-            assert!(p.abs() > 1.1 * n.abs(), "{} u={u}: {p} vs {n}", CYLINDERS[i]);
+            println!(
+                "{} u={u}: normal {n:.4} power {p:.4} ratio {:.2}",
+                CYLINDERS[i],
+                p / n
+            );
+            assert!(
+                p.abs() > 1.1 * n.abs(),
+                "{} u={u}: {p} vs {n}",
+                CYLINDERS[i]
+            );
         }
     }
 }
@@ -127,7 +144,11 @@ fn boom_down_under_gravity_is_faster_than_up() {
         p.apply([-100.0, 0.0, 0.0]);
         p.advance(1.2);
     }
-    println!("boom down: empty {:.4}, 800 kg payload {:.4} m/s", a.truth().v[0], b.truth().v[0]);
+    println!(
+        "boom down: empty {:.4}, 800 kg payload {:.4} m/s",
+        a.truth().v[0],
+        b.truth().v[0]
+    );
     assert!(b.truth().v[0] < a.truth().v[0] - 0.005);
 }
 
@@ -143,7 +164,10 @@ fn end_stops_hold() {
     assert_eq!(t.s[2], k.stroke(2).1);
     assert_eq!(t.v, [0.0; 3]);
     // Dead-headed: the LS line sits at relief minus margin, the inlet chambers see it.
-    println!("at stops: p_ls {:.1} bar, p_pump {:.1} bar, p_a boom {:.1} bar", t.p_ls, t.p_pump, t.p_a[0]);
+    println!(
+        "at stops: p_ls {:.1} bar, p_pump {:.1} bar, p_a boom {:.1} bar",
+        t.p_ls, t.p_pump, t.p_a[0]
+    );
     assert!(t.p_ls > 250.0);
     p.advance(5.0);
     assert_eq!(p.truth().s, t.s);
@@ -155,7 +179,13 @@ fn same_seed_same_run_other_seed_other_noise() {
     let run = |seed: u64| {
         let mut p = Plant::new(&cfg, Mode::Normal, seed).unwrap();
         let mut e = Excitation::new(
-            &ExcitationConfig::Aprbs { hold_min: 0.2, hold_max: 1.0, amplitude: 80.0, cylinders: vec![0, 1, 2], zero_probability: 0.0 },
+            &ExcitationConfig::Aprbs {
+                hold_min: 0.2,
+                hold_max: 1.0,
+                amplitude: 80.0,
+                cylinders: vec![0, 1, 2],
+                zero_probability: 0.0,
+            },
             seed,
             0.01,
         )
@@ -197,7 +227,11 @@ fn measurement_noise_matches_config() {
         dp += m.dp_sys;
     }
     let rms = (ss / n as f64).sqrt();
-    println!("position noise rms {:.3} mm, mean dp_sys {:.2} bar", rms * 1e3, dp / n as f64);
+    println!(
+        "position noise rms {:.3} mm, mean dp_sys {:.2} bar",
+        rms * 1e3,
+        dp / n as f64
+    );
     assert!((rms - 5e-4).abs() < 5e-5);
     assert!((dp / n as f64 - 25.0).abs() < 0.1);
 }
