@@ -11,6 +11,8 @@
 //! Smoothness convention: `σ_ij = k_σ·Δ_ij` with `k_σ = smoothness/2.5` (LMN-Tool), see
 //! [`TrainConfig`].
 #![warn(missing_docs)]
+// Small dense linear algebra reads best with explicit indices.
+#![allow(clippy::needless_range_loop)]
 
 mod config;
 mod dataset;

@@ -28,7 +28,7 @@ impl Partition {
         centre: Vec<f64>,
         sigma: Vec<f64>,
     ) -> Result<Partition, LmnError> {
-        let m = if nz == 0 { 1 } else { centre.len() / nz };
+        let m = centre.len().checked_div(nz).unwrap_or(1);
         let fields = [
             ("lower", &lower),
             ("upper", &upper),
@@ -109,11 +109,7 @@ impl Partition {
 
     /// Number of leaves (local models).
     pub fn n_leaves(&self) -> usize {
-        if self.nz == 0 {
-            1
-        } else {
-            self.centre.len() / self.nz
-        }
+        self.centre.len().checked_div(self.nz).unwrap_or(1)
     }
 
     /// Writes the exponents `q_i = Σ_d (zs_d − c_id)²/σ_id²` into `q[..n_leaves]` and returns

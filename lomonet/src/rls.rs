@@ -66,7 +66,7 @@ impl RlsConfig {
                 format!("must be finite and > 0, got {}", self.p0),
             ));
         }
-        if !(self.trace_cap > 0.0) {
+        if self.trace_cap.is_nan() || self.trace_cap <= 0.0 {
             return Err(LmnError::config(
                 "trace_cap",
                 format!("must be > 0 (or infinity), got {}", self.trace_cap),

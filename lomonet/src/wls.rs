@@ -86,7 +86,7 @@ impl WlsAccumulator {
     /// `None` if the weight sum is not positive or the result is not finite.
     pub fn solve(&self, ridge: f64) -> Option<[f64; MAX_INPUTS + 1]> {
         let nx = self.nx;
-        if !(self.sw > 0.0) || !self.sw.is_finite() {
+        if self.sw.is_nan() || self.sw <= 0.0 || !self.sw.is_finite() {
             return None;
         }
         let mean_u: [f64; MAX_INPUTS] = std::array::from_fn(|a| self.sx[a] / self.sw);

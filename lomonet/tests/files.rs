@@ -72,7 +72,7 @@ fn corrupted_truncated_and_nan_files_are_refused() {
     // NaN is not JSON; null where a number belongs names the type problem.
     let first_sigma = json.find("\"sigma\": [").unwrap() + "\"sigma\": [".len();
     let rest = &json[first_sigma..];
-    let end = rest.find(|c: char| c == ',' || c == ']').unwrap();
+    let end = rest.find([',', ']']).unwrap();
     let num = rest[..end].trim();
     let with = |s: &str| {
         format!(

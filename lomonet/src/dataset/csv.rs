@@ -93,7 +93,7 @@ impl Dataset {
                 data.y.push(parse(o)?);
             }
         }
-        if data.is_empty() && (feature_cols.len() > 0 || out_idx.is_some()) {
+        if data.is_empty() && (!feature_cols.is_empty() || out_idx.is_some()) {
             return Err("no data rows after the header".to_string());
         }
         Ok(data)
