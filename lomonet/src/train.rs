@@ -2,7 +2,7 @@
 //!
 //! Cost control: per sample we keep `S = Σ_j μ_j` and `Num = Σ_j μ_j ŷ_j`, so a split trial
 //! only evaluates the parent and the two children (`S' = S − μ_p + μ_1 + μ_2`) and costs
-//! O(N) instead of O(N·M). The μ of every leaf is cached (as f32: it only ranks leaves by
+//! O(N) instead of O(N·M). The μ of every leaf is cached (as bfloat16: it only ranks leaves by
 //! local loss), so choosing the worst leaf needs no exponentials.
 
 use crate::fastexp::exp_nonpos;
@@ -94,6 +94,38 @@ fn fixed_rows<'a, const NX: usize>(x: &'a [f64], n: usize) -> impl Fn(usize) -> 
     let x = &x[..n * NX];
     // A slice of exactly NX elements always converts; this cannot fail.
     move |k| <&[f64; NX]>::try_from(&x[k * NX..k * NX + NX]).expect("row of NX inputs")
+}
+
+/// μ cached as bfloat16 (the top half of an f32, rounded to nearest): 0.4 % relative
+/// precision over the full range, half the memory traffic of f32. Ranking only.
+#[inline]
+fn to_bf16(x: f64) -> u16 {
+    let b = (x as f32).to_bits();
+    ((b + 0x7fff + ((b >> 16) & 1)) >> 16) as u16
+}
+
+/// `Σ a·b` with `a` in bfloat16, in f32 with 32 independent lanes (8 SSE accumulators).
+/// The ranking pass streams the whole μ cache every iteration and is memory-bound; fixed
+/// order, so deterministic.
+fn dot_bf16(a: &[u16], b: &[f32]) -> f64 {
+    const L: usize = 32;
+    let n = a.len().min(b.len());
+    let mut acc = [0.0f32; L];
+    for c in 0..n / L {
+        let x = <&[u16; L]>::try_from(&a[c * L..c * L + L]).expect("chunk of L");
+        let y = <&[f32; L]>::try_from(&b[c * L..c * L + L]).expect("chunk of L");
+        for j in 0..L {
+            acc[j] += f32::from_bits((x[j] as u32) << 16) * y[j];
+        }
+    }
+    let mut t = 0.0f64;
+    for v in acc {
+        t += v as f64;
+    }
+    for k in n - n % L..n {
+        t += (f32::from_bits((a[k] as u32) << 16) * b[k]) as f64;
+    }
+    t
 }
 
 fn nrmse(sse: f64, sst: f64, n: usize) -> f64 {
@@ -384,7 +416,7 @@ struct Trainer<'a> {
     min_child: f64,
     leaves: Vec<Leaf>,
     /// μ of each leaf per training sample (ranking only).
-    mu: Vec<Vec<f32>>,
+    mu: Vec<Vec<u16>>,
     s: Vec<f64>,
     num: Vec<f64>,
     sst: f64,
@@ -397,7 +429,7 @@ struct Trainer<'a> {
     qp: Vec<f64>,
     mup: Vec<f64>,
     yp: Vec<f64>,
-    best: Option<Trial>,
+    best: Trial,
     cand: Trial,
 }
 
@@ -427,7 +459,7 @@ impl<'a> Trainer<'a> {
         let mut num = Vec::with_capacity(n);
         for k in 0..n {
             let m = exp_nonpos(-0.5 * geo.q(&root, d, k));
-            mu0.push(m as f32);
+            mu0.push(to_bf16(m));
             s.push(m);
             num.push(m * yhat(&root.w, d.x(k)));
         }
@@ -475,7 +507,7 @@ impl<'a> Trainer<'a> {
             qp: vec![0.0; n],
             mup: vec![0.0; n],
             yp: vec![0.0; n],
-            best: Some(empty_trial()),
+            best: empty_trial(),
             cand: empty_trial(),
         })
     }
@@ -542,7 +574,7 @@ impl<'a> Trainer<'a> {
                     format!("validation NRMSE did not improve for {deteriorations} splits");
                 break;
             }
-            match self.best_split(sse, loss) {
+            match self.best_split(loss) {
                 Some((j, new_sse)) => {
                     self.apply(j);
                     sse = new_sse;
@@ -563,43 +595,42 @@ impl<'a> Trainer<'a> {
         }
     }
 
-    /// Leaves ordered worst first by local loss, with their effective sample counts.
-    fn ranked_leaves(&self) -> Vec<(usize, f64, f64)> {
+    /// Leaves ordered worst first by local loss, and `1/S` per sample (for ΣΦ on demand).
+    fn ranked_leaves(&self) -> (Vec<(usize, f64)>, Vec<f32>) {
         let n = self.d.n;
-        let mut r = vec![0.0; n];
-        let mut inv_s = vec![0.0; n];
+        let mut r = vec![0.0f32; n];
+        let mut inv_s = vec![0.0f32; n];
         for k in 0..n {
-            inv_s[k] = 1.0 / self.s[k];
-            let e = self.d.y[k] - self.num[k] * inv_s[k];
-            r[k] = e * e * inv_s[k];
+            let is = 1.0 / self.s[k];
+            let e = self.d.y[k] - self.num[k] * is;
+            inv_s[k] = is as f32;
+            r[k] = (e * e * is) as f32;
         }
-        let mut out: Vec<(usize, f64, f64)> = self
+        let mut out: Vec<(usize, f64)> = self
             .mu
             .iter()
             .enumerate()
             .map(|(j, mu)| {
-                let (mut l, mut w) = (0.0, 0.0);
-                for k in 0..n {
-                    let m = mu[k] as f64;
-                    l += m * r[k];
-                    w += m * inv_s[k];
-                }
+                let l = dot_bf16(mu, &r);
                 let loss = match self.cfg.local_loss {
                     LocalLoss::Se => l,
                     LocalLoss::Rse => l.sqrt(),
-                    LocalLoss::Drse => l.sqrt() / w.max(f64::MIN_POSITIVE),
+                    LocalLoss::Drse => l.sqrt() / dot_bf16(mu, &inv_s).max(f64::MIN_POSITIVE),
                 };
-                (j, loss, w)
+                (j, loss)
             })
             .collect();
         out.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-        out
+        (out, inv_s)
     }
 
     /// Tries leaves worst-first; returns the first leaf whose best split improves enough.
-    fn best_split(&mut self, sse: f64, loss: f64) -> Option<(usize, f64)> {
+    fn best_split(&mut self, loss: f64) -> Option<(usize, f64)> {
         let p = self.d.nx + 1;
-        for (j, _, eff) in self.ranked_leaves() {
+        let (ranked, inv_s) = self.ranked_leaves();
+        for (j, _) in ranked {
+            // Effective samples ΣΦ_j, only for leaves actually considered.
+            let eff = dot_bf16(&self.mu[j], &inv_s);
             if eff < 2.0 * self.cfg.points_per_param * p as f64 {
                 continue;
             }
@@ -613,14 +644,13 @@ impl<'a> Trainer<'a> {
                 if let Some(s) = self.trial(j, dim) {
                     if s < best_sse {
                         best_sse = s;
-                        // keep the better candidate's buffers
-                        std::mem::swap(self.best.as_mut()?, &mut self.cand);
+                        // Keep the better candidate's buffers.
+                        std::mem::swap(&mut self.best, &mut self.cand);
                     }
                 }
             }
             let new_loss = nrmse(best_sse, self.sst, self.d.n);
             if best_sse.is_finite() && new_loss < loss - self.cfg.min_improvement {
-                let _ = sse;
                 return Some((j, best_sse));
             }
         }
@@ -671,14 +701,16 @@ impl<'a> Trainer<'a> {
         let (mu_l, mu_r) = (&mut c.mu_l[..d.n], &mut c.mu_r[..d.n]);
         let (qp, mup, s) = (&self.qp[..d.n], &self.mup[..d.n], &self.s[..d.n]);
         let xs = fixed_rows::<NX>(&d.x, d.n);
+        // Branch-free exponentials first, in their own loop so that they vectorise.
         for k in 0..d.n {
             let zk = z[k];
             let tp = (zk - cp) * (zk - cp) * hp;
             let rest = (qp[k] - tp).max(0.0);
-            let ml = exp_nonpos(-0.5 * (rest + (zk - cl) * (zk - cl) * hl));
-            let mr = exp_nonpos(-0.5 * (rest + (zk - cr) * (zk - cr) * hr));
-            mu_l[k] = ml;
-            mu_r[k] = mr;
+            mu_l[k] = exp_nonpos(-0.5 * (rest + (zk - cl) * (zk - cl) * hl));
+            mu_r[k] = exp_nonpos(-0.5 * (rest + (zk - cr) * (zk - cr) * hr));
+        }
+        for k in 0..d.n {
+            let (ml, mr) = (mu_l[k], mu_r[k]);
             let inv = 1.0 / (s[k] - mup[k] + ml + mr);
             let x = xs(k);
             acc_l.add_fixed::<NX>(ml * inv, x, d.y[k]);
@@ -718,7 +750,7 @@ impl<'a> Trainer<'a> {
 
     /// Replaces leaf `j` by the best trial's children and updates the running sums.
     fn apply(&mut self, j: usize) {
-        let Some(t) = self.best.as_ref() else { return };
+        let t = &self.best;
         let d = self.d;
         let mut mu_l = Vec::with_capacity(d.n);
         let mut mu_r = Vec::with_capacity(d.n);
@@ -728,8 +760,8 @@ impl<'a> Trainer<'a> {
             self.s[k] += ml + mr - self.mup[k];
             self.num[k] +=
                 ml * yhat(&t.left.w, x) + mr * yhat(&t.right.w, x) - self.mup[k] * self.yp[k];
-            mu_l.push(ml as f32);
-            mu_r.push(mr as f32);
+            mu_l.push(to_bf16(ml));
+            mu_r.push(to_bf16(mr));
         }
         if let Some(v) = self.v {
             let parent = &self.leaves[j];
