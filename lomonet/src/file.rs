@@ -455,3 +455,46 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LmnError> {
     }
     result.map_err(io)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_write_replaces_and_cleans_up() {
+        let dir = std::env::temp_dir().join(format!("lomonet-atomic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("f.json");
+        write_atomic(&p, b"one").unwrap();
+        write_atomic(&p, b"two").unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "two");
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
+        let e = write_atomic(&dir.join("missing/x.json"), b"x").unwrap_err();
+        assert!(e.to_string().contains("missing/x.json"), "{e}");
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn hex_fingerprint_parses() {
+        assert_eq!(parse_hex_u64("0x00000000000000ff"), Some(255));
+        assert_eq!(parse_hex_u64("ff"), None);
+        assert_eq!(parse_hex_u64("0xzz"), None);
+    }
+
+    #[test]
+    fn weights_version_is_checked() {
+        let w = WeightsFile {
+            format_version: 2,
+            fingerprint: 1,
+            n_models: 1,
+            n_params: 1,
+            weights: vec![0.0],
+            updates: 0,
+        };
+        assert!(w
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("format_version 2"));
+    }
+}

@@ -527,3 +527,93 @@ impl Lmn {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A hand-made two-leaf partition (the paper's manual commissioning case).
+    fn manual() -> Lmn {
+        let layout = InputLayout {
+            feature_names: vec!["v".into(), "dp".into()],
+            feature_units: vec!["m/s".into(), "bar".into()],
+            output_name: "u".into(),
+            output_unit: "%".into(),
+            x_idx: vec![0],
+            z_idx: vec![1],
+            lower: vec![-1.0, 0.0],
+            upper: vec![1.0, 200.0],
+        };
+        let part = Partition::from_boxes(1, vec![0.0, 0.5], vec![0.5, 1.0], 0.4).unwrap();
+        Lmn::from_parts(
+            layout,
+            0.4,
+            part,
+            vec![1.0, 2.0, -1.0, 4.0],
+            TrainConfig::default(),
+            TrainSummary::default(),
+            BTreeMap::new(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn predict_by_hand() {
+        let m = manual();
+        // dp = 50 → z = 0.25 (centre of leaf 0); v = 0 → scaled x = 0.5.
+        let mu0 = 1.0f64;
+        let mu1 = (-0.5 * (0.5f64 / 0.2).powi(2)).exp();
+        let (y0, y1) = (1.0 + 2.0 * 0.5, -1.0 + 4.0 * 0.5);
+        let want = (mu0 * y0 + mu1 * y1) / (mu0 + mu1);
+        assert!((m.predict(&[0.0, 50.0]) - want).abs() < 1e-14);
+        // Clamped z: far outside equals the boundary.
+        assert_eq!(m.predict(&[0.0, 1e6]), m.predict(&[0.0, 200.0]));
+        assert!(m.in_training_box(&[0.0, 100.0]) && !m.in_training_box(&[0.0, 201.0]));
+        assert_eq!(m.n_params(), 2);
+        assert_eq!(m.feature_units()[1], "bar");
+    }
+
+    #[test]
+    fn fingerprint_ignores_weights_but_not_partition() {
+        let a = manual();
+        let mut b = a.clone();
+        b.set_weights(&[0.0, 0.0, 0.0, 0.0]).unwrap();
+        b.set_metadata("cylinder", "boom");
+        assert_eq!(a.fingerprint(), b.compute_fingerprint());
+        let mut c = a.clone();
+        c.partition.sigma[0] *= 1.0 + 1e-15;
+        assert_ne!(a.fingerprint(), c.compute_fingerprint());
+    }
+
+    #[test]
+    fn from_parts_rejects_bad_layout() {
+        let m = manual();
+        let mut layout = InputLayout {
+            feature_names: m.feature_names.clone(),
+            feature_units: m.feature_units.clone(),
+            output_name: "u".into(),
+            output_unit: "%".into(),
+            x_idx: vec![5],
+            z_idx: vec![1],
+            lower: m.lower.clone(),
+            upper: m.upper.clone(),
+        };
+        let mk = |l: InputLayout| {
+            Lmn::from_parts(
+                l,
+                0.4,
+                m.partition.clone(),
+                m.weights.clone(),
+                TrainConfig::default(),
+                TrainSummary::default(),
+                BTreeMap::new(),
+            )
+        };
+        let e = mk(layout.clone()).unwrap_err().to_string();
+        assert!(e.contains("x_inputs[0]"), "{e}");
+        layout.x_idx = vec![0];
+        layout.upper[1] = -5.0;
+        let e = mk(layout).unwrap_err().to_string();
+        assert!(e.contains("inputs[1] (dp)"), "{e}");
+    }
+}

@@ -292,3 +292,72 @@ fn update_one(
     }
     true
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn single_step_matches_closed_form() {
+        // One model, P = p0·I, x̃ = [1, x]: γ = Φ P x̃ /(λ + Φ p0 |x̃|²).
+        let (p0, phi, lam) = (10.0, 0.5, 0.9);
+        let mut w = [1.0, 2.0];
+        let mut pm = [p0, 0.0, 0.0, p0];
+        let x = [1.0, 0.5];
+        let y = 4.0;
+        assert!(update_one(&mut w, &mut pm, &x, y, phi, lam, f64::INFINITY));
+        let e = y - (1.0 + 2.0 * 0.5);
+        let den = lam + phi * p0 * 1.25;
+        let g = [phi * p0 / den, phi * p0 * 0.5 / den];
+        assert!((w[0] - (1.0 + g[0] * e)).abs() < 1e-14);
+        assert!((w[1] - (2.0 + g[1] * e)).abs() < 1e-14);
+        let p00 = (p0 - g[0] * p0) / lam;
+        assert!((pm[0] - p00).abs() < 1e-12);
+        assert_eq!(pm[1], pm[2]);
+    }
+
+    #[test]
+    fn trace_cap_scales_covariance() {
+        let mut w = [0.0, 0.0];
+        let mut pm = [100.0, 0.0, 0.0, 100.0];
+        update_one(&mut w, &mut pm, &[1.0, 0.0], 0.0, 1.0, 0.5, 50.0);
+        assert!((pm[0] + pm[3] - 50.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn config_is_validated() {
+        for (cfg, field) in [
+            (
+                RlsConfig {
+                    forgetting: 0.0,
+                    ..Default::default()
+                },
+                "forgetting",
+            ),
+            (
+                RlsConfig {
+                    activity_threshold: 1.0,
+                    ..Default::default()
+                },
+                "activity_threshold",
+            ),
+            (
+                RlsConfig {
+                    p0: -1.0,
+                    ..Default::default()
+                },
+                "p0",
+            ),
+            (
+                RlsConfig {
+                    trace_cap: f64::NAN,
+                    ..Default::default()
+                },
+                "trace_cap",
+            ),
+        ] {
+            assert!(cfg.validate().unwrap_err().to_string().contains(field));
+        }
+        RlsConfig::default().validate().unwrap();
+    }
+}

@@ -783,3 +783,99 @@ impl<'a> Trainer<'a> {
         let _ = t.sse;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line_data() -> Dataset {
+        let mut d = Dataset::new(vec!["a".into(), "b".into(), "c".into()], "y".into());
+        for k in 0..200 {
+            let a = k as f64 / 199.0;
+            let b = (k as f64 * 0.7).sin();
+            d.push(&[a, b, 3.0], 2.0 + 4.0 * a - b).unwrap();
+        }
+        d
+    }
+
+    fn cfg(x: &[&str], z: &[&str]) -> TrainConfig {
+        TrainConfig {
+            x_inputs: x.iter().map(|s| s.to_string()).collect(),
+            z_inputs: z.iter().map(|s| s.to_string()).collect(),
+            max_models: 5,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn linear_data_needs_no_split_and_no_z_gives_one_global_model() {
+        let d = line_data();
+        let mut c = cfg(&["a", "b"], &["a"]);
+        c.ridge = 0.0;
+        let m = train(&d, None, &c, &mut |_| {}).unwrap();
+        // A split cannot improve an exact linear fit by more than min_improvement.
+        assert_eq!(m.n_models(), 1, "{}", m.train_summary().stop_reason);
+        assert!(m.train_summary().train_rmse < 1e-10);
+        let m = train(&d, None, &cfg(&["a"], &[]), &mut |_| {}).unwrap();
+        assert_eq!(m.n_models(), 1);
+        assert!(m.train_summary().stop_reason.contains("no z inputs"));
+        assert_eq!(m.feature_names(), &["a".to_string()]);
+    }
+
+    #[test]
+    fn feature_order_is_x_then_new_z() {
+        let d = line_data();
+        let m = train(&d, None, &cfg(&["b"], &["a", "b"]), &mut |_| {}).unwrap();
+        assert_eq!(m.feature_names(), &["b".to_string(), "a".to_string()]);
+        assert_eq!(m.x_inputs(), &[0]);
+        assert_eq!(m.z_inputs(), &[1, 0]);
+    }
+
+    #[test]
+    fn bad_settings_are_named() {
+        let d = line_data();
+        let e = train(&d, None, &cfg(&["a"], &["nope"]), &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("unknown feature `nope`"), "{e}");
+        let e = train(&d, None, &cfg(&["a"], &["c"]), &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("`c` is constant"), "{e}");
+        let mut c = cfg(&["a"], &["a"]);
+        c.max_models = 0;
+        let e = train(&d, None, &c, &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("max_models"), "{e}");
+        let mut c = cfg(&["a"], &["a"]);
+        c.smoothness = f64::NAN;
+        let e = train(&d, None, &c, &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("smoothness"), "{e}");
+        let e = train(&d, None, &cfg(&["a", "a"], &["a"]), &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("listed twice"), "{e}");
+    }
+
+    #[test]
+    fn progress_reports_every_step_and_history_matches() {
+        let mut d = Dataset::new(vec!["u".into()], "y".into());
+        for k in 0..300 {
+            let u = k as f64 / 299.0;
+            d.push(&[u], 1.0 / (0.1 + u)).unwrap();
+        }
+        let mut seen = Vec::new();
+        let m = train(&d, None, &cfg(&["u"], &["u"]), &mut |p| {
+            seen.push(p.clone())
+        })
+        .unwrap();
+        assert_eq!(seen.len(), 5);
+        assert_eq!(seen.last().unwrap().n_models, 5);
+        assert!(seen.windows(2).all(|w| w[1].train_loss < w[0].train_loss));
+        let h = &m.train_summary().history;
+        assert_eq!(h.len(), 5);
+        assert_eq!(h[4].train_nrmse, seen[4].train_loss);
+    }
+
+    #[test]
+    fn bf16_rounds_to_nearest() {
+        let back = |x: f64| f32::from_bits((to_bf16(x) as u32) << 16) as f64;
+        for x in [1.0, 0.123456, 1e-30, 0.999] {
+            assert!((back(x) - x).abs() <= x * 0.004, "{x} -> {}", back(x));
+        }
+        assert_eq!(dot_bf16(&[to_bf16(1.0); 70], &[2.0; 70]), 140.0);
+    }
+}
