@@ -10,7 +10,9 @@ use xcav_recorder::Recording;
 
 /// Prints the summary of a recording.
 pub fn print(path: &Path) -> Result<()> {
-    println!("{}", summarize(path)?);
+    use std::io::Write;
+    // A closed pipe (e.g. `| head`) is not an error worth a panic.
+    let _ = writeln!(std::io::stdout(), "{}", summarize(path)?);
     Ok(())
 }
 

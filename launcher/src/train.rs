@@ -27,9 +27,14 @@ pub struct TrainArgs {
     /// Scale every Table 1 model size by this factor (e.g. 0.2 for a quick pipeline test).
     #[arg(long, default_value_t = 1.0)]
     pub size_factor: f64,
-    /// Commands with |u| below this [%] are left out (dead band: the inverse is ambiguous).
-    #[arg(long, default_value_t = 20.0)]
-    pub min_command: f64,
+    /// Splits in a row without a new best validation error before training stops (the best
+    /// network of the history is returned either way).
+    #[arg(long, default_value_t = 1000)]
+    pub patience: usize,
+    /// Samples with |v| below this [m/s] are left out: the cylinder stands still (dead band), so
+    /// the command is ambiguous. Gating on the feature, not on u, keeps the fit unbiased.
+    #[arg(long, default_value_t = 0.004)]
+    pub min_speed: f64,
 }
 
 /// Paper Table 1: inputs, number of local models and smoothness per cylinder.
@@ -83,14 +88,14 @@ fn signals(rec: &Recording, file: &str) -> Result<(Signals, f64)> {
 }
 
 /// Dead time in ticks: the shift that best correlates command and speed.
-fn delay_ticks(sig: &[Signals], c: usize, min_command: f64) -> usize {
+fn delay_ticks(sig: &[Signals], c: usize, min_speed: f64) -> usize {
     let mut best = (0, f64::MIN);
     for d in 0..=30 {
         let (mut suv, mut suu, mut svv) = (0.0, 0.0, 0.0);
         for s in sig {
             for k in d..s.dp.len() {
-                if let Some(u) = s.u[c][k - d].filter(|u| u.abs() >= min_command) {
-                    let v = s.v[c][k];
+                let v = s.v[c][k];
+                if let Some(u) = s.u[c][k - d].filter(|_| v.abs() >= min_speed) {
                     suv += u * v;
                     suu += u * u;
                     svv += v * v;
@@ -120,7 +125,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     for c in 0..N_CYLINDERS {
         let (inputs, models, smoothness) = table1(c);
         let max_models = ((models as f64 * a.size_factor).round() as usize).max(1);
-        let d = delay_ticks(&sigs, c, a.min_command);
+        let d = delay_ticks(&sigs, c, a.min_speed);
         let names: Vec<String> = inputs.iter().map(|s| s.to_string()).collect();
         let mut train = Dataset::new(names.clone(), "u".into());
         let mut val = Dataset::new(names.clone(), "u".into());
@@ -128,7 +133,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         for s in &sigs {
             for k in d..s.dp.len() {
                 let Some(u) = s.u[c][k - d] else { continue };
-                if u.abs() < a.min_command {
+                if s.v[c][k].abs() < a.min_speed {
                     continue;
                 }
                 for (xi, name) in x.iter_mut().zip(&inputs) {
@@ -145,13 +150,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
         let name = cylinder_name(c);
         if train.len() < 1000 {
-            bail!("cylinder `{name}`: only {} usable samples (|u| ≥ {} %); collect longer", train.len(), a.min_command);
+            bail!("cylinder `{name}`: only {} usable samples (|v| ≥ {} m/s); collect longer", train.len(), a.min_speed);
         }
         let cfg = TrainConfig {
             x_inputs: names.clone(),
             z_inputs: names.clone(),
             max_models,
             smoothness,
+            max_validation_deterioration: a.patience,
             units: BTreeMap::from([
                 ("speed".to_string(), "m/s".to_string()),
                 ("acceleration".to_string(), "m/s^2".to_string()),
@@ -180,7 +186,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         model.set_metadata("cylinder", name);
         model.set_metadata("delay_ticks", d.to_string());
         model.set_metadata("period_ms", format!("{}", (dt * 1000.0).round()));
-        model.set_metadata("min_command", format!("{}", a.min_command));
+        model.set_metadata("min_speed", format!("{}", a.min_speed));
         let pred = model.predict_batch(&val);
         let rmse = excavator::metrics::rmse(&val.y, &pred);
         let r2 = excavator::metrics::r2(&val.y, &pred);

@@ -15,7 +15,7 @@ pub enum Gate {
     Learned,
     /// No command recorded for the aligned tick (start-up, lost sample).
     NoCommand,
-    /// |u| inside the dead band: the inverse is ambiguous there.
+    /// The cylinder (nearly) stands still, as inside the dead band: u is ambiguous there.
     DeadBand,
     /// The command was saturated: the speed it produced says little about u.
     Saturated,
@@ -49,7 +49,7 @@ pub struct CylinderLearner {
     dp_ring: [f64; HISTORY],
     align_ticks: u64,
     lag_ticks: u64,
-    min_command: f64,
+    min_speed: f64,
     enabled: bool,
     started: bool,
     counts: GateCounts,
@@ -64,7 +64,7 @@ impl CylinderLearner {
         rls: RlsConfig,
         period_s: f64,
         bandwidth_hz: f64,
-        min_command: f64,
+        min_speed: f64,
         enabled: bool,
     ) -> Result<Self, LmnError> {
         let delay: u64 = model.metadata().get("delay_ticks").and_then(|d| d.parse().ok()).unwrap_or(0);
@@ -87,7 +87,7 @@ impl CylinderLearner {
             dp_ring: [0.0; HISTORY],
             align_ticks: (delay + lag_ticks).min(HISTORY as u64 - 1),
             lag_ticks,
-            min_command,
+            min_speed,
             enabled,
             started: false,
             counts: GateCounts::default(),
@@ -140,7 +140,9 @@ impl CylinderLearner {
         if !(u.is_finite() && v.is_finite() && a.is_finite() && dp.is_finite()) {
             return Gate::NonFinite;
         }
-        if u.abs() < self.min_command {
+        // Gate on the regressor, not the target: truncating on |u| would bias the fit
+        // (only the larger commands of a slow motion would survive).
+        if v.abs() < self.min_speed {
             return Gate::DeadBand;
         }
         if u.abs() >= 99.5 {

@@ -39,7 +39,7 @@ pub fn run(args: LearnerArgs) -> Result<()> {
                 section.rls,
                 stack.period_s(),
                 section.estimator_bandwidth_hz,
-                section.min_command,
+                section.min_speed,
                 section.enabled,
             )
             .with_context(|| format!("{file}: [learner] for `{}`", cylinder_name(c)))?,

@@ -45,7 +45,7 @@ fn model() -> lomonet::Lmn {
 
 #[test]
 fn learner_step_does_not_allocate_and_gates_bad_samples() {
-    let mut l = CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, 8.0, 20.0, true).expect("learner");
+    let mut l = CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, 8.0, 0.004, true).expect("learner");
     // Warm up (first-sample paths), then count.
     let mut s = 2.0;
     let mut gates = Vec::with_capacity(4000);
@@ -68,7 +68,7 @@ fn learner_step_does_not_allocate_and_gates_bad_samples() {
 
 #[test]
 fn non_finite_measurements_are_refused_not_learned() {
-    let mut l = CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, 8.0, 20.0, true).expect("learner");
+    let mut l = CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, 8.0, 0.004, true).expect("learner");
     for k in 0..50u64 {
         l.record_command(&Command { header: Header { tick: k, ..Header::default() }, u: 50.0, ..Command::default() });
         l.step(k, 2.0 + 0.001 * k as f64, 20.0);

@@ -4,6 +4,7 @@ use std::time::Duration;
 
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::prelude::*;
 use shm_types::{Message, EVENT_SUFFIX};
 
@@ -30,6 +31,8 @@ const MAX_BUFFER: usize = 256;
 const MAX_SUBSCRIBERS: usize = 16;
 const MAX_NODES: usize = 32;
 const HISTORY: usize = 1;
+/// Publishers whose sequence numbers a subscriber tracks without reallocating.
+const MAX_PUBLISHERS_TRACKED: usize = 16;
 
 /// One iceoryx2 node per process, inside a [`Domain`].
 pub struct Runtime {
@@ -188,7 +191,7 @@ impl Runtime {
             subscriber,
             listener,
             shutdown: self.shutdown.clone(),
-            next_seq: None,
+            next_seq: Vec::with_capacity(MAX_PUBLISHERS_TRACKED),
             lost: 0,
         })
     }
@@ -246,7 +249,7 @@ pub struct Subscriber<T: Message> {
     subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
     shutdown: Shutdown,
-    next_seq: Option<u64>,
+    next_seq: Vec<(UniquePublisherId, u64)>,
     lost: u64,
 }
 
@@ -261,18 +264,22 @@ impl<T: Message> Subscriber<T> {
             op: "receive",
             reason: format!("{e:?}"),
         })?;
-        Ok(sample.map(|s| {
-            let msg = *s;
-            let seq = msg.header().seq;
-            if let Some(expected) = self.next_seq {
+        let Some(sample) = sample else { return Ok(None) };
+        let msg = *sample;
+        let publisher = sample.header().publisher_id();
+        let seq = msg.header().seq;
+        // Sequence numbers are per publisher: track each one (few publishers per service).
+        match self.next_seq.iter_mut().find(|(p, _)| *p == publisher) {
+            Some((_, expected)) => {
                 // A restarted publisher starts again at 0; only forward gaps are losses.
-                if seq > expected {
-                    self.lost += seq - expected;
+                if seq > *expected {
+                    self.lost += seq - *expected;
                 }
+                *expected = seq + 1;
             }
-            self.next_seq = Some(seq + 1);
-            msg
-        }))
+            None => self.next_seq.push((publisher, seq + 1)),
+        }
+        Ok(Some(msg))
     }
 
     /// Drains the buffer and returns the newest message, if any arrived.

@@ -186,9 +186,10 @@ pub struct LearnerSection {
     /// RLS settings.
     #[serde(default)]
     pub rls: RlsConfig,
-    /// Commands with |u| below this are not learned from (dead band: the inverse is ambiguous) [%].
-    #[serde(default = "default_min_command")]
-    pub min_command: f64,
+    /// Samples with an estimated |v| below this are not learned from: the cylinder stands still
+    /// (dead band), so the command that produced it is ambiguous [m/s].
+    #[serde(default = "default_min_speed")]
+    pub min_speed: f64,
     /// Bandwidth of the causal velocity/acceleration estimator [Hz].
     #[serde(default = "default_bandwidth")]
     pub estimator_bandwidth_hz: f64,
@@ -203,8 +204,8 @@ fn yes() -> bool {
 fn default_publish_every() -> u64 {
     10
 }
-fn default_min_command() -> f64 {
-    20.0
+fn default_min_speed() -> f64 {
+    0.004
 }
 fn default_bandwidth() -> f64 {
     8.0
@@ -216,7 +217,7 @@ impl Default for LearnerSection {
             enabled: true,
             publish_every_ticks: default_publish_every(),
             rls: RlsConfig::default(),
-            min_command: default_min_command(),
+            min_speed: default_min_speed(),
             estimator_bandwidth_hz: default_bandwidth(),
             checkpoint_dir: None,
         }
@@ -419,8 +420,8 @@ impl Stack {
         if l.publish_every_ticks == 0 {
             return Err(bad("learner.publish_every_ticks", "must be ≥ 1".into()));
         }
-        if !(l.min_command.is_finite() && (0.0..100.0).contains(&l.min_command)) {
-            return Err(bad("learner.min_command", format!("must be in [0, 100), got {}", l.min_command)));
+        if !(l.min_speed.is_finite() && (0.0..1.0).contains(&l.min_speed)) {
+            return Err(bad("learner.min_speed", format!("must be in [0, 1) m/s, got {}", l.min_speed)));
         }
         if !(l.estimator_bandwidth_hz.is_finite() && l.estimator_bandwidth_hz > 0.0) {
             return Err(bad("learner.estimator_bandwidth_hz", "must be > 0".into()));
