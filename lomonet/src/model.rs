@@ -7,6 +7,23 @@ use crate::{Dataset, LmnError, TrainConfig, MAX_INPUTS, MAX_MODELS};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
+/// `Σ μ_i x̃ᵀw_i / Σ μ_i` with the parameter count fixed at compile time (unrolled dot).
+#[inline]
+fn weighted_mean<const P: usize>(weights: &[f64], mu: &[f64], xt: &[f64]) -> f64 {
+    let mut x = [0.0; P];
+    x.copy_from_slice(&xt[..P]);
+    let (mut num, mut den) = (0.0, 0.0);
+    for (w, &mu) in weights.chunks_exact(P).zip(mu) {
+        let mut yi = 0.0;
+        for a in 0..P {
+            yi += w[a] * x[a];
+        }
+        num += mu * yi;
+        den += mu;
+    }
+    num / den
+}
+
 /// One row of the training history.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HistoryEntry {
@@ -396,13 +413,17 @@ impl Lmn {
         for qi in q[..m].iter_mut() {
             *qi = exp_nonpos(-0.5 * (*qi - qmin));
         }
-        let (mut num, mut den) = (0.0, 0.0);
-        for (w, &mu) in self.weights.chunks_exact(p).zip(&q[..m]) {
-            let yi: f64 = w.iter().zip(xt).map(|(a, b)| a * b).sum();
-            num += mu * yi;
-            den += mu;
+        match p {
+            1 => weighted_mean::<1>(&self.weights, &q[..m], xt),
+            2 => weighted_mean::<2>(&self.weights, &q[..m], xt),
+            3 => weighted_mean::<3>(&self.weights, &q[..m], xt),
+            4 => weighted_mean::<4>(&self.weights, &q[..m], xt),
+            5 => weighted_mean::<5>(&self.weights, &q[..m], xt),
+            6 => weighted_mean::<6>(&self.weights, &q[..m], xt),
+            7 => weighted_mean::<7>(&self.weights, &q[..m], xt),
+            8 => weighted_mean::<8>(&self.weights, &q[..m], xt),
+            _ => weighted_mean::<9>(&self.weights, &q[..m], xt),
         }
-        num / den
     }
 
     /// Like [`Lmn::predict`] but checks length and finiteness, naming the bad feature.

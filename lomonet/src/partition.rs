@@ -17,6 +17,10 @@ pub struct Partition {
     pub(crate) sigma: Vec<f64>,
     /// Derived: `1/σ²`, so evaluation multiplies instead of divides.
     pub(crate) inv_var: Vec<f64>,
+    /// Derived, dimension-major (`nz × n_leaves`) copies of centre and `1/σ²`: the
+    /// evaluation loop then runs over leaves and vectorises.
+    centre_t: Vec<f64>,
+    inv_var_t: Vec<f64>,
 }
 
 impl Partition {
@@ -76,9 +80,16 @@ impl Partition {
                 format!("{m} leaves exceed the capacity MAX_MODELS = {MAX_MODELS}"),
             ));
         }
-        let inv_var = sigma.iter().map(|s| 1.0 / (s * s)).collect();
+        let inv_var: Vec<f64> = sigma.iter().map(|s| 1.0 / (s * s)).collect();
+        let transpose = |v: &[f64]| -> Vec<f64> {
+            (0..nz)
+                .flat_map(|d| (0..m).map(move |i| v[i * nz + d]))
+                .collect()
+        };
         Ok(Partition {
             nz,
+            centre_t: transpose(&centre),
+            inv_var_t: transpose(&inv_var),
             lower,
             upper,
             centre,
@@ -134,23 +145,19 @@ impl Partition {
 
     #[inline]
     fn exponents_n<const NZ: usize>(&self, zs: &[f64], q: &mut [f64; MAX_MODELS]) -> f64 {
-        let mut z = [0.0; NZ];
-        z.copy_from_slice(&zs[..NZ]);
-        let mut qmin = f64::INFINITY;
-        let leaves = self
-            .centre
-            .chunks_exact(NZ)
-            .zip(self.inv_var.chunks_exact(NZ));
-        for (qi, (c, h)) in q.iter_mut().zip(leaves) {
-            let mut acc = 0.0;
-            for d in 0..NZ {
-                let t = z[d] - c[d];
-                acc += t * t * h[d];
+        let m = self.n_leaves();
+        let q = &mut q[..m];
+        q.iter_mut().for_each(|v| *v = 0.0);
+        for d in 0..NZ {
+            let z = zs[d];
+            let c = &self.centre_t[d * m..(d + 1) * m];
+            let h = &self.inv_var_t[d * m..(d + 1) * m];
+            for ((qi, ci), hi) in q.iter_mut().zip(c).zip(h) {
+                let t = z - ci;
+                *qi += t * t * hi;
             }
-            *qi = acc;
-            qmin = qmin.min(acc);
         }
-        qmin
+        q.iter().fold(f64::INFINITY, |a, &b| a.min(b))
     }
 
     /// Writes `Φ_i(zs)` for all leaves into `out[..n_leaves]`; `zs` are scaled, clamped z values.
