@@ -45,7 +45,7 @@ fn fit_then_predict() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(String::from_utf8_lossy(&out.stderr).contains("[  8/8]"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("(8 local models"));
     let out = lmn()
         .args(["predict", "--model"])
         .arg(&model)

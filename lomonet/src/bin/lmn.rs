@@ -7,6 +7,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
 use lomonet::{train, Dataset, Lmn, LocalLoss, TrainConfig};
 use std::io::Write;
 use std::path::PathBuf;
@@ -132,21 +133,26 @@ fn main() -> Result<()> {
                 min_error,
                 ..Default::default()
             };
-            let mut err = std::io::stderr();
-            let mut model = train(&data, val.as_ref(), &cfg, &mut |p| {
-                if !quiet {
-                    let v = p
-                        .validation_loss
-                        .map(|v| format!(", validation NRMSE {v:.5}"))
-                        .unwrap_or_default();
-                    let _ = writeln!(
-                        err,
-                        "[{:>3}/{}] training NRMSE {:.5}{v}",
-                        p.n_models, p.max_models, p.train_loss
-                    );
-                }
-            })
-            .with_context(|| format!("training on {}", csv.display()))?;
+            // A bar on a terminal; nothing extra when stderr is redirected or with --quiet.
+            let bar = if quiet {
+                ProgressBar::hidden()
+            } else {
+                ProgressBar::new(max_models as u64)
+            };
+            bar.set_style(
+                ProgressStyle::with_template("{bar:40} {pos:>3}/{len} LLMs  {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            let trained = train(&data, val.as_ref(), &cfg, &mut |p| {
+                bar.set_position(p.n_models as u64);
+                let v = p
+                    .validation_loss
+                    .map(|v| format!(", validation NRMSE {v:.5}"))
+                    .unwrap_or_default();
+                bar.set_message(format!("training NRMSE {:.5}{v}", p.train_loss));
+            });
+            bar.finish_and_clear();
+            let mut model = trained.with_context(|| format!("training on {}", csv.display()))?;
             for kv in meta {
                 let Some((k, v)) = kv.split_once('=') else {
                     bail!("--meta `{kv}`: expected key=value");
