@@ -139,6 +139,23 @@ impl LocalRls {
         self.updates = 0;
     }
 
+    /// Continues from a checkpoint: takes its weights and update count after checking
+    /// version, shape, finiteness and the partition fingerprint. Covariances restart at
+    /// `p0·I` (they are not checkpointed), so use a smaller `p0` for a calibrated machine.
+    pub fn restore(&mut self, w: &WeightsFile) -> Result<(), LmnError> {
+        let mut m = self.model.clone();
+        m.import_weights(w)?;
+        self.w.copy_from_slice(&w.weights);
+        self.reset_covariance();
+        self.updates = w.updates;
+        Ok(())
+    }
+
+    /// The offline model (partition and initial weights) this estimator runs on.
+    pub fn model(&self) -> &Lmn {
+        &self.model
+    }
+
     /// Current weights (same layout as [`Lmn::weights`]).
     pub fn weights(&self) -> &[f64] {
         &self.w
@@ -322,6 +339,46 @@ mod tests {
         let mut pm = [100.0, 0.0, 0.0, 100.0];
         update_one(&mut w, &mut pm, &[1.0, 0.0], 0.0, 1.0, 0.5, 50.0);
         assert!((pm[0] + pm[3] - 50.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn checkpoint_restore_round_trip() {
+        let layout = crate::InputLayout {
+            feature_names: vec!["v".into()],
+            feature_units: vec![String::new()],
+            output_name: "u".into(),
+            output_unit: String::new(),
+            x_idx: vec![0],
+            z_idx: vec![0],
+            lower: vec![0.0],
+            upper: vec![1.0],
+        };
+        let part = crate::Partition::from_boxes(1, vec![0.0, 0.5], vec![0.5, 1.0], 0.4).unwrap();
+        let m = Lmn::from_parts(
+            layout,
+            0.4,
+            part,
+            vec![0.0; 4],
+            Default::default(),
+            Default::default(),
+            Default::default(),
+        )
+        .unwrap();
+        let mut a = LocalRls::new(&m, RlsConfig::default()).unwrap();
+        for k in 0..100 {
+            let v = k as f64 / 99.0;
+            a.update(&[v], 2.0 * v);
+        }
+        let ck = a.export_weights();
+        assert_eq!(ck.updates, 100);
+        let mut b = LocalRls::new(&m, RlsConfig::default()).unwrap();
+        b.restore(&ck).unwrap();
+        assert_eq!(b.weights(), a.weights());
+        assert_eq!(b.updates(), 100);
+        let mut bad = ck.clone();
+        bad.fingerprint ^= 1;
+        assert!(b.restore(&bad).is_err());
+        assert_eq!(b.to_model().weights(), a.weights());
     }
 
     #[test]
