@@ -400,8 +400,6 @@ fn check_config(cfg: &TrainConfig) -> Result<(), LmnError> {
 
 /// Split buffers of one trial.
 struct Trial {
-    sse: f64,
-    dim: usize,
     left: Leaf,
     right: Leaf,
     mu_l: Vec<f64>,
@@ -481,8 +479,6 @@ impl<'a> Trainer<'a> {
             None => (Vec::new(), Vec::new(), 0.0),
         };
         let empty_trial = || Trial {
-            sse: f64::INFINITY,
-            dim: 0,
             left: root.clone(),
             right: root.clone(),
             mu_l: vec![0.0; n],
@@ -741,8 +737,6 @@ impl<'a> Trainer<'a> {
         if !sse.is_finite() {
             return None;
         }
-        c.sse = sse;
-        c.dim = dim;
         c.left = left;
         c.right = right;
         Some(sse)
@@ -779,8 +773,6 @@ impl<'a> Trainer<'a> {
         self.leaves.push(t.right.clone());
         self.mu[j] = mu_l;
         self.mu.push(mu_r);
-        let _ = t.dim;
-        let _ = t.sse;
     }
 }
 

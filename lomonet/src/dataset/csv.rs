@@ -5,7 +5,8 @@ use crate::LmnError;
 use std::path::Path;
 
 impl Dataset {
-    /// Reads the named columns of a CSV file with a header line.
+    /// Reads the named columns of a CSV file with a header line (plain comma-separated cells;
+    /// a quoted cell must not contain a comma).
     ///
     /// `output_col = None` gives a dataset without outputs (`y` empty). Blank lines are
     /// skipped; cells may be wrapped in double quotes. A missing column, a non-numeric or
@@ -21,83 +22,91 @@ impl Dataset {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::from_csv_str(&text, feature_cols, output_col).map_err(|reason| LmnError::Csv {
+        parse(&text, feature_cols, output_col).map_err(|reason| LmnError::Csv {
             path: path.to_path_buf(),
             reason,
         })
     }
 
-    /// Like [`Dataset::from_csv_path`] on text in memory; the error is the bare reason.
+    /// Like [`Dataset::from_csv_path`] on text in memory (the error's path is `<memory>`).
     pub fn from_csv_str(
         text: &str,
         feature_cols: &[&str],
         output_col: Option<&str>,
-    ) -> Result<Dataset, String> {
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
-            .filter(|(_, l)| !l.trim().is_empty());
-        let (_, header) = lines
-            .next()
-            .ok_or_else(|| "empty file: no header line".to_string())?;
-        let names: Vec<String> = header.split(',').map(|c| unquote(c).to_string()).collect();
-        let find = |col: &str| -> Result<usize, String> {
-            names
-                .iter()
-                .position(|n| n == col)
-                .ok_or_else(|| format!("missing column `{col}` (header has: {})", names.join(", ")))
-        };
-        let feat_idx = feature_cols
+    ) -> Result<Dataset, LmnError> {
+        parse(text, feature_cols, output_col).map_err(|reason| LmnError::Csv {
+            path: "<memory>".into(),
+            reason,
+        })
+    }
+}
+
+/// The parser; errors are plain reasons that the callers tag with the source.
+fn parse(text: &str, feature_cols: &[&str], output_col: Option<&str>) -> Result<Dataset, String> {
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (_, header) = lines
+        .next()
+        .ok_or_else(|| "empty file: no header line".to_string())?;
+    let names: Vec<String> = header.split(',').map(|c| unquote(c).to_string()).collect();
+    let find = |col: &str| -> Result<usize, String> {
+        names
             .iter()
-            .map(|c| find(c))
-            .collect::<Result<Vec<_>, _>>()?;
-        let out_idx = output_col.map(find).transpose()?;
-        let mut data = Dataset::new(
-            feature_cols.iter().map(|s| s.to_string()).collect(),
-            output_col.unwrap_or("").to_string(),
-        );
-        let mut cells: Vec<&str> = Vec::with_capacity(names.len());
-        for (line_no, line) in lines {
-            cells.clear();
-            cells.extend(line.split(','));
-            if cells.len() != names.len() {
+            .position(|n| n == col)
+            .ok_or_else(|| format!("missing column `{col}` (header has: {})", names.join(", ")))
+    };
+    let feat_idx = feature_cols
+        .iter()
+        .map(|c| find(c))
+        .collect::<Result<Vec<_>, _>>()?;
+    let out_idx = output_col.map(find).transpose()?;
+    let mut data = Dataset::new(
+        feature_cols.iter().map(|s| s.to_string()).collect(),
+        output_col.unwrap_or("").to_string(),
+    );
+    let mut cells: Vec<&str> = Vec::with_capacity(names.len());
+    for (line_no, line) in lines {
+        cells.clear();
+        cells.extend(line.split(','));
+        if cells.len() != names.len() {
+            return Err(format!(
+                "line {line_no}: expected {} cells as in the header, got {}",
+                names.len(),
+                cells.len()
+            ));
+        }
+        let cell = |idx: usize| -> Result<f64, String> {
+            let raw = unquote(cells[idx]);
+            let v: f64 = raw.parse().map_err(|_| {
+                format!(
+                    "line {line_no}, column `{}` (column {}): cannot parse `{raw}` as a number",
+                    names[idx],
+                    idx + 1
+                )
+            })?;
+            if !v.is_finite() {
                 return Err(format!(
-                    "line {line_no}: expected {} cells as in the header, got {}",
-                    names.len(),
-                    cells.len()
+                    "line {line_no}, column `{}` (column {}): value `{raw}` is not finite",
+                    names[idx],
+                    idx + 1
                 ));
             }
-            let parse = |idx: usize| -> Result<f64, String> {
-                let raw = unquote(cells[idx]);
-                let v: f64 = raw.parse().map_err(|_| {
-                    format!(
-                        "line {line_no}, column `{}` (column {}): cannot parse `{raw}` as a number",
-                        names[idx],
-                        idx + 1
-                    )
-                })?;
-                if !v.is_finite() {
-                    return Err(format!(
-                        "line {line_no}, column `{}` (column {}): value `{raw}` is not finite",
-                        names[idx],
-                        idx + 1
-                    ));
-                }
-                Ok(v)
-            };
-            for &j in &feat_idx {
-                data.features.push(parse(j)?);
-            }
-            if let Some(o) = out_idx {
-                data.y.push(parse(o)?);
-            }
+            Ok(v)
+        };
+        for &j in &feat_idx {
+            data.features.push(cell(j)?);
         }
-        if data.is_empty() && (!feature_cols.is_empty() || out_idx.is_some()) {
-            return Err("no data rows after the header".to_string());
+        if let Some(o) = out_idx {
+            data.y.push(cell(o)?);
         }
-        Ok(data)
     }
+    if data.is_empty() && (!feature_cols.is_empty() || out_idx.is_some()) {
+        return Err("no data rows after the header".to_string());
+    }
+    Ok(data)
 }
 
 fn unquote(cell: &str) -> &str {
@@ -125,25 +134,31 @@ mod tests {
         assert!(!d.has_output());
     }
 
+    fn csv_err(text: &str, cols: &[&str], y: Option<&str>) -> String {
+        Dataset::from_csv_str(text, cols, y)
+            .unwrap_err()
+            .to_string()
+    }
+
     #[test]
     fn errors_name_line_and_column() {
-        let e = Dataset::from_csv_str("a,y\n1,2\n1,x\n", &["a"], Some("y")).unwrap_err();
+        let e = csv_err("a,y\n1,2\n1,x\n", &["a"], Some("y"));
         assert!(
             e.contains("line 3") && e.contains("column `y`") && e.contains("`x`"),
             "{e}"
         );
-        let e = Dataset::from_csv_str("a,y\n1,2\n", &["b"], Some("y")).unwrap_err();
+        let e = csv_err("a,y\n1,2\n", &["b"], Some("y"));
         assert!(e.contains("missing column `b`"), "{e}");
-        let e = Dataset::from_csv_str("", &["a"], None).unwrap_err();
+        let e = csv_err("", &["a"], None);
         assert!(e.contains("empty file"), "{e}");
-        let e = Dataset::from_csv_str("a,y\n", &["a"], Some("y")).unwrap_err();
+        let e = csv_err("a,y\n", &["a"], Some("y"));
         assert!(e.contains("no data rows"), "{e}");
-        let e = Dataset::from_csv_str("a,y\n1\n", &["a"], Some("y")).unwrap_err();
+        let e = csv_err("a,y\n1\n", &["a"], Some("y"));
         assert!(
             e.contains("line 2") && e.contains("expected 2 cells"),
             "{e}"
         );
-        let e = Dataset::from_csv_str("a,y\nNaN,1\n", &["a"], Some("y")).unwrap_err();
+        let e = csv_err("a,y\nNaN,1\n", &["a"], Some("y"));
         assert!(e.contains("not finite") && e.contains("column `a`"), "{e}");
     }
 }
