@@ -145,3 +145,48 @@ fn hydraulic_3d_110_llms_60000_samples() {
     // Noisy data cannot be fitted below the noise floor (std 1): no overfitting to noise.
     assert!(s.train_rmse > 1.0 && s.validation_rmse.unwrap() < 1.35);
 }
+
+#[test]
+fn paper_table1_settings_are_reachable() {
+    // Arm: speed, accel, 90 LLMs, smoothness 1.2. Bucket: speed, dp_sys, 51 LLMs, 1.2.
+    let tr = hydraulic_data(20_000, 1.0, 5);
+    let te = hydraulic_data(5_000, 0.0, 6);
+    // Measured R² vs truth: 0.9464 (arm), 0.9742 (bucket).
+    let cases = [
+        (["speed", "accel"], 90, 1.2, 0.94),
+        (["speed", "dp_sys"], 51, 1.2, 0.97),
+    ];
+    for (inputs, n, s, r2_min) in cases {
+        let m = train(&tr, None, &cfg(&inputs, n, s), &mut |_| {}).unwrap();
+        let p = m.predict_batch(&te);
+        let r = r2(&p, &te.y);
+        println!(
+            "{inputs:?}: {} LLMs, k_sigma {:.2}, R2 vs truth {r:.4}",
+            m.n_models(),
+            m.k_sigma()
+        );
+        assert_eq!(m.n_models(), n);
+        assert!((m.k_sigma() - 0.48).abs() < 1e-12);
+        // Each omits one physical input, so the fit is limited, but still informative.
+        assert!(r > r2_min, "{inputs:?}: R2 {r}");
+    }
+}
+
+#[test]
+fn local_loss_variants() {
+    let tr = data2(2000, 31, f2);
+    let mut c = cfg(&["u1", "u2"], 15, 1.0);
+    let rse = train(&tr, None, &c, &mut |_| {}).unwrap();
+    c.local_loss = lomonet::LocalLoss::Se;
+    let se = train(&tr, None, &c, &mut |_| {}).unwrap();
+    c.local_loss = lomonet::LocalLoss::Drse;
+    let drse = train(&tr, None, &c, &mut |_| {}).unwrap();
+    // SE and RSE rank leaves identically (√ is monotone), so the networks coincide.
+    assert_eq!(se.weights(), rse.weights());
+    assert_eq!(drse.n_models(), 15);
+    println!(
+        "local loss: RSE train RMSE {:.4}, DRSE {:.4}",
+        rse.train_summary().train_rmse,
+        drse.train_summary().train_rmse
+    );
+}
