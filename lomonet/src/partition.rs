@@ -118,6 +118,31 @@ impl Partition {
         Partition::new(nz, lower, upper, centre, sigma)
     }
 
+    /// Number of z dimensions.
+    pub fn nz(&self) -> usize {
+        self.nz
+    }
+
+    /// Leaf centres, row-major `n_leaves × nz` (scaled z).
+    pub fn centres(&self) -> &[f64] {
+        &self.centre
+    }
+
+    /// Leaf standard deviations, row-major `n_leaves × nz` (scaled z).
+    pub fn sigmas(&self) -> &[f64] {
+        &self.sigma
+    }
+
+    /// Leaf box lower corners, row-major `n_leaves × nz` (scaled z).
+    pub fn lower(&self) -> &[f64] {
+        &self.lower
+    }
+
+    /// Leaf box upper corners, row-major `n_leaves × nz` (scaled z).
+    pub fn upper(&self) -> &[f64] {
+        &self.upper
+    }
+
     /// Number of leaves (local models).
     pub fn n_leaves(&self) -> usize {
         self.centre.len().checked_div(self.nz).unwrap_or(1)
