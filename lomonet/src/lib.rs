@@ -10,6 +10,30 @@
 //!
 //! Smoothness convention: `σ_ij = k_σ·Δ_ij` with `k_σ = smoothness/2.5` (LMN-Tool), see
 //! [`TrainConfig`].
+//!
+//! ```
+//! use lomonet::{train, Dataset, LocalRls, RlsConfig, TrainConfig};
+//! let mut data = Dataset::new(vec!["u".into()], "y".into());
+//! for k in 0..200 {
+//!     let u = k as f64 / 199.0;
+//!     data.push(&[u], 1.0 / (0.1 + u))?;
+//! }
+//! let cfg = TrainConfig {
+//!     x_inputs: vec!["u".into()],
+//!     z_inputs: vec!["u".into()],
+//!     max_models: 10,
+//!     ..Default::default()
+//! };
+//! let model = train(&data, None, &cfg, &mut |_| {})?;
+//! assert_eq!(model.n_models(), 10);
+//! assert!((model.predict(&[0.5]) - 1.0 / 0.6).abs() < 0.02);
+//! let copy = lomonet::Lmn::from_json_str(&model.to_json_string())?;
+//! assert_eq!(copy.fingerprint(), model.fingerprint());
+//! let mut rls = LocalRls::new(&model, RlsConfig::default())?;
+//! let step = rls.update(&[0.5], 2.0);
+//! assert!(!step.rejected && step.models_updated > 0);
+//! # Ok::<(), lomonet::LmnError>(())
+//! ```
 #![warn(missing_docs)]
 // Small dense linear algebra reads best with explicit indices.
 #![allow(clippy::needless_range_loop)]
