@@ -519,30 +519,35 @@ impl Lmn {
             return;
         }
         out[..n].iter_mut().for_each(|o| *o = 0.0);
+        let m = self.n_models();
+        let mut zs = [0.0; MAX_INPUTS];
+        self.scaled_z(features, &mut zs);
         let mut phi = [0.0; MAX_MODELS];
-        let m = self.validities_into(features, &mut phi);
+        self.partition
+            .validities_scaled(&zs[..self.z_idx.len()], &mut phi);
         let mut xt = [0.0; MAX_INPUTS + 1];
         let p = self.regressor(features, &mut xt);
         let mut yi = [0.0; MAX_MODELS];
         let mut y = 0.0;
-        for i in 0..m {
-            let w = &self.weights[i * p..(i + 1) * p];
-            yi[i] = (0..p).map(|a| w[a] * xt[a]).sum();
+        for (i, w) in self.weights.chunks_exact(p).enumerate().take(m) {
+            yi[i] = w.iter().zip(&xt[..p]).map(|(a, b)| a * b).sum();
             y += phi[i] * yi[i];
-            for (a, &j) in self.x_idx.iter().enumerate() {
-                out[j] += phi[i] * w[a + 1] / self.scale[j];
-            }
         }
-        let mut zs = [0.0; MAX_INPUTS];
-        self.scaled_z(features, &mut zs);
+        // Local slopes: Σ_i Φ_i w_i,a.
+        for (a, &j) in self.x_idx.iter().enumerate() {
+            let s: f64 = (0..m).map(|i| phi[i] * self.weights[i * p + a + 1]).sum();
+            out[j] += s / self.scale[j];
+        }
         for (d, &j) in self.z_idx.iter().enumerate() {
             if features[j] < self.lower[j] || features[j] > self.upper[j] {
                 continue;
             }
             // ∂Φ_i/∂z = Φ_i (g_i − Σ_k Φ_k g_k), so Σ_i ŷ_i ∂Φ_i/∂z = Σ_i Φ_i g_i (ŷ_i − ŷ).
+            let (c, h) = self.partition.dim_row(d);
+            let z = zs[d];
             let mut s = 0.0;
             for i in 0..m {
-                s += phi[i] * self.partition.dlog_mu(i, d, zs[d]) * (yi[i] - y);
+                s -= phi[i] * (z - c[i]) * h[i] * (yi[i] - y);
             }
             out[j] += s / self.scale[j];
         }

@@ -204,10 +204,14 @@ impl Partition {
         }
     }
 
+    /// Centres and `1/σ²` of all leaves in z dimension `d` (contiguous over leaves), for
     /// `∂ ln μ_i / ∂ zs_d = −(zs_d − c_id)/σ_id²`.
-    pub(crate) fn dlog_mu(&self, i: usize, d: usize, zs_d: f64) -> f64 {
-        let k = i * self.nz + d;
-        -(zs_d - self.centre[k]) * self.inv_var[k]
+    pub(crate) fn dim_row(&self, d: usize) -> (&[f64], &[f64]) {
+        let m = self.n_leaves();
+        (
+            &self.centre_t[d * m..(d + 1) * m],
+            &self.inv_var_t[d * m..(d + 1) * m],
+        )
     }
 }
 

@@ -190,3 +190,42 @@ fn local_loss_variants() {
         drse.train_summary().train_rmse
     );
 }
+
+#[test]
+fn lmn_tool_demo_noisy_100_points() {
+    // y = (1 + sin(4πu − π/8))·0.1/(0.1+u), 100 random points, 5 % noise (of the output range).
+    let f = |u: f64| {
+        (1.0 + (4.0 * std::f64::consts::PI * u - std::f64::consts::PI / 8.0).sin()) * 0.1
+            / (0.1 + u)
+    };
+    let mut rng = Rng(23);
+    let mut sample = |n: usize, noise: f64| {
+        let mut d = Dataset::new(vec!["u".into()], "y".into());
+        for _ in 0..n {
+            let u = rng.uniform();
+            d.push(&[u], f(u) + noise * rng.normal()).unwrap();
+        }
+        d
+    };
+    // Output range is about [0, 1.4]; 5 % of it as noise std.
+    let tr = sample(100, 0.07);
+    let va = sample(100, 0.07);
+    let mut te = Dataset::new(vec!["u".into()], "y".into());
+    for k in 0..1000 {
+        let u = (k as f64 + 0.5) / 1000.0;
+        te.push(&[u], f(u)).unwrap();
+    }
+    let mut c = cfg(&["u"], 30, 1.0);
+    c.max_validation_deterioration = 4;
+    let m = train(&tr, Some(&va), &c, &mut |_| {}).unwrap();
+    let p = m.predict_batch(&te);
+    let e = rmse(&p, &te.y);
+    println!(
+        "lmn-tool demo: {} LLMs chosen by validation (history to {}), RMSE vs truth {e:.4} (noise 0.07)",
+        m.n_models(),
+        m.train_summary().history.last().unwrap().n_models
+    );
+    // Below the noise level: the network averages the noise out instead of fitting it.
+    assert!(e < 0.035, "RMSE {e}"); // measured 0.0298
+    assert!((4..=15).contains(&m.n_models()), "{}", m.n_models());
+}
