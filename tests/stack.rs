@@ -15,7 +15,17 @@ fn lockstep_run(tag: &str, seed: u64, duration_s: f64) -> (TempDir, Recording, S
     let stack = leveling_stack(&dir, "lockstep", duration_s);
     let d = domain(tag);
     let seed = seed.to_string();
-    let out = run_xcav(&["run", stack.to_str().expect("utf8"), "--domain", &d, "--seed", &seed], LONG);
+    let out = run_xcav(
+        &[
+            "run",
+            stack.to_str().expect("utf8"),
+            "--domain",
+            &d,
+            "--seed",
+            &seed,
+        ],
+        LONG,
+    );
     let log = text(&out);
     assert!(out.status.success(), "lockstep run failed:\n{log}");
     assert_no_processes_left(&d);
@@ -31,13 +41,33 @@ fn lockstep_leveling_records_every_topic_and_delivers_new_weights() {
     assert_eq!(rec.truths.len(), ticks, "one truth per tick");
     assert_eq!(rec.setpoints.len(), ticks, "one setpoint per tick");
     for c in 0..N_CYLINDERS {
-        assert_eq!(rec.commands[c].len(), ticks, "one command per tick for cylinder {c}");
-        assert!(rec.commands[c].windows(2).all(|w| w[1].header.tick == w[0].header.tick + 1));
-        let newest = rec.commands[c].iter().map(|m| m.weights_version).max().unwrap_or(0);
-        assert!(newest > 0, "cylinder {c}: the controllers applied learner weights (newest v{newest})");
-        assert!(!rec.weights[c].is_empty(), "cylinder {c}: weights were published");
+        assert_eq!(
+            rec.commands[c].len(),
+            ticks,
+            "one command per tick for cylinder {c}"
+        );
+        assert!(rec.commands[c]
+            .windows(2)
+            .all(|w| w[1].header.tick == w[0].header.tick + 1));
+        let newest = rec.commands[c]
+            .iter()
+            .map(|m| m.weights_version)
+            .max()
+            .unwrap_or(0);
+        assert!(
+            newest > 0,
+            "cylinder {c}: the controllers applied learner weights (newest v{newest})"
+        );
+        assert!(
+            !rec.weights[c].is_empty(),
+            "cylinder {c}: weights were published"
+        );
     }
-    assert_eq!(rec.total_drops(), 0, "the recorder lost nothing in lockstep mode");
+    assert_eq!(
+        rec.total_drops(),
+        0,
+        "the recorder lost nothing in lockstep mode"
+    );
     assert!(log.contains("height error"), "summary printed:\n{log}");
     println!("{log}");
 }
@@ -61,9 +91,22 @@ fn lockstep_runs_are_deterministic_learner_included() {
                 .join("\n")
         };
         assert!(!ra.commands[c].is_empty());
-        assert_eq!(stream(&ra), stream(&rb), "cylinder {c}: command streams differ");
-        let versions = |r: &Recording| r.weights[c].iter().map(|w| (w.version, w.used().to_vec())).collect::<Vec<_>>();
-        assert_eq!(versions(&ra), versions(&rb), "cylinder {c}: learner weights differ");
+        assert_eq!(
+            stream(&ra),
+            stream(&rb),
+            "cylinder {c}: command streams differ"
+        );
+        let versions = |r: &Recording| {
+            r.weights[c]
+                .iter()
+                .map(|w| (w.version, w.used().to_vec()))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            versions(&ra),
+            versions(&rb),
+            "cylinder {c}: learner weights differ"
+        );
     }
 }
 
@@ -72,15 +115,24 @@ fn realtime_run_reports_missed_ticks_and_late_commands() {
     let dir = TempDir::new("realtime");
     let stack = leveling_stack(&dir, "realtime", 3.0);
     let d = domain("realtime");
-    let out = run_xcav(&["run", stack.to_str().expect("utf8"), "--domain", &d], LONG);
+    let out = run_xcav(
+        &["run", stack.to_str().expect("utf8"), "--domain", &d],
+        LONG,
+    );
     let log = text(&out);
     assert!(out.status.success(), "realtime run failed:\n{log}");
     let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
     assert_eq!(rec.states.len(), 300, "3 s at 100 Hz");
     let last = rec.states.last().expect("states");
     // Reported, not asserted: timing on a shared 2-core machine is noisy.
-    println!("realtime 100 Hz, 300 ticks: late commands {}, missed deadlines {}", last.late_commands, last.overruns);
-    assert!(log.contains("late commands") && log.contains("missed deadlines"), "{log}");
+    println!(
+        "realtime 100 Hz, 300 ticks: late commands {}, missed deadlines {}",
+        last.late_commands, last.overruns
+    );
+    assert!(
+        log.contains("late commands") && log.contains("missed deadlines"),
+        "{log}"
+    );
     assert_no_processes_left(&d);
 }
 
@@ -88,15 +140,31 @@ fn realtime_run_reports_missed_ticks_and_late_commands() {
 fn two_stacks_in_different_domains_do_not_interfere() {
     let dirs = [TempDir::new("par_a"), TempDir::new("par_b")];
     let domains = [domain("par_a"), domain("par_b")];
-    let stacks: Vec<_> = dirs.iter().map(|d| leveling_stack(d, "lockstep", 5.0)).collect();
+    let stacks: Vec<_> = dirs
+        .iter()
+        .map(|d| leveling_stack(d, "lockstep", 5.0))
+        .collect();
     let runs: Vec<_> = (0..2)
-        .map(|i| Launcher::start(&["run", stacks[i].to_str().expect("utf8"), "--domain", &domains[i], "--seed", &(i + 20).to_string()]))
+        .map(|i| {
+            Launcher::start(&[
+                "run",
+                stacks[i].to_str().expect("utf8"),
+                "--domain",
+                &domains[i],
+                "--seed",
+                &(i + 20).to_string(),
+            ])
+        })
         .collect();
     for (i, r) in runs.into_iter().enumerate() {
         let out = r.finish(LONG);
         assert!(out.status.success(), "stack {i} failed:\n{}", text(&out));
         let rec = Recording::open(&dirs[i].path("run.mcap")).expect("recording");
-        assert_eq!(rec.states.len(), 500, "stack {i}: its own 500 ticks, none of the other's");
+        assert_eq!(
+            rec.states.len(),
+            500,
+            "stack {i}: its own 500 ticks, none of the other's"
+        );
         for c in 0..N_CYLINDERS {
             assert_eq!(rec.commands[c].len(), 500, "stack {i}, cylinder {c}");
         }
@@ -108,10 +176,15 @@ fn pid_of(domain: &str, role: &str) -> Option<u32> {
     let needle = format!("XCAV_DOMAIN={domain}");
     for pid in processes_in_domain(domain) {
         let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-        let args: Vec<String> = cmdline.split(|b| *b == 0).map(|s| String::from_utf8_lossy(s).into_owned()).collect();
+        let args: Vec<String> = cmdline
+            .split(|b| *b == 0)
+            .map(|s| String::from_utf8_lossy(s).into_owned())
+            .collect();
         let is = match role {
             "learner" => args.iter().any(|a| a == "learner"),
-            "ctrl-boom" => args.iter().any(|a| a == "controller") && args.iter().any(|a| a == "boom"),
+            "ctrl-boom" => {
+                args.iter().any(|a| a == "controller") && args.iter().any(|a| a == "boom")
+            }
             _ => false,
         };
         if is && !needle.is_empty() {
@@ -127,7 +200,10 @@ fn wait_for_pid(domain: &str, role: &str) -> u32 {
         if let Some(p) = pid_of(domain, role) {
             return p;
         }
-        assert!(start.elapsed() < Duration::from_secs(30), "{role} never started");
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "{role} never started"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -144,14 +220,23 @@ fn killing_the_learner_leaves_the_controllers_running_on_their_last_weights() {
     unsafe { libc::kill(learner as i32, libc::SIGKILL) };
     let out = run.finish(LONG);
     let log = text(&out);
-    assert!(out.status.success(), "a non-critical learner death must not stop the stack:\n{log}");
+    assert!(
+        out.status.success(),
+        "a non-critical learner death must not stop the stack:\n{log}"
+    );
     let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
     assert_eq!(rec.states.len(), 600);
     for c in 0..N_CYLINDERS {
         let tail = &rec.commands[c][rec.commands[c].len().saturating_sub(100)..];
-        assert!(tail.len() == 100, "cylinder {c}: commands continued to the end");
+        assert!(
+            tail.len() == 100,
+            "cylinder {c}: commands continued to the end"
+        );
         let v = tail[0].weights_version;
-        assert!(v > 0 && tail.iter().all(|m| m.weights_version == v), "cylinder {c}: last weights kept (v{v})");
+        assert!(
+            v > 0 && tail.iter().all(|m| m.weights_version == v),
+            "cylinder {c}: last weights kept (v{v})"
+        );
     }
     assert_no_processes_left(&d);
 }
@@ -168,17 +253,34 @@ fn killing_a_controller_stops_the_stack_naming_it_and_a_new_stack_starts_cleanly
     unsafe { libc::kill(ctrl as i32, libc::SIGKILL) };
     let out = run.finish(LONG);
     let log = text(&out);
-    assert!(!out.status.success(), "the stack must fail when a critical process dies");
-    assert!(log.contains("ctrl-boom"), "the message names the dead process:\n{log}");
+    assert!(
+        !out.status.success(),
+        "the stack must fail when a critical process dies"
+    );
+    assert!(
+        log.contains("ctrl-boom"),
+        "the message names the dead process:\n{log}"
+    );
     assert_no_processes_left(&d);
     if let Ok(rec) = Recording::open(&dir.path("run.mcap")) {
-        let stale = rec.states.iter().filter(|s| s.faults & FAULT_STALE_COMMANDS != 0).count();
+        let stale = rec
+            .states
+            .iter()
+            .filter(|s| s.faults & FAULT_STALE_COMMANDS != 0)
+            .count();
         println!("states with stale-command safe state before the stop: {stale}");
     }
     // Same domain again: stale resources of the killed node are cleaned, the stack runs.
     let stack = leveling_stack(&dir, "lockstep", 2.0);
-    let out = run_xcav(&["run", stack.to_str().expect("utf8"), "--domain", &d], LONG);
-    assert!(out.status.success(), "a new stack in the same domain failed:\n{}", text(&out));
+    let out = run_xcav(
+        &["run", stack.to_str().expect("utf8"), "--domain", &d],
+        LONG,
+    );
+    assert!(
+        out.status.success(),
+        "a new stack in the same domain failed:\n{}",
+        text(&out)
+    );
     assert_no_processes_left(&d);
 }
 
@@ -188,9 +290,15 @@ fn expect_refused(tag: &str, edit: impl Fn(&str) -> String, must_name: &[&str]) 
     let text0 = std::fs::read_to_string(&stack).expect("stack");
     std::fs::write(&stack, edit(&text0)).expect("write");
     let d = domain(tag);
-    let out = run_xcav(&["run", stack.to_str().expect("utf8"), "--domain", &d], LONG);
+    let out = run_xcav(
+        &["run", stack.to_str().expect("utf8"), "--domain", &d],
+        LONG,
+    );
     let log = text(&out);
-    assert!(!out.status.success(), "{tag}: a bad stack must be refused:\n{log}");
+    assert!(
+        !out.status.success(),
+        "{tag}: a bad stack must be refused:\n{log}"
+    );
     for n in must_name {
         assert!(log.contains(n), "{tag}: the error names `{n}`:\n{log}");
     }
@@ -199,18 +307,33 @@ fn expect_refused(tag: &str, edit: impl Fn(&str) -> String, must_name: &[&str]) 
 
 #[test]
 fn bad_stack_files_are_refused_with_the_file_and_field_named() {
-    expect_refused("unknown_field", |t| t.replacen("[run]", "[run]\nspeed_of_light = 3", 1), &["stack.toml", "speed_of_light"]);
-    expect_refused("missing_model", |t| t.replace("golden/arm.json", "golden/nope.json"), &["controller.models.arm", "nope.json"]);
-    expect_refused("wrong_cylinder", |t| t.replace("golden/bucket.json", "golden/arm.json"), &["controller.models.bucket", "cylinder"]);
+    expect_refused(
+        "unknown_field",
+        |t| t.replacen("[run]", "[run]\nspeed_of_light = 3", 1),
+        &["stack.toml", "speed_of_light"],
+    );
+    expect_refused(
+        "missing_model",
+        |t| t.replace("golden/arm.json", "golden/nope.json"),
+        &["controller.models.arm", "nope.json"],
+    );
+    expect_refused(
+        "wrong_cylinder",
+        |t| t.replace("golden/bucket.json", "golden/arm.json"),
+        &["controller.models.bucket", "cylinder"],
+    );
     let dir = TempDir::new("nan_src");
     let model = std::fs::read_to_string(root().join("models/golden/boom.json")).expect("model");
-    // Corrupt the first weight into a NaN-like literal JSON cannot hold: the loader must refuse.
+    // serde_json writes a NaN weight as `null`: that is what a NaN in a model file looks like.
+    let mut json: serde_json::Value = serde_json::from_str(&model).expect("model is JSON");
+    json["weights"]["values"][0][0] = serde_json::Value::Null;
+    let broken = serde_json::to_string_pretty(&json).expect("json");
     let nan_model = dir.path("boom_nan.json");
-    let idx = model.find("\"weights\"").expect("weights field");
-    let mut broken = model.clone();
-    let num_start = idx + broken[idx..].find(|c: char| c == '-' || c.is_ascii_digit()).expect("a number");
-    broken.insert_str(num_start, "1e999");
     std::fs::write(&nan_model, broken).expect("write");
     let p = nan_model.display().to_string();
-    expect_refused("nan_model", move |t| t.replace(&format!("{}/models/golden/boom.json", root().display()), &p), &["controller.models.boom"]);
+    expect_refused(
+        "nan_model",
+        move |t| t.replace(&format!("{}/models/golden/boom.json", root().display()), &p),
+        &["controller.models.boom"],
+    );
 }

@@ -17,7 +17,11 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "xcav", version, about = "Learned, self-calibrating cylinder-velocity control for excavators")]
+#[command(
+    name = "xcav",
+    version,
+    about = "Learned, self-calibrating cylinder-velocity control for excavators"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,

@@ -33,7 +33,11 @@ pub fn summarize(path: &Path) -> Result<String> {
     for c in 0..N_CYLINDERS {
         let published = rec.weights[c].len();
         let newest = rec.weights[c].iter().map(|w| w.version).max().unwrap_or(0);
-        let applied = rec.commands[c].iter().map(|m| m.weights_version).max().unwrap_or(0);
+        let applied = rec.commands[c]
+            .iter()
+            .map(|m| m.weights_version)
+            .max()
+            .unwrap_or(0);
         writeln!(
             out,
             "{:<6} commands {:>6}   weights published {published:>4} (newest v{newest})   applied v{applied}",
@@ -72,7 +76,10 @@ pub fn summarize(path: &Path) -> Result<String> {
         .windows(2)
         .next()
         .map_or(0.01, |w| (w[1].time_s - w[0].time_s).max(1e-6));
-    let t: Vec<f64> = tracked.iter().map(|(s, _)| s.header.tick as f64 * period).collect();
+    let t: Vec<f64> = tracked
+        .iter()
+        .map(|(s, _)| s.header.tick as f64 * period)
+        .collect();
     let e: Vec<f64> = tracked.iter().map(|(s, tr)| tr.tcp[1] - s.tcp[1]).collect();
     let h = metrics::height_error_stats(&t, &e);
     writeln!(
@@ -88,8 +95,14 @@ pub fn summarize(path: &Path) -> Result<String> {
     let n = e.len();
     if n >= 30 {
         let third = n / 3;
-        let rms = |x: &[f64]| (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt() * 100.0;
-        writeln!(out, "height RMSE first third {:.2} cm → last third {:.2} cm", rms(&e[..third]), rms(&e[n - third..]))?;
+        let rms =
+            |x: &[f64]| (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt() * 100.0;
+        writeln!(
+            out,
+            "height RMSE first third {:.2} cm → last third {:.2} cm",
+            rms(&e[..third]),
+            rms(&e[n - third..])
+        )?;
     }
     Ok(out)
 }

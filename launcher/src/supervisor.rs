@@ -59,20 +59,35 @@ pub struct LaunchOptions {
 
 /// Runs a stack.
 pub fn run(a: RunArgs) -> Result<ExitCode> {
-    let stack = load(a.stack.as_deref(), DEFAULT_STACK, "embedded leveling stack", &a.common)?;
+    let stack = load(
+        a.stack.as_deref(),
+        DEFAULT_STACK,
+        "embedded leveling stack",
+        &a.common,
+    )?;
     launch(stack, &a.common)
 }
 
 /// Runs a collection stack.
 pub fn collect(a: CollectArgs) -> Result<ExitCode> {
-    let stack = load(a.stack.as_deref(), COLLECT_STACK, "embedded collection stack", &a.common)?;
+    let stack = load(
+        a.stack.as_deref(),
+        COLLECT_STACK,
+        "embedded collection stack",
+        &a.common,
+    )?;
     if stack.exciter.is_none() {
         bail!("the collection stack has no [exciter] section");
     }
     launch(stack, &a.common)
 }
 
-fn load(path: Option<&Path>, embedded: &str, embedded_name: &str, o: &LaunchOptions) -> Result<Stack> {
+fn load(
+    path: Option<&Path>,
+    embedded: &str,
+    embedded_name: &str,
+    o: &LaunchOptions,
+) -> Result<Stack> {
     let mut stack = match path {
         Some(p) => Stack::load(p)?,
         // The embedded stacks refer to `machines/…` and `../models/…` as seen from `configs/`.
@@ -82,7 +97,11 @@ fn load(path: Option<&Path>, embedded: &str, embedded_name: &str, o: &LaunchOpti
         stack.run.duration_s = d;
     }
     if let Some(c) = &o.clock {
-        stack.run.clock = if c == "lockstep" { Clock::Lockstep } else { Clock::Realtime };
+        stack.run.clock = if c == "lockstep" {
+            Clock::Lockstep
+        } else {
+            Clock::Realtime
+        };
     }
     if let Some(s) = o.seed {
         stack.run.seed = s;
@@ -95,7 +114,9 @@ fn load(path: Option<&Path>, embedded: &str, embedded_name: &str, o: &LaunchOpti
     }
     // Re-check the overridden values through the same validation as a file.
     let text = stack.to_toml();
-    let name = path.map(|p| p.display().to_string()).unwrap_or_else(|| embedded_name.to_string());
+    let name = path
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|| embedded_name.to_string());
     Ok(Stack::from_toml(&text, &name, Path::new("."))?)
 }
 
@@ -119,7 +140,11 @@ struct Running {
 
 fn spawn(spec: &ProcessSpec, stack: &Stack, stack_file: &Path, domain: &Domain) -> Result<Child> {
     let me = std::env::current_exe().context("locating the xcav executable")?;
-    let record = stack.record.path.clone().unwrap_or_else(|| PathBuf::from("run.mcap"));
+    let record = stack
+        .record
+        .path
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("run.mcap"));
     let expand = |s: &str| {
         s.replace("{xcav}", &me.display().to_string())
             .replace("{record}", &record.display().to_string())
@@ -154,9 +179,18 @@ fn spawn(spec: &ProcessSpec, stack: &Stack, stack_file: &Path, domain: &Domain) 
     let mut child = cmd
         .spawn()
         .with_context(|| format!("process `{}`: cannot start `{}`", spec.name, argv.join(" ")))?;
-    for stream in [child.stdout.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>), child.stderr.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>)]
-        .into_iter()
-        .flatten()
+    for stream in [
+        child
+            .stdout
+            .take()
+            .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+        child
+            .stderr
+            .take()
+            .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+    ]
+    .into_iter()
+    .flatten()
     {
         let name = spec.name.clone();
         std::thread::spawn(move || {
@@ -179,14 +213,19 @@ fn stop_all(procs: &mut [Running]) {
     let is_recorder = |p: &Running| p.spec.command.iter().any(|c| c == "recorder");
     for pass in [false, true] {
         let deadline = Instant::now() + Duration::from_secs(5);
-        for p in procs.iter_mut().filter(|p| is_recorder(p) == pass && p.exit.is_none()) {
+        for p in procs
+            .iter_mut()
+            .filter(|p| is_recorder(p) == pass && p.exit.is_none())
+        {
             signal(&p.child, libc::SIGTERM);
         }
         for p in procs.iter_mut().filter(|p| is_recorder(p) == pass) {
             while p.exit.is_none() {
                 match p.child.try_wait() {
                     Ok(Some(st)) => p.exit = Some(st),
-                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
+                    Ok(None) if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(10))
+                    }
                     _ => {
                         tracing::warn!(process = %p.spec.name, "did not stop within 5 s; killing it");
                         let _ = p.child.kill();
@@ -199,7 +238,10 @@ fn stop_all(procs: &mut [Running]) {
 }
 
 fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
-    let domain_name = o.domain.clone().unwrap_or_else(|| format!("run{}", std::process::id()));
+    let domain_name = o
+        .domain
+        .clone()
+        .unwrap_or_else(|| format!("run{}", std::process::id()));
     let domain = Domain::new(&domain_name)?;
     let (removed, _) = domain.remove_stale_resources();
     if removed > 0 {
@@ -208,7 +250,8 @@ fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
     let run_dir = std::env::temp_dir().join(format!("xcav-{domain_name}"));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let stack_file = run_dir.join("stack.toml");
-    std::fs::write(&stack_file, stack.to_toml()).with_context(|| format!("writing {}", stack_file.display()))?;
+    std::fs::write(&stack_file, stack.to_toml())
+        .with_context(|| format!("writing {}", stack_file.display()))?;
     preflight(&stack, &stack_file)?;
     if let Some(rec) = &stack.record.path {
         if let Some(dir) = rec.parent() {
@@ -223,7 +266,11 @@ fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
     let mut procs: Vec<Running> = Vec::new();
     for spec in &stack.processes {
         match spawn(spec, &stack, &stack_file, &domain) {
-            Ok(child) => procs.push(Running { spec: spec.clone(), child, exit: None }),
+            Ok(child) => procs.push(Running {
+                spec: spec.clone(),
+                child,
+                exit: None,
+            }),
             Err(e) => {
                 stop_all(&mut procs);
                 return Err(e);
@@ -293,7 +340,11 @@ fn supervise(
                 .filter(|p| !ready.get(&p.child.id()).copied().unwrap_or(false))
                 .map(|p| p.spec.name.as_str())
                 .collect();
-            bail!("processes not ready after {} s: {}", stack.run.ready_timeout_s, waiting.join(", "));
+            bail!(
+                "processes not ready after {} s: {}",
+                stack.run.ready_timeout_s,
+                waiting.join(", ")
+            );
         }
         while let Some(st) = statuses.recv_timeout(Duration::from_millis(20))? {
             if st.state == STATE_READY {
@@ -308,7 +359,11 @@ fn supervise(
         command: RUN_START,
         participants: stack.lockstep_participants() as u32,
     })?;
-    tracing::info!(processes = procs.len(), domain = rt.domain().name(), "stack running");
+    tracing::info!(
+        processes = procs.len(),
+        domain = rt.domain().name(),
+        "stack running"
+    );
     // 2. Supervision until the plant finishes, a critical process dies, or a signal arrives.
     loop {
         if rt.shutdown().requested() {
@@ -330,13 +385,21 @@ fn check_children(procs: &mut [Running], starting: bool) -> Result<bool> {
         if p.exit.is_some() {
             continue;
         }
-        if let Some(st) = p.child.try_wait().with_context(|| format!("waiting for `{}`", p.spec.name))? {
+        if let Some(st) = p
+            .child
+            .try_wait()
+            .with_context(|| format!("waiting for `{}`", p.spec.name))?
+        {
             p.exit = Some(st);
             let is_plant = p.spec.role == Role::Plant;
             if is_plant && st.success() && !starting {
                 plant_done = true;
             } else if p.spec.critical {
-                bail!("critical process `{}` exited ({st}){}", p.spec.name, if starting { " during start-up" } else { "" });
+                bail!(
+                    "critical process `{}` exited ({st}){}",
+                    p.spec.name,
+                    if starting { " during start-up" } else { "" }
+                );
             } else {
                 tracing::warn!(process = %p.spec.name, %st, "non-critical process exited; the stack continues");
             }

@@ -59,7 +59,11 @@ fn signals(rec: &Recording, file: &str) -> Result<(Signals, f64)> {
     if n < 200 {
         bail!("{file}: only {n} plant states; a training run needs at least 200");
     }
-    if rec.states.windows(2).any(|w| w[1].header.tick != w[0].header.tick + 1) {
+    if rec
+        .states
+        .windows(2)
+        .any(|w| w[1].header.tick != w[0].header.tick + 1)
+    {
         bail!("{file}: topic `xcav/plant/state` has gaps; record in lockstep mode for training");
     }
     let dt = (rec.states[n - 1].time_s - rec.states[0].time_s) / (n - 1) as f64;
@@ -77,7 +81,13 @@ fn signals(rec: &Recording, file: &str) -> Result<(Signals, f64)> {
         a[c] = ac;
         u[c] = vec![None; n];
         for cmd in &rec.commands[c] {
-            if let Some(i) = cmd.header.tick.checked_sub(tick0).map(|i| i as usize).filter(|i| *i < n) {
+            if let Some(i) = cmd
+                .header
+                .tick
+                .checked_sub(tick0)
+                .map(|i| i as usize)
+                .filter(|i| *i < n)
+            {
                 u[c][i] = Some(cmd.u);
             }
         }
@@ -121,7 +131,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
         sigs.push(s);
         dt = d;
     }
-    std::fs::create_dir_all(&a.out_dir).with_context(|| format!("creating {}", a.out_dir.display()))?;
+    std::fs::create_dir_all(&a.out_dir)
+        .with_context(|| format!("creating {}", a.out_dir.display()))?;
     for c in 0..N_CYLINDERS {
         let (inputs, models, smoothness) = table1(c);
         let max_models = ((models as f64 * a.size_factor).round() as usize).max(1);
@@ -144,13 +155,21 @@ pub fn run(a: TrainArgs) -> Result<()> {
                     };
                 }
                 // Every 7th block of 5 s goes to validation: held-out data from every segment.
-                let target = if (k / 500) % 7 == 6 { &mut val } else { &mut train };
+                let target = if (k / 500) % 7 == 6 {
+                    &mut val
+                } else {
+                    &mut train
+                };
                 target.push(&x[..inputs.len()], u)?;
             }
         }
         let name = cylinder_name(c);
         if train.len() < 1000 {
-            bail!("cylinder `{name}`: only {} usable samples (|v| ≥ {} m/s); collect longer", train.len(), a.min_speed);
+            bail!(
+                "cylinder `{name}`: only {} usable samples (|v| ≥ {} m/s); collect longer",
+                train.len(),
+                a.min_speed
+            );
         }
         let cfg = TrainConfig {
             x_inputs: names.clone(),
@@ -178,7 +197,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
             bar.set_message(format!(
                 "train {:.4}{}",
                 p.train_loss,
-                p.validation_loss.map_or(String::new(), |v| format!("  val {v:.4}"))
+                p.validation_loss
+                    .map_or(String::new(), |v| format!("  val {v:.4}"))
             ));
         })
         .with_context(|| format!("training the `{name}` model"))?;
@@ -191,7 +211,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
         let rmse = excavator::metrics::rmse(&val.y, &pred);
         let r2 = excavator::metrics::r2(&val.y, &pred);
         let path = a.out_dir.join(format!("{name}.json"));
-        model.save(&path).with_context(|| format!("writing {}", path.display()))?;
+        model
+            .save(&path)
+            .with_context(|| format!("writing {}", path.display()))?;
         println!(
             "{name}: {} LLMs, dead time {d} ticks, {} train / {} validation samples, validation RMSE {rmse:.2} %, R² {r2:.3} → {}",
             model.n_models(),

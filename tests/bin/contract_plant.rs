@@ -12,11 +12,15 @@ use xcav_runtime::{clock, Domain, Lifecycle, Runtime, ServiceQos};
 
 fn arg(name: &str) -> Option<String> {
     let args: Vec<String> = std::env::args().collect();
-    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1).cloned())
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1).cloned())
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let domain = arg("--domain").or_else(|| std::env::var("XCAV_DOMAIN").ok()).ok_or("--domain missing")?;
+    let domain = arg("--domain")
+        .or_else(|| std::env::var("XCAV_DOMAIN").ok())
+        .ok_or("--domain missing")?;
     let ticks: u64 = arg("--ticks").ok_or("--ticks missing")?.parse()?;
     let rt = Runtime::new(&Domain::new(&domain)?, "plant")?;
     let mut life = Lifecycle::new(&rt, false)?;
@@ -44,7 +48,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             break;
         }
         state_pub.publish(PlantState {
-            header: Header { tick, t_origin_ns: clock::now_ns(), ..Header::default() },
+            header: Header {
+                tick,
+                t_origin_ns: clock::now_ns(),
+                ..Header::default()
+            },
             s,
             dp_sys: 25.0,
             time_s: tick as f64 * dt,
@@ -67,7 +75,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         for (c, sub) in cmds.iter_mut().enumerate() {
             if let Some(cmd) = sub.latest()? {
-                u[c] = if cmd.u.is_finite() { cmd.u.clamp(-100.0, 100.0) } else { 0.0 };
+                u[c] = if cmd.u.is_finite() {
+                    cmd.u.clamp(-100.0, 100.0)
+                } else {
+                    0.0
+                };
             }
             v[c] += dt / tau * (gain * u[c] - v[c]);
             s[c] += dt * v[c];

@@ -45,14 +45,18 @@ impl Drop for TempDir {
 /// The default leveling stack rewritten for a test: absolute paths, the given clock and
 /// duration, recording into `dir`.
 pub fn leveling_stack(dir: &TempDir, clock: &str, duration_s: f64) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("configs/leveling.toml")).expect("default stack");
+    let text =
+        std::fs::read_to_string(root().join("configs/leveling.toml")).expect("default stack");
     let configs = root().join("configs");
     let text = text
         .replace("clock = \"realtime\"", &format!("clock = \"{clock}\""))
         .replace("duration_s = 60.0", &format!("duration_s = {duration_s}"))
         .replace("\"machines/", &format!("\"{}/machines/", configs.display()))
         .replace("\"../models/", &format!("\"{}/models/", root().display()))
-        .replace("\"../runs/leveling.mcap\"", &format!("{:?}", dir.path("run.mcap").display().to_string()));
+        .replace(
+            "\"../runs/leveling.mcap\"",
+            &format!("{:?}", dir.path("run.mcap").display().to_string()),
+        );
     let path = dir.path("stack.toml");
     std::fs::write(&path, text).expect("write stack");
     path
@@ -119,9 +123,13 @@ pub fn run_xcav(args: &[&str], timeout: Duration) -> Output {
 pub fn processes_in_domain(domain: &str) -> Vec<u32> {
     let needle = format!("XCAV_DOMAIN={domain}");
     let mut found = Vec::new();
-    let Ok(entries) = std::fs::read_dir("/proc") else { return found };
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return found;
+    };
     for e in entries.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
         if let Ok(env) = std::fs::read(e.path().join("environ")) {
             if env.split(|b| *b == 0).any(|kv| kv == needle.as_bytes()) {
                 // Zombies already exited; only count live processes.
@@ -144,11 +152,18 @@ pub fn assert_no_processes_left(domain: &str) {
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    panic!("processes left behind in domain {domain}: {:?}", processes_in_domain(domain));
+    panic!(
+        "processes left behind in domain {domain}: {:?}",
+        processes_in_domain(domain)
+    );
 }
 
 pub fn text(out: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
 }
 
 pub fn exists(p: &Path) -> bool {

@@ -2,8 +2,7 @@
 
 use lomonet::Lmn;
 use shm_types::{
-    Command, Header, PlantState, Setpoint, Weights, MAX_FEATURES, MAX_WEIGHT_PARAMS,
-    PHASE_IDLE,
+    Command, Header, PlantState, Setpoint, Weights, MAX_FEATURES, MAX_WEIGHT_PARAMS, PHASE_IDLE,
 };
 
 /// Where a model feature comes from on the wire.
@@ -63,7 +62,11 @@ impl CylinderController {
     /// Checks `model` against `cylinder` and builds the controller; `kp` in % per m.
     pub fn new(cylinder: usize, model: Lmn, kp: f64) -> Result<Self, ModelCheckError> {
         let expected = shm_types::cylinder_name(cylinder).to_string();
-        let found = model.metadata().get("cylinder").cloned().unwrap_or_else(|| "none".into());
+        let found = model
+            .metadata()
+            .get("cylinder")
+            .cloned()
+            .unwrap_or_else(|| "none".into());
         if found != expected {
             return Err(ModelCheckError::WrongCylinder { expected, found });
         }
@@ -73,9 +76,18 @@ impl CylinderController {
         }
         let mut features = [Feature::Speed; MAX_FEATURES];
         for (slot, name) in features.iter_mut().zip(names) {
-            *slot = Feature::from_name(name).ok_or_else(|| ModelCheckError::UnknownFeature(name.clone()))?;
+            *slot = Feature::from_name(name)
+                .ok_or_else(|| ModelCheckError::UnknownFeature(name.clone()))?;
         }
-        Ok(Self { cylinder, n_features: names.len(), model, features, kp, weights_version: 0, rejected_weights: 0 })
+        Ok(Self {
+            cylinder,
+            n_features: names.len(),
+            model,
+            features,
+            kp,
+            weights_version: 0,
+            rejected_weights: 0,
+        })
     }
 
     /// Offers weights from the learner; applied only if they belong to this model's partition.
@@ -110,13 +122,21 @@ impl CylinderController {
                 }
                 let standing = sp.v_preview[c] == 0.0 && sp.a_preview[c] == 0.0 && sp.v[c] == 0.0;
                 // Holding still needs no flow: do not let a model offset creep the cylinder.
-                let ff = if standing { 0.0 } else { self.model.predict(&x[..self.n_features]) };
+                let ff = if standing {
+                    0.0
+                } else {
+                    self.model.predict(&x[..self.n_features])
+                };
                 (ff, self.kp * (sp.s[c] - state.s[c]))
             }
             _ => (0.0, 0.0),
         };
         let raw = u_ff + u_fb;
-        let u = if raw.is_finite() { raw.clamp(-100.0, 100.0) } else { 0.0 };
+        let u = if raw.is_finite() {
+            raw.clamp(-100.0, 100.0)
+        } else {
+            0.0
+        };
         Command {
             header: Header {
                 tick: state.header.tick,

@@ -22,23 +22,41 @@ pub struct ControllerArgs {
 }
 
 /// Loads and checks the model of `cylinder` named by the stack.
-pub fn load_model(stack: &Stack, stack_file: &std::path::Path, cylinder: usize) -> Result<CylinderController> {
-    let section = stack
-        .controller
-        .as_ref()
-        .with_context(|| format!("{}: the stack has no [controller] section", stack_file.display()))?;
-    let path = section.models.get(cylinder).context("cylinder index out of range")?;
+pub fn load_model(
+    stack: &Stack,
+    stack_file: &std::path::Path,
+    cylinder: usize,
+) -> Result<CylinderController> {
+    let section = stack.controller.as_ref().with_context(|| {
+        format!(
+            "{}: the stack has no [controller] section",
+            stack_file.display()
+        )
+    })?;
+    let path = section
+        .models
+        .get(cylinder)
+        .context("cylinder index out of range")?;
     let name = cylinder_name(cylinder);
     let model = Lmn::load(path)
         .with_context(|| format!("{}: field `controller.models.{name}`", stack_file.display()))?;
-    CylinderController::new(cylinder, model, section.feedback_gain[cylinder])
-        .with_context(|| format!("{}: model file {} (controller.models.{name})", stack_file.display(), path.display()))
+    CylinderController::new(cylinder, model, section.feedback_gain[cylinder]).with_context(|| {
+        format!(
+            "{}: model file {} (controller.models.{name})",
+            stack_file.display(),
+            path.display()
+        )
+    })
 }
 
 /// Runs one cylinder controller until SIGINT/SIGTERM.
 pub fn run(args: ControllerArgs) -> Result<()> {
-    let c = cylinder_index(&args.cylinder)
-        .with_context(|| format!("--cylinder `{}`: expected boom, arm or bucket", args.cylinder))?;
+    let c = cylinder_index(&args.cylinder).with_context(|| {
+        format!(
+            "--cylinder `{}`: expected boom, arm or bucket",
+            args.cylinder
+        )
+    })?;
     let stack = Stack::load(&args.common.stack)?;
     let mut ctrl = load_model(&stack, &args.common.stack, c)?;
 
@@ -55,31 +73,24 @@ pub fn run(args: ControllerArgs) -> Result<()> {
     life.ready()?;
 
     let mut setpoint: Option<Setpoint> = None;
-    // The planner may already have sent the setpoint for the next tick; keep it for then.
-    let mut ahead: Option<Setpoint> = None;
     while !rt.shutdown().requested() {
-        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else { continue };
-        // Between ticks: the newest weights (checked against the partition) and setpoint.
-        if let Some(w) = weights.latest()? {
-            if !ctrl.offer_weights(&w) {
-                tracing::warn!(version = w.version, "weights refused (fingerprint, size or version mismatch)");
-            }
-        }
+        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else {
+            continue;
+        };
         let k = st.header.tick;
-        if let Some(a) = ahead.take() {
-            if a.header.tick <= k {
-                setpoint = Some(a);
-            } else {
-                ahead = Some(a);
+        // Between ticks: weights the learner stamped before this tick (checked against the
+        // partition), and the setpoint for this tick. Messages for later ticks wait, so a
+        // lockstep run does not depend on which process ran first.
+        if let Some(w) = weights.latest_before(k)? {
+            if !ctrl.offer_weights(&w) {
+                tracing::warn!(
+                    version = w.version,
+                    "weights refused (fingerprint, size or version mismatch)"
+                );
             }
         }
-        while ahead.is_none() {
-            let Some(sp) = setpoints.try_recv()? else { break };
-            if sp.header.tick <= k {
-                setpoint = Some(sp);
-            } else {
-                ahead = Some(sp);
-            }
+        if let Some(sp) = setpoints.latest_before(k + 1)? {
+            setpoint = Some(sp);
         }
         out.publish(ctrl.step(&st, setpoint.as_ref()))?;
         life.ack(st.header.tick, st.header.t_origin_ns)?;

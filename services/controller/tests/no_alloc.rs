@@ -29,7 +29,11 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn model() -> lomonet::Lmn {
-    let names = vec!["speed".to_string(), "acceleration".to_string(), "dp_sys".to_string()];
+    let names = vec![
+        "speed".to_string(),
+        "acceleration".to_string(),
+        "dp_sys".to_string(),
+    ];
     let mut d = Dataset::new(names.clone(), "u".into());
     for i in 0..2000 {
         let v = (i as f64 * 0.37).sin() * 0.2;
@@ -38,7 +42,12 @@ fn model() -> lomonet::Lmn {
         let u = 300.0 * v + 20.0 * v.signum() * (v.abs() * 20.0).min(1.0) - 0.5 * dp + 2.0 * a;
         d.push(&[v, a, dp], u).expect("finite sample");
     }
-    let cfg = TrainConfig { x_inputs: names.clone(), z_inputs: names, max_models: 8, ..TrainConfig::default() };
+    let cfg = TrainConfig {
+        x_inputs: names.clone(),
+        z_inputs: names,
+        max_models: 8,
+        ..TrainConfig::default()
+    };
     let mut m = lomonet::train(&d, None, &cfg, &mut |_| {}).expect("trains");
     m.set_metadata("cylinder", "boom");
     m
@@ -56,9 +65,25 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
         ..Weights::default()
     };
     w.w[..m.weights().len()].copy_from_slice(m.weights());
-    let mut ctrl = CylinderController::new(0, m, 50.0).expect("boom model fits the boom controller");
-    let state = PlantState { header: Header { tick: 5, ..Header::default() }, s: [2.0; 3], dp_sys: 20.0, ..PlantState::default() };
-    let sp = Setpoint { s: [2.01; 3], v: [0.1; 3], v_preview: [0.1; 3], a_preview: [0.2; 3], phase: PHASE_TRACKING, ..Setpoint::default() };
+    let mut ctrl =
+        CylinderController::new(0, m, 50.0).expect("boom model fits the boom controller");
+    let state = PlantState {
+        header: Header {
+            tick: 5,
+            ..Header::default()
+        },
+        s: [2.0; 3],
+        dp_sys: 20.0,
+        ..PlantState::default()
+    };
+    let sp = Setpoint {
+        s: [2.01; 3],
+        v: [0.1; 3],
+        v_preview: [0.1; 3],
+        a_preview: [0.2; 3],
+        phase: PHASE_TRACKING,
+        ..Setpoint::default()
+    };
 
     let before = ALLOCS.load(Ordering::Relaxed);
     let mut sum = 0.0;
@@ -78,15 +103,27 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
 #[test]
 fn a_model_of_another_cylinder_is_refused() {
     let m = model();
-    let err = CylinderController::new(1, m, 0.0).err().expect("boom model refused for the arm").to_string();
-    assert!(err.contains("metadata.cylinder") && err.contains("boom") && err.contains("arm"), "{err}");
+    let err = CylinderController::new(1, m, 0.0)
+        .err()
+        .expect("boom model refused for the arm")
+        .to_string();
+    assert!(
+        err.contains("metadata.cylinder") && err.contains("boom") && err.contains("arm"),
+        "{err}"
+    );
 }
 
 #[test]
 fn weights_of_another_partition_are_refused() {
     let m = model();
     let mut ctrl = CylinderController::new(0, m.clone(), 0.0).expect("controller");
-    let w = Weights { version: 1, fingerprint: m.fingerprint() ^ 1, n_models: m.n_models() as u32, n_params: m.n_params() as u32, ..Weights::default() };
+    let w = Weights {
+        version: 1,
+        fingerprint: m.fingerprint() ^ 1,
+        n_models: m.n_models() as u32,
+        n_params: m.n_params() as u32,
+        ..Weights::default()
+    };
     assert!(!ctrl.offer_weights(&w));
     assert_eq!(ctrl.weights_version(), 0);
     assert_eq!(ctrl.rejected_weights(), 1);

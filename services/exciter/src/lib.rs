@@ -23,7 +23,10 @@ pub struct ExciterArgs {
 pub fn run(args: ExciterArgs) -> Result<()> {
     let stack = Stack::load(&args.common.stack)?;
     let file = args.common.stack.display().to_string();
-    let section = stack.exciter.clone().with_context(|| format!("{file}: the stack has no [exciter] section"))?;
+    let section = stack
+        .exciter
+        .clone()
+        .with_context(|| format!("{file}: the stack has no [exciter] section"))?;
     let machine = MachineConfig::load(&stack.plant.machine)
         .with_context(|| format!("loading machine file {}", stack.plant.machine.display()))?;
     let kin = Kinematics::new(&machine);
@@ -31,8 +34,12 @@ pub fn run(args: ExciterArgs) -> Result<()> {
     let mut segments = Vec::with_capacity(section.segments.len());
     let mut end = 0.0;
     for (i, seg) in section.segments.iter().enumerate() {
-        let exc = Excitation::new(&seg.signal, stack.run.seed.wrapping_add(i as u64 * 7919), period)
-            .with_context(|| format!("{file}: field `exciter.segments[{i}].signal`"))?;
+        let exc = Excitation::new(
+            &seg.signal,
+            stack.run.seed.wrapping_add(i as u64 * 7919),
+            period,
+        )
+        .with_context(|| format!("{file}: field `exciter.segments[{i}].signal`"))?;
         end += seg.duration_s;
         segments.push((end, end - seg.duration_s, exc));
     }
@@ -52,7 +59,9 @@ pub fn run(args: ExciterArgs) -> Result<()> {
     life.ready()?;
 
     while !rt.shutdown().requested() {
-        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else { continue };
+        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else {
+            continue;
+        };
         let t = st.header.tick as f64 * period;
         let raw = match segments.iter_mut().find(|(end, _, _)| t < *end) {
             Some((_, start, exc)) => exc.sample(t - *start),
@@ -61,7 +70,11 @@ pub fn run(args: ExciterArgs) -> Result<()> {
         let u = guard.filter(st.s, raw);
         for (c, out) in outs.iter_mut().enumerate() {
             out.publish(Command {
-                header: Header { tick: st.header.tick, t_origin_ns: st.header.t_origin_ns, ..Header::default() },
+                header: Header {
+                    tick: st.header.tick,
+                    t_origin_ns: st.header.t_origin_ns,
+                    ..Header::default()
+                },
                 u: u[c],
                 u_ff: raw[c],
                 u_fb: u[c] - raw[c],

@@ -67,12 +67,17 @@ impl CylinderLearner {
         min_speed: f64,
         enabled: bool,
     ) -> Result<Self, LmnError> {
-        let delay: u64 = model.metadata().get("delay_ticks").and_then(|d| d.parse().ok()).unwrap_or(0);
+        let delay: u64 = model
+            .metadata()
+            .get("delay_ticks")
+            .and_then(|d| d.parse().ok())
+            .unwrap_or(0);
         let estimator = CausalEstimator::new(period_s, bandwidth_hz);
         let lag_ticks = (estimator.lag() / period_s).round() as u64;
         let mut features = [Feature::Speed; MAX_FEATURES];
         for (slot, name) in features.iter_mut().zip(model.feature_names()) {
-            *slot = Feature::from_name(name).ok_or_else(|| LmnError::config("inputs", format!("unknown feature `{name}`")))?;
+            *slot = Feature::from_name(name)
+                .ok_or_else(|| LmnError::config("inputs", format!("unknown feature `{name}`")))?;
         }
         let n_features = model.n_features().min(MAX_FEATURES);
         Ok(Self {
@@ -128,7 +133,9 @@ impl CylinderLearner {
         if !self.enabled {
             return Gate::Disabled;
         }
-        let Some(j) = tick.checked_sub(self.align_ticks) else { return Gate::NoCommand };
+        let Some(j) = tick.checked_sub(self.align_ticks) else {
+            return Gate::NoCommand;
+        };
         let ji = (j % HISTORY as u64) as usize;
         if self.tick_ring[ji] != j {
             return Gate::NoCommand;

@@ -20,7 +20,10 @@ pub struct LearnerArgs {
 fn checkpoint(dir: &std::path::Path, l: &CylinderLearner) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let path = dir.join(format!("{}.weights.json", cylinder_name(l.cylinder())));
-    l.rls().export_weights().save(&path).with_context(|| format!("checkpointing {}", path.display()))
+    l.rls()
+        .export_weights()
+        .save(&path)
+        .with_context(|| format!("checkpointing {}", path.display()))
 }
 
 /// Runs the learner until SIGINT/SIGTERM.
@@ -63,7 +66,9 @@ pub fn run(args: LearnerArgs) -> Result<()> {
     // One message buffer, reused: the weights are written in place, not rebuilt per publish.
     let mut msg = Weights::default();
     while !rt.shutdown().requested() {
-        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else { continue };
+        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else {
+            continue;
+        };
         let k = st.header.tick;
         for (c, sub) in cmd_subs.iter_mut().enumerate() {
             while let Some(cmd) = sub.try_recv()? {
@@ -81,7 +86,11 @@ pub fn run(args: LearnerArgs) -> Result<()> {
                 version += 1;
                 let w = l.weights();
                 let m = l.model();
-                msg.header = Header { tick: k, t_origin_ns: st.header.t_origin_ns, ..Header::default() };
+                msg.header = Header {
+                    tick: k,
+                    t_origin_ns: st.header.t_origin_ns,
+                    ..Header::default()
+                };
                 msg.version = version;
                 msg.fingerprint = m.fingerprint();
                 msg.updates = l.updates();

@@ -38,7 +38,10 @@ pub fn setpoint(traj: &Trajectory, tick: u64, t: f64, preview_s: f64) -> Setpoin
     let r: Reference = traj.sample(t);
     let p: Reference = traj.sample(t + preview_s);
     Setpoint {
-        header: Header { tick, ..Header::default() },
+        header: Header {
+            tick,
+            ..Header::default()
+        },
         s: r.s,
         v: r.v,
         a: r.a,
@@ -54,10 +57,12 @@ pub fn setpoint(traj: &Trajectory, tick: u64, t: f64, preview_s: f64) -> Setpoin
 /// Runs the planner until SIGINT/SIGTERM.
 pub fn run(args: PlannerArgs) -> Result<()> {
     let stack = Stack::load(&args.common.stack)?;
-    let section = stack
-        .planner
-        .clone()
-        .with_context(|| format!("{}: the stack has no [planner] section", args.common.stack.display()))?;
+    let section = stack.planner.clone().with_context(|| {
+        format!(
+            "{}: the stack has no [planner] section",
+            args.common.stack.display()
+        )
+    })?;
     let machine = MachineConfig::load(&stack.plant.machine)
         .with_context(|| format!("loading machine file {}", stack.plant.machine.display()))?;
     let kin = Kinematics::new(&machine);
@@ -72,12 +77,18 @@ pub fn run(args: PlannerArgs) -> Result<()> {
 
     let mut plan: Option<(Trajectory, u64)> = None;
     while !rt.shutdown().requested() {
-        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else { continue };
+        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else {
+            continue;
+        };
         let k = st.header.tick;
         if plan.is_none() {
-            let traj = Trajectory::plan(&section.task, &kin, st.s)
-                .with_context(|| format!("{}: planning [planner.task]", args.common.stack.display()))?;
-            tracing::info!(duration_s = traj.duration(), "trajectory planned from the measured pose");
+            let traj = Trajectory::plan(&section.task, &kin, st.s).with_context(|| {
+                format!("{}: planning [planner.task]", args.common.stack.display())
+            })?;
+            tracing::info!(
+                duration_s = traj.duration(),
+                "trajectory planned from the measured pose"
+            );
             plan = Some((traj, k));
         }
         if let Some((traj, k0)) = &plan {

@@ -27,7 +27,12 @@ pub struct Barrier {
 impl Barrier {
     /// A barrier over `expected` participants.
     pub fn new(expected: usize) -> Self {
-        Self { expected, tick: 0, acked: BTreeSet::new(), known: BTreeSet::new() }
+        Self {
+            expected,
+            tick: 0,
+            acked: BTreeSet::new(),
+            known: BTreeSet::new(),
+        }
     }
 
     /// Starts waiting for `tick`.
@@ -53,8 +58,11 @@ impl Barrier {
     /// Gives up on the current tick: participants that acknowledged before but not now are
     /// dropped; the barrier continues with those that did acknowledge.
     pub fn time_out(&mut self) -> BarrierOutcome {
-        let missing: Vec<String> =
-            self.known.difference(&self.acked).map(|n| n.as_str().to_string()).collect();
+        let missing: Vec<String> = self
+            .known
+            .difference(&self.acked)
+            .map(|n| n.as_str().to_string())
+            .collect();
         for m in &missing {
             self.known.remove(&Name32::new(m));
         }
@@ -74,7 +82,13 @@ mod tests {
     use shm_types::Header;
 
     fn ack(who: &str, tick: u64) -> TickDone {
-        TickDone { header: Header { tick, ..Header::default() }, participant: Name32::new(who) }
+        TickDone {
+            header: Header {
+                tick,
+                ..Header::default()
+            },
+            participant: Name32::new(who),
+        }
     }
 
     #[test]

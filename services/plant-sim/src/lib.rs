@@ -27,7 +27,11 @@ pub struct CommandGate {
 impl CommandGate {
     /// A gate that treats commands older than `stale_ticks` ticks as stale.
     pub fn new(stale_ticks: u64) -> Self {
-        Self { newest: [None; N_CYLINDERS], stale_ticks, late: 0 }
+        Self {
+            newest: [None; N_CYLINDERS],
+            stale_ticks,
+            late: 0,
+        }
     }
 
     /// Offers a received command for cylinder `c` (newest tick wins).
@@ -78,7 +82,14 @@ mod tests {
     use shm_types::Header;
 
     fn cmd(tick: u64, u: f64) -> Command {
-        Command { header: Header { tick, ..Header::default() }, u, ..Command::default() }
+        Command {
+            header: Header {
+                tick,
+                ..Header::default()
+            },
+            u,
+            ..Command::default()
+        }
     }
 
     #[test]

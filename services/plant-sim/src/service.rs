@@ -74,7 +74,12 @@ pub fn run(args: PlantArgs) -> Result<()> {
     let mut faults = 0u32;
     let mut applied = [u64::MAX; N_CYLINDERS];
     let t0 = clock::now_ns() + period_ns;
-    tracing::info!(ticks, lockstep, participants = start.participants, "plant running");
+    tracing::info!(
+        ticks,
+        lockstep,
+        participants = start.participants,
+        "plant running"
+    );
 
     for tick in 0..ticks {
         if rt.shutdown().requested() {
@@ -91,7 +96,11 @@ pub fn run(args: PlantArgs) -> Result<()> {
         }
         let t_origin = clock::now_ns();
         let m = plant.measure();
-        let header = Header { tick, t_origin_ns: t_origin, ..Header::default() };
+        let header = Header {
+            tick,
+            t_origin_ns: t_origin,
+            ..Header::default()
+        };
         let truth = plant.truth();
         state_pub.publish(PlantState {
             header,
@@ -135,7 +144,11 @@ pub fn run(args: PlantArgs) -> Result<()> {
                     }
                     None if wait_start.elapsed() >= barrier_timeout => {
                         if let BarrierOutcome::Dropped(who) = barrier.time_out() {
-                            tracing::warn!(tick, ?who, "lockstep participants stopped acknowledging; dropped");
+                            tracing::warn!(
+                                tick,
+                                ?who,
+                                "lockstep participants stopped acknowledging; dropped"
+                            );
                         }
                         faults |= FAULT_PARTICIPANT_LOST;
                     }
@@ -161,7 +174,12 @@ pub fn run(args: PlantArgs) -> Result<()> {
     if rt.shutdown().requested() {
         tracing::info!("plant stopped by signal");
     } else {
-        tracing::info!(ticks, late = gate.late(), overruns, "plant finished its run");
+        tracing::info!(
+            ticks,
+            late = gate.late(),
+            overruns,
+            "plant finished its run"
+        );
     }
     life.done()?;
     if !lockstep && overruns > ticks / 2 {

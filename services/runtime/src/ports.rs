@@ -2,9 +2,9 @@
 
 use std::time::Duration;
 
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::prelude::*;
 use shm_types::{Message, EVENT_SUFFIX};
 
@@ -192,6 +192,7 @@ impl Runtime {
             listener,
             shutdown: self.shutdown.clone(),
             next_seq: Vec::with_capacity(MAX_PUBLISHERS_TRACKED),
+            ahead: None,
             lost: 0,
         })
     }
@@ -250,6 +251,7 @@ pub struct Subscriber<T: Message> {
     listener: Listener<ipc::Service>,
     shutdown: Shutdown,
     next_seq: Vec<(UniquePublisherId, u64)>,
+    ahead: Option<T>,
     lost: u64,
 }
 
@@ -264,7 +266,9 @@ impl<T: Message> Subscriber<T> {
             op: "receive",
             reason: format!("{e:?}"),
         })?;
-        let Some(sample) = sample else { return Ok(None) };
+        let Some(sample) = sample else {
+            return Ok(None);
+        };
         let msg = *sample;
         let publisher = sample.header().publisher_id();
         let seq = msg.header().seq;
@@ -317,6 +321,32 @@ impl<T: Message> Subscriber<T> {
                 }
             }
         }
+    }
+
+    /// The newest message whose `header.tick` is below `tick_limit`, leaving messages of later
+    /// ticks queued for later calls.
+    ///
+    /// This is what keeps lockstep runs deterministic: a message stamped for tick k+1 may or may
+    /// not have arrived when tick k is processed (the publisher races ahead), so it is only
+    /// used from tick k+1 on, whenever it arrived.
+    pub fn latest_before(&mut self, tick_limit: u64) -> Result<Option<T>, RuntimeError> {
+        let mut newest = None;
+        loop {
+            let next = match self.ahead.take() {
+                Some(m) => m,
+                None => match self.try_recv()? {
+                    Some(m) => m,
+                    None => break,
+                },
+            };
+            if next.header().tick < tick_limit {
+                newest = Some(next);
+            } else {
+                self.ahead = Some(next);
+                break;
+            }
+        }
+        Ok(newest)
     }
 
     /// Samples lost so far to buffer overflow (gaps in the publisher's `seq`).

@@ -91,3 +91,38 @@ fn domains_are_isolated() {
         .expect("recv")
         .is_none());
 }
+
+#[test]
+fn latest_before_keeps_later_ticks_queued() {
+    let d = domain("before");
+    let rt = Runtime::with_shutdown(&d, "test", Shutdown::manual()).expect("node");
+    let mut p = rt
+        .publisher::<PlantState>("xcav/plan/setpoint", ServiceQos::SINGLE)
+        .expect("pub");
+    let mut s = rt
+        .subscriber::<PlantState>("xcav/plan/setpoint", ServiceQos::SINGLE, 8)
+        .expect("sub");
+    for tick in [3, 4, 6] {
+        p.publish(PlantState {
+            header: Header {
+                tick,
+                ..Header::default()
+            },
+            ..PlantState::default()
+        })
+        .expect("send");
+    }
+    assert_eq!(
+        s.latest_before(5).expect("recv").map(|m| m.header.tick),
+        Some(4)
+    );
+    assert_eq!(
+        s.latest_before(6).expect("recv").map(|m| m.header.tick),
+        None,
+        "tick 6 is not before 6"
+    );
+    assert_eq!(
+        s.latest_before(7).expect("recv").map(|m| m.header.tick),
+        Some(6)
+    );
+}

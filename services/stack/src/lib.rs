@@ -326,8 +326,10 @@ impl Stack {
     /// Parses a stack from TOML; `file` names it in errors; relative paths are resolved against
     /// `base`.
     pub fn from_toml(text: &str, file: &str, base: &Path) -> Result<Self, StackError> {
-        let mut stack: Stack = toml::from_str(text)
-            .map_err(|e| StackError::Parse { file: file.into(), message: e.to_string() })?;
+        let mut stack: Stack = toml::from_str(text).map_err(|e| StackError::Parse {
+            file: file.into(),
+            message: e.to_string(),
+        })?;
         stack.resolve(base);
         stack.check(file)?;
         Ok(stack)
@@ -336,8 +338,10 @@ impl Stack {
     /// Reads a stack file; relative paths are resolved against its directory.
     pub fn load(path: &Path) -> Result<Self, StackError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| StackError::Io { file: file.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| StackError::Io {
+            file: file.clone(),
+            source,
+        })?;
         let base = path.parent().unwrap_or(Path::new("."));
         Self::from_toml(&text, &file, base)
     }
@@ -362,7 +366,9 @@ impl Stack {
         let base = if base.is_absolute() {
             base.to_path_buf()
         } else {
-            std::env::current_dir().map(|d| d.join(base)).unwrap_or_else(|_| base.to_path_buf())
+            std::env::current_dir()
+                .map(|d| d.join(base))
+                .unwrap_or_else(|_| base.to_path_buf())
         };
         let abs = |p: &mut PathBuf| {
             if p.is_relative() {
@@ -393,27 +399,45 @@ impl Stack {
         };
         let r = &self.run;
         if !(r.period_ms.is_finite() && r.period_ms >= 1.0 && r.period_ms <= 1000.0) {
-            return Err(bad("run.period_ms", format!("must be in [1, 1000], got {}", r.period_ms)));
+            return Err(bad(
+                "run.period_ms",
+                format!("must be in [1, 1000], got {}", r.period_ms),
+            ));
         }
         if (r.period_ms - r.period_ms.round()).abs() > 1e-9 {
-            return Err(bad("run.period_ms", "must be a whole number of 1 ms plant steps".into()));
+            return Err(bad(
+                "run.period_ms",
+                "must be a whole number of 1 ms plant steps".into(),
+            ));
         }
         if !(r.duration_s.is_finite() && r.duration_s > 0.0) {
-            return Err(bad("run.duration_s", format!("must be > 0, got {}", r.duration_s)));
+            return Err(bad(
+                "run.duration_s",
+                format!("must be > 0, got {}", r.duration_s),
+            ));
         }
-        for (f, v) in [("run.ready_timeout_s", r.ready_timeout_s), ("run.barrier_timeout_s", r.barrier_timeout_s)] {
+        for (f, v) in [
+            ("run.ready_timeout_s", r.ready_timeout_s),
+            ("run.barrier_timeout_s", r.barrier_timeout_s),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(f, format!("must be > 0, got {v}")));
             }
         }
         if let Some(p) = &self.planner {
             if !(p.preview_s.is_finite() && (0.0..=1.0).contains(&p.preview_s)) {
-                return Err(bad("planner.preview_s", format!("must be in [0, 1], got {}", p.preview_s)));
+                return Err(bad(
+                    "planner.preview_s",
+                    format!("must be in [0, 1], got {}", p.preview_s),
+                ));
             }
         }
         if let Some(c) = &self.controller {
             if c.feedback_gain.iter().any(|g| !g.is_finite() || *g < 0.0) {
-                return Err(bad("controller.feedback_gain", "must be finite and ≥ 0".into()));
+                return Err(bad(
+                    "controller.feedback_gain",
+                    "must be finite and ≥ 0".into(),
+                ));
             }
         }
         let l = &self.learner;
@@ -421,7 +445,10 @@ impl Stack {
             return Err(bad("learner.publish_every_ticks", "must be ≥ 1".into()));
         }
         if !(l.min_speed.is_finite() && (0.0..1.0).contains(&l.min_speed)) {
-            return Err(bad("learner.min_speed", format!("must be in [0, 1) m/s, got {}", l.min_speed)));
+            return Err(bad(
+                "learner.min_speed",
+                format!("must be in [0, 1) m/s, got {}", l.min_speed),
+            ));
         }
         if !(l.estimator_bandwidth_hz.is_finite() && l.estimator_bandwidth_hz > 0.0) {
             return Err(bad("learner.estimator_bandwidth_hz", "must be > 0".into()));
@@ -429,9 +456,16 @@ impl Stack {
         if self.processes.is_empty() {
             return Err(bad("process", "the stack names no processes".into()));
         }
-        let plants = self.processes.iter().filter(|p| p.role == Role::Plant).count();
+        let plants = self
+            .processes
+            .iter()
+            .filter(|p| p.role == Role::Plant)
+            .count();
         if plants != 1 {
-            return Err(bad("process", format!("exactly one process must have role = \"plant\", found {plants}")));
+            return Err(bad(
+                "process",
+                format!("exactly one process must have role = \"plant\", found {plants}"),
+            ));
         }
         let mut names = std::collections::BTreeSet::new();
         for (i, p) in self.processes.iter().enumerate() {
@@ -439,7 +473,10 @@ impl Stack {
                 return Err(bad(&format!("process[{i}].command"), "is empty".into()));
             }
             if !names.insert(p.name.as_str()) {
-                return Err(bad(&format!("process[{i}].name"), format!("`{}` is used twice", p.name)));
+                return Err(bad(
+                    &format!("process[{i}].name"),
+                    format!("`{}` is used twice", p.name),
+                ));
             }
         }
         Ok(())
@@ -450,7 +487,10 @@ impl Stack {
         if self.run.clock != Clock::Lockstep {
             return 0;
         }
-        self.processes.iter().filter(|p| p.role != Role::Plant && p.lockstep).count()
+        self.processes
+            .iter()
+            .filter(|p| p.role != Role::Plant && p.lockstep)
+            .count()
     }
 }
 
@@ -478,11 +518,13 @@ mod tests {
 
     #[test]
     fn embedded_stacks_parse() {
-        let s = Stack::from_toml(DEFAULT_STACK, "leveling.toml", Path::new(".")).expect("default stack");
+        let s = Stack::from_toml(DEFAULT_STACK, "leveling.toml", Path::new("."))
+            .expect("default stack");
         assert_eq!(s.run.clock, Clock::Realtime);
         assert_eq!(s.plant.mode, Mode::Power);
         assert!(s.learner.enabled);
-        let c = Stack::from_toml(COLLECT_STACK, "collect.toml", Path::new(".")).expect("collect stack");
+        let c =
+            Stack::from_toml(COLLECT_STACK, "collect.toml", Path::new(".")).expect("collect stack");
         assert_eq!(c.plant.mode, Mode::Normal);
         assert!(c.exciter.is_some());
     }
@@ -490,10 +532,14 @@ mod tests {
     #[test]
     fn unknown_fields_and_bad_values_name_the_field() {
         let bad = DEFAULT_STACK.replacen("[run]", "[run]\nbogus = 1", 1);
-        let e = Stack::from_toml(&bad, "x.toml", Path::new(".")).expect_err("unknown field refused").to_string();
+        let e = Stack::from_toml(&bad, "x.toml", Path::new("."))
+            .expect_err("unknown field refused")
+            .to_string();
         assert!(e.contains("x.toml") && e.contains("bogus"), "{e}");
         let bad = DEFAULT_STACK.replacen("duration_s = ", "duration_s = -", 1);
-        let e = Stack::from_toml(&bad, "x.toml", Path::new(".")).expect_err("negative duration refused").to_string();
+        let e = Stack::from_toml(&bad, "x.toml", Path::new("."))
+            .expect_err("negative duration refused")
+            .to_string();
         assert!(e.contains("run.duration_s"), "{e}");
     }
 }
