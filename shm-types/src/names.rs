@@ -45,7 +45,7 @@ pub fn cylinder_index(name: &str) -> Option<usize> {
 }
 
 /// A fixed-size, NUL-padded ASCII name (process roles, participant ids) for use inside messages.
-#[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, ZeroCopySend)]
+#[derive(Clone, Copy, Default, PartialEq, Eq, Hash, PartialOrd, Ord, ZeroCopySend)]
 #[repr(C)]
 pub struct Name32 {
     bytes: [u8; 32],
@@ -65,12 +65,6 @@ impl Name32 {
     pub fn as_str(&self) -> &str {
         let end = self.bytes.iter().position(|b| *b == 0).unwrap_or(32);
         std::str::from_utf8(&self.bytes[..end]).unwrap_or("?")
-    }
-}
-
-impl Default for Name32 {
-    fn default() -> Self {
-        Self { bytes: [0; 32] }
     }
 }
 

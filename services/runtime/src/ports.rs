@@ -34,6 +34,12 @@ const HISTORY: usize = 1;
 /// Publishers whose sequence numbers a subscriber tracks without reallocating.
 const MAX_PUBLISHERS_TRACKED: usize = 16;
 
+/// A data service and the event service that wakes its subscribers.
+type ServicePair<T> = (
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+);
+
 /// One iceoryx2 node per process, inside a [`Domain`].
 pub struct Runtime {
     node: Node<ipc::Service>,
@@ -93,13 +99,7 @@ impl Runtime {
         &self,
         name: &str,
         qos: ServiceQos,
-    ) -> Result<
-        (
-            iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
-            iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
-        ),
-        RuntimeError,
-    > {
+    ) -> Result<ServicePair<T>, RuntimeError> {
         let err = |service: &str, reason: String| RuntimeError::Service {
             service: service.to_string(),
             reason,
