@@ -337,3 +337,44 @@ fn bad_stack_files_are_refused_with_the_file_and_field_named() {
         &["controller.models.boom"],
     );
 }
+
+#[test]
+fn children_never_outlive_a_sigkilled_launcher() {
+    let dir = TempDir::new("sigkill");
+    let stack = leveling_stack(&dir, "realtime", 60.0);
+    let d = domain("sigkill");
+    let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
+    wait_for_pid(&d, "learner");
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: killing the launcher this test started.
+    unsafe { libc::kill(run.pid() as i32, libc::SIGKILL) };
+    let out = run.finish(LONG);
+    assert!(!out.status.success());
+    assert_no_processes_left(&d);
+}
+
+#[test]
+fn sigint_stops_the_stack_cleanly_and_finalises_the_recording() {
+    let dir = TempDir::new("sigint");
+    let stack = leveling_stack(&dir, "realtime", 60.0);
+    let d = domain("sigint");
+    let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
+    wait_for_pid(&d, "learner");
+    std::thread::sleep(Duration::from_secs(2));
+    // SAFETY: signalling the launcher this test started.
+    unsafe { libc::kill(run.pid() as i32, libc::SIGINT) };
+    let out = run.finish(LONG);
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "interrupted runs exit 130:\n{}",
+        text(&out)
+    );
+    assert_no_processes_left(&d);
+    let rec = Recording::open(&dir.path("run.mcap")).expect("the recording was finalised");
+    assert!(
+        rec.states.len() > 50 && rec.states.len() < 6000,
+        "{} states",
+        rec.states.len()
+    );
+}

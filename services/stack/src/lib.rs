@@ -208,7 +208,8 @@ fn default_min_speed() -> f64 {
     0.004
 }
 fn default_bandwidth() -> f64 {
-    8.0
+    // 5 Hz: 64 ms lag, the best velocity/acceleration trade-off measured (excavator README).
+    5.0
 }
 
 impl Default for LearnerSection {
