@@ -42,13 +42,14 @@ pub struct CylinderLearner {
     model: Lmn,
     rls: LocalRls,
     estimator: CausalEstimator,
+    /// The same filter on Δp_sys: its filtered value lags exactly like v̂ and â, so all features
+    /// refer to one instant, and the noise (which would bias the fit) is filtered alike.
+    dp_filter: CausalEstimator,
     features: [Feature; MAX_FEATURES],
     n_features: usize,
     u_ring: [f64; HISTORY],
     tick_ring: [u64; HISTORY],
-    dp_ring: [f64; HISTORY],
     align_ticks: u64,
-    lag_ticks: u64,
     min_speed: f64,
     enabled: bool,
     started: bool,
@@ -73,6 +74,7 @@ impl CylinderLearner {
             .and_then(|d| d.parse().ok())
             .unwrap_or(0);
         let estimator = CausalEstimator::new(period_s, bandwidth_hz);
+        let dp_filter = CausalEstimator::new(period_s, bandwidth_hz);
         let lag_ticks = (estimator.lag() / period_s).round() as u64;
         let mut features = [Feature::Speed; MAX_FEATURES];
         for (slot, name) in features.iter_mut().zip(model.feature_names()) {
@@ -85,13 +87,12 @@ impl CylinderLearner {
             rls: LocalRls::new(&model, rls)?,
             model,
             estimator,
+            dp_filter,
             features,
             n_features,
             u_ring: [0.0; HISTORY],
             tick_ring: [u64::MAX; HISTORY],
-            dp_ring: [0.0; HISTORY],
             align_ticks: (delay + lag_ticks).min(HISTORY as u64 - 1),
-            lag_ticks,
             min_speed,
             enabled,
             started: false,
@@ -108,8 +109,6 @@ impl CylinderLearner {
 
     /// Processes the measurement of tick `tick`: estimates, aligns, gates and maybe updates.
     pub fn step(&mut self, tick: u64, s: f64, dp_sys: f64) -> Gate {
-        let i = (tick % HISTORY as u64) as usize;
-        self.dp_ring[i] = dp_sys;
         if !s.is_finite() {
             // A broken position reading must not reach the filter state.
             self.counts.refused += 1;
@@ -117,10 +116,13 @@ impl CylinderLearner {
         }
         if !self.started {
             self.estimator.reset(s);
+            self.dp_filter.reset(dp_sys);
             self.started = true;
         }
         let (v, a) = self.estimator.update(s);
-        let gate = self.gate_and_learn(tick, v, a);
+        self.dp_filter.update(dp_sys);
+        let dp = self.dp_filter.position();
+        let gate = self.gate_and_learn(tick, v, a, dp);
         if gate == Gate::Learned {
             self.counts.learned += 1;
         } else {
@@ -129,7 +131,7 @@ impl CylinderLearner {
         gate
     }
 
-    fn gate_and_learn(&mut self, tick: u64, v: f64, a: f64) -> Gate {
+    fn gate_and_learn(&mut self, tick: u64, v: f64, a: f64, dp: f64) -> Gate {
         if !self.enabled {
             return Gate::Disabled;
         }
@@ -141,9 +143,6 @@ impl CylinderLearner {
             return Gate::NoCommand;
         }
         let u = self.u_ring[ji];
-        // Δp at the instant the estimates refer to (the filter lags by `lag_ticks`).
-        let dp_tick = tick.saturating_sub(self.lag_ticks);
-        let dp = self.dp_ring[(dp_tick % HISTORY as u64) as usize];
         if !(u.is_finite() && v.is_finite() && a.is_finite() && dp.is_finite()) {
             return Gate::NonFinite;
         }

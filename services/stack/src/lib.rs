@@ -208,8 +208,9 @@ fn default_min_speed() -> f64 {
     0.004
 }
 fn default_bandwidth() -> f64 {
-    // 5 Hz: 64 ms lag, the best velocity/acceleration trade-off measured (excavator README).
-    5.0
+    // 3 Hz (106 ms lag, aligned for): less estimate noise means less errors-in-variables bias
+    // in the RLS fit; measured best for leveling (5 Hz doubled the boom tracking error).
+    3.0
 }
 
 impl Default for LearnerSection {
