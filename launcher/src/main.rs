@@ -6,6 +6,7 @@
 //! subcommands (`plant-sim`, `planner`, `controller`, `learner`, `exciter`, `recorder`) are what
 //! the launcher spawns; a stack file may name any other executable instead.
 
+mod evaluate;
 mod report;
 mod supervisor;
 mod train;
@@ -35,6 +36,8 @@ enum Cmd {
     Collect(supervisor::CollectArgs),
     /// Fit the three cylinder models from recordings (paper Table 1 settings).
     Train(train::TrainArgs),
+    /// The paper's experiment: normal/power mode × fixed/learning, speed tracking and height error.
+    Evaluate(evaluate::EvaluateArgs),
     /// Summarise a recording: ticks, late commands, weights, speed tracking, height error.
     Report {
         /// The MCAP recording.
@@ -70,6 +73,7 @@ fn main() -> ExitCode {
         Cmd::Run(a) => supervisor::run(a),
         Cmd::Collect(a) => supervisor::collect(a),
         Cmd::Train(a) => train::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Evaluate(a) => evaluate::run(a),
         Cmd::Report { recording } => report::print(&recording).map(|_| ExitCode::SUCCESS),
         Cmd::PlantSim(a) => xcav_plant_sim::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Planner(a) => xcav_planner::run(a).map(|_| ExitCode::SUCCESS),

@@ -1,10 +1,10 @@
 //! Run summaries computed from a recording, with the metric definitions of `excavator::metrics`.
 
-use std::fmt::Write as _;
+use std::fmt;
 use std::path::Path;
 
 use anyhow::Result;
-use excavator::metrics;
+use excavator::metrics::{self, HeightErrorStats};
 use shm_types::{cylinder_name, N_CYLINDERS, PHASE_TRACKING};
 use xcav_recorder::Recording;
 
@@ -12,97 +12,162 @@ use xcav_recorder::Recording;
 pub fn print(path: &Path) -> Result<()> {
     use std::io::Write;
     // A closed pipe (e.g. `| head`) is not an error worth a panic.
-    let _ = writeln!(std::io::stdout(), "{}", summarize(path)?);
+    let _ = writeln!(std::io::stdout(), "{}", Summary::of(path)?);
     Ok(())
 }
 
-/// The run summary of a recording as text.
-pub fn summarize(path: &Path) -> Result<String> {
-    let rec = Recording::open(path)?;
-    let mut out = String::new();
-    let ticks = rec.states.len();
-    let last = rec.states.last();
-    writeln!(out, "── run summary: {} ──", path.display())?;
-    writeln!(
-        out,
-        "ticks {ticks}   late commands {}   missed deadlines {}   recorder drops {}",
-        last.map_or(0, |s| s.late_commands),
-        last.map_or(0, |s| s.overruns),
-        rec.total_drops()
-    )?;
-    for c in 0..N_CYLINDERS {
-        let published = rec.weights[c].len();
-        let newest = rec.weights[c].iter().map(|w| w.version).max().unwrap_or(0);
-        let applied = rec.commands[c]
+/// Per-cylinder figures of a run.
+#[derive(Debug, Clone, Default)]
+pub struct CylinderSummary {
+    /// Commands recorded.
+    pub commands: usize,
+    /// Weight messages published by the learner.
+    pub weights_published: usize,
+    /// Newest weights version published.
+    pub newest_version: u64,
+    /// Newest weights version a command was computed with.
+    pub applied_version: u64,
+    /// Speed tracking over the tracking phase: RMSE(v_R − v) / max|v_R| [%] and R²
+    /// (`None` without a tracking phase).
+    pub speed: Option<(f64, f64)>,
+}
+
+/// The summary of one run.
+#[derive(Debug, Clone)]
+pub struct Summary {
+    /// The recording.
+    pub file: String,
+    /// Plant states recorded.
+    pub ticks: usize,
+    /// Commands that missed their tick (plant counter).
+    pub late_commands: u64,
+    /// Plant periods that started late (realtime).
+    pub overruns: u64,
+    /// Samples the recorder lost.
+    pub drops: u64,
+    /// Boom, arm, bucket.
+    pub cylinders: [CylinderSummary; N_CYLINDERS],
+    /// Height error over the tracking phase.
+    pub height: Option<HeightErrorStats>,
+    /// Height RMSE [cm] over the first and the last third of the tracking phase.
+    pub height_thirds: Option<(f64, f64)>,
+}
+
+impl Summary {
+    /// Reads a recording and computes its summary.
+    pub fn of(path: &Path) -> Result<Self> {
+        let rec = Recording::open(path)?;
+        let last = rec.states.last();
+        let mut s = Summary {
+            file: path.display().to_string(),
+            ticks: rec.states.len(),
+            late_commands: last.map_or(0, |s| s.late_commands),
+            overruns: last.map_or(0, |s| s.overruns),
+            drops: rec.total_drops(),
+            cylinders: Default::default(),
+            height: None,
+            height_thirds: None,
+        };
+        for (c, cs) in s.cylinders.iter_mut().enumerate() {
+            cs.commands = rec.commands[c].len();
+            cs.weights_published = rec.weights[c].len();
+            cs.newest_version = rec.weights[c].iter().map(|w| w.version).max().unwrap_or(0);
+            cs.applied_version = rec.commands[c]
+                .iter()
+                .map(|m| m.weights_version)
+                .max()
+                .unwrap_or(0);
+        }
+        // Speed tracking and height error over the tracking phase: setpoint(k) against truth(k).
+        let truths: std::collections::BTreeMap<u64, _> =
+            rec.truths.iter().map(|t| (t.header.tick, t)).collect();
+        let tracked: Vec<_> = rec
+            .setpoints
             .iter()
-            .map(|m| m.weights_version)
-            .max()
-            .unwrap_or(0);
+            .filter(|sp| sp.phase == PHASE_TRACKING)
+            .filter_map(|sp| truths.get(&sp.header.tick).map(|t| (sp, *t)))
+            .collect();
+        let Some(first) = tracked.first() else {
+            return Ok(s);
+        };
+        for (c, cs) in s.cylinders.iter_mut().enumerate() {
+            let v_ref: Vec<f64> = tracked.iter().map(|(sp, _)| sp.v[c]).collect();
+            let v: Vec<f64> = tracked.iter().map(|(_, t)| t.v[c]).collect();
+            cs.speed = Some((metrics::rmse_percent(&v_ref, &v), metrics::r2(&v_ref, &v)));
+        }
+        let period = rec
+            .states
+            .windows(2)
+            .next()
+            .map_or(0.01, |w| (w[1].time_s - w[0].time_s).max(1e-6));
+        // Time since the tracking phase began: the approach is not part of the task.
+        let t0 = first.0.header.tick;
+        let t: Vec<f64> = tracked
+            .iter()
+            .map(|(sp, _)| (sp.header.tick - t0) as f64 * period)
+            .collect();
+        let e: Vec<f64> = tracked
+            .iter()
+            .map(|(sp, tr)| tr.tcp[1] - sp.tcp[1])
+            .collect();
+        s.height = Some(metrics::height_error_stats(&t, &e));
+        let n = e.len();
+        if n >= 30 {
+            let third = n / 3;
+            let rms =
+                |x: &[f64]| (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt() * 100.0;
+            s.height_thirds = Some((rms(&e[..third]), rms(&e[n - third..])));
+        }
+        Ok(s)
+    }
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "── run summary: {} ──", self.file)?;
         writeln!(
-            out,
-            "{:<6} commands {:>6}   weights published {published:>4} (newest v{newest})   applied v{applied}",
-            cylinder_name(c),
-            rec.commands[c].len()
+            f,
+            "ticks {}   late commands {}   missed deadlines {}   recorder drops {}",
+            self.ticks, self.late_commands, self.overruns, self.drops
         )?;
-    }
-    // Speed tracking and height error over the tracking phase: setpoint(k) against truth(k).
-    let mut truths = std::collections::BTreeMap::new();
-    for t in &rec.truths {
-        truths.insert(t.header.tick, t);
-    }
-    let tracked: Vec<_> = rec
-        .setpoints
-        .iter()
-        .filter(|s| s.phase == PHASE_TRACKING)
-        .filter_map(|s| truths.get(&s.header.tick).map(|t| (s, *t)))
-        .collect();
-    if tracked.is_empty() {
-        writeln!(out, "no tracking phase recorded")?;
-        return Ok(out);
-    }
-    for c in 0..N_CYLINDERS {
-        let v_ref: Vec<f64> = tracked.iter().map(|(s, _)| s.v[c]).collect();
-        let v: Vec<f64> = tracked.iter().map(|(_, t)| t.v[c]).collect();
+        for (c, cs) in self.cylinders.iter().enumerate() {
+            writeln!(
+                f,
+                "{:<6} commands {:>6}   weights published {:>4} (newest v{})   applied v{}",
+                cylinder_name(c),
+                cs.commands,
+                cs.weights_published,
+                cs.newest_version,
+                cs.applied_version
+            )?;
+        }
+        let Some(h) = &self.height else {
+            return writeln!(f, "no tracking phase recorded");
+        };
+        for (c, cs) in self.cylinders.iter().enumerate() {
+            if let Some((rmse, r2)) = cs.speed {
+                writeln!(
+                    f,
+                    "{:<6} speed tracking RMSE {rmse:>6.2} % of max|v_R|   R² {r2:>6.3}",
+                    cylinder_name(c)
+                )?;
+            }
+        }
         writeln!(
-            out,
-            "{:<6} speed tracking RMSE {:>6.2} % of max|v_R|   R² {:>6.3}",
-            cylinder_name(c),
-            metrics::rmse_percent(&v_ref, &v),
-            metrics::r2(&v_ref, &v)
+            f,
+            "height error: RMSE {:.2} cm   max {:.2} cm   within ±2 cm {:.1} %   within ±3 cm {:.1} %   converged {}",
+            h.rmse_cm,
+            h.max_abs_cm,
+            100.0 * h.within_2cm,
+            100.0 * h.within_3cm,
+            h.convergence_time_s.map_or("never".to_string(), |t| format!("{t:.1} s into tracking"))
         )?;
+        if let Some((a, b)) = self.height_thirds {
+            writeln!(
+                f,
+                "height RMSE first third {a:.2} cm → last third {b:.2} cm"
+            )?;
+        }
+        Ok(())
     }
-    let period = rec
-        .states
-        .windows(2)
-        .next()
-        .map_or(0.01, |w| (w[1].time_s - w[0].time_s).max(1e-6));
-    let t: Vec<f64> = tracked
-        .iter()
-        .map(|(s, _)| s.header.tick as f64 * period)
-        .collect();
-    let e: Vec<f64> = tracked.iter().map(|(s, tr)| tr.tcp[1] - s.tcp[1]).collect();
-    let h = metrics::height_error_stats(&t, &e);
-    writeln!(
-        out,
-        "height error: RMSE {:.2} cm   max {:.2} cm   within ±2 cm {:.1} %   within ±3 cm {:.1} %   converged {}",
-        h.rmse_cm,
-        h.max_abs_cm,
-        100.0 * h.within_2cm,
-        100.0 * h.within_3cm,
-        h.convergence_time_s.map_or("never".to_string(), |t| format!("after {t:.1} s"))
-    )?;
-    // First vs last third of the tracking phase: does online learning pay off?
-    let n = e.len();
-    if n >= 30 {
-        let third = n / 3;
-        let rms =
-            |x: &[f64]| (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt() * 100.0;
-        writeln!(
-            out,
-            "height RMSE first third {:.2} cm → last third {:.2} cm",
-            rms(&e[..third]),
-            rms(&e[n - third..])
-        )?;
-    }
-    Ok(out)
 }

@@ -32,7 +32,7 @@ pub struct CollectArgs {
 }
 
 /// Options shared by `run` and `collect`.
-#[derive(Debug, clap::Args)]
+#[derive(Debug, Default, clap::Args)]
 pub struct LaunchOptions {
     /// iceoryx2 domain (default: one of its own per launcher).
     #[arg(long)]
@@ -82,7 +82,7 @@ pub fn collect(a: CollectArgs) -> Result<ExitCode> {
     launch(stack, &a.common)
 }
 
-fn load(
+pub(crate) fn load(
     path: Option<&Path>,
     embedded: &str,
     embedded_name: &str,
@@ -237,7 +237,7 @@ fn stop_all(procs: &mut [Running]) {
     }
 }
 
-fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
+pub(crate) fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
     let domain_name = o
         .domain
         .clone()
@@ -305,7 +305,7 @@ fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
     };
     if !o.quiet {
         if let Some(rec) = stack.record.path.as_deref().filter(|p| p.exists()) {
-            match crate::report::summarize(rec) {
+            match crate::report::Summary::of(rec) {
                 Ok(s) => println!("{s}"),
                 Err(e) => eprintln!("xcav: cannot summarise {}: {e:#}", rec.display()),
             }
