@@ -378,3 +378,51 @@ fn sigint_stops_the_stack_cleanly_and_finalises_the_recording() {
         rec.states.len()
     );
 }
+
+#[test]
+fn a_restarted_stack_resumes_the_learned_calibration() {
+    let dir = TempDir::new("resume");
+    let stack = leveling_stack(&dir, "lockstep", 12.0);
+    let d = domain("resume");
+    let out = run_xcav(
+        &[
+            "run",
+            stack.to_str().expect("utf8"),
+            "--domain",
+            &d,
+            "--quiet",
+        ],
+        LONG,
+    );
+    assert!(out.status.success(), "first run failed:\n{}", text(&out));
+    for c in ["boom", "arm", "bucket"] {
+        let w = lomonet::WeightsFile::load(&dir.path("weights").join(format!("{c}.weights.json")))
+            .expect("checkpoint written");
+        assert!(w.updates > 0, "{c}: the checkpoint holds adapted weights");
+    }
+    let out = run_xcav(
+        &[
+            "run",
+            stack.to_str().expect("utf8"),
+            "--domain",
+            &d,
+            "--quiet",
+        ],
+        LONG,
+    );
+    let log = text(&out);
+    assert!(out.status.success(), "second run failed:\n{log}");
+    assert_eq!(
+        log.matches("resumed from checkpoint").count(),
+        3,
+        "all three cylinders resumed:\n{log}"
+    );
+    let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
+    for c in 0..N_CYLINDERS {
+        // The resumed weights are published on the first tick and used from the second.
+        assert!(
+            rec.commands[c][1].weights_version > 0,
+            "cylinder {c} starts calibrated"
+        );
+    }
+}

@@ -68,6 +68,9 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
         stack.run.clock = Clock::Lockstep;
         stack.plant.mode = mode;
         stack.learner.enabled = learning;
+        // Every scenario starts from the golden-sample weights, not from a calibration.
+        stack.learner.resume = false;
+        stack.learner.checkpoint_dir = None;
         if let Some(c) = stack.controller.as_mut() {
             c.feedback_gain = [a.feedback_gain; N_CYLINDERS];
         }

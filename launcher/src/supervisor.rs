@@ -280,13 +280,27 @@ pub(crate) fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
     let outcome = supervise(&stack, &rt, &mut statuses, &mut control, &mut procs);
     stop_all(&mut procs);
     let mut failed: Vec<String> = Vec::new();
+    let mut statuses = Vec::with_capacity(procs.len());
     for p in &procs {
+        let shown = match p.exit {
+            Some(st) => match (
+                st.code(),
+                std::os::unix::process::ExitStatusExt::signal(&st),
+            ) {
+                (Some(code), _) => code.to_string(),
+                (None, Some(sig)) => format!("signal {sig}"),
+                _ => st.to_string(),
+            },
+            None => "unknown".into(),
+        };
+        statuses.push(format!("{}={shown}", p.spec.name));
         if let Some(st) = p.exit {
             if !st.success() && p.spec.critical {
                 failed.push(format!("{} ({st})", p.spec.name));
             }
         }
     }
+    eprintln!("xcav: exit statuses: {}", statuses.join(" "));
     let _ = std::fs::remove_dir_all(&run_dir);
     let code = match outcome {
         Ok(Outcome::Finished) if failed.is_empty() => ExitCode::SUCCESS,

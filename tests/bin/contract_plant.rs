@@ -4,11 +4,10 @@
 //!
 //! Usage: `xcav-contract-plant --domain D --ticks N [--lockstep]` (domain also from XCAV_DOMAIN).
 
-use std::collections::BTreeSet;
 use std::time::Duration;
 
 use shm_types::*;
-use xcav_runtime::{clock, Domain, Lifecycle, Runtime, ServiceQos};
+use xcav_runtime::{clock, Barrier, Domain, Lifecycle, PeriodicClock, Runtime, ServiceQos};
 
 fn arg(name: &str) -> Option<String> {
     let args: Vec<String> = std::env::args().collect();
@@ -40,12 +39,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     };
     let (dt, tau, gain) = (0.01, 0.15, 0.002); // 100 % → 0.2 m/s
+    let mut barrier = Barrier::new(participants);
+    let periodic = PeriodicClock::start(10_000_000);
     let mut s = [1.9, 2.3, 1.7];
     let mut v = [0.0; N_CYLINDERS];
     let mut u = [0.0; N_CYLINDERS];
     for tick in 0..ticks {
         if rt.shutdown().requested() {
             break;
+        }
+        if participants == 0 {
+            periodic.wait_for(tick);
         }
         state_pub.publish(PlantState {
             header: Header {
@@ -61,17 +65,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..PlantState::default()
         })?;
         if participants > 0 {
-            let mut seen = BTreeSet::new();
+            barrier.begin(tick);
             let start = std::time::Instant::now();
-            while seen.len() < participants && start.elapsed() < Duration::from_secs(2) {
+            while !barrier.complete() && !rt.shutdown().requested() {
+                if start.elapsed() > Duration::from_secs(2) {
+                    barrier.time_out();
+                    break;
+                }
                 if let Some(a) = acks.recv_timeout(Duration::from_millis(100))? {
-                    if a.header.tick == tick {
-                        seen.insert(a.participant);
-                    }
+                    barrier.offer(&a);
                 }
             }
         } else {
-            std::thread::sleep(Duration::from_millis(10));
+            periodic.wait_within(tick, 0.9);
         }
         for (c, sub) in cmds.iter_mut().enumerate() {
             if let Some(cmd) = sub.latest()? {

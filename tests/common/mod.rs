@@ -56,7 +56,15 @@ pub fn leveling_stack(dir: &TempDir, clock: &str, duration_s: f64) -> PathBuf {
         .replace(
             "\"../runs/leveling.mcap\"",
             &format!("{:?}", dir.path("run.mcap").display().to_string()),
+        )
+        .replace(
+            "\"../runs/weights\"",
+            &format!("{:?}", dir.path("weights").display().to_string()),
         );
+    assert!(
+        !text.contains("\"../"),
+        "every relative path of the default stack is redirected"
+    );
     let path = dir.path("stack.toml");
     std::fs::write(&path, text).expect("write stack");
     path

@@ -1,7 +1,7 @@
 //! The per-cylinder learning step (allocation free after construction).
 
 use excavator::CausalEstimator;
-use lomonet::{Lmn, LmnError, LocalRls, RlsConfig};
+use lomonet::{Lmn, LmnError, LocalRls, RlsConfig, WeightsFile};
 use shm_types::{Command, MAX_FEATURES};
 use xcav_controller::Feature;
 
@@ -171,6 +171,11 @@ impl CylinderLearner {
         } else {
             Gate::Learned
         }
+    }
+
+    /// Continues from checkpointed weights (refused unless they belong to this partition).
+    pub fn restore(&mut self, w: &WeightsFile) -> Result<(), LmnError> {
+        self.rls.restore(w)
     }
 
     /// The adapted weights (row-major `n_models × n_params`).

@@ -17,9 +17,13 @@ pub struct LearnerArgs {
     pub common: CommonArgs,
 }
 
+fn checkpoint_path(dir: &std::path::Path, cylinder: usize) -> std::path::PathBuf {
+    dir.join(format!("{}.weights.json", cylinder_name(cylinder)))
+}
+
 fn checkpoint(dir: &std::path::Path, l: &CylinderLearner) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let path = dir.join(format!("{}.weights.json", cylinder_name(l.cylinder())));
+    let path = checkpoint_path(dir, l.cylinder());
     l.rls()
         .export_weights()
         .save(&path)
@@ -49,6 +53,22 @@ pub fn run(args: LearnerArgs) -> Result<()> {
         );
     }
 
+    if let (Some(dir), true) = (&section.checkpoint_dir, section.resume) {
+        for l in learners.iter_mut() {
+            let path = checkpoint_path(dir, l.cylinder());
+            if !path.exists() {
+                continue;
+            }
+            // A checkpoint of another partition (e.g. after retraining) is refused, not fatal.
+            match lomonet::WeightsFile::load(&path).and_then(|w| l.restore(&w)) {
+                Ok(()) => {
+                    tracing::info!(file = %path.display(), updates = l.updates(), "resumed from checkpoint")
+                }
+                Err(e) => tracing::warn!(file = %path.display(), "checkpoint not used: {e}"),
+            }
+        }
+    }
+
     let domain = Domain::new(&args.common.domain)?;
     let rt = Runtime::new(&domain, "learner")?;
     let mut life = Lifecycle::new(&rt, args.common.lockstep)?;
@@ -62,7 +82,13 @@ pub fn run(args: LearnerArgs) -> Result<()> {
     life.ready()?;
 
     let mut version = 0u64;
-    let mut published_updates = [0u64; N_CYLINDERS];
+    // Resumed weights differ from the model file's: publish them on the first tick.
+    let mut published_updates = [u64::MAX; N_CYLINDERS];
+    for (p, l) in published_updates.iter_mut().zip(&learners) {
+        if l.updates() == 0 {
+            *p = 0;
+        }
+    }
     // One message buffer, reused: the weights are written in place, not rebuilt per publish.
     let mut msg = Weights::default();
     while !rt.shutdown().requested() {
@@ -100,6 +126,13 @@ pub fn run(args: LearnerArgs) -> Result<()> {
                 msg.w[..w.len()].copy_from_slice(w);
                 weight_pubs[c].publish(msg)?;
                 published_updates[c] = l.updates();
+            }
+        }
+        if let Some(dir) = &section.checkpoint_dir {
+            if section.enabled && k > 0 && k % section.checkpoint_every_ticks == 0 {
+                for l in &learners {
+                    checkpoint(dir, l)?;
+                }
             }
         }
         life.ack(k, st.header.t_origin_ns)?;

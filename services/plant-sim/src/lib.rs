@@ -8,10 +8,8 @@
 
 #![warn(missing_docs)]
 
-mod barrier;
 mod service;
 
-pub use barrier::{Barrier, BarrierOutcome};
 pub use service::{run, PlantArgs};
 
 use shm_types::{Command, FAULT_STALE_COMMANDS, N_CYLINDERS};

@@ -5,10 +5,13 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use excavator::{Kinematics, MachineConfig, Mode, Plant};
 use shm_types::*;
-use xcav_runtime::{clock, CommonArgs, Domain, Lifecycle, Runtime, ServiceQos};
+use xcav_runtime::{
+    clock, Barrier, BarrierOutcome, CommonArgs, Domain, Lifecycle, PeriodicClock, Runtime,
+    ServiceQos,
+};
 use xcav_stack::{Clock, Stack};
 
-use crate::{Barrier, BarrierOutcome, CommandGate};
+use crate::CommandGate;
 
 /// Command line of `xcav plant-sim`.
 #[derive(Debug, Clone, clap::Args)]
@@ -73,7 +76,7 @@ pub fn run(args: PlantArgs) -> Result<()> {
     let mut overruns = 0u64;
     let mut faults = 0u32;
     let mut applied = [u64::MAX; N_CYLINDERS];
-    let t0 = clock::now_ns() + period_ns;
+    let periodic = PeriodicClock::start(period_ns);
     tracing::info!(
         ticks,
         lockstep,
@@ -85,14 +88,8 @@ pub fn run(args: PlantArgs) -> Result<()> {
         if rt.shutdown().requested() {
             break;
         }
-        if !lockstep {
-            let deadline = t0 + tick * period_ns;
-            let now = clock::now_ns();
-            if now < deadline {
-                clock::sleep_until_ns(deadline);
-            } else if now > deadline + period_ns / 2 {
-                overruns += 1;
-            }
+        if !lockstep && periodic.wait_for(tick) {
+            overruns += 1;
         }
         let t_origin = clock::now_ns();
         let m = plant.measure();
@@ -157,8 +154,7 @@ pub fn run(args: PlantArgs) -> Result<()> {
             }
         } else {
             // Realtime: commands for this tick arrive during the period; take them at its end.
-            let next = t0 + (tick + 1) * period_ns;
-            clock::sleep_until_ns(next.saturating_sub(period_ns / 10));
+            periodic.wait_within(tick, 0.9);
         }
         for (c, sub) in cmd_subs.iter_mut().enumerate() {
             while let Some(cmd) = sub.try_recv()? {

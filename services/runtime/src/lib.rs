@@ -7,6 +7,7 @@
 //! - [`clock`]: CLOCK_MONOTONIC stamps and absolute-deadline sleeping for periodic loops.
 //! - [`Shutdown`]: SIGINT/SIGTERM turned into a flag every loop checks.
 //! - [`Lifecycle`]: readiness and life-cycle reporting plus lockstep tick acknowledgements.
+//! - [`PeriodicClock`] and [`Barrier`]: a plant's two clock modes (realtime / lockstep).
 //!
 //! Waiting is event based: a subscriber sleeps on its listener with a timeout, so idle processes
 //! burn no CPU on a 2-core machine; the compute on the tick path itself never blocks.
@@ -18,11 +19,13 @@ mod domain;
 mod lifecycle;
 mod ports;
 mod shutdown;
+mod tick;
 
 pub use domain::{Domain, DomainError};
 pub use lifecycle::Lifecycle;
 pub use ports::{Publisher, Runtime, ServiceQos, Subscriber};
 pub use shutdown::Shutdown;
+pub use tick::{Barrier, BarrierOutcome, PeriodicClock};
 
 /// Errors of the runtime layer. Every variant names the service or node concerned.
 #[derive(Debug, thiserror::Error)]

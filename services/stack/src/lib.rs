@@ -196,6 +196,17 @@ pub struct LearnerSection {
     /// Directory for atomic weight checkpoints (relative to the stack file); none = no checkpoints.
     #[serde(default)]
     pub checkpoint_dir: Option<PathBuf>,
+    /// Write a checkpoint every this many ticks (and at shutdown).
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every_ticks: u64,
+    /// Start from the checkpoint when one for the same partition exists: a commissioned machine
+    /// keeps its calibration across restarts.
+    #[serde(default = "yes")]
+    pub resume: bool,
+}
+
+fn default_checkpoint_every() -> u64 {
+    1000
 }
 
 fn yes() -> bool {
@@ -222,6 +233,8 @@ impl Default for LearnerSection {
             min_speed: default_min_speed(),
             estimator_bandwidth_hz: default_bandwidth(),
             checkpoint_dir: None,
+            checkpoint_every_ticks: default_checkpoint_every(),
+            resume: true,
         }
     }
 }
@@ -443,6 +456,9 @@ impl Stack {
             }
         }
         let l = &self.learner;
+        if l.checkpoint_every_ticks == 0 {
+            return Err(bad("learner.checkpoint_every_ticks", "must be ≥ 1".into()));
+        }
         if l.publish_every_ticks == 0 {
             return Err(bad("learner.publish_every_ticks", "must be ≥ 1".into()));
         }

@@ -1,8 +1,55 @@
-//! The lockstep tick barrier.
+//! The two clock modes of a plant: an absolute-deadline periodic clock (realtime) and the tick
+//! barrier on done-acks (lockstep). Any plant process — simulator or hardware — uses these.
 
 use std::collections::BTreeSet;
 
 use shm_types::{Name32, TickDone};
+
+use crate::clock;
+
+/// Realtime clock: tick k starts at `t0 + k·period` on CLOCK_MONOTONIC. Absolute deadlines
+/// keep the loop from drifting by the time spent computing.
+#[derive(Debug, Clone, Copy)]
+pub struct PeriodicClock {
+    t0_ns: u64,
+    period_ns: u64,
+}
+
+impl PeriodicClock {
+    /// A clock whose tick 0 starts one period from now.
+    pub fn start(period_ns: u64) -> Self {
+        Self {
+            t0_ns: clock::now_ns() + period_ns,
+            period_ns,
+        }
+    }
+
+    /// Start of tick `tick` [ns, CLOCK_MONOTONIC].
+    pub fn deadline(&self, tick: u64) -> u64 {
+        self.t0_ns + tick * self.period_ns
+    }
+
+    /// Sleeps until tick `tick` starts. Returns true when the tick started more than half a
+    /// period late (an overrun: the previous period's work did not fit).
+    pub fn wait_for(&self, tick: u64) -> bool {
+        let deadline = self.deadline(tick);
+        let now = clock::now_ns();
+        if now < deadline {
+            clock::sleep_until_ns(deadline);
+            false
+        } else {
+            now > deadline + self.period_ns / 2
+        }
+    }
+
+    /// Sleeps until `fraction` (0..1) of tick `tick`'s period has passed.
+    pub fn wait_within(&self, tick: u64, fraction: f64) {
+        let at = self.deadline(tick) + (self.period_ns as f64 * fraction.clamp(0.0, 1.0)) as u64;
+        if clock::now_ns() < at {
+            clock::sleep_until_ns(at);
+        }
+    }
+}
 
 /// Result of waiting for one tick.
 #[derive(Debug, Clone, PartialEq, Eq)]
