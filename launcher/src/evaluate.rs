@@ -59,7 +59,7 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
             quiet: true,
             ..LaunchOptions::default()
         };
-        let mut stack = load(
+        let (mut stack, source) = load(
             a.stack.as_deref(),
             DEFAULT_STACK,
             "embedded leveling stack",
@@ -75,7 +75,7 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
             c.feedback_gain = [a.feedback_gain; N_CYLINDERS];
         }
         eprintln!("xcav evaluate: {name} …");
-        if launch(stack, &opts)? != ExitCode::SUCCESS {
+        if launch(stack, &source, &opts)? != ExitCode::SUCCESS {
             bail!("scenario {name} failed");
         }
         rows.push((mode, learning, Summary::of(Path::new(&record))?));

@@ -59,35 +59,37 @@ pub struct LaunchOptions {
 
 /// Runs a stack.
 pub fn run(a: RunArgs) -> Result<ExitCode> {
-    let stack = load(
+    let (stack, source) = load(
         a.stack.as_deref(),
         DEFAULT_STACK,
         "embedded leveling stack",
         &a.common,
     )?;
-    launch(stack, &a.common)
+    launch(stack, &source, &a.common)
 }
 
 /// Runs a collection stack.
 pub fn collect(a: CollectArgs) -> Result<ExitCode> {
-    let stack = load(
+    let (stack, source) = load(
         a.stack.as_deref(),
         COLLECT_STACK,
         "embedded collection stack",
         &a.common,
     )?;
     if stack.exciter.is_none() {
-        bail!("the collection stack has no [exciter] section");
+        bail!("{source}: the collection stack has no [exciter] section");
     }
-    launch(stack, &a.common)
+    launch(stack, &source, &a.common)
 }
 
+/// Reads a stack file (or the embedded one) and applies the command-line overrides; returns the
+/// stack and the name to use for it in messages.
 pub(crate) fn load(
     path: Option<&Path>,
     embedded: &str,
     embedded_name: &str,
     o: &LaunchOptions,
-) -> Result<Stack> {
+) -> Result<(Stack, String)> {
     let mut stack = match path {
         Some(p) => Stack::load(p)?,
         // The embedded stacks refer to `machines/…` and `../models/…` as seen from `configs/`.
@@ -117,13 +119,13 @@ pub(crate) fn load(
     let name = path
         .map(|p| p.display().to_string())
         .unwrap_or_else(|| embedded_name.to_string());
-    Ok(Stack::from_toml(&text, &name, Path::new("."))?)
+    Ok((Stack::from_toml(&text, &name, Path::new("."))?, name))
 }
 
 /// Checks everything the processes will load, before any of them starts.
 fn preflight(stack: &Stack, file: &Path) -> Result<()> {
     excavator::MachineConfig::load(&stack.plant.machine)
-        .with_context(|| format!("field `plant.machine` ({})", stack.plant.machine.display()))?;
+        .with_context(|| format!("{}: field `plant.machine`", file.display()))?;
     if stack.controller.is_some() {
         for c in 0..shm_types::N_CYLINDERS {
             xcav_controller::run_support::load_model(stack, file, c)?;
@@ -237,7 +239,8 @@ fn stop_all(procs: &mut [Running]) {
     }
 }
 
-pub(crate) fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
+/// Runs `stack` (read from `source`, named in errors) until it ends.
+pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<ExitCode> {
     let domain_name = o
         .domain
         .clone()
@@ -252,7 +255,7 @@ pub(crate) fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
     let stack_file = run_dir.join("stack.toml");
     std::fs::write(&stack_file, stack.to_toml())
         .with_context(|| format!("writing {}", stack_file.display()))?;
-    preflight(&stack, &stack_file)?;
+    preflight(&stack, Path::new(source))?;
     if let Some(rec) = &stack.record.path {
         if let Some(dir) = rec.parent() {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -313,7 +316,7 @@ pub(crate) fn launch(stack: Stack, o: &LaunchOptions) -> Result<ExitCode> {
             ExitCode::from(130)
         }
         Err(e) => {
-            eprintln!("xcav: {e:#}");
+            eprintln!("xcav: {}", crate::error_chain(&e));
             ExitCode::FAILURE
         }
     };
