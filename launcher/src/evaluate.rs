@@ -14,6 +14,7 @@ use excavator::Mode;
 use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_stack::{Clock, DEFAULT_STACK};
 
+use crate::inverse::{for_each_sample, signals};
 use crate::report::Summary;
 use crate::supervisor::{launch, load, LaunchOptions};
 
@@ -75,10 +76,11 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
             c.feedback_gain = [a.feedback_gain; N_CYLINDERS];
         }
         eprintln!("xcav evaluate: {name} …");
-        if launch(stack, &source, &opts)? != ExitCode::SUCCESS {
+        if launch(stack.clone(), &source, &opts)? != ExitCode::SUCCESS {
             bail!("scenario {name} failed");
         }
-        rows.push((mode, learning, Summary::of(Path::new(&record))?));
+        let accuracy = model_accuracy(&stack, &record, learning)?;
+        rows.push((mode, learning, Summary::of(Path::new(&record))?, accuracy));
     }
     println!(
         "\nLeveling, {} s per scenario, seed {}, feedback gain {} %/m (speed tracking: RMSE % of max|v_R| / R²)\n",
@@ -91,7 +93,7 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
     header.push_str(" height RMSE | max |e| | within ±3 cm |");
     println!("{header}");
     println!("|{}", " --- |".repeat(N_CYLINDERS + 5));
-    for (mode, learning, s) in &rows {
+    for (mode, learning, s, _) in &rows {
         let mut line = format!(
             "| {} | {} |",
             mode.as_str(),
@@ -114,5 +116,97 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
         }
         println!("{line}");
     }
+    println!(
+        "\nModel accuracy (paper Tables 2/3): the inverse model predicts the recorded command u from the\n\
+         measured speed, acceleration and Δp_sys (zero-phase estimates, tracking phase, |v| ≥ 4 mm/s);\n\
+         RMSE in % of full deflection / R². Fixed runs: the golden-sample model; learning runs: the\n\
+         weights the learner had at the end of the run.\n"
+    );
+    let mut header = String::from("| mode | weights |");
+    for c in 0..N_CYLINDERS {
+        header.push_str(&format!(" {} |", cylinder_name(c)));
+    }
+    println!("{header}");
+    println!("|{}", " --- |".repeat(N_CYLINDERS + 2));
+    for (mode, learning, _, acc) in &rows {
+        let mut line = format!(
+            "| {} | {} |",
+            mode.as_str(),
+            if *learning {
+                "adapted"
+            } else {
+                "golden sample"
+            }
+        );
+        for a in acc {
+            match a {
+                Some((rmse, r2)) => line.push_str(&format!(" {rmse:.2} % / {r2:.3} |")),
+                None => line.push_str(" – |"),
+            }
+        }
+        println!("{line}");
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// RMSE [%] and R² of each cylinder's model predicting the recorded commands of a run.
+fn model_accuracy(
+    stack: &xcav_stack::Stack,
+    record: &Path,
+    adapted: bool,
+) -> Result<[Option<(f64, f64)>; N_CYLINDERS]> {
+    let rec = xcav_recorder::Recording::open(record)?;
+    let (sig, _) = signals(&rec, &record.display().to_string())?;
+    let tracking: std::collections::BTreeSet<usize> = rec
+        .setpoints
+        .iter()
+        .filter(|sp| sp.phase == shm_types::PHASE_TRACKING)
+        .filter_map(|sp| sp.header.tick.checked_sub(rec.states[0].header.tick))
+        .map(|k| k as usize)
+        .collect();
+    let mut out = [None; N_CYLINDERS];
+    let Some(section) = &stack.controller else {
+        return Ok(out);
+    };
+    for (c, slot) in out.iter_mut().enumerate() {
+        let Some(path) = section.models.get(c) else {
+            continue;
+        };
+        let mut model = lomonet::Lmn::load(path)?;
+        if adapted {
+            if let Some(w) = rec.weights[c]
+                .last()
+                .filter(|w| w.fingerprint == model.fingerprint())
+            {
+                model.set_weights(w.used())?;
+            }
+        }
+        let delay: usize = model
+            .metadata()
+            .get("delay_ticks")
+            .and_then(|d| d.parse().ok())
+            .unwrap_or(0);
+        let min_speed: f64 = model
+            .metadata()
+            .get("min_speed")
+            .and_then(|d| d.parse().ok())
+            .unwrap_or(0.004);
+        let names = model.feature_names().to_vec();
+        let mut data = lomonet::Dataset::new(names.clone(), model.output_name().to_string());
+        for_each_sample(&sig, c, &names, delay, min_speed, |k, x, u| {
+            if tracking.contains(&k) {
+                data.push(x, u)?;
+            }
+            Ok::<(), lomonet::LmnError>(())
+        })?;
+        if data.len() < 10 {
+            continue;
+        }
+        let pred = model.predict_batch(&data);
+        *slot = Some((
+            excavator::metrics::rmse(&data.y, &pred),
+            excavator::metrics::r2(&data.y, &pred),
+        ));
+    }
+    Ok(out)
 }

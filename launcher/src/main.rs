@@ -7,6 +7,7 @@
 //! the launcher spawns; a stack file may name any other executable instead.
 
 mod evaluate;
+mod inverse;
 mod report;
 mod supervisor;
 mod train;

@@ -9,11 +9,12 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
-use excavator::estimation::{zero_phase_derivatives, zero_phase_lowpass};
 use indicatif::{ProgressBar, ProgressStyle};
 use lomonet::{Dataset, TrainConfig};
 use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_recorder::Recording;
+
+use crate::inverse::{delay_ticks, for_each_sample, signals};
 
 /// `xcav train`.
 #[derive(Debug, clap::Args)]
@@ -46,80 +47,6 @@ pub fn table1(cylinder: usize) -> (Vec<&'static str>, usize, f64) {
     }
 }
 
-/// Per-recording signals on a common tick grid.
-struct Signals {
-    v: [Vec<f64>; N_CYLINDERS],
-    a: [Vec<f64>; N_CYLINDERS],
-    dp: Vec<f64>,
-    u: [Vec<Option<f64>>; N_CYLINDERS],
-}
-
-fn signals(rec: &Recording, file: &str) -> Result<(Signals, f64)> {
-    let n = rec.states.len();
-    if n < 200 {
-        bail!("{file}: only {n} plant states; a training run needs at least 200");
-    }
-    if rec
-        .states
-        .windows(2)
-        .any(|w| w[1].header.tick != w[0].header.tick + 1)
-    {
-        bail!("{file}: topic `xcav/plant/state` has gaps; record in lockstep mode for training");
-    }
-    let dt = (rec.states[n - 1].time_s - rec.states[0].time_s) / (n - 1) as f64;
-    if !(dt.is_finite() && dt > 0.0) {
-        bail!("{file}: topic `xcav/plant/state`: field `time_s` does not increase");
-    }
-    let tick0 = rec.states[0].header.tick;
-    let mut v: [Vec<f64>; N_CYLINDERS] = Default::default();
-    let mut a: [Vec<f64>; N_CYLINDERS] = Default::default();
-    let mut u: [Vec<Option<f64>>; N_CYLINDERS] = Default::default();
-    for c in 0..N_CYLINDERS {
-        let s: Vec<f64> = rec.states.iter().map(|st| st.s[c]).collect();
-        let (vc, ac) = zero_phase_derivatives(&s, dt, 4.0);
-        v[c] = vc;
-        a[c] = ac;
-        u[c] = vec![None; n];
-        for cmd in &rec.commands[c] {
-            if let Some(i) = cmd
-                .header
-                .tick
-                .checked_sub(tick0)
-                .map(|i| i as usize)
-                .filter(|i| *i < n)
-            {
-                u[c][i] = Some(cmd.u);
-            }
-        }
-    }
-    let dp_raw: Vec<f64> = rec.states.iter().map(|st| st.dp_sys).collect();
-    let dp = zero_phase_lowpass(&dp_raw, dt, 4.0);
-    Ok((Signals { v, a, dp, u }, dt))
-}
-
-/// Dead time in ticks: the shift that best correlates command and speed.
-fn delay_ticks(sig: &[Signals], c: usize, min_speed: f64) -> usize {
-    let mut best = (0, f64::MIN);
-    for d in 0..=30 {
-        let (mut suv, mut suu, mut svv) = (0.0, 0.0, 0.0);
-        for s in sig {
-            for k in d..s.dp.len() {
-                let v = s.v[c][k];
-                if let Some(u) = s.u[c][k - d].filter(|_| v.abs() >= min_speed) {
-                    suv += u * v;
-                    suu += u * u;
-                    svv += v * v;
-                }
-            }
-        }
-        let r = suv / (suu * svv).sqrt().max(1e-300);
-        if r > best.1 {
-            best = (d, r);
-        }
-    }
-    best.0
-}
-
 /// Trains and writes the three models.
 pub fn run(a: TrainArgs) -> Result<()> {
     let mut sigs = Vec::new();
@@ -140,28 +67,16 @@ pub fn run(a: TrainArgs) -> Result<()> {
         let names: Vec<String> = inputs.iter().map(|s| s.to_string()).collect();
         let mut train = Dataset::new(names.clone(), "u".into());
         let mut val = Dataset::new(names.clone(), "u".into());
-        let mut x = [0.0; 3];
-        for s in &sigs {
-            for k in d..s.dp.len() {
-                let Some(u) = s.u[c][k - d] else { continue };
-                if s.v[c][k].abs() < a.min_speed {
-                    continue;
-                }
-                for (xi, name) in x.iter_mut().zip(&inputs) {
-                    *xi = match *name {
-                        "speed" => s.v[c][k],
-                        "acceleration" => s.a[c][k],
-                        _ => s.dp[k],
-                    };
-                }
+        for sig in &sigs {
+            for_each_sample(sig, c, &names, d, a.min_speed, |k, x, u| {
                 // Every 7th block of 5 s goes to validation: held-out data from every segment.
                 let target = if (k / 500) % 7 == 6 {
                     &mut val
                 } else {
                     &mut train
                 };
-                target.push(&x[..inputs.len()], u)?;
-            }
+                target.push(x, u)
+            })?;
         }
         let name = cylinder_name(c);
         if train.len() < 1000 {
