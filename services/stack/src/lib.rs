@@ -91,7 +91,9 @@ fn default_ready_timeout() -> f64 {
     20.0
 }
 fn default_barrier_timeout() -> f64 {
-    2.0
+    // Long enough that a loaded machine never drops a live participant (which would end the
+    // run's determinism); a dead one is still dropped, and the launcher sees it die anyway.
+    10.0
 }
 
 /// `[plant]`.
