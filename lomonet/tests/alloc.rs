@@ -1,28 +1,9 @@
 //! A counting global allocator proves that `predict`, `validities`, `gradient_x`,
 //! `set_weights` and `LocalRls::update` never touch the heap.
 use lomonet::{train, Dataset, LocalRls, RlsConfig, TrainConfig};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        unsafe { System.realloc(p, l, n) }
-    }
-}
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
 
 // The only test in this binary, so no other test thread allocates meanwhile.
 #[test]
@@ -55,25 +36,21 @@ fn hot_paths_do_not_allocate() {
     let mut grad = [0.0; 3];
     let w = m.weights().to_vec();
     let f = [0.3, -0.2, 120.0];
-    let before = ALLOCS.load(Ordering::SeqCst);
-    let mut acc = 0.0;
-    for k in 0..1000 {
-        let x = [f[0] + 1e-3 * k as f64, f[1], f[2]];
-        acc += m.predict(&x);
-        acc += m.validities(&x, &mut phi) as f64;
-        m.gradient_x(&x, &mut grad);
-        let u = rls.update(&x, 20.0);
-        acc += u.prediction + rls.predict(&x);
-        assert!(!u.rejected);
-        let _ = rls.update(&[f64::NAN, 0.0, 0.0], 1.0);
-    }
-    m.set_weights(&w).unwrap();
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let (acc, allocations) = testkit::count_allocations(|| {
+        let mut acc = 0.0;
+        for k in 0..1000 {
+            let x = [f[0] + 1e-3 * k as f64, f[1], f[2]];
+            acc += m.predict(&x);
+            acc += m.validities(&x, &mut phi) as f64;
+            m.gradient_x(&x, &mut grad);
+            let u = rls.update(&x, 20.0);
+            acc += u.prediction + rls.predict(&x);
+            assert!(!u.rejected);
+            let _ = rls.update(&[f64::NAN, 0.0, 0.0], 1.0);
+        }
+        m.set_weights(&w).unwrap();
+        acc
+    });
     assert!(acc.is_finite());
-    assert_eq!(
-        after - before,
-        0,
-        "hot paths allocated {} times",
-        after - before
-    );
+    assert_eq!(allocations, 0, "hot paths allocated {allocations} times");
 }

@@ -1,45 +1,11 @@
 //! The controller tick and the learner step allocate nothing (counting global allocator).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use lomonet::{Dataset, TrainConfig};
 use shm_types::{Header, PlantState, Setpoint, Weights, PHASE_TRACKING};
 use xcav_controller::CylinderController;
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    // Only the measuring thread counts: tests run in parallel threads of one process.
-    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-
-fn counting() -> bool {
-    COUNTING.try_with(|c| c.get()).unwrap_or(false)
-}
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        System.alloc(l)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        System.realloc(p, l, n)
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
 
 fn model() -> lomonet::Lmn {
     let names = vec![
@@ -98,21 +64,19 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
         ..Setpoint::default()
     };
 
-    let before = ALLOCS.load(Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
-    let mut sum = 0.0;
-    for k in 0..1000 {
-        if k % 10 == 0 {
-            w.version += 1;
-            assert!(ctrl.offer_weights(&w));
+    let (sum, allocations) = testkit::count_allocations(|| {
+        let mut sum = 0.0;
+        for k in 0..1000 {
+            if k % 10 == 0 {
+                w.version += 1;
+                assert!(ctrl.offer_weights(&w));
+            }
+            sum += ctrl.step(&state, Some(&sp)).u;
         }
-        let cmd = ctrl.step(&state, Some(&sp));
-        sum += cmd.u;
-    }
-    COUNTING.with(|c| c.set(false));
-    let after = ALLOCS.load(Ordering::Relaxed);
+        sum
+    });
     assert!(sum.is_finite() && sum != 0.0);
-    assert_eq!(after - before, 0, "the controller tick allocated");
+    assert_eq!(allocations, 0, "the controller tick allocated");
 }
 
 #[test]

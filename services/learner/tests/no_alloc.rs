@@ -1,45 +1,11 @@
 //! The learner's per-tick step allocates nothing, and it learns only from good samples.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use lomonet::{Dataset, RlsConfig, TrainConfig};
 use shm_types::{Command, Header};
 use xcav_learner::{CylinderLearner, Gate};
 
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    // Only the measuring thread counts: tests run in parallel threads of one process.
-    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-
-fn counting() -> bool {
-    COUNTING.try_with(|c| c.get()).unwrap_or(false)
-}
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        System.alloc(l)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        System.realloc(p, l, n)
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
 
 fn model() -> lomonet::Lmn {
     let names = vec!["speed".to_string(), "acceleration".to_string()];
@@ -68,28 +34,26 @@ fn learner_step_does_not_allocate_and_gates_bad_samples() {
     // Warm up (first-sample paths), then count.
     let mut s = 2.0;
     let mut gates = Vec::with_capacity(4000);
-    let before = ALLOCS.load(Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
-    for k in 0..3000u64 {
-        let u = if (k / 100) % 2 == 0 { 40.0 } else { -40.0 };
-        let u = if (1000..1200).contains(&k) { 5.0 } else { u }; // a dead-band stretch
-        l.record_command(&Command {
-            header: Header {
-                tick: k,
-                ..Header::default()
-            },
-            u,
-            ..Command::default()
-        });
-        // A plant with a dead band: small commands do not move the cylinder.
-        if u.abs() > 15.0 {
-            s += 0.01 * u / 400.0;
+    let ((), allocations) = testkit::count_allocations(|| {
+        for k in 0..3000u64 {
+            let u = if (k / 100) % 2 == 0 { 40.0 } else { -40.0 };
+            let u = if (1000..1200).contains(&k) { 5.0 } else { u }; // a dead-band stretch
+            l.record_command(&Command {
+                header: Header {
+                    tick: k,
+                    ..Header::default()
+                },
+                u,
+                ..Command::default()
+            });
+            // A plant with a dead band: small commands do not move the cylinder.
+            if u.abs() > 15.0 {
+                s += 0.01 * u / 400.0;
+            }
+            gates.push(l.step(k, s, 20.0));
         }
-        gates.push(l.step(k, s, 20.0));
-    }
-    COUNTING.with(|c| c.set(false));
-    let after = ALLOCS.load(Ordering::Relaxed);
-    assert_eq!(after - before, 0, "the learner step allocated");
+    });
+    assert_eq!(allocations, 0, "the learner step allocated");
     let count = |g: Gate| gates.iter().filter(|x| **x == g).count();
     assert!(
         count(Gate::Learned) > 2000,
