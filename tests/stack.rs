@@ -10,6 +10,28 @@ use xcav_recorder::Recording;
 
 const LONG: Duration = Duration::from_secs(240);
 
+/// Every topic of the contract is a channel with a JSON schema and JSON messages (what Foxglove
+/// needs to plot any field), and every schema parses as JSON.
+fn assert_foxglove_readable(path: &std::path::Path) {
+    let bytes = std::fs::read(path).expect("recording");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary")
+        .expect("the file has a summary");
+    let mut topics: Vec<String> = summary.channels.values().map(|c| c.topic.clone()).collect();
+    topics.sort();
+    let mut expected = xcav_recorder::topics();
+    expected.sort();
+    assert_eq!(topics, expected, "one channel per contract topic");
+    for ch in summary.channels.values() {
+        assert_eq!(ch.message_encoding, "json", "{}", ch.topic);
+        let schema = ch.schema.as_ref().expect("every channel has a schema");
+        assert_eq!(schema.encoding, "jsonschema", "{}", ch.topic);
+        let parsed: serde_json::Value =
+            serde_json::from_slice(&schema.data).expect("schema is JSON");
+        assert_eq!(parsed["type"], "object", "{}: an object schema", ch.topic);
+    }
+}
+
 fn lockstep_run(tag: &str, seed: u64, duration_s: f64) -> (TempDir, Recording, String) {
     let dir = TempDir::new(tag);
     let stack = leveling_stack(&dir, "lockstep", duration_s);
@@ -30,6 +52,7 @@ fn lockstep_run(tag: &str, seed: u64, duration_s: f64) -> (TempDir, Recording, S
     assert!(out.status.success(), "lockstep run failed:\n{log}");
     assert_no_processes_left(&d);
     let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
+    assert_foxglove_readable(&dir.path("run.mcap"));
     (dir, rec, log)
 }
 
