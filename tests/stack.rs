@@ -194,27 +194,18 @@ fn two_stacks_in_different_domains_do_not_interfere() {
     }
 }
 
-/// The pid of the process named `name`, from the launcher's log on its stderr.
+/// The pid of the stack process playing `role` (`learner` or `ctrl-boom`), found by its
+/// command line among the processes of `domain`.
 fn pid_of(domain: &str, role: &str) -> Option<u32> {
-    let needle = format!("XCAV_DOMAIN={domain}");
-    for pid in processes_in_domain(domain) {
+    processes_in_domain(domain).into_iter().find(|pid| {
         let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-        let args: Vec<String> = cmdline
-            .split(|b| *b == 0)
-            .map(|s| String::from_utf8_lossy(s).into_owned())
-            .collect();
-        let is = match role {
-            "learner" => args.iter().any(|a| a == "learner"),
-            "ctrl-boom" => {
-                args.iter().any(|a| a == "controller") && args.iter().any(|a| a == "boom")
-            }
+        let has = |arg: &str| cmdline.split(|b| *b == 0).any(|a| a == arg.as_bytes());
+        match role {
+            "learner" => has("learner"),
+            "ctrl-boom" => has("controller") && has("boom"),
             _ => false,
-        };
-        if is && !needle.is_empty() {
-            return Some(pid);
         }
-    }
-    None
+    })
 }
 
 fn wait_for_pid(domain: &str, role: &str) -> u32 {
@@ -231,17 +222,52 @@ fn wait_for_pid(domain: &str, role: &str) -> u32 {
     }
 }
 
+/// What a test signals while its stack runs.
+enum Target {
+    /// The stack process playing this role.
+    Process(&'static str),
+    /// The launcher itself.
+    Launcher,
+}
+
+/// Starts a realtime leveling stack of `duration_s` in its own domain, waits until `target`
+/// (for the launcher: the learner, the last process up) runs, lets `after` pass, sends `signal`
+/// and waits for the launcher to end. Returns the test dir (with `run.mcap`), the domain and
+/// the launcher's output.
+fn signal_during_run(
+    tag: &str,
+    duration_s: f64,
+    target: Target,
+    after: Duration,
+    signal: i32,
+) -> (TempDir, String, std::process::Output) {
+    let dir = TempDir::new(tag);
+    let stack = leveling_stack(&dir, "realtime", duration_s);
+    let d = domain(tag);
+    let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
+    let pid = match target {
+        Target::Process(role) => wait_for_pid(&d, role),
+        Target::Launcher => {
+            wait_for_pid(&d, "learner");
+            run.pid()
+        }
+    };
+    std::thread::sleep(after);
+    // SAFETY: signalling a process this test started.
+    unsafe { libc::kill(pid as i32, signal) };
+    let out = run.finish(LONG);
+    (dir, d, out)
+}
+
 #[test]
 fn killing_the_learner_leaves_the_controllers_running_on_their_last_weights() {
-    let dir = TempDir::new("kill_learner");
-    let stack = leveling_stack(&dir, "realtime", 6.0);
-    let d = domain("kill_learner");
-    let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
-    let learner = wait_for_pid(&d, "learner");
-    std::thread::sleep(Duration::from_secs(3));
-    // SAFETY: signalling a process this test's stack started.
-    unsafe { libc::kill(learner as i32, libc::SIGKILL) };
-    let out = run.finish(LONG);
+    let (dir, d, out) = signal_during_run(
+        "kill_learner",
+        6.0,
+        Target::Process("learner"),
+        Duration::from_secs(3),
+        libc::SIGKILL,
+    );
     let log = text(&out);
     assert!(
         out.status.success(),
@@ -266,15 +292,13 @@ fn killing_the_learner_leaves_the_controllers_running_on_their_last_weights() {
 
 #[test]
 fn killing_a_controller_stops_the_stack_naming_it_and_a_new_stack_starts_cleanly() {
-    let dir = TempDir::new("kill_ctrl");
-    let stack = leveling_stack(&dir, "realtime", 30.0);
-    let d = domain("kill_ctrl");
-    let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
-    let ctrl = wait_for_pid(&d, "ctrl-boom");
-    std::thread::sleep(Duration::from_secs(2));
-    // SAFETY: signalling a process this test's stack started.
-    unsafe { libc::kill(ctrl as i32, libc::SIGKILL) };
-    let out = run.finish(LONG);
+    let (dir, d, out) = signal_during_run(
+        "kill_ctrl",
+        30.0,
+        Target::Process("ctrl-boom"),
+        Duration::from_secs(2),
+        libc::SIGKILL,
+    );
     let log = text(&out);
     assert!(
         !out.status.success(),
@@ -363,30 +387,26 @@ fn bad_stack_files_are_refused_with_the_file_and_field_named() {
 
 #[test]
 fn children_never_outlive_a_sigkilled_launcher() {
-    let dir = TempDir::new("sigkill");
-    let stack = leveling_stack(&dir, "realtime", 60.0);
-    let d = domain("sigkill");
-    let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
-    wait_for_pid(&d, "learner");
-    std::thread::sleep(Duration::from_millis(500));
-    // SAFETY: killing the launcher this test started.
-    unsafe { libc::kill(run.pid() as i32, libc::SIGKILL) };
-    let out = run.finish(LONG);
+    let (_dir, d, out) = signal_during_run(
+        "sigkill",
+        60.0,
+        Target::Launcher,
+        Duration::from_millis(500),
+        libc::SIGKILL,
+    );
     assert!(!out.status.success());
     assert_no_processes_left(&d);
 }
 
 #[test]
 fn sigint_stops_the_stack_cleanly_and_finalises_the_recording() {
-    let dir = TempDir::new("sigint");
-    let stack = leveling_stack(&dir, "realtime", 60.0);
-    let d = domain("sigint");
-    let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
-    wait_for_pid(&d, "learner");
-    std::thread::sleep(Duration::from_secs(2));
-    // SAFETY: signalling the launcher this test started.
-    unsafe { libc::kill(run.pid() as i32, libc::SIGINT) };
-    let out = run.finish(LONG);
+    let (dir, d, out) = signal_during_run(
+        "sigint",
+        60.0,
+        Target::Launcher,
+        Duration::from_secs(2),
+        libc::SIGINT,
+    );
     assert_eq!(
         out.status.code(),
         Some(130),

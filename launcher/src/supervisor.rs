@@ -128,7 +128,7 @@ fn preflight(stack: &Stack, file: &Path) -> Result<()> {
         .with_context(|| format!("{}: field `plant.machine`", file.display()))?;
     if stack.controller.is_some() {
         for c in 0..shm_types::N_CYLINDERS {
-            xcav_controller::run_support::load_model(stack, file, c)?;
+            xcav_controller::load_model(stack, file, c)?;
         }
     }
     Ok(())

@@ -11,9 +11,4 @@ mod core;
 mod service;
 
 pub use crate::core::{CylinderController, Feature, ModelCheckError};
-pub use service::{run, ControllerArgs};
-
-/// Helpers other services share with the controller (model loading and checking).
-pub mod run_support {
-    pub use crate::service::load_model;
-}
+pub use service::{load_model, run, ControllerArgs};

@@ -37,7 +37,7 @@ pub fn run(args: LearnerArgs) -> Result<()> {
     let section = stack.learner.clone();
     let mut learners = Vec::with_capacity(N_CYLINDERS);
     for c in 0..N_CYLINDERS {
-        let ctrl = xcav_controller::run_support::load_model(&stack, &args.common.stack, c)?;
+        let ctrl = xcav_controller::load_model(&stack, &args.common.stack, c)?;
         let model = ctrl.model().clone();
         learners.push(
             CylinderLearner::new(

@@ -27,6 +27,18 @@ fn model() -> lomonet::Lmn {
     m
 }
 
+/// The command the learner saw for `tick`.
+fn command(tick: u64, u: f64) -> Command {
+    Command {
+        header: Header {
+            tick,
+            ..Header::default()
+        },
+        u,
+        ..Command::default()
+    }
+}
+
 #[test]
 fn learner_step_does_not_allocate_and_gates_bad_samples() {
     let mut l = CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, 8.0, 0.004, true)
@@ -38,14 +50,7 @@ fn learner_step_does_not_allocate_and_gates_bad_samples() {
         for k in 0..3000u64 {
             let u = if (k / 100) % 2 == 0 { 40.0 } else { -40.0 };
             let u = if (1000..1200).contains(&k) { 5.0 } else { u }; // a dead-band stretch
-            l.record_command(&Command {
-                header: Header {
-                    tick: k,
-                    ..Header::default()
-                },
-                u,
-                ..Command::default()
-            });
+            l.record_command(&command(k, u));
             // A plant with a dead band: small commands do not move the cylinder.
             if u.abs() > 15.0 {
                 s += 0.01 * u / 400.0;
@@ -77,37 +82,16 @@ fn non_finite_measurements_are_refused_not_learned() {
     let mut l = CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, 8.0, 0.004, true)
         .expect("learner");
     for k in 0..50u64 {
-        l.record_command(&Command {
-            header: Header {
-                tick: k,
-                ..Header::default()
-            },
-            u: 50.0,
-            ..Command::default()
-        });
+        l.record_command(&command(k, 50.0));
         l.step(k, 2.0 + 0.001 * k as f64, 20.0);
     }
     let before = l.updates();
     for k in 50..60u64 {
-        l.record_command(&Command {
-            header: Header {
-                tick: k,
-                ..Header::default()
-            },
-            u: 50.0,
-            ..Command::default()
-        });
+        l.record_command(&command(k, 50.0));
         assert_eq!(l.step(k, f64::NAN, 20.0), Gate::NonFinite);
     }
     assert_eq!(l.updates(), before, "nothing learned from NaN positions");
     // And the filter recovers on the next good reading.
-    l.record_command(&Command {
-        header: Header {
-            tick: 60,
-            ..Header::default()
-        },
-        u: 50.0,
-        ..Command::default()
-    });
+    l.record_command(&command(60, 50.0));
     assert!(l.step(60, 2.06, 20.0) != Gate::NonFinite);
 }

@@ -3,8 +3,9 @@
 //! The plant owns the clock. Each period it samples its sensors, publishes `PlantState(k)` (and
 //! `PlantTruth(k)`), then — in lockstep mode after every participant acknowledged tick k —
 //! applies the newest command of each cylinder and integrates one period at h = 1 ms. Commands
-//! older than `plant.stale_ticks` are replaced by the safe command 0. The loop itself
-//! ([`PlantLoop`]) is independent of the transport, so a hardware process can reuse it.
+//! older than `plant.stale_ticks` are replaced by the safe command 0 ([`CommandGate`]). The two
+//! clock modes come from `xcav_runtime` (`PeriodicClock`, `Barrier`), which a hardware plant
+//! process uses the same way.
 
 #![warn(missing_docs)]
 
