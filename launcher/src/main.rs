@@ -56,6 +56,9 @@ enum Cmd {
     Exciter(xcav_exciter::ExciterArgs),
     /// Service: record every topic to MCAP.
     Recorder(xcav_recorder::RecorderArgs),
+    /// Benchmarks: `xcav bench ipc` measures IPC latency between two processes.
+    #[command(subcommand)]
+    Bench(xcav_bench::BenchCmd),
 }
 
 fn main() -> ExitCode {
@@ -82,6 +85,7 @@ fn main() -> ExitCode {
         Cmd::Learner(a) => xcav_learner::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Exciter(a) => xcav_exciter::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Recorder(a) => xcav_recorder::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Bench(c) => c.run().map(|_| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,

@@ -21,7 +21,7 @@ pub use names::*;
 
 /// Version of the wire contract. Bumped on any change of layout or meaning; services with a
 /// different contract version refuse to talk (the version is part of every type name).
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
 
 /// Number of actuated cylinders (boom, arm, bucket; the tab cylinder is held fixed).
 pub const N_CYLINDERS: usize = 3;

@@ -25,7 +25,7 @@ pub trait Message:
     fn header_mut(&mut self) -> &mut Header;
 }
 
-/// Common header of every message (32 bytes). Times are CLOCK_MONOTONIC in ns.
+/// Common header of every message (40 bytes). Times are CLOCK_MONOTONIC in ns; 0 = not stamped.
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
 )]
@@ -37,6 +37,9 @@ pub struct Header {
     pub tick: u64,
     /// When the sensor sample that caused this message was taken.
     pub t_origin_ns: u64,
+    /// When the publishing process received the message that caused this one (for a command:
+    /// the plant state it answers); 0 when no received message caused it.
+    pub t_recv_ns: u64,
     /// When this message was published.
     pub t_pub_ns: u64,
 }
@@ -59,7 +62,7 @@ pub const MODE_UNKNOWN: u32 = 255;
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
 )]
-#[type_name("xcav.v1.PlantState")]
+#[type_name("xcav.v2.PlantState")]
 #[repr(C)]
 pub struct PlantState {
     /// Common header; `t_origin_ns` is the sampling instant.
@@ -80,6 +83,14 @@ pub struct PlantState {
     pub time_s: f64,
     /// Tick of the command applied to each cylinder during the last period (`u64::MAX` = none).
     pub cmd_tick_applied: [u64; N_CYLINDERS],
+    /// When the plant received each of those commands (0 = none).
+    pub cmd_recv_ns: [u64; N_CYLINDERS],
+    /// When this tick was scheduled to start: `t_origin_ns − t_deadline_ns` is the plant's period
+    /// error (realtime; 0 in lockstep).
+    pub t_deadline_ns: u64,
+    /// When the plant handed the last period's commands to the actuators: at the arrival of the
+    /// last of the three, or at the fallback deadline (0 = none yet).
+    pub t_actuated_ns: u64,
     /// Cumulative count of commands that arrived too late for their tick.
     pub late_commands: u64,
     /// Cumulative count of plant periods that started after their deadline (realtime mode).
@@ -94,7 +105,7 @@ pub struct PlantState {
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
 )]
-#[type_name("xcav.v1.PlantTruth")]
+#[type_name("xcav.v2.PlantTruth")]
 #[repr(C)]
 pub struct PlantTruth {
     /// Common header, same tick as the matching [`PlantState`].
@@ -132,7 +143,7 @@ pub const PHASE_IDLE: u32 = 4;
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
 )]
-#[type_name("xcav.v1.Setpoint")]
+#[type_name("xcav.v2.Setpoint")]
 #[repr(C)]
 pub struct Setpoint {
     /// Common header; `tick` is the tick these references are for.
@@ -161,7 +172,7 @@ pub struct Setpoint {
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
 )]
-#[type_name("xcav.v1.Command")]
+#[type_name("xcav.v2.Command")]
 #[repr(C)]
 pub struct Command {
     /// Common header; `t_origin_ns` is copied from the plant state that caused it.
@@ -180,6 +191,8 @@ pub struct Command {
     pub cylinder: u32,
     /// Version of the weights the LMN evaluated with (0 = the model file's weights).
     pub weights_version: u64,
+    /// Tick of the setpoint the command was computed from (`u64::MAX` = none).
+    pub setpoint_tick: u64,
     /// 1 when `u` was saturated.
     pub saturated: u32,
     /// Padding, always 0.
@@ -188,7 +201,7 @@ pub struct Command {
 
 /// `xcav/learn/<cylinder>/weights`: adapted local-model weights for one cylinder.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("xcav.v1.Weights")]
+#[type_name("xcav.v2.Weights")]
 #[repr(C)]
 pub struct Weights {
     /// Common header.
@@ -319,11 +332,15 @@ impl JsonSchema for Weights {
     }
 }
 
-/// `xcav/sys/done`: a lockstep participant finished its work for tick `header.tick`.
+/// `xcav/sys/done`: a participant finished its work for tick `header.tick`.
+///
+/// Every participant publishes one per tick: in lockstep mode the plant waits for them (the
+/// barrier); in realtime mode they only record when the tick's work started (`t_recv_ns`, the
+/// trigger's arrival) and ended (`t_pub_ns`), and no listener is notified.
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
 )]
-#[type_name("xcav.v1.TickDone")]
+#[type_name("xcav.v2.TickDone")]
 #[repr(C)]
 pub struct TickDone {
     /// Common header.
@@ -345,7 +362,7 @@ pub const STATE_FAILED: u32 = 4;
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
 )]
-#[type_name("xcav.v1.Status")]
+#[type_name("xcav.v2.Status")]
 #[repr(C)]
 pub struct Status {
     /// Common header.
@@ -358,9 +375,47 @@ pub struct Status {
     pub state: u32,
     /// 1 when the process acknowledges ticks in lockstep mode.
     pub lockstep: u32,
-    /// Padding, always 0.
-    pub reserved: u32,
+    /// How the process waits for its trigger: one of the `WAIT_*` values.
+    pub wait: u32,
+    /// Scheduling policy granted by the OS: `SCHED_OTHER_POLICY`, `SCHED_FIFO_POLICY` or
+    /// `SCHED_RR_POLICY` (the Linux values).
+    pub sched_policy: u32,
+    /// Scheduling priority granted (1..=99 for FIFO/RR, 0 otherwise).
+    pub sched_priority: u32,
+    /// `RT_*` bits of the realtime settings the OS granted.
+    pub rt_granted: u32,
+    /// `RT_*` bits of the realtime settings that were asked for and refused.
+    pub rt_refused: u32,
+    /// CPUs the process may run on (bit i = CPU i; all ones when not restricted).
+    pub cpu_mask: u64,
 }
+
+/// Wait strategy: sleep on the event listener.
+pub const WAIT_BLOCK: u32 = 0;
+/// Wait strategy: busy-poll (bounded), then the listener.
+pub const WAIT_SPIN: u32 = 1;
+/// Wait strategy: poll with `sched_yield` between polls (bounded), then the listener.
+pub const WAIT_SPIN_YIELD: u32 = 2;
+/// Wait strategy: sleep until shortly before the next message is due, poll, then the listener.
+pub const WAIT_DEADLINE: u32 = 3;
+/// The plant's own wait (it owns the clock) or a process without a trigger.
+pub const WAIT_NONE: u32 = 255;
+
+/// Scheduling policy value: the default time-sharing scheduler (Linux `SCHED_OTHER`).
+pub const SCHED_OTHER_POLICY: u32 = 0;
+/// Scheduling policy value: fixed-priority first-in first-out (Linux `SCHED_FIFO`).
+pub const SCHED_FIFO_POLICY: u32 = 1;
+/// Scheduling policy value: fixed-priority round robin (Linux `SCHED_RR`).
+pub const SCHED_RR_POLICY: u32 = 2;
+
+/// Realtime setting bit: the requested scheduling policy and priority.
+pub const RT_SCHED: u32 = 1;
+/// Realtime setting bit: the requested CPU affinity.
+pub const RT_AFFINITY: u32 = 2;
+/// Realtime setting bit: `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+pub const RT_MLOCKALL: u32 = 4;
+/// Realtime setting bit: the pre-faulted stack.
+pub const RT_PREFAULT: u32 = 8;
 
 /// Run-control command: start ticking.
 pub const RUN_START: u32 = 1;
@@ -369,7 +424,7 @@ pub const RUN_START: u32 = 1;
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
 )]
-#[type_name("xcav.v1.RunControl")]
+#[type_name("xcav.v2.RunControl")]
 #[repr(C)]
 pub struct RunControl {
     /// Common header.
@@ -391,12 +446,12 @@ macro_rules! impl_message {
 }
 
 impl_message! {
-    PlantState => "xcav.v1.PlantState",
-    PlantTruth => "xcav.v1.PlantTruth",
-    Setpoint => "xcav.v1.Setpoint",
-    Command => "xcav.v1.Command",
-    Weights => "xcav.v1.Weights",
-    TickDone => "xcav.v1.TickDone",
-    Status => "xcav.v1.Status",
-    RunControl => "xcav.v1.RunControl",
+    PlantState => "xcav.v2.PlantState",
+    PlantTruth => "xcav.v2.PlantTruth",
+    Setpoint => "xcav.v2.Setpoint",
+    Command => "xcav.v2.Command",
+    Weights => "xcav.v2.Weights",
+    TickDone => "xcav.v2.TickDone",
+    Status => "xcav.v2.Status",
+    RunControl => "xcav.v2.RunControl",
 }

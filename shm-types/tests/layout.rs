@@ -39,6 +39,9 @@ fn tables() -> Vec<Table> {
             dp_sys: "f64",
             time_s: "f64",
             cmd_tick_applied: "u64[3]",
+            cmd_recv_ns: "u64[3]",
+            t_deadline_ns: "u64",
+            t_actuated_ns: "u64",
             late_commands: "u64",
             overruns: "u64",
             mode: "u32",
@@ -76,6 +79,7 @@ fn tables() -> Vec<Table> {
             n_features: "u32",
             cylinder: "u32",
             weights_version: "u64",
+            setpoint_tick: "u64",
             saturated: "u32",
             reserved: "u32"
         }),
@@ -100,7 +104,12 @@ fn tables() -> Vec<Table> {
             pid: "u32",
             state: "u32",
             lockstep: "u32",
-            reserved: "u32"
+            wait: "u32",
+            sched_policy: "u32",
+            sched_priority: "u32",
+            rt_granted: "u32",
+            rt_refused: "u32",
+            cpu_mask: "u64"
         }),
         layout!(RunControl {
             header: "Header",
@@ -124,6 +133,12 @@ fn header_table() -> Table {
             "t_origin_ns",
             offset_of!(Header, t_origin_ns),
             size_of_val(&h.t_origin_ns),
+            "u64",
+        ),
+        (
+            "t_recv_ns",
+            offset_of!(Header, t_recv_ns),
+            size_of_val(&h.t_recv_ns),
             "u64",
         ),
         (
@@ -152,18 +167,30 @@ fn render() -> String {
 
 #[test]
 fn sizes_are_pinned() {
-    assert_eq!(size_of::<Header>(), 32);
+    const H: usize = 40;
+    assert_eq!(size_of::<Header>(), H);
     assert_eq!(
         size_of::<PlantState>(),
-        32 + 9 * 8 + 4 * 8 + 3 * 8 + 2 * 8 + 8
+        H + 9 * 8 + 4 * 8 + 6 * 8 + 2 * 8 + 2 * 8 + 8
     );
-    assert_eq!(size_of::<PlantTruth>(), 32 + 12 * 8 + 2 * 8 + 8);
-    assert_eq!(size_of::<Setpoint>(), 32 + 18 * 8 + 8 + 8);
-    assert_eq!(size_of::<Command>(), 32 + 7 * 8 + 8 + 8 + 8);
-    assert_eq!(size_of::<Weights>(), 32 + 3 * 8 + 16 + 512 * 8);
-    assert_eq!(size_of::<TickDone>(), 64);
-    assert_eq!(size_of::<Status>(), 80);
-    assert_eq!(size_of::<RunControl>(), 40);
+    assert_eq!(size_of::<PlantTruth>(), H + 12 * 8 + 2 * 8 + 8);
+    assert_eq!(size_of::<Setpoint>(), H + 18 * 8 + 8 + 8);
+    assert_eq!(size_of::<Command>(), H + 7 * 8 + 8 + 8 + 8 + 8);
+    assert_eq!(size_of::<Weights>(), H + 3 * 8 + 16 + 512 * 8);
+    assert_eq!(size_of::<TickDone>(), H + 32);
+    assert_eq!(size_of::<Status>(), H + 32 + 8 * 4 + 8);
+    assert_eq!(size_of::<RunControl>(), H + 8);
+}
+
+#[test]
+fn type_names_carry_the_contract_version() {
+    let prefix = format!("xcav.v{CONTRACT_VERSION}.");
+    for (name, _, _, _) in tables() {
+        assert!(
+            name.starts_with(&prefix),
+            "{name} does not start with {prefix}"
+        );
+    }
 }
 
 #[test]
@@ -241,7 +268,7 @@ fn json_round_trips() {
     w.w[4] = -2.5;
     let back: Weights = serde_json::from_str(&serde_json::to_string(&w).expect("ser")).expect("de");
     assert_eq!(back, w);
-    let bad = r#"{"header":{"seq":0,"tick":0,"t_origin_ns":0,"t_pub_ns":0},"version":1,"fingerprint":1,"updates":0,"cylinder":0,"n_models":2,"n_params":3,"w":[1.0]}"#;
+    let bad = r#"{"header":{"seq":0,"tick":0,"t_origin_ns":0,"t_recv_ns":0,"t_pub_ns":0},"version":1,"fingerprint":1,"updates":0,"cylinder":0,"n_models":2,"n_params":3,"w":[1.0]}"#;
     assert!(serde_json::from_str::<Weights>(bad).is_err());
     let st = PlantState {
         s: [1.0, 2.0, 3.0],

@@ -7,7 +7,9 @@
 use std::time::Duration;
 
 use shm_types::*;
-use xcav_runtime::{clock, Barrier, Domain, Lifecycle, PeriodicClock, Runtime, ServiceQos};
+use xcav_runtime::{
+    clock, Barrier, Domain, Granted, Lifecycle, PeriodicClock, Runtime, ServiceQos,
+};
 
 fn arg(name: &str) -> Option<String> {
     let args: Vec<String> = std::env::args().collect();
@@ -29,7 +31,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect::<Result<_, _>>()?;
     let mut acks = rt.subscriber::<TickDone>(TICK_DONE, ServiceQos::SHARED, 64)?;
     let mut control = rt.subscriber::<RunControl>(RUN_CONTROL, ServiceQos::SINGLE, 4)?;
-    life.ready()?;
+    life.ready(WAIT_NONE, &Granted::current())?;
     let participants = loop {
         if rt.shutdown().requested() {
             return Ok(());

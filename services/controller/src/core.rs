@@ -150,6 +150,7 @@ impl CylinderController {
             n_features: self.n_features as u32,
             cylinder: c as u32,
             weights_version: self.weights_version,
+            setpoint_tick: sp.map_or(u64::MAX, |sp| sp.header.tick),
             saturated: u32::from(raw.abs() > 100.0 || !raw.is_finite()),
             reserved: 0,
         }

@@ -1,11 +1,11 @@
 //! The controller process.
 
-use std::time::Duration;
-
 use anyhow::{Context, Result};
 use lomonet::Lmn;
 use shm_types::*;
-use xcav_runtime::{CommonArgs, Domain, Lifecycle, Runtime, ServiceQos};
+use xcav_runtime::{
+    CommonArgs, Domain, Executor, Publisher, ServiceQos, Subscriber, Task, TaskError, TickInfo,
+};
 use xcav_stack::Stack;
 
 use crate::CylinderController;
@@ -49,6 +49,41 @@ pub fn load_model(
     })
 }
 
+/// The controller's tick: weights and setpoint between ticks, then the command.
+struct ControllerTask {
+    ctrl: CylinderController,
+    setpoints: Subscriber<Setpoint>,
+    weights: Subscriber<Weights>,
+    out: Publisher<Command>,
+    setpoint: Option<Setpoint>,
+}
+
+impl Task for ControllerTask {
+    type Trigger = PlantState;
+
+    fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
+        let k = st.header.tick;
+        // Between ticks: weights the learner stamped before this tick (checked against the
+        // partition), and the setpoint for this tick. Messages for later ticks wait, so a
+        // lockstep run does not depend on which process ran first.
+        if let Some(w) = self.weights.latest_before(k)? {
+            if !self.ctrl.offer_weights(&w) {
+                tracing::warn!(
+                    version = w.version,
+                    "weights refused (fingerprint, size or version mismatch)"
+                );
+            }
+        }
+        if let Some(sp) = self.setpoints.latest_before(k + 1)? {
+            self.setpoint = Some(sp);
+        }
+        let mut cmd = self.ctrl.step(st, self.setpoint.as_ref());
+        cmd.header = at.header();
+        self.out.publish(cmd)?;
+        Ok(())
+    }
+}
+
 /// Runs one cylinder controller until SIGINT/SIGTERM.
 pub fn run(args: ControllerArgs) -> Result<()> {
     let c = cylinder_index(&args.cylinder).with_context(|| {
@@ -58,48 +93,30 @@ pub fn run(args: ControllerArgs) -> Result<()> {
         )
     })?;
     let stack = Stack::load(&args.common.stack)?;
-    let mut ctrl = load_model(&stack, &args.common.stack, c)?;
+    let ctrl = load_model(&stack, &args.common.stack, c)?;
+    let settings = stack.task_settings(args.common.process.as_deref(), args.common.lockstep)?;
 
     let domain = Domain::new(&args.common.domain)?;
     let role = format!("ctrl-{}", cylinder_name(c));
-    let rt = Runtime::new(&domain, &role)?;
-    let mut life = Lifecycle::new(&rt, args.common.lockstep)?;
-    let mut states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 8)?;
-    let mut setpoints = rt.subscriber::<Setpoint>(SETPOINT, ServiceQos::SINGLE, 8)?;
-    let mut weights = rt.subscriber::<Weights>(&weights_service(c), ServiceQos::SINGLE, 4)?;
-    let mut out = rt
-        .publisher::<Command>(&command_service(c), ServiceQos::SINGLE)
-        .with_context(|| format!("is another controller for `{}` running?", cylinder_name(c)))?;
-    life.ready()?;
-
-    let mut setpoint: Option<Setpoint> = None;
-    while !rt.shutdown().requested() {
-        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else {
-            continue;
-        };
-        let k = st.header.tick;
-        // Between ticks: weights the learner stamped before this tick (checked against the
-        // partition), and the setpoint for this tick. Messages for later ticks wait, so a
-        // lockstep run does not depend on which process ran first.
-        if let Some(w) = weights.latest_before(k)? {
-            if !ctrl.offer_weights(&w) {
-                tracing::warn!(
-                    version = w.version,
-                    "weights refused (fingerprint, size or version mismatch)"
-                );
-            }
-        }
-        if let Some(sp) = setpoints.latest_before(k + 1)? {
-            setpoint = Some(sp);
-        }
-        out.publish(ctrl.step(&st, setpoint.as_ref()))?;
-        life.ack(st.header.tick, st.header.t_origin_ns)?;
-    }
+    let exec = Executor::new(&domain, &role, settings)?;
+    let rt = exec.runtime();
+    let states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 8)?;
+    let mut task = ControllerTask {
+        setpoints: rt.subscriber::<Setpoint>(SETPOINT, ServiceQos::SINGLE, 8)?,
+        weights: rt.subscriber::<Weights>(&weights_service(c), ServiceQos::SINGLE, 4)?,
+        out: rt
+            .publisher::<Command>(&command_service(c), ServiceQos::SINGLE)
+            .with_context(|| {
+                format!("is another controller for `{}` running?", cylinder_name(c))
+            })?,
+        ctrl,
+        setpoint: None,
+    };
+    exec.run(states, &mut task)?;
     tracing::info!(
-        weights_version = ctrl.weights_version(),
-        rejected = ctrl.rejected_weights(),
+        weights_version = task.ctrl.weights_version(),
+        rejected = task.ctrl.rejected_weights(),
         "controller stopped"
     );
-    life.done()?;
     Ok(())
 }

@@ -3,12 +3,12 @@
 
 #![warn(missing_docs)]
 
-use std::time::Duration;
-
 use anyhow::{Context, Result};
 use excavator::{Excitation, Kinematics, MachineConfig, WorkspaceGuard};
 use shm_types::*;
-use xcav_runtime::{CommonArgs, Domain, Lifecycle, Runtime, ServiceQos};
+use xcav_runtime::{
+    CommonArgs, Domain, Executor, Publisher, ServiceQos, Task, TaskError, TickInfo,
+};
 use xcav_stack::Stack;
 
 /// Command line of `xcav exciter`.
@@ -43,12 +43,13 @@ pub fn run(args: ExciterArgs) -> Result<()> {
         end += seg.duration_s;
         segments.push((end, end - seg.duration_s, exc));
     }
-    let mut guard = WorkspaceGuard::new(&kin, section.guard_margin_m);
+    let guard = WorkspaceGuard::new(&kin, section.guard_margin_m);
 
+    let settings = stack.task_settings(args.common.process.as_deref(), args.common.lockstep)?;
     let domain = Domain::new(&args.common.domain)?;
-    let rt = Runtime::new(&domain, "exciter")?;
-    let mut life = Lifecycle::new(&rt, args.common.lockstep)?;
-    let mut states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 8)?;
+    let exec = Executor::new(&domain, "exciter", settings)?;
+    let rt = exec.runtime();
+    let states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 8)?;
     let mut outs = Vec::with_capacity(N_CYLINDERS);
     for c in 0..N_CYLINDERS {
         outs.push(
@@ -56,34 +57,46 @@ pub fn run(args: ExciterArgs) -> Result<()> {
                 .with_context(|| format!("is a controller for `{}` running?", cylinder_name(c)))?,
         );
     }
-    life.ready()?;
+    let mut task = ExciterTask {
+        period,
+        segments,
+        guard,
+        outs,
+    };
+    exec.run(states, &mut task)?;
+    Ok(())
+}
 
-    while !rt.shutdown().requested() {
-        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else {
-            continue;
-        };
-        let t = st.header.tick as f64 * period;
-        let raw = match segments.iter_mut().find(|(end, _, _)| t < *end) {
+/// The exciter's tick: the programme's command for this instant, guarded, on all three topics.
+struct ExciterTask {
+    period: f64,
+    /// (end [s], start [s], signal) per segment.
+    segments: Vec<(f64, f64, Excitation)>,
+    guard: WorkspaceGuard,
+    outs: Vec<Publisher<Command>>,
+}
+
+impl Task for ExciterTask {
+    type Trigger = PlantState;
+
+    fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
+        let t = st.header.tick as f64 * self.period;
+        let raw = match self.segments.iter_mut().find(|(end, _, _)| t < *end) {
             Some((_, start, exc)) => exc.sample(t - *start),
             None => [0.0; N_CYLINDERS],
         };
-        let u = guard.filter(st.s, raw);
-        for (c, out) in outs.iter_mut().enumerate() {
+        let u = self.guard.filter(st.s, raw);
+        for (c, out) in self.outs.iter_mut().enumerate() {
             out.publish(Command {
-                header: Header {
-                    tick: st.header.tick,
-                    t_origin_ns: st.header.t_origin_ns,
-                    ..Header::default()
-                },
+                header: at.header(),
                 u: u[c],
                 u_ff: raw[c],
                 u_fb: u[c] - raw[c],
                 cylinder: c as u32,
+                setpoint_tick: u64::MAX,
                 ..Command::default()
             })?;
         }
-        life.ack(st.header.tick, st.header.t_origin_ns)?;
+        Ok(())
     }
-    life.done()?;
-    Ok(())
 }

@@ -1,11 +1,12 @@
 //! The learner process.
 
-use std::time::Duration;
-
 use anyhow::{Context, Result};
 use shm_types::*;
-use xcav_runtime::{CommonArgs, Domain, Lifecycle, Runtime, ServiceQos};
-use xcav_stack::Stack;
+use xcav_runtime::{
+    CommonArgs, Domain, Executor, Publisher, ServiceQos, Subscriber, Task, TaskError, TaskReport,
+    TickInfo,
+};
+use xcav_stack::{LearnerSection, Stack};
 
 use crate::CylinderLearner;
 
@@ -69,19 +70,17 @@ pub fn run(args: LearnerArgs) -> Result<()> {
         }
     }
 
+    let settings = stack.task_settings(args.common.process.as_deref(), args.common.lockstep)?;
     let domain = Domain::new(&args.common.domain)?;
-    let rt = Runtime::new(&domain, "learner")?;
-    let mut life = Lifecycle::new(&rt, args.common.lockstep)?;
-    let mut states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 64)?;
+    let exec = Executor::new(&domain, "learner", settings)?;
+    let rt = exec.runtime();
+    let states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 64)?;
     let mut cmd_subs = Vec::with_capacity(N_CYLINDERS);
     let mut weight_pubs = Vec::with_capacity(N_CYLINDERS);
     for c in 0..N_CYLINDERS {
         cmd_subs.push(rt.subscriber::<Command>(&command_service(c), ServiceQos::SINGLE, 64)?);
         weight_pubs.push(rt.publisher::<Weights>(&weights_service(c), ServiceQos::SINGLE)?);
     }
-    life.ready()?;
-
-    let mut version = 0u64;
     // Resumed weights differ from the model file's: publish them on the first tick.
     let mut published_updates = [u64::MAX; N_CYLINDERS];
     for (p, l) in published_updates.iter_mut().zip(&learners) {
@@ -89,67 +88,89 @@ pub fn run(args: LearnerArgs) -> Result<()> {
             *p = 0;
         }
     }
-    // One message buffer, reused: the weights are written in place, not rebuilt per publish.
-    let mut msg = Weights::default();
-    while !rt.shutdown().requested() {
-        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else {
-            continue;
-        };
+    let mut task = LearnerTask {
+        section,
+        learners,
+        cmd_subs,
+        weight_pubs,
+        version: 0,
+        published_updates,
+        msg: Weights::default(),
+    };
+    exec.run(states, &mut task)?;
+    Ok(())
+}
+
+/// The learner's tick: align commands, estimate, update, publish and checkpoint.
+struct LearnerTask {
+    section: LearnerSection,
+    learners: Vec<CylinderLearner>,
+    cmd_subs: Vec<Subscriber<Command>>,
+    weight_pubs: Vec<Publisher<Weights>>,
+    version: u64,
+    published_updates: [u64; N_CYLINDERS],
+    /// One message buffer, reused: the weights are written in place, not rebuilt per publish.
+    msg: Weights,
+}
+
+impl Task for LearnerTask {
+    type Trigger = PlantState;
+
+    fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
         let k = st.header.tick;
-        for (c, sub) in cmd_subs.iter_mut().enumerate() {
+        for (c, sub) in self.cmd_subs.iter_mut().enumerate() {
             while let Some(cmd) = sub.try_recv()? {
-                learners[c].record_command(&cmd);
+                self.learners[c].record_command(&cmd);
             }
         }
-        for (c, l) in learners.iter_mut().enumerate() {
+        for (c, l) in self.learners.iter_mut().enumerate() {
             l.step(k, st.s[c], st.dp_sys);
         }
+        let section = &self.section;
         if section.enabled && k % section.publish_every_ticks == 0 {
-            for (c, l) in learners.iter().enumerate() {
-                if l.updates() == published_updates[c] {
+            for (c, l) in self.learners.iter().enumerate() {
+                if l.updates() == self.published_updates[c] {
                     continue;
                 }
-                version += 1;
+                self.version += 1;
                 let w = l.weights();
                 let m = l.model();
-                msg.header = Header {
-                    tick: k,
-                    t_origin_ns: st.header.t_origin_ns,
-                    ..Header::default()
-                };
-                msg.version = version;
-                msg.fingerprint = m.fingerprint();
-                msg.updates = l.updates();
-                msg.cylinder = c as u32;
-                msg.n_models = m.n_models() as u32;
-                msg.n_params = m.n_params() as u32;
-                msg.w[..w.len()].copy_from_slice(w);
-                weight_pubs[c].publish(msg)?;
-                published_updates[c] = l.updates();
+                self.msg.header = at.header();
+                self.msg.version = self.version;
+                self.msg.fingerprint = m.fingerprint();
+                self.msg.updates = l.updates();
+                self.msg.cylinder = c as u32;
+                self.msg.n_models = m.n_models() as u32;
+                self.msg.n_params = m.n_params() as u32;
+                self.msg.w[..w.len()].copy_from_slice(w);
+                self.weight_pubs[c].publish(self.msg)?;
+                self.published_updates[c] = l.updates();
             }
         }
         if let Some(dir) = &section.checkpoint_dir {
             if section.enabled && k > 0 && k % section.checkpoint_every_ticks == 0 {
-                for l in &learners {
+                for l in &self.learners {
                     checkpoint(dir, l)?;
                 }
             }
         }
-        life.ack(k, st.header.t_origin_ns)?;
+        Ok(())
     }
-    for l in &learners {
-        let counts = l.counts();
-        tracing::info!(
-            cylinder = cylinder_name(l.cylinder()),
-            learned = counts.learned,
-            refused = counts.refused,
-            updates = l.updates(),
-            "learner stopped"
-        );
-        if let Some(dir) = &section.checkpoint_dir {
-            checkpoint(dir, l)?;
+
+    fn stop(&mut self, _: &TaskReport) -> Result<(), TaskError> {
+        for l in &self.learners {
+            let counts = l.counts();
+            tracing::info!(
+                cylinder = cylinder_name(l.cylinder()),
+                learned = counts.learned,
+                refused = counts.refused,
+                updates = l.updates(),
+                "learner stopped"
+            );
+            if let Some(dir) = &self.section.checkpoint_dir {
+                checkpoint(dir, l)?;
+            }
         }
+        Ok(())
     }
-    life.done()?;
-    Ok(())
 }

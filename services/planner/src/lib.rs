@@ -7,13 +7,13 @@
 
 #![warn(missing_docs)]
 
-use std::time::Duration;
-
 use anyhow::{Context, Result};
 use excavator::{Kinematics, MachineConfig, Phase, Reference, Trajectory};
 use shm_types::*;
-use xcav_runtime::{CommonArgs, Domain, Lifecycle, Runtime, ServiceQos};
-use xcav_stack::Stack;
+use xcav_runtime::{
+    CommonArgs, Domain, Executor, Publisher, ServiceQos, Task, TaskError, TickInfo,
+};
+use xcav_stack::{PlannerSection, Stack};
 
 /// Command line of `xcav planner`.
 #[derive(Debug, Clone, clap::Args)]
@@ -54,6 +54,46 @@ pub fn setpoint(traj: &Trajectory, tick: u64, t: f64, preview_s: f64) -> Setpoin
     }
 }
 
+/// The planner's tick: plan on the first state, then the setpoint of the next tick.
+struct PlannerTask {
+    section: PlannerSection,
+    kin: Kinematics,
+    period_s: f64,
+    stack_file: std::path::PathBuf,
+    out: Publisher<Setpoint>,
+    plan: Option<(Trajectory, u64)>,
+}
+
+impl Task for PlannerTask {
+    type Trigger = PlantState;
+
+    fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
+        let k = st.header.tick;
+        if self.plan.is_none() {
+            let traj =
+                Trajectory::plan(&self.section.task, &self.kin, st.s).with_context(|| {
+                    format!("{}: planning [planner.task]", self.stack_file.display())
+                })?;
+            tracing::info!(
+                duration_s = traj.duration(),
+                "trajectory planned from the measured pose"
+            );
+            self.plan = Some((traj, k));
+        }
+        if let Some((traj, k0)) = &self.plan {
+            // A plant that restarts its tick count is a new run: hold at the plan's start.
+            let t = (k + 1).saturating_sub(*k0) as f64 * self.period_s;
+            let mut sp = setpoint(traj, k + 1, t, self.section.preview_s);
+            sp.header = Header {
+                tick: k + 1,
+                ..at.header()
+            };
+            self.out.publish(sp)?;
+        }
+        Ok(())
+    }
+}
+
 /// Runs the planner until SIGINT/SIGTERM.
 pub fn run(args: PlannerArgs) -> Result<()> {
     let stack = Stack::load(&args.common.stack)?;
@@ -65,40 +105,20 @@ pub fn run(args: PlannerArgs) -> Result<()> {
     })?;
     let machine = MachineConfig::load(&stack.plant.machine)
         .with_context(|| format!("loading machine file {}", stack.plant.machine.display()))?;
-    let kin = Kinematics::new(&machine);
-    let period = stack.period_s();
+    let settings = stack.task_settings(args.common.process.as_deref(), args.common.lockstep)?;
 
     let domain = Domain::new(&args.common.domain)?;
-    let rt = Runtime::new(&domain, "planner")?;
-    let mut life = Lifecycle::new(&rt, args.common.lockstep)?;
-    let mut states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 8)?;
-    let mut out = rt.publisher::<Setpoint>(SETPOINT, ServiceQos::SINGLE)?;
-    life.ready()?;
-
-    let mut plan: Option<(Trajectory, u64)> = None;
-    while !rt.shutdown().requested() {
-        let Some(st) = states.recv_timeout(Duration::from_millis(100))? else {
-            continue;
-        };
-        let k = st.header.tick;
-        if plan.is_none() {
-            let traj = Trajectory::plan(&section.task, &kin, st.s).with_context(|| {
-                format!("{}: planning [planner.task]", args.common.stack.display())
-            })?;
-            tracing::info!(
-                duration_s = traj.duration(),
-                "trajectory planned from the measured pose"
-            );
-            plan = Some((traj, k));
-        }
-        if let Some((traj, k0)) = &plan {
-            let t = (k + 1 - k0) as f64 * period;
-            let mut sp = setpoint(traj, k + 1, t, section.preview_s);
-            sp.header.t_origin_ns = st.header.t_origin_ns;
-            out.publish(sp)?;
-        }
-        life.ack(k, st.header.t_origin_ns)?;
-    }
-    life.done()?;
+    let exec = Executor::new(&domain, "planner", settings)?;
+    let rt = exec.runtime();
+    let states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 8)?;
+    let mut task = PlannerTask {
+        kin: Kinematics::new(&machine),
+        period_s: stack.period_s(),
+        stack_file: args.common.stack.clone(),
+        out: rt.publisher::<Setpoint>(SETPOINT, ServiceQos::SINGLE)?,
+        section,
+        plan: None,
+    };
+    exec.run(states, &mut task)?;
     Ok(())
 }

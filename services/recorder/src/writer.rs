@@ -5,24 +5,25 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
-use std::time::Duration;
 
 use anyhow::{Context, Result};
 use shm_types::*;
-use xcav_runtime::{Domain, Lifecycle, Runtime, ServiceQos, Subscriber};
+use xcav_runtime::{
+    CommonArgs, Domain, Executor, Runtime, ServiceQos, Subscriber, Task, TaskError, TaskReport,
+    TickInfo,
+};
+use xcav_stack::Stack;
 
 /// Command line of `xcav recorder`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RecorderArgs {
+    /// Stack, domain, lockstep (acknowledging ticks, so no sample is overwritten unread),
+    /// process name.
+    #[command(flatten)]
+    pub common: CommonArgs,
     /// The MCAP file to write.
     #[arg(long)]
     pub out: PathBuf,
-    /// iceoryx2 domain of the stack.
-    #[arg(long, env = "XCAV_DOMAIN")]
-    pub domain: String,
-    /// Acknowledge ticks (lockstep mode), so that no sample is ever overwritten unread.
-    #[arg(long, env = "XCAV_LOCKSTEP", default_value_t = false)]
-    pub lockstep: bool,
 }
 
 /// One encoded message on its way to the writer thread.
@@ -105,24 +106,26 @@ fn tap<T: Message>(
 
 /// Runs the recorder until SIGINT/SIGTERM, then finalises the file.
 pub fn run(args: RecorderArgs) -> Result<()> {
-    let domain = Domain::new(&args.domain)?;
-    let rt = Runtime::new(&domain, "recorder")?;
-    let mut life = Lifecycle::new(&rt, args.lockstep)?;
+    let stack = Stack::load(&args.common.stack)?;
+    let settings = stack.task_settings(args.common.process.as_deref(), args.common.lockstep)?;
+    let domain = Domain::new(&args.common.domain)?;
+    let exec = Executor::new(&domain, "recorder", settings)?;
+    let rt = exec.runtime();
 
     let mut taps: Vec<Box<dyn Tap>> = Vec::new();
     let mut infos = Vec::new();
     // The plant state is the clock: the recorder wakes on it and then drains every topic.
-    let mut state = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 256)?;
+    let state = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 256)?;
     infos.push(ChannelInfo {
         topic: PLANT_STATE.into(),
         schema_name: PlantState::TYPE_NAME,
         schema: schema_of::<PlantState>(),
     });
-    tap::<PlantTruth>(&rt, PLANT_TRUTH, ServiceQos::SINGLE, &mut taps, &mut infos)?;
-    tap::<Setpoint>(&rt, SETPOINT, ServiceQos::SINGLE, &mut taps, &mut infos)?;
+    tap::<PlantTruth>(rt, PLANT_TRUTH, ServiceQos::SINGLE, &mut taps, &mut infos)?;
+    tap::<Setpoint>(rt, SETPOINT, ServiceQos::SINGLE, &mut taps, &mut infos)?;
     for c in 0..N_CYLINDERS {
         tap::<Command>(
-            &rt,
+            rt,
             &command_service(c),
             ServiceQos::SINGLE,
             &mut taps,
@@ -131,16 +134,16 @@ pub fn run(args: RecorderArgs) -> Result<()> {
     }
     for c in 0..N_CYLINDERS {
         tap::<Weights>(
-            &rt,
+            rt,
             &weights_service(c),
             ServiceQos::SINGLE,
             &mut taps,
             &mut infos,
         )?;
     }
-    tap::<TickDone>(&rt, TICK_DONE, ServiceQos::SHARED, &mut taps, &mut infos)?;
-    tap::<Status>(&rt, STATUS, ServiceQos::SHARED, &mut taps, &mut infos)?;
-    tap::<RunControl>(&rt, RUN_CONTROL, ServiceQos::SINGLE, &mut taps, &mut infos)?;
+    tap::<TickDone>(rt, TICK_DONE, ServiceQos::SHARED, &mut taps, &mut infos)?;
+    tap::<Status>(rt, STATUS, ServiceQos::SHARED, &mut taps, &mut infos)?;
+    tap::<RunControl>(rt, RUN_CONTROL, ServiceQos::SINGLE, &mut taps, &mut infos)?;
 
     let part = part_path(&args.out);
     let file = File::create(&part).with_context(|| format!("creating {}", part.display()))?;
@@ -151,41 +154,14 @@ pub fn run(args: RecorderArgs) -> Result<()> {
         .spawn(move || write_loop(file, infos, rx, drops_rx))
         .context("spawning the MCAP writer thread")?;
 
-    life.ready()?;
-    let mut n_states = 0u64;
-    while !rt.shutdown().requested() {
-        let Some(st) = state.recv_timeout(Duration::from_millis(100))? else {
-            for t in taps.iter_mut() {
-                t.drain(&tx)?;
-            }
-            continue;
-        };
-        let h = st.header;
-        let data = serde_json::to_vec(&st).context("encoding a plant state")?;
-        let _ = tx.send(Record {
-            channel: 0,
-            seq: h.seq,
-            log_time: xcav_runtime::clock::now_ns(),
-            publish_time: h.t_pub_ns,
-            data,
-        });
-        for t in taps.iter_mut() {
-            t.drain(&tx)?;
-        }
-        n_states += 1;
-        life.ack(h.tick, h.t_origin_ns)?;
-    }
-    // Final drain: whatever arrived after the last state.
-    for t in taps.iter_mut() {
-        t.drain(&tx)?;
-    }
-    let mut drops = BTreeMap::new();
-    drops.insert(PLANT_STATE.to_string(), state.lost().to_string());
-    for t in &taps {
-        drops.insert(t.topic().to_string(), t.lost().to_string());
-    }
-    let total_lost: u64 = state.lost() + taps.iter().map(|t| t.lost()).sum::<u64>();
-    let _ = drops_tx.send(drops);
+    let mut task = RecorderTask {
+        taps,
+        tx,
+        drops_tx,
+        states: 0,
+    };
+    exec.run(state, &mut task)?;
+    let RecorderTask { tx, states, .. } = task;
     drop(tx);
     let written = writer
         .join()
@@ -194,13 +170,70 @@ pub fn run(args: RecorderArgs) -> Result<()> {
         .with_context(|| format!("renaming {} to {}", part.display(), args.out.display()))?;
     tracing::info!(
         file = %args.out.display(),
-        states = n_states,
+        states,
         messages = written,
-        dropped = total_lost,
         "recording finalised"
     );
-    life.done()?;
     Ok(())
+}
+
+/// The recorder's tick: the state, then whatever else arrived.
+struct RecorderTask {
+    taps: Vec<Box<dyn Tap>>,
+    tx: mpsc::Sender<Record>,
+    drops_tx: mpsc::Sender<BTreeMap<String, String>>,
+    states: u64,
+}
+
+impl RecorderTask {
+    fn drain(&mut self) -> Result<()> {
+        for t in self.taps.iter_mut() {
+            t.drain(&self.tx)?;
+        }
+        Ok(())
+    }
+}
+
+impl Task for RecorderTask {
+    type Trigger = PlantState;
+
+    fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
+        let h = st.header;
+        let data = serde_json::to_vec(st).context("encoding a plant state")?;
+        let _ = self.tx.send(Record {
+            channel: 0,
+            seq: h.seq,
+            log_time: at.t_recv_ns,
+            publish_time: h.t_pub_ns,
+            data,
+        });
+        self.drain()?;
+        self.states += 1;
+        Ok(())
+    }
+
+    fn idle(&mut self) -> Result<(), TaskError> {
+        Ok(self.drain()?)
+    }
+
+    fn stop(&mut self, report: &TaskReport) -> Result<(), TaskError> {
+        // Final drain: whatever arrived after the last state.
+        self.drain()?;
+        let mut drops = BTreeMap::new();
+        drops.insert(PLANT_STATE.to_string(), report.lost.to_string());
+        for t in &self.taps {
+            drops.insert(t.topic().to_string(), t.lost().to_string());
+        }
+        let total: u64 = report.lost + self.taps.iter().map(|t| t.lost()).sum::<u64>();
+        if total > 0 {
+            tracing::warn!(
+                dropped = total,
+                "the recorder lost samples to buffer overflow"
+            );
+        }
+        let _ = self.drops_tx.send(drops);
+        Ok(())
+    }
 }
 
 fn part_path(out: &Path) -> PathBuf {

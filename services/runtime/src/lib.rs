@@ -6,26 +6,45 @@
 //!   that stamp headers and pair every data service with an event service for sleeping waits.
 //! - [`clock`]: CLOCK_MONOTONIC stamps and absolute-deadline sleeping for periodic loops.
 //! - [`Shutdown`]: SIGINT/SIGTERM turned into a flag every loop checks.
-//! - [`Lifecycle`]: readiness and life-cycle reporting plus lockstep tick acknowledgements.
-//! - [`PeriodicClock`] and [`Barrier`]: a plant's two clock modes (realtime / lockstep).
-//!
-//! Waiting is event based: a subscriber sleeps on its listener with a timeout, so idle processes
-//! burn no CPU on a 2-core machine; the compute on the tick path itself never blocks.
+//! - [`Lifecycle`]: readiness and life-cycle reporting plus the per-tick done reports (the
+//!   lockstep acknowledgements).
+//! - [`Task`] and [`Executor`]: the process loop, written once. A service supplies its tick
+//!   logic; the executor owns realtime settings, readiness, waiting, receive stamps, done
+//!   reports, latency statistics and shutdown.
+//! - [`PlantTask`] and [`PlantRunner`]: the same for the plant, which owns the clock
+//!   ([`PeriodicClock`] deadlines or the lockstep [`Barrier`]) and applies each tick's commands
+//!   as soon as all three are in ([`CommandGate`]).
+//! - [`WaitStrategy`] / [`Waiter`]: `block`, `spin`, `spin-yield` or `deadline`, per process.
+//! - [`RealtimeSettings`]: scheduling policy and priority, affinity, `mlockall`, pre-faulted
+//!   stack; refusals are reported, never fatal ([`Granted`]).
+//! - [`LatencyHistogram`]: the one latency histogram (allocation free when recording).
 
 #![warn(missing_docs)]
 
 pub mod clock;
 mod domain;
 mod lifecycle;
+mod plant;
 mod ports;
+mod realtime;
 mod shutdown;
+pub mod stats;
+mod task;
 mod tick;
+mod wait;
 
 pub use domain::{Domain, DomainError};
 pub use lifecycle::Lifecycle;
+pub use plant::{
+    CommandGate, PlantReport, PlantRunner, PlantSettings, PlantTask, PlantTick, Selection,
+};
 pub use ports::{Publisher, Runtime, ServiceQos, Subscriber};
+pub use realtime::{remove_timer_slack, Granted, RealtimeSettings, SchedPolicy, MAX_PREFAULT_KIB};
 pub use shutdown::Shutdown;
-pub use tick::{Barrier, BarrierOutcome, PeriodicClock};
+pub use stats::{LatencyHistogram, LatencySummary};
+pub use task::{Executor, Task, TaskError, TaskReport, TaskSettings, TickInfo};
+pub use tick::{Barrier, BarrierOutcome, PeriodicClock, MAX_PARTICIPANTS};
+pub use wait::{WaitCounts, WaitStrategy, Waiter};
 
 /// Errors of the runtime layer. Every variant names the service or node concerned.
 #[derive(Debug, thiserror::Error)]
@@ -62,6 +81,9 @@ pub enum RuntimeError {
     /// Installing the signal handlers failed.
     #[error("cannot install signal handlers: {0}")]
     Signals(#[from] std::io::Error),
+    /// The task's own logic failed.
+    #[error("{0}")]
+    Task(TaskError),
 }
 
 /// Initialises `tracing` for a process: human-readable lines on stderr, prefixed with the role,
@@ -91,4 +113,8 @@ pub struct CommonArgs {
     /// Acknowledge every tick on `xcav/sys/done` (lockstep mode).
     #[arg(long, env = "XCAV_LOCKSTEP", default_value_t = false)]
     pub lockstep: bool,
+    /// This process's `[[process]]` name in the stack (its wait strategy and realtime
+    /// settings); without it the process blocks and asks for no realtime settings.
+    #[arg(long, env = "XCAV_PROCESS")]
+    pub process: Option<String>,
 }

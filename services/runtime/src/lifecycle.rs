@@ -1,17 +1,19 @@
-//! Readiness / life-cycle reports and lockstep acknowledgements.
+//! Life-cycle reports and per-tick done reports.
 
 use shm_types::{
     Header, Name32, Status, TickDone, STATE_DONE, STATE_FAILED, STATE_READY, STATE_STARTING,
-    STATUS, TICK_DONE,
+    STATUS, TICK_DONE, WAIT_NONE,
 };
 
-use crate::{Publisher, Runtime, RuntimeError, ServiceQos};
+use crate::{Granted, Publisher, Runtime, RuntimeError, ServiceQos};
 
-/// Reports this process's life cycle on `xcav/sys/status` and, in lockstep mode, acknowledges
-/// finished ticks on `xcav/sys/done`.
+/// Reports this process's life cycle on `xcav/sys/status` and every finished tick on
+/// `xcav/sys/done`.
 pub struct Lifecycle {
     role: Name32,
     lockstep: bool,
+    wait: u32,
+    granted: Granted,
     status: Publisher<Status>,
     done: Publisher<TickDone>,
 }
@@ -19,29 +21,43 @@ pub struct Lifecycle {
 impl Lifecycle {
     /// Creates the ports and reports `STATE_STARTING`.
     pub fn new(rt: &Runtime, lockstep: bool) -> Result<Self, RuntimeError> {
+        let mut done = rt.publisher(TICK_DONE, ServiceQos::SHARED)?;
+        // Only the lockstep barrier waits for done reports; in realtime mode they are records.
+        done.set_notify(lockstep);
         let mut me = Self {
             role: Name32::new(rt.role()),
             lockstep,
+            wait: WAIT_NONE,
+            granted: Granted::current(),
             status: rt.publisher(STATUS, ServiceQos::SHARED)?,
-            done: rt.publisher(TICK_DONE, ServiceQos::SHARED)?,
+            done,
         };
         me.report(STATE_STARTING)?;
         Ok(me)
     }
 
     fn report(&mut self, state: u32) -> Result<(), RuntimeError> {
+        let g = &self.granted;
         self.status.publish(Status {
             header: Header::default(),
             role: self.role,
             pid: std::process::id(),
             state,
             lockstep: u32::from(self.lockstep),
-            reserved: 0,
+            wait: self.wait,
+            sched_policy: g.policy.code(),
+            sched_priority: u32::from(g.priority),
+            rt_granted: g.granted,
+            rt_refused: g.refused,
+            cpu_mask: g.cpu_mask,
         })
     }
 
-    /// All ports exist; the process is waiting for data.
-    pub fn ready(&mut self) -> Result<(), RuntimeError> {
+    /// All ports exist and the settings are applied: reports `STATE_READY` with the wait
+    /// strategy (`WAIT_*`) and what the OS granted.
+    pub fn ready(&mut self, wait: u32, granted: &Granted) -> Result<(), RuntimeError> {
+        self.wait = wait;
+        self.granted = granted.clone();
         self.report(STATE_READY)
     }
 
@@ -55,15 +71,19 @@ impl Lifecycle {
         self.report(STATE_FAILED)
     }
 
-    /// Acknowledges tick `tick` (only in lockstep mode; a no-op in realtime mode).
-    pub fn ack(&mut self, tick: u64, t_origin_ns: u64) -> Result<(), RuntimeError> {
-        if !self.lockstep {
-            return Ok(());
-        }
+    /// Reports that the work for `tick` (triggered by a message received at `t_recv_ns`) is
+    /// done. In lockstep mode this is the acknowledgement the plant's barrier waits for.
+    pub fn tick_done(
+        &mut self,
+        tick: u64,
+        t_origin_ns: u64,
+        t_recv_ns: u64,
+    ) -> Result<(), RuntimeError> {
         self.done.publish(TickDone {
             header: Header {
                 tick,
                 t_origin_ns,
+                t_recv_ns,
                 ..Header::default()
             },
             participant: self.role,

@@ -160,6 +160,7 @@ impl Runtime {
             service: service.to_string(),
             publisher,
             notifier,
+            notify: true,
             seq: 0,
         })
     }
@@ -203,6 +204,7 @@ pub struct Publisher<T: Message> {
     service: String,
     publisher: iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
+    notify: bool,
     seq: u64,
 }
 
@@ -227,10 +229,18 @@ impl<T: Message> Publisher<T> {
             .write_payload(msg)
             .send()
             .map_err(|e| io("send", format!("{e:?}")))?;
-        self.notifier
-            .notify()
-            .map_err(|e| io("notify", format!("{e:?}")))?;
+        if self.notify {
+            self.notifier
+                .notify()
+                .map_err(|e| io("notify", format!("{e:?}")))?;
+        }
         Ok(())
+    }
+
+    /// Whether each send wakes the subscribers' listeners (default on). Off for messages that
+    /// nobody waits for, so they cost no wake-up.
+    pub fn set_notify(&mut self, on: bool) {
+        self.notify = on;
     }
 
     /// Number of messages published so far.
@@ -298,16 +308,24 @@ impl<T: Message> Subscriber<T> {
     /// Waits up to `timeout` for the next message (oldest first). Returns `None` on timeout or
     /// when shutdown was requested. Sleeps on the event listener, never spins.
     pub fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<T>, RuntimeError> {
-        let start = std::time::Instant::now();
+        if let Some(m) = self.try_recv()? {
+            return Ok(Some(m));
+        }
+        self.block_until(clock::now_ns().saturating_add(timeout.as_nanos() as u64))
+    }
+
+    /// Sleeps on the event listener until a message arrives, the absolute CLOCK_MONOTONIC
+    /// instant `until_ns` passes, or shutdown is requested.
+    pub fn block_until(&mut self, until_ns: u64) -> Result<Option<T>, RuntimeError> {
         loop {
             if let Some(m) = self.try_recv()? {
                 return Ok(Some(m));
             }
-            let elapsed = start.elapsed();
-            if self.shutdown.requested() || elapsed >= timeout {
+            let now = clock::now_ns();
+            if self.shutdown.requested() || now >= until_ns {
                 return Ok(None);
             }
-            let slice = (timeout - elapsed).min(WAIT_SLICE);
+            let slice = Duration::from_nanos(until_ns - now).min(WAIT_SLICE);
             match self.listener.timed_wait(|_| {}, slice) {
                 Ok(_) => {}
                 // A signal woke us: loop, and the shutdown flag decides.
@@ -321,6 +339,24 @@ impl<T: Message> Subscriber<T> {
                 }
             }
         }
+    }
+
+    /// Drops queued wake-up notifications without waiting (after messages were taken by
+    /// polling, their notifications are stale).
+    pub fn clear_wakeups(&mut self) -> Result<(), RuntimeError> {
+        match self.listener.try_wait(|_| {}) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(RuntimeError::Io {
+                service: self.service.clone(),
+                op: "wait",
+                reason: format!("{e:?}"),
+            }),
+        }
+    }
+
+    /// True once shutdown was requested for this process.
+    pub fn shutdown_requested(&self) -> bool {
+        self.shutdown.requested()
     }
 
     /// The newest message whose `header.tick` is below `tick_limit`, leaving messages of later

@@ -1,8 +1,6 @@
 //! The two clock modes of a plant: an absolute-deadline periodic clock (realtime) and the tick
 //! barrier on done-acks (lockstep). Any plant process — simulator or hardware — uses these.
 
-use std::collections::BTreeSet;
-
 use shm_types::{Name32, TickDone};
 
 use crate::clock;
@@ -60,15 +58,58 @@ pub enum BarrierOutcome {
     Dropped(Vec<String>),
 }
 
+/// Most distinct participants a barrier tracks (the node limit of a service is 32).
+pub const MAX_PARTICIPANTS: usize = 32;
+
+/// A fixed-capacity set of participant names: the barrier's per-tick bookkeeping never
+/// allocates.
+#[derive(Debug, Clone, Copy)]
+struct NameSet {
+    names: [Name32; MAX_PARTICIPANTS],
+    len: usize,
+}
+
+impl NameSet {
+    fn new() -> Self {
+        Self {
+            names: [Name32::default(); MAX_PARTICIPANTS],
+            len: 0,
+        }
+    }
+    fn contains(&self, n: &Name32) -> bool {
+        self.names[..self.len].contains(n)
+    }
+    /// Adds `n`; a name beyond the capacity is ignored (more than 32 participants cannot
+    /// open the services anyway).
+    fn insert(&mut self, n: Name32) {
+        if !self.contains(&n) && self.len < MAX_PARTICIPANTS {
+            self.names[self.len] = n;
+            self.len += 1;
+        }
+    }
+    fn remove(&mut self, n: &Name32) {
+        if let Some(i) = self.names[..self.len].iter().position(|m| m == n) {
+            self.names.copy_within(i + 1..self.len, i);
+            self.len -= 1;
+        }
+    }
+    fn clear(&mut self) {
+        self.len = 0;
+    }
+    fn iter(&self) -> impl Iterator<Item = &Name32> {
+        self.names[..self.len].iter()
+    }
+}
+
 /// Counts distinct acknowledgements per tick. Participants that stop acknowledging (a dead
 /// process) are dropped after a timeout so the rest of the stack keeps running; the plant
-/// reports that as a fault.
+/// reports that as a fault. Offering and completing allocate nothing.
 #[derive(Debug, Clone)]
 pub struct Barrier {
     expected: usize,
     tick: u64,
-    acked: BTreeSet<Name32>,
-    known: BTreeSet<Name32>,
+    acked: NameSet,
+    known: NameSet,
 }
 
 impl Barrier {
@@ -77,8 +118,8 @@ impl Barrier {
         Self {
             expected,
             tick: 0,
-            acked: BTreeSet::new(),
-            known: BTreeSet::new(),
+            acked: NameSet::new(),
+            known: NameSet::new(),
         }
     }
 
@@ -99,22 +140,23 @@ impl Barrier {
 
     /// True when every expected participant acknowledged the current tick.
     pub fn complete(&self) -> bool {
-        self.acked.len() >= self.expected
+        self.acked.len >= self.expected
     }
 
     /// Gives up on the current tick: participants that acknowledged before but not now are
     /// dropped; the barrier continues with those that did acknowledge.
     pub fn time_out(&mut self) -> BarrierOutcome {
-        let missing: Vec<String> = self
+        let missing: Vec<Name32> = self
             .known
-            .difference(&self.acked)
-            .map(|n| n.as_str().to_string())
+            .iter()
+            .filter(|n| !self.acked.contains(n))
+            .copied()
             .collect();
         for m in &missing {
-            self.known.remove(&Name32::new(m));
+            self.known.remove(m);
         }
-        self.expected = self.acked.len();
-        BarrierOutcome::Dropped(missing)
+        self.expected = self.acked.len;
+        BarrierOutcome::Dropped(missing.iter().map(|n| n.as_str().to_string()).collect())
     }
 
     /// Participants still expected.

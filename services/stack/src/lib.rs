@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 pub use excavator::{ExcitationConfig, Mode, TaskConfig};
 pub use lomonet::RlsConfig;
+pub use xcav_runtime::{RealtimeSettings, SchedPolicy, TaskSettings, WaitStrategy};
 
 /// The embedded default stack: leveling in power mode with online learning, realtime.
 pub const DEFAULT_STACK: &str = include_str!("../../../configs/leveling.toml");
@@ -296,6 +297,12 @@ pub struct ProcessSpec {
     /// Whether this participant acknowledges ticks in lockstep mode.
     #[serde(default = "yes")]
     pub lockstep: bool,
+    /// How the process waits for its trigger (the plant: for its deadlines and commands).
+    #[serde(default)]
+    pub wait: WaitStrategy,
+    /// Scheduling, affinity and memory locking, applied in realtime runs.
+    #[serde(default)]
+    pub realtime: RealtimeSettings,
 }
 
 fn default_role() -> Role {
@@ -498,8 +505,47 @@ impl Stack {
                     format!("`{}` is used twice", p.name),
                 ));
             }
+            p.wait
+                .validate()
+                .map_err(|reason| bad(&format!("process[{i}].wait"), reason))?;
+            p.realtime.validate().map_err(|(field, reason)| {
+                bad(&format!("process[{i}].realtime.{field}"), reason)
+            })?;
         }
         Ok(())
+    }
+
+    /// Control period [ns].
+    pub fn period_ns(&self) -> u64 {
+        (self.run.period_ms * 1e6).round() as u64
+    }
+
+    /// How the process named `process` runs (`None`: a process started by hand, which blocks
+    /// and asks for no realtime settings). An unknown name is an error naming it.
+    pub fn task_settings(
+        &self,
+        process: Option<&str>,
+        lockstep: bool,
+    ) -> Result<TaskSettings, StackError> {
+        let mut settings = TaskSettings {
+            period_ns: self.period_ns(),
+            lockstep,
+            ..TaskSettings::default()
+        };
+        if let Some(name) = process {
+            let spec = self
+                .processes
+                .iter()
+                .find(|p| p.name == name)
+                .ok_or_else(|| StackError::Invalid {
+                    file: "the stack".into(),
+                    field: "process".into(),
+                    reason: format!("no [[process]] named `{name}` (XCAV_PROCESS / --process)"),
+                })?;
+            settings.wait = spec.wait;
+            settings.realtime = spec.realtime.clone();
+        }
+        Ok(settings)
     }
 
     /// Lockstep participants: the processes the plant waits for each tick.

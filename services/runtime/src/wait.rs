@@ -1,0 +1,362 @@
+//! How a process waits for its next message: the wait strategies of the stack file.
+//!
+//! | strategy | how | CPU it costs |
+//! | --- | --- | --- |
+//! | `block` | sleeps on the topic's event listener | none while idle; each message costs a wake-up (tens of µs on a VM whose vCPU halted) |
+//! | `spin` | busy-polls the subscriber for up to `max_spin_us`, then blocks | one core per process while data flows |
+//! | `spin-yield` | polls with `sched_yield` between polls, then blocks | like `spin`, but gives the core to runnable peers of equal priority |
+//! | `deadline` | sleeps on an absolute deadline until `wake_early_us` before the next message is due (the last one's sampling instant + one period), polls for up to `max_spin_us`, then blocks | about `wake_early_us` per period |
+//!
+//! Every strategy first takes a message that is already there, and every spin is bounded: after
+//! `max_spin_us` without data the wait falls back to the listener, so a stalled stack never
+//! burns a core. In lockstep mode there is no period to predict, so `deadline` waits as `block`.
+
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+use shm_types::{Message, WAIT_BLOCK, WAIT_DEADLINE, WAIT_SPIN, WAIT_SPIN_YIELD};
+
+use crate::{clock, RuntimeError, Subscriber};
+
+fn default_max_spin_us() -> u64 {
+    1_000
+}
+fn default_long_spin_us() -> u64 {
+    20_000
+}
+fn default_wake_early_us() -> u64 {
+    200
+}
+
+/// A wait strategy (`wait = { strategy = "deadline", wake_early_us = 200 }` in the stack file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "strategy", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum WaitStrategy {
+    /// Sleep on the event listener.
+    Block,
+    /// Busy-poll for up to `max_spin_us`, then sleep on the listener.
+    Spin {
+        /// Longest spin without data [µs] (default 20 000, two 100 Hz periods).
+        #[serde(default = "default_long_spin_us")]
+        max_spin_us: u64,
+    },
+    /// Poll with `sched_yield` between polls for up to `max_spin_us`, then the listener.
+    SpinYield {
+        /// Longest spin without data [µs] (default 20 000).
+        #[serde(default = "default_long_spin_us")]
+        max_spin_us: u64,
+    },
+    /// Sleep until `wake_early_us` before the next message is due, poll for up to
+    /// `max_spin_us`, then sleep on the listener.
+    Deadline {
+        /// How long before the expected arrival to wake [µs] (default 200): must cover the
+        /// OS's wake-up latency.
+        #[serde(default = "default_wake_early_us")]
+        wake_early_us: u64,
+        /// Longest poll after waking [µs] (default 1000).
+        #[serde(default = "default_max_spin_us")]
+        max_spin_us: u64,
+    },
+}
+
+impl Default for WaitStrategy {
+    fn default() -> Self {
+        Self::Block
+    }
+}
+
+impl WaitStrategy {
+    /// The wire value (`WAIT_*`) reported in `Status`.
+    pub fn code(&self) -> u32 {
+        match self {
+            Self::Block => WAIT_BLOCK,
+            Self::Spin { .. } => WAIT_SPIN,
+            Self::SpinYield { .. } => WAIT_SPIN_YIELD,
+            Self::Deadline { .. } => WAIT_DEADLINE,
+        }
+    }
+
+    /// The stack-file name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Block => "block",
+            Self::Spin { .. } => "spin",
+            Self::SpinYield { .. } => "spin-yield",
+            Self::Deadline { .. } => "deadline",
+        }
+    }
+
+    /// Checks the bounds; returns what is wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        let (spin, early) = match *self {
+            Self::Block => return Ok(()),
+            Self::Spin { max_spin_us } | Self::SpinYield { max_spin_us } => (max_spin_us, 0),
+            Self::Deadline {
+                wake_early_us,
+                max_spin_us,
+            } => (max_spin_us, wake_early_us),
+        };
+        // A spin longer than a second cannot be meant and would starve a small machine.
+        if spin == 0 || spin > 1_000_000 {
+            return Err(format!("max_spin_us must be in 1..=1000000, got {spin}"));
+        }
+        if early > 1_000_000 {
+            return Err(format!("wake_early_us must be ≤ 1000000, got {early}"));
+        }
+        Ok(())
+    }
+}
+
+/// What a [`Waiter`] saw, for the process's report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct WaitCounts {
+    /// Messages that were already there when the wait began.
+    pub ready: u64,
+    /// Messages caught while polling.
+    pub polled: u64,
+    /// Messages that arrived only after the poll budget ran out (the listener woke us).
+    pub fell_back: u64,
+}
+
+/// Waits for messages with one [`WaitStrategy`]; it remembers when the next message is due.
+#[derive(Debug, Clone)]
+pub struct Waiter {
+    strategy: WaitStrategy,
+    period_ns: u64,
+    expected_ns: Option<u64>,
+    counts: WaitCounts,
+}
+
+impl Waiter {
+    /// A waiter for messages that arrive every `period_ns` (realtime) or as fast as the stack
+    /// runs (`lockstep`, where `deadline` becomes `block`).
+    pub fn new(strategy: WaitStrategy, period_ns: u64, lockstep: bool) -> Self {
+        let strategy = match strategy {
+            WaitStrategy::Deadline { .. } if lockstep => WaitStrategy::Block,
+            s => s,
+        };
+        Self {
+            strategy,
+            period_ns,
+            expected_ns: None,
+            counts: WaitCounts::default(),
+        }
+    }
+
+    /// The strategy in effect.
+    pub fn strategy(&self) -> WaitStrategy {
+        self.strategy
+    }
+
+    /// What this waiter saw so far.
+    pub fn counts(&self) -> WaitCounts {
+        self.counts
+    }
+
+    /// Waits up to `timeout` for the next message of `sub` (oldest first). `None` on timeout or
+    /// shutdown. The next arrival is predicted from the message's sampling instant.
+    pub fn next<T: Message>(
+        &mut self,
+        sub: &mut Subscriber<T>,
+        timeout: Duration,
+    ) -> Result<Option<T>, RuntimeError> {
+        let until = clock::now_ns().saturating_add(timeout.as_nanos() as u64);
+        let msg = self.next_until(sub, self.expected_ns, until)?;
+        if let Some(m) = &msg {
+            let origin = m.header().t_origin_ns;
+            let base = if origin > 0 { origin } else { clock::now_ns() };
+            self.expected_ns = Some(base.saturating_add(self.period_ns));
+        }
+        Ok(msg)
+    }
+
+    /// Waits until the absolute instant `until_ns` for the next message of `sub`, expecting it
+    /// at `expected_ns` (`None`: unknown, so `deadline` waits as `block`).
+    pub fn next_until<T: Message>(
+        &mut self,
+        sub: &mut Subscriber<T>,
+        expected_ns: Option<u64>,
+        until_ns: u64,
+    ) -> Result<Option<T>, RuntimeError> {
+        if let Some(m) = sub.try_recv()? {
+            self.counts.ready += 1;
+            return Ok(Some(m));
+        }
+        let now = clock::now_ns();
+        let polled = match self.strategy {
+            WaitStrategy::Block => None,
+            WaitStrategy::Spin { max_spin_us } => {
+                poll(sub, now + max_spin_us * 1000, until_ns, false)?
+            }
+            WaitStrategy::SpinYield { max_spin_us } => {
+                poll(sub, now + max_spin_us * 1000, until_ns, true)?
+            }
+            WaitStrategy::Deadline {
+                wake_early_us,
+                max_spin_us,
+            } => match expected_ns {
+                Some(expected) => {
+                    let wake = expected.saturating_sub(wake_early_us * 1000);
+                    if now < wake {
+                        clock::sleep_until_ns(wake.min(until_ns));
+                    }
+                    let start = clock::now_ns();
+                    poll(sub, start + max_spin_us * 1000, until_ns, false)?
+                }
+                None => None,
+            },
+        };
+        if let Some(m) = polled {
+            self.counts.polled += 1;
+            return Ok(Some(m));
+        }
+        let m = sub.block_until(until_ns)?;
+        if m.is_some() {
+            self.counts.fell_back += 1;
+        }
+        Ok(m)
+    }
+
+    /// Sleeps until the absolute instant `deadline_ns` as precisely as the strategy allows:
+    /// `block` sleeps to it; `deadline` sleeps to `wake_early_us` before it and spins the
+    /// rest; `spin`/`spin-yield` sleep to `max_spin_us` before it and poll the clock.
+    pub fn sleep_until(&self, deadline_ns: u64) {
+        let early_ns = match self.strategy {
+            WaitStrategy::Block => 0,
+            WaitStrategy::Deadline { wake_early_us, .. } => wake_early_us * 1000,
+            WaitStrategy::Spin { max_spin_us } | WaitStrategy::SpinYield { max_spin_us } => {
+                max_spin_us * 1000
+            }
+        };
+        let wake = deadline_ns.saturating_sub(early_ns);
+        if clock::now_ns() < wake {
+            clock::sleep_until_ns(wake);
+        }
+        if early_ns == 0 {
+            // A signal may end the sleep early; the caller checks its shutdown flag.
+            return;
+        }
+        let yield_between = matches!(self.strategy, WaitStrategy::SpinYield { .. });
+        while clock::now_ns() < deadline_ns {
+            relax(yield_between);
+        }
+    }
+
+    /// Called after each handled message: drops the wake-up notifications that polling left
+    /// queued in the listener, so a later blocking wait does not wake for nothing.
+    pub fn after_message<T: Message>(&self, sub: &mut Subscriber<T>) -> Result<(), RuntimeError> {
+        if self.strategy != WaitStrategy::Block {
+            sub.clear_wakeups()?;
+        }
+        Ok(())
+    }
+}
+
+fn relax(yield_between: bool) {
+    if yield_between {
+        // SAFETY: sched_yield has no preconditions.
+        unsafe { libc::sched_yield() };
+    } else {
+        std::hint::spin_loop();
+    }
+}
+
+/// Polls `sub` until `spin_end_ns` (bounded by `until_ns`) or shutdown.
+fn poll<T: Message>(
+    sub: &mut Subscriber<T>,
+    spin_end_ns: u64,
+    until_ns: u64,
+    yield_between: bool,
+) -> Result<Option<T>, RuntimeError> {
+    let end = spin_end_ns.min(until_ns);
+    loop {
+        if let Some(m) = sub.try_recv()? {
+            return Ok(Some(m));
+        }
+        if clock::now_ns() >= end || sub.shutdown_requested() {
+            return Ok(None);
+        }
+        relax(yield_between);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, Deserialize)]
+    struct Holder {
+        wait: WaitStrategy,
+    }
+
+    fn parse(s: &str) -> Result<WaitStrategy, toml::de::Error> {
+        toml::from_str::<Holder>(s).map(|h| h.wait)
+    }
+
+    #[test]
+    fn strategies_parse_with_defaults_and_refuse_unknown_keys() {
+        assert_eq!(
+            parse(r#"wait = { strategy = "block" }"#).ok(),
+            Some(WaitStrategy::Block)
+        );
+        assert_eq!(
+            parse(r#"wait = { strategy = "deadline" }"#).ok(),
+            Some(WaitStrategy::Deadline {
+                wake_early_us: 200,
+                max_spin_us: 1000
+            })
+        );
+        assert_eq!(
+            parse(r#"wait = { strategy = "spin-yield", max_spin_us = 50 }"#).ok(),
+            Some(WaitStrategy::SpinYield { max_spin_us: 50 })
+        );
+        let e = parse(r#"wait = { strategy = "spin", bogus = 1 }"#)
+            .expect_err("unknown key refused")
+            .to_string();
+        assert!(e.contains("bogus"), "{e}");
+        assert!(parse(r#"wait = { strategy = "nap" }"#).is_err());
+    }
+
+    #[test]
+    fn bounds_are_checked() {
+        assert!(WaitStrategy::Spin { max_spin_us: 0 }.validate().is_err());
+        assert!(WaitStrategy::Deadline {
+            wake_early_us: 2_000_000,
+            max_spin_us: 10
+        }
+        .validate()
+        .is_err());
+        assert!(WaitStrategy::Block.validate().is_ok());
+    }
+
+    #[test]
+    fn lockstep_turns_deadline_into_block() {
+        let d = WaitStrategy::Deadline {
+            wake_early_us: 100,
+            max_spin_us: 100,
+        };
+        assert_eq!(
+            Waiter::new(d, 10_000_000, true).strategy(),
+            WaitStrategy::Block
+        );
+        assert_eq!(Waiter::new(d, 10_000_000, false).strategy(), d);
+    }
+
+    #[test]
+    fn sleep_until_reaches_the_deadline_with_every_strategy() {
+        for s in [
+            WaitStrategy::Block,
+            WaitStrategy::Spin { max_spin_us: 300 },
+            WaitStrategy::SpinYield { max_spin_us: 300 },
+            WaitStrategy::Deadline {
+                wake_early_us: 300,
+                max_spin_us: 300,
+            },
+        ] {
+            let w = Waiter::new(s, 1_000_000, false);
+            let deadline = clock::now_ns() + 2_000_000;
+            w.sleep_until(deadline);
+            assert!(clock::now_ns() >= deadline, "{s:?} woke early");
+        }
+    }
+}
