@@ -8,6 +8,7 @@
 
 mod evaluate;
 mod inverse;
+mod latency;
 mod report;
 mod supervisor;
 mod train;
@@ -39,11 +40,14 @@ enum Cmd {
     Train(train::TrainArgs),
     /// The paper's experiment: normal/power mode × fixed/learning, speed tracking and height error.
     Evaluate(evaluate::EvaluateArgs),
-    /// Summarise a recording: ticks, late commands, weights, speed tracking, height error.
+    /// Summarise a recording: ticks, late commands, weights, latency, speed tracking, height
+    /// error.
     Report {
         /// The MCAP recording.
         recording: PathBuf,
     },
+    /// Per-hop latency of a recording: a table, JSON, and a PNG of the distributions.
+    Latency(latency::LatencyArgs),
     /// Service: the simulated plant.
     PlantSim(xcav_plant_sim::PlantArgs),
     /// Service: TCP planner + inverse kinematics.
@@ -79,6 +83,7 @@ fn main() -> ExitCode {
         Cmd::Train(a) => train::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Evaluate(a) => evaluate::run(a),
         Cmd::Report { recording } => report::print(&recording).map(|_| ExitCode::SUCCESS),
+        Cmd::Latency(a) => latency::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::PlantSim(a) => xcav_plant_sim::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Planner(a) => xcav_planner::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Controller(a) => xcav_controller::run(a).map(|_| ExitCode::SUCCESS),

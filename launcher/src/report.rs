@@ -6,6 +6,7 @@ use std::path::Path;
 use anyhow::Result;
 use excavator::metrics::{self, HeightErrorStats};
 use shm_types::{cylinder_name, N_CYLINDERS, PHASE_TRACKING};
+use xcav_latency::LatencyReport;
 use xcav_recorder::Recording;
 
 /// Prints the summary of a recording.
@@ -27,9 +28,6 @@ pub struct CylinderSummary {
     pub newest_version: u64,
     /// Newest weights version a command was computed with.
     pub applied_version: u64,
-    /// Sensor-to-command latency (command `t_pub_ns` − its state's `t_origin_ns`) [µs]:
-    /// p50, p99, max.
-    pub latency_us: Option<(f64, f64, f64)>,
     /// Speed tracking over the tracking phase: RMSE(v_R − v) / max|v_R| [%] and R²
     /// (`None` without a tracking phase).
     pub speed: Option<(f64, f64)>,
@@ -54,6 +52,8 @@ pub struct Summary {
     pub height: Option<HeightErrorStats>,
     /// Height RMSE [cm] over the first and the last third of the tracking phase.
     pub height_thirds: Option<(f64, f64)>,
+    /// Per-hop latency from the recorded stamps (the same table as `xcav latency`).
+    pub latency: LatencyReport,
 }
 
 impl Summary {
@@ -70,6 +70,7 @@ impl Summary {
             cylinders: Default::default(),
             height: None,
             height_thirds: None,
+            latency: LatencyReport::of(&rec),
         };
         for (c, cs) in s.cylinders.iter_mut().enumerate() {
             cs.commands = rec.commands[c].len();
@@ -80,16 +81,6 @@ impl Summary {
                 .map(|m| m.weights_version)
                 .max()
                 .unwrap_or(0);
-            let mut lat: Vec<f64> = rec.commands[c]
-                .iter()
-                .filter(|m| m.header.t_origin_ns > 0 && m.header.t_pub_ns >= m.header.t_origin_ns)
-                .map(|m| (m.header.t_pub_ns - m.header.t_origin_ns) as f64 / 1000.0)
-                .collect();
-            lat.sort_by(f64::total_cmp);
-            if let Some(max) = lat.last().copied() {
-                let q = |p: f64| lat[((lat.len() - 1) as f64 * p).round() as usize];
-                cs.latency_us = Some((q(0.5), q(0.99), max));
-            }
         }
         // Speed tracking and height error over the tracking phase: setpoint(k) against truth(k).
         let truths: std::collections::BTreeMap<u64, _> =
@@ -146,18 +137,19 @@ impl fmt::Display for Summary {
         for (c, cs) in self.cylinders.iter().enumerate() {
             writeln!(
                 f,
-                "{:<6} commands {:>6}   weights published {:>4} (newest v{})   applied v{}{}",
+                "{:<6} commands {:>6}   weights published {:>4} (newest v{})   applied v{}",
                 cylinder_name(c),
                 cs.commands,
                 cs.weights_published,
                 cs.newest_version,
                 cs.applied_version,
-                cs.latency_us
-                    .map_or(String::new(), |(p50, p99, max)| format!(
-                        "   sensor→command p50 {p50:.0} µs  p99 {p99:.0} µs  max {max:.0} µs"
-                    ))
             )?;
         }
+        writeln!(
+            f,
+            "latency per hop (recorded stamps; `xcav latency` prints the same):"
+        )?;
+        writeln!(f, "{}", self.latency)?;
         let Some(h) = &self.height else {
             return writeln!(f, "no tracking phase recorded");
         };

@@ -1,6 +1,5 @@
 //! Starting, supervising and stopping a stack.
 
-use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -137,7 +136,51 @@ fn preflight(stack: &Stack, file: &Path) -> Result<()> {
 struct Running {
     spec: ProcessSpec,
     child: Child,
+    started: Instant,
     exit: Option<std::process::ExitStatus>,
+    /// User + system CPU time and wall time from spawn to exit, from the OS.
+    usage: Option<(Duration, Duration)>,
+    /// The process's `STATE_READY` report: its wait strategy and what the OS granted it.
+    ready: Option<Status>,
+}
+
+impl Running {
+    /// Reaps the child if it exited (`block`: waits for it), recording its exit status and the
+    /// CPU time the OS accounted to it (`wait4`; std's `try_wait` does not report usage).
+    fn reap(&mut self, block: bool) -> std::io::Result<Option<std::process::ExitStatus>> {
+        if self.exit.is_some() {
+            return Ok(self.exit);
+        }
+        let mut status = 0;
+        // SAFETY: an all-zero rusage is valid; the pid is our own unreaped child.
+        let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+        let flags = if block { 0 } else { libc::WNOHANG };
+        // SAFETY: valid out-pointers; wait4 only reaps this child.
+        let pid = unsafe {
+            libc::wait4(
+                self.child.id() as libc::pid_t,
+                &mut status,
+                flags,
+                &mut usage,
+            )
+        };
+        if pid < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        if pid == 0 {
+            return Ok(None);
+        }
+        let tv = |t: libc::timeval| {
+            Duration::from_secs(t.tv_sec as u64) + Duration::from_micros(t.tv_usec as u64)
+        };
+        self.usage = Some((
+            tv(usage.ru_utime) + tv(usage.ru_stime),
+            self.started.elapsed(),
+        ));
+        let st = std::os::unix::process::ExitStatusExt::from_raw(status);
+        self.exit = Some(st);
+        Ok(Some(st))
+    }
 }
 
 fn spawn(spec: &ProcessSpec, stack: &Stack, stack_file: &Path, domain: &Domain) -> Result<Child> {
@@ -224,15 +267,22 @@ fn stop_all(procs: &mut [Running]) {
         }
         for p in procs.iter_mut().filter(|p| is_recorder(p) == pass) {
             while p.exit.is_none() {
-                match p.child.try_wait() {
-                    Ok(Some(st)) => p.exit = Some(st),
+                match p.reap(false) {
+                    Ok(Some(_)) => {}
                     Ok(None) if Instant::now() < deadline => {
                         std::thread::sleep(Duration::from_millis(10))
                     }
-                    _ => {
+                    Ok(None) => {
                         tracing::warn!(process = %p.spec.name, "did not stop within 5 s; killing it");
-                        let _ = p.child.kill();
-                        p.exit = p.child.wait().ok();
+                        signal(&p.child, libc::SIGKILL);
+                        if let Err(e) = p.reap(true) {
+                            tracing::warn!(process = %p.spec.name, "cannot reap it: {e}");
+                            break;
+                        }
+                    }
+                    Err(e) => {
+                        tracing::warn!(process = %p.spec.name, "cannot reap it: {e}");
+                        break;
                     }
                 }
             }
@@ -273,7 +323,10 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
             Ok(child) => procs.push(Running {
                 spec: spec.clone(),
                 child,
+                started: Instant::now(),
                 exit: None,
+                usage: None,
+                ready: None,
             }),
             Err(e) => {
                 stop_all(&mut procs);
@@ -305,6 +358,7 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
         }
     }
     eprintln!("xcav: exit statuses: {}", statuses.join(" "));
+    let table = ProcessTable::of(&procs);
     let _ = std::fs::remove_dir_all(&run_dir);
     let code = match outcome {
         Ok(Outcome::Finished) if failed.is_empty() => ExitCode::SUCCESS,
@@ -328,6 +382,7 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
                 Err(e) => eprintln!("xcav: cannot summarise {}: {e:#}", rec.display()),
             }
         }
+        println!("{table}");
     }
     Ok(code)
 }
@@ -346,8 +401,7 @@ fn supervise(
 ) -> Result<Outcome> {
     // 1. Readiness: every process reports STATE_READY (matched by pid, so any executable works).
     let deadline = Instant::now() + Duration::from_secs_f64(stack.run.ready_timeout_s);
-    let mut ready: BTreeMap<u32, bool> = procs.iter().map(|p| (p.child.id(), false)).collect();
-    while ready.values().any(|r| !r) {
+    while procs.iter().any(|p| p.ready.is_none()) {
         if rt.shutdown().requested() {
             return Ok(Outcome::Interrupted);
         }
@@ -355,7 +409,7 @@ fn supervise(
         if Instant::now() > deadline {
             let waiting: Vec<&str> = procs
                 .iter()
-                .filter(|p| !ready.get(&p.child.id()).copied().unwrap_or(false))
+                .filter(|p| p.ready.is_none())
                 .map(|p| p.spec.name.as_str())
                 .collect();
             bail!(
@@ -366,8 +420,8 @@ fn supervise(
         }
         while let Some(st) = statuses.recv_timeout(Duration::from_millis(20))? {
             if st.state == STATE_READY {
-                if let Some(r) = ready.get_mut(&st.pid) {
-                    *r = true;
+                if let Some(p) = procs.iter_mut().find(|p| p.child.id() == st.pid) {
+                    p.ready = Some(st);
                 }
             }
         }
@@ -404,11 +458,9 @@ fn check_children(procs: &mut [Running], starting: bool) -> Result<bool> {
             continue;
         }
         if let Some(st) = p
-            .child
-            .try_wait()
+            .reap(false)
             .with_context(|| format!("waiting for `{}`", p.spec.name))?
         {
-            p.exit = Some(st);
             let is_plant = p.spec.role == Role::Plant;
             if is_plant && st.success() && !starting {
                 plant_done = true;
@@ -424,4 +476,123 @@ fn check_children(procs: &mut [Running], starting: bool) -> Result<bool> {
         }
     }
     Ok(plant_done)
+}
+
+/// What each process was granted and the CPU it used, for the run summary.
+struct ProcessTable {
+    rows: Vec<ProcessRow>,
+    /// Sum of the processes' CPU time over the longest process lifetime [% of one core].
+    total_percent: f64,
+}
+
+struct ProcessRow {
+    name: String,
+    wait: &'static str,
+    granted: String,
+    refused: String,
+    cpu_percent: Option<f64>,
+}
+
+fn wait_name(code: u32) -> &'static str {
+    match code {
+        shm_types::WAIT_BLOCK => "block",
+        shm_types::WAIT_SPIN => "spin",
+        shm_types::WAIT_SPIN_YIELD => "spin-yield",
+        shm_types::WAIT_DEADLINE => "deadline",
+        shm_types::WAIT_NONE => "-",
+        _ => "?",
+    }
+}
+
+fn rt_bits(bits: u32, st: &Status) -> String {
+    let mut parts = Vec::new();
+    if bits & shm_types::RT_SCHED != 0 {
+        let policy = match st.sched_policy {
+            shm_types::SCHED_FIFO_POLICY => "fifo",
+            shm_types::SCHED_RR_POLICY => "rr",
+            _ => "other",
+        };
+        parts.push(format!("{policy} {}", st.sched_priority));
+    }
+    if bits & shm_types::RT_AFFINITY != 0 {
+        let cpus: Vec<String> = (0..64)
+            .filter(|c| st.cpu_mask & (1u64 << c) != 0)
+            .map(|c| c.to_string())
+            .collect();
+        parts.push(format!("cpus {}", cpus.join(",")));
+    }
+    if bits & shm_types::RT_MLOCKALL != 0 {
+        parts.push("mlockall".into());
+    }
+    if bits & shm_types::RT_PREFAULT != 0 {
+        parts.push("prefault".into());
+    }
+    if parts.is_empty() {
+        "-".into()
+    } else {
+        parts.join(", ")
+    }
+}
+
+impl ProcessTable {
+    fn of(procs: &[Running]) -> Self {
+        let mut cpu_total = Duration::ZERO;
+        let mut wall = Duration::ZERO;
+        let rows = procs
+            .iter()
+            .map(|p| {
+                if let Some((cpu, w)) = p.usage {
+                    cpu_total += cpu;
+                    wall = wall.max(w);
+                }
+                let (wait, granted, refused) = match &p.ready {
+                    Some(st) => (
+                        wait_name(st.wait),
+                        rt_bits(st.rt_granted, st),
+                        rt_bits(st.rt_refused, st),
+                    ),
+                    None => ("?", "?".into(), "?".into()),
+                };
+                ProcessRow {
+                    name: p.spec.name.clone(),
+                    wait,
+                    granted,
+                    refused,
+                    cpu_percent: p
+                        .usage
+                        .map(|(cpu, w)| 100.0 * cpu.as_secs_f64() / w.as_secs_f64().max(1e-9)),
+                }
+            })
+            .collect();
+        Self {
+            rows,
+            total_percent: 100.0 * cpu_total.as_secs_f64() / wall.as_secs_f64().max(1e-9),
+        }
+    }
+}
+
+impl std::fmt::Display for ProcessTable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "processes (CPU = user + system time from the OS over the process's lifetime, % of one core):"
+        )?;
+        writeln!(
+            f,
+            "  {:<12} {:<10} {:>6}  {:<40} refused",
+            "process", "wait", "CPU %", "realtime granted"
+        )?;
+        for r in &self.rows {
+            writeln!(
+                f,
+                "  {:<12} {:<10} {:>6}  {:<40} {}",
+                r.name,
+                r.wait,
+                r.cpu_percent.map_or("?".into(), |c| format!("{c:.1}")),
+                r.granted,
+                r.refused
+            )?;
+        }
+        write!(f, "  whole stack: {:.1} % of one core", self.total_percent)
+    }
 }

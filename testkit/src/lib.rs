@@ -18,16 +18,23 @@
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
 thread_local! {
     static ARMED: Cell<bool> = const { Cell::new(false) };
+    // Per thread, so that tests measuring in parallel threads never see each other's counts.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 fn armed() -> bool {
     ARMED.try_with(Cell::get).unwrap_or(false)
+}
+
+fn count_one() {
+    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
 }
 
 /// The system allocator, counting allocations and reallocations made by armed threads.
@@ -37,7 +44,7 @@ pub struct CountingAllocator;
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         if armed() {
-            ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+            count_one();
         }
         // SAFETY: forwarded with the caller's guarantees.
         unsafe { System.alloc(layout) }
@@ -50,7 +57,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         if armed() {
-            ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+            count_one();
         }
         // SAFETY: forwarded with the caller's guarantees.
         unsafe { System.realloc(ptr, layout, new_size) }
@@ -60,9 +67,24 @@ unsafe impl GlobalAlloc for CountingAllocator {
 /// Runs `f` and returns its result with the number of heap allocations it made on this thread.
 /// Only meaningful when [`CountingAllocator`] is the global allocator.
 pub fn count_allocations<R>(f: impl FnOnce() -> R) -> (R, usize) {
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    ARMED.with(|a| a.set(true));
+    let before = allocations();
+    // Nested inside `arm`/`disarm` (or another count), counting goes on afterwards.
+    let was_armed = ARMED.with(|a| a.replace(true));
     let result = f();
+    ARMED.with(|a| a.set(was_armed));
+    (result, allocations() - before)
+}
+
+/// Starts counting this thread's allocations (for loops whose steady state begins and ends
+/// inside code under test). Returns the count so far; [`disarm`] returns the count since.
+pub fn arm() -> usize {
+    ARMED.with(|a| a.set(true));
+    allocations()
+}
+
+/// Stops counting this thread's allocations; returns how many were made since `since` (the
+/// value [`arm`] returned).
+pub fn disarm(since: usize) -> usize {
     ARMED.with(|a| a.set(false));
-    (result, ALLOCATIONS.load(Ordering::SeqCst) - before)
+    allocations() - since
 }

@@ -102,8 +102,8 @@ pub fn run(args: ControllerArgs) -> Result<()> {
     let rt = exec.runtime();
     let states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 8)?;
     let mut task = ControllerTask {
-        setpoints: rt.subscriber::<Setpoint>(SETPOINT, ServiceQos::SINGLE, 8)?,
-        weights: rt.subscriber::<Weights>(&weights_service(c), ServiceQos::SINGLE, 4)?,
+        setpoints: rt.polled_subscriber::<Setpoint>(SETPOINT, ServiceQos::SINGLE, 8)?,
+        weights: rt.polled_subscriber::<Weights>(&weights_service(c), ServiceQos::SINGLE, 4)?,
         out: rt
             .publisher::<Command>(&command_service(c), ServiceQos::SINGLE)
             .with_context(|| {

@@ -78,7 +78,11 @@ pub fn run(args: LearnerArgs) -> Result<()> {
     let mut cmd_subs = Vec::with_capacity(N_CYLINDERS);
     let mut weight_pubs = Vec::with_capacity(N_CYLINDERS);
     for c in 0..N_CYLINDERS {
-        cmd_subs.push(rt.subscriber::<Command>(&command_service(c), ServiceQos::SINGLE, 64)?);
+        cmd_subs.push(rt.polled_subscriber::<Command>(
+            &command_service(c),
+            ServiceQos::SINGLE,
+            64,
+        )?);
         weight_pubs.push(rt.publisher::<Weights>(&weights_service(c), ServiceQos::SINGLE)?);
     }
     // Resumed weights differ from the model file's: publish them on the first tick.

@@ -91,7 +91,7 @@ fn tap<T: Message>(
     taps: &mut Vec<Box<dyn Tap>>,
     infos: &mut Vec<ChannelInfo>,
 ) -> Result<()> {
-    let sub = rt.subscriber::<T>(topic, qos, 256)?;
+    let sub = rt.polled_subscriber::<T>(topic, qos, 256)?;
     infos.push(ChannelInfo {
         topic: topic.to_string(),
         schema_name: T::TYPE_NAME,

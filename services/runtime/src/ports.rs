@@ -166,12 +166,36 @@ impl Runtime {
     }
 
     /// Opens (or creates) `service` and a subscriber on it that buffers up to `buffer` samples
-    /// (older ones are overwritten when the subscriber falls behind; header `seq` gaps show it).
+    /// (older ones are overwritten when the subscriber falls behind; header `seq` gaps show it)
+    /// and can sleep until the next one arrives: the subscriber of a process's trigger.
     pub fn subscriber<T: Message>(
         &self,
         service: &str,
         qos: ServiceQos,
         buffer: usize,
+    ) -> Result<Subscriber<T>, RuntimeError> {
+        self.subscriber_with(service, qos, buffer, true)
+    }
+
+    /// Like [`subscriber`](Self::subscriber), for a topic that is only drained when something
+    /// else woke the process (setpoints and weights in a controller, every tap of the
+    /// recorder). It has no listener, so its publisher's notifications cost nothing for it;
+    /// waiting on it polls every millisecond.
+    pub fn polled_subscriber<T: Message>(
+        &self,
+        service: &str,
+        qos: ServiceQos,
+        buffer: usize,
+    ) -> Result<Subscriber<T>, RuntimeError> {
+        self.subscriber_with(service, qos, buffer, false)
+    }
+
+    fn subscriber_with<T: Message>(
+        &self,
+        service: &str,
+        qos: ServiceQos,
+        buffer: usize,
+        wakeups: bool,
     ) -> Result<Subscriber<T>, RuntimeError> {
         let (data, event) = self.service::<T>(service, qos)?;
         let err = |reason: String| RuntimeError::Service {
@@ -183,10 +207,16 @@ impl Runtime {
             .buffer_size(buffer.clamp(1, MAX_BUFFER))
             .create()
             .map_err(|e| err(format!("cannot create subscriber: {e:?}")))?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| err(format!("cannot create listener: {e:?}")))?;
+        let listener = if wakeups {
+            Some(
+                event
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| err(format!("cannot create listener: {e:?}")))?,
+            )
+        } else {
+            None
+        };
         Ok(Subscriber {
             service: service.to_string(),
             subscriber,
@@ -258,7 +288,7 @@ impl<T: Message> Publisher<T> {
 pub struct Subscriber<T: Message> {
     service: String,
     subscriber: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+    listener: Option<Listener<ipc::Service>>,
     shutdown: Shutdown,
     next_seq: Vec<(UniquePublisherId, u64)>,
     ahead: Option<T>,
@@ -267,6 +297,8 @@ pub struct Subscriber<T: Message> {
 
 /// Longest single sleep, so that a shutdown request is seen within this time.
 const WAIT_SLICE: Duration = Duration::from_millis(50);
+/// How often a subscriber without a listener polls while waiting.
+const POLL_SLICE: Duration = Duration::from_millis(1);
 
 impl<T: Message> Subscriber<T> {
     /// The next buffered message, if any (oldest first).
@@ -326,7 +358,11 @@ impl<T: Message> Subscriber<T> {
                 return Ok(None);
             }
             let slice = Duration::from_nanos(until_ns - now).min(WAIT_SLICE);
-            match self.listener.timed_wait(|_| {}, slice) {
+            let Some(listener) = &self.listener else {
+                std::thread::sleep(slice.min(POLL_SLICE));
+                continue;
+            };
+            match listener.timed_wait(|_| {}, slice) {
                 Ok(_) => {}
                 // A signal woke us: loop, and the shutdown flag decides.
                 Err(ListenerWaitError::InterruptSignal) => {}
@@ -344,7 +380,10 @@ impl<T: Message> Subscriber<T> {
     /// Drops queued wake-up notifications without waiting (after messages were taken by
     /// polling, their notifications are stale).
     pub fn clear_wakeups(&mut self) -> Result<(), RuntimeError> {
-        match self.listener.try_wait(|_| {}) {
+        let Some(listener) = &self.listener else {
+            return Ok(());
+        };
+        match listener.try_wait(|_| {}) {
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
             Err(e) => Err(RuntimeError::Io {
                 service: self.service.clone(),

@@ -102,9 +102,14 @@ pub struct Executor {
 }
 
 impl Executor {
-    /// Creates the node `role` in `domain` and reports `STATE_STARTING`.
+    /// Creates the node `role` in `domain` (with SIGINT/SIGTERM handling) and reports
+    /// `STATE_STARTING`.
     pub fn new(domain: &Domain, role: &str, settings: TaskSettings) -> Result<Self, RuntimeError> {
-        let rt = Runtime::new(domain, role)?;
+        Self::with_runtime(Runtime::new(domain, role)?, settings)
+    }
+
+    /// Like [`Executor::new`] on an existing node (e.g. one with a manual shutdown flag).
+    pub fn with_runtime(rt: Runtime, settings: TaskSettings) -> Result<Self, RuntimeError> {
         let life = Lifecycle::new(&rt, settings.lockstep)?;
         Ok(Self {
             rt,
@@ -138,6 +143,9 @@ impl Executor {
                 tracing::info!(
                     ticks = report.ticks,
                     lost = report.lost,
+                    ready = report.waits.ready,
+                    polled = report.waits.polled,
+                    fell_back = report.waits.fell_back,
                     "stopped; trigger received {} | tick work {}",
                     report.receive,
                     report.work

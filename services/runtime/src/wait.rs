@@ -29,10 +29,11 @@ fn default_wake_early_us() -> u64 {
 }
 
 /// A wait strategy (`wait = { strategy = "deadline", wake_early_us = 200 }` in the stack file).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(tag = "strategy", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum WaitStrategy {
     /// Sleep on the event listener.
+    #[default]
     Block,
     /// Busy-poll for up to `max_spin_us`, then sleep on the listener.
     Spin {
@@ -57,12 +58,6 @@ pub enum WaitStrategy {
         #[serde(default = "default_max_spin_us")]
         max_spin_us: u64,
     },
-}
-
-impl Default for WaitStrategy {
-    fn default() -> Self {
-        Self::Block
-    }
 }
 
 impl WaitStrategy {

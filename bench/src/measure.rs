@@ -1,0 +1,259 @@
+//! The ping-pong loop every transport shares, and what it records.
+
+use serde::Serialize;
+use xcav_runtime::{clock, LatencyHistogram, LatencySummary, Shutdown};
+
+use crate::frame::Stamps;
+use crate::BenchError;
+
+/// What side A learned from one echo.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Echo {
+    /// The echo's head: the ping's `seq` and `t_send_ns`, and B's `t_recv_b_ns`.
+    pub stamps: Stamps,
+    /// When A had the echo [ns].
+    pub t_back_ns: u64,
+}
+
+/// How side A paces its pings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pace {
+    /// The next ping right after the previous echo.
+    AsFastAsPossible,
+    /// Ping k at `t0 + k·period` on absolute CLOCK_MONOTONIC deadlines.
+    Periodic {
+        /// Period [ns].
+        period_ns: u64,
+    },
+}
+
+/// One-way and round-trip histograms of one matrix cell.
+#[derive(Debug, Clone, Default)]
+pub struct Recorded {
+    /// B's receive stamp − A's send stamp.
+    pub one_way: LatencyHistogram,
+    /// A's receive stamp − A's send stamp.
+    pub round_trip: LatencyHistogram,
+    /// Periodic pace only: how late A's send stamp was against the ping's deadline.
+    pub send_late: LatencyHistogram,
+}
+
+/// Quantiles of one cell [ns].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct CellSummary {
+    /// One way.
+    pub one_way: LatencySummary,
+    /// Round trip.
+    pub round_trip: LatencySummary,
+    /// Periodic cells: lateness of A's sends against their deadlines (a late sender shifts
+    /// the receiver's prediction of the next ping); `None` for as-fast-as-possible cells.
+    pub send_late: Option<LatencySummary>,
+}
+
+impl Recorded {
+    /// Adds one echo, after checking that its stamps are consistent.
+    pub fn record(&mut self, transport: &str, echo: &Echo) -> Result<(), BenchError> {
+        let s = echo.stamps;
+        if s.t_recv_b_ns < s.t_send_ns || echo.t_back_ns < s.t_recv_b_ns {
+            return Err(BenchError::Stamps {
+                transport: transport.to_string(),
+                t_send_ns: s.t_send_ns,
+                t_recv_b_ns: s.t_recv_b_ns,
+                t_back_ns: echo.t_back_ns,
+            });
+        }
+        self.one_way.record_ns(s.t_recv_b_ns - s.t_send_ns);
+        self.round_trip.record_ns(echo.t_back_ns - s.t_send_ns);
+        Ok(())
+    }
+
+    /// True when nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.one_way.is_empty() && self.round_trip.is_empty()
+    }
+
+    /// The quantiles.
+    pub fn summary(&self) -> CellSummary {
+        CellSummary {
+            one_way: self.one_way.summary(),
+            round_trip: self.round_trip.summary(),
+            send_late: (!self.send_late.is_empty()).then(|| self.send_late.summary()),
+        }
+    }
+}
+
+/// Removes the calling thread's timer slack until dropped (then the default is back).
+struct NoTimerSlack;
+
+impl NoTimerSlack {
+    fn new() -> Self {
+        xcav_runtime::remove_timer_slack();
+        Self
+    }
+}
+
+impl Drop for NoTimerSlack {
+    fn drop(&mut self) {
+        // SAFETY: plain prctl; 0 restores the thread's default slack.
+        unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 0 as libc::c_ulong) };
+    }
+}
+
+/// Runs `warmup + samples` pings through `exchange` (send ping `seq`, wait for its echo) and
+/// records the last `samples`. The first pings fault in pages, fill caches and wake the
+/// peer's CPU, so they are not representative.
+pub fn ping_pong(
+    transport: &str,
+    samples: usize,
+    warmup: usize,
+    pace: Pace,
+    shutdown: &Shutdown,
+    mut exchange: impl FnMut(u64) -> Result<Echo, BenchError>,
+) -> Result<Recorded, BenchError> {
+    let mut rec = Recorded::default();
+    // Like the stack's plant: a periodic sender sleeps without timer slack.
+    let _slack = matches!(pace, Pace::Periodic { .. }).then(NoTimerSlack::new);
+    // The first deadline one period out, so the peer is settled in its wait.
+    let t0 = clock::now_ns();
+    for i in 0..(warmup + samples) as u64 {
+        if shutdown.requested() {
+            return Err(BenchError::Interrupted);
+        }
+        let mut deadline = None;
+        if let Pace::Periodic { period_ns } = pace {
+            let d = t0 + (i + 1) * period_ns;
+            // A late exchange sends the next ping right away instead of skipping one.
+            if clock::now_ns() < d {
+                clock::sleep_until_ns(d);
+            }
+            deadline = Some(d);
+        }
+        let echo = exchange(i)?;
+        if echo.stamps.seq != i {
+            return Err(BenchError::Sequence {
+                transport: transport.to_string(),
+                expected: i,
+                got: echo.stamps.seq,
+            });
+        }
+        if i >= warmup as u64 {
+            rec.record(transport, &echo)?;
+            if let Some(d) = deadline {
+                rec.send_late
+                    .record_ns(echo.stamps.t_send_ns.saturating_sub(d));
+            }
+        }
+    }
+    Ok(rec)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn echo(seq: u64, send: u64, recv: u64, back: u64) -> Echo {
+        Echo {
+            stamps: Stamps {
+                seq,
+                t_send_ns: send,
+                t_recv_b_ns: recv,
+            },
+            t_back_ns: back,
+        }
+    }
+
+    #[test]
+    fn records_only_after_warmup_and_both_latencies() {
+        let shutdown = Shutdown::manual();
+        let rec = ping_pong("fake", 50, 10, Pace::AsFastAsPossible, &shutdown, |seq| {
+            // One way 1 µs, round trip 3 µs, whatever the clock says.
+            Ok(echo(seq, 1_000, 2_000, 4_000))
+        })
+        .expect("fake transport");
+        let s = rec.summary();
+        assert_eq!((s.one_way.n, s.round_trip.n), (50, 50));
+        assert_eq!(s.one_way.p50_ns, 1_000);
+        // Within the histogram's 0.1 % resolution.
+        assert!(
+            s.round_trip.max_ns.abs_diff(3_000) <= 3,
+            "{:?}",
+            s.round_trip
+        );
+        assert!(s.one_way.p50_ns <= s.one_way.p99_ns && s.one_way.p99_ns <= s.one_way.max_ns);
+        assert_eq!(s.send_late, None, "not periodic");
+    }
+
+    #[test]
+    fn a_wrong_echo_or_inconsistent_stamps_are_errors() {
+        let shutdown = Shutdown::manual();
+        let e = ping_pong("fake", 5, 0, Pace::AsFastAsPossible, &shutdown, |seq| {
+            Ok(echo(seq + u64::from(seq == 3), 1, 2, 3))
+        })
+        .expect_err("seq 3 is echoed as 4");
+        assert!(
+            matches!(
+                e,
+                BenchError::Sequence {
+                    expected: 3,
+                    got: 4,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+
+        let mut rec = Recorded::default();
+        assert!(
+            rec.record("fake", &echo(0, 10, 5, 20)).is_err(),
+            "received before sent"
+        );
+        assert!(
+            rec.record("fake", &echo(0, 10, 15, 12)).is_err(),
+            "back before received"
+        );
+        assert!(rec.is_empty());
+    }
+
+    #[test]
+    fn shutdown_stops_the_loop() {
+        let shutdown = Shutdown::manual();
+        shutdown.request();
+        let e = ping_pong("fake", 5, 0, Pace::AsFastAsPossible, &shutdown, |seq| {
+            Ok(echo(seq, 1, 2, 3))
+        })
+        .expect_err("interrupted");
+        assert!(matches!(e, BenchError::Interrupted));
+    }
+
+    #[test]
+    fn periodic_pace_spaces_the_pings() {
+        let shutdown = Shutdown::manual();
+        let mut sent = Vec::new();
+        let before = clock::now_ns();
+        ping_pong(
+            "fake",
+            5,
+            0,
+            Pace::Periodic {
+                period_ns: 1_000_000,
+            },
+            &shutdown,
+            |seq| {
+                let t = clock::now_ns();
+                sent.push(t);
+                Ok(echo(seq, t, t, t))
+            },
+        )
+        .map(|rec| {
+            assert_eq!(rec.summary().send_late.map(|l| l.n), Some(5));
+        })
+        .expect("fake transport");
+        // Ping k goes out no earlier than its absolute deadline, k + 1 periods after the start.
+        for (k, t) in sent.iter().enumerate() {
+            assert!(
+                *t >= before + (k as u64 + 1) * 1_000_000,
+                "ping {k}: {sent:?}"
+            );
+        }
+    }
+}
