@@ -107,6 +107,7 @@ fn lockstep_runs_are_deterministic_learner_included() {
                 .map(|m| {
                     let mut m = *m;
                     m.header.t_origin_ns = 0;
+                    m.header.t_recv_ns = 0;
                     m.header.t_pub_ns = 0;
                     serde_json::to_string(&m).expect("json")
                 })

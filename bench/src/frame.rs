@@ -48,9 +48,9 @@ impl<const N: usize> fmt::Debug for Frame<N> {
 pub struct Stamps {
     /// Ping number.
     pub seq: u64,
-    /// When A started sending [ns].
+    /// When A started sending (ns).
     pub t_send_ns: u64,
-    /// When B had received [ns] (0 in a ping).
+    /// When B had received (ns) (0 in a ping).
     pub t_recv_b_ns: u64,
 }
 
@@ -156,7 +156,7 @@ impl Payload {
         Payload::Mib1,
     ];
 
-    /// Message size [bytes].
+    /// Message size in bytes.
     pub fn bytes(self) -> usize {
         match self {
             Payload::PlantState => PLANT_BYTES,

@@ -155,16 +155,16 @@ pub struct IpcArgs {
     /// Pings discarded at the start of each cell.
     #[arg(long, default_value_t = 100)]
     pub warmup: usize,
-    /// Ping period of the periodic modes [µs].
+    /// Ping period of the periodic modes (µs).
     #[arg(long, default_value_t = 1000)]
     pub period_us: u64,
-    /// Deadline mode: wake this long before the next ping is due [µs].
+    /// Deadline mode: wake this long before the next ping is due (µs).
     #[arg(long, default_value_t = 200)]
     pub wake_early_us: u64,
-    /// Deadline mode: poll at most this long after waking, then sleep on the listener [µs].
+    /// Deadline mode: poll at most this long after waking, then sleep on the listener (µs).
     #[arg(long, default_value_t = 1000)]
     pub max_spin_us: u64,
-    /// Longest wait for one echo (also bounds every spin) [ms].
+    /// Longest wait for one echo (also bounds every spin) (ms).
     #[arg(long, default_value_t = 2000)]
     pub timeout_ms: u64,
     /// Transports to measure (comma-separated; default: all).
@@ -299,16 +299,16 @@ pub struct PeerArgs {
     /// Inherited pipe end to write echoes to.
     #[arg(long)]
     pub pipe_write_fd: Option<i32>,
-    /// Ping period of the periodic modes [µs].
+    /// Ping period of the periodic modes (µs).
     #[arg(long, default_value_t = 1000)]
     pub period_us: u64,
-    /// Deadline mode: wake this long before the next ping is due [µs].
+    /// Deadline mode: wake this long before the next ping is due (µs).
     #[arg(long, default_value_t = 200)]
     pub wake_early_us: u64,
-    /// Deadline mode: poll at most this long after waking [µs].
+    /// Deadline mode: poll at most this long after waking (µs).
     #[arg(long, default_value_t = 1000)]
     pub max_spin_us: u64,
-    /// Longest wait for one ping (also bounds every spin) [ms].
+    /// Longest wait for one ping (also bounds every spin) (ms).
     #[arg(long, default_value_t = 2000)]
     pub timeout_ms: u64,
 }

@@ -11,7 +11,7 @@ use crate::BenchError;
 pub struct Echo {
     /// The echo's head: the ping's `seq` and `t_send_ns`, and B's `t_recv_b_ns`.
     pub stamps: Stamps,
-    /// When A had the echo [ns].
+    /// When A had the echo (ns).
     pub t_back_ns: u64,
 }
 
@@ -22,7 +22,7 @@ pub enum Pace {
     AsFastAsPossible,
     /// Ping k at `t0 + k·period` on absolute CLOCK_MONOTONIC deadlines.
     Periodic {
-        /// Period [ns].
+        /// Period (ns).
         period_ns: u64,
     },
 }
@@ -36,9 +36,11 @@ pub struct Recorded {
     pub round_trip: LatencyHistogram,
     /// Periodic pace only: how late A's send stamp was against the ping's deadline.
     pub send_late: LatencyHistogram,
+    /// Periodic pace only: periods skipped because an exchange overran into them.
+    pub skipped: u64,
 }
 
-/// Quantiles of one cell [ns].
+/// Quantiles of one cell (ns).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct CellSummary {
     /// One way.
@@ -48,6 +50,8 @@ pub struct CellSummary {
     /// Periodic cells: lateness of A's sends against their deadlines (a late sender shifts
     /// the receiver's prediction of the next ping); `None` for as-fast-as-possible cells.
     pub send_late: Option<LatencySummary>,
+    /// Periodic cells: periods skipped because an exchange overran into them.
+    pub skipped_periods: u64,
 }
 
 impl Recorded {
@@ -78,6 +82,7 @@ impl Recorded {
             one_way: self.one_way.summary(),
             round_trip: self.round_trip.summary(),
             send_late: (!self.send_late.is_empty()).then(|| self.send_late.summary()),
+            skipped_periods: self.skipped,
         }
     }
 }
@@ -115,17 +120,26 @@ pub fn ping_pong(
     let _slack = matches!(pace, Pace::Periodic { .. }).then(NoTimerSlack::new);
     // The first deadline one period out, so the peer is settled in its wait.
     let t0 = clock::now_ns();
+    let mut slot = 0u64;
     for i in 0..(warmup + samples) as u64 {
         if shutdown.requested() {
             return Err(BenchError::Interrupted);
         }
         let mut deadline = None;
         if let Pace::Periodic { period_ns } = pace {
-            let d = t0 + (i + 1) * period_ns;
-            // A late exchange sends the next ping right away instead of skipping one.
-            if clock::now_ns() < d {
-                clock::sleep_until_ns(d);
+            slot += 1;
+            let now = clock::now_ns();
+            if now > t0 + slot * period_ns {
+                // The last exchange overran this slot. Skip to the next free one instead of
+                // catching up with back-to-back pings, which would not be periodic.
+                let next = (now - t0) / period_ns + 1;
+                if i >= warmup as u64 {
+                    rec.skipped += next - slot;
+                }
+                slot = next;
             }
+            let d = t0 + slot * period_ns;
+            clock::sleep_until_ns(d);
             deadline = Some(d);
         }
         let echo = exchange(i)?;
@@ -255,5 +269,33 @@ mod tests {
                 "ping {k}: {sent:?}"
             );
         }
+    }
+
+    #[test]
+    fn an_overrun_skips_periods_instead_of_catching_up() {
+        let shutdown = Shutdown::manual();
+        let period = 1_000_000;
+        let mut sent = Vec::new();
+        let rec = ping_pong(
+            "fake",
+            4,
+            0,
+            Pace::Periodic { period_ns: period },
+            &shutdown,
+            |seq| {
+                let t = clock::now_ns();
+                sent.push(t);
+                if seq == 1 {
+                    // This exchange takes 2.5 periods.
+                    clock::sleep_until_ns(t + 5 * period / 2);
+                }
+                Ok(echo(seq, t, t, clock::now_ns()))
+            },
+        )
+        .expect("fake transport");
+        assert!(rec.skipped >= 2, "skipped {}", rec.skipped);
+        // No back-to-back catch-up: the ping after the overrun still waits for a deadline.
+        assert!(sent[2] - sent[1] >= 3 * period, "{sent:?}");
+        assert!(sent[3] - sent[2] >= period / 2, "{sent:?}");
     }
 }

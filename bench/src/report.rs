@@ -24,11 +24,11 @@ pub struct Row {
     /// Payload.
     #[serde(serialize_with = "payload_name")]
     pub payload: Payload,
-    /// Message size [bytes].
+    /// Message size in bytes.
     pub bytes: usize,
     /// Samples asked for (each recorded sample is one ping and its echo).
     pub samples: usize,
-    /// Quantiles [ns].
+    /// Quantiles (ns).
     #[serde(flatten)]
     pub summary: CellSummary,
 }
@@ -73,13 +73,13 @@ pub struct Settings {
     pub periodic_samples: usize,
     /// Discarded pings per cell.
     pub warmup: usize,
-    /// Ping period of the periodic cells [µs].
+    /// Ping period of the periodic cells (µs).
     pub period_us: u64,
-    /// Deadline strategy: wake early [µs].
+    /// Deadline strategy: wake early (µs).
     pub wake_early_us: u64,
-    /// Deadline strategy: longest poll [µs].
+    /// Deadline strategy: longest poll (µs).
     pub max_spin_us: u64,
-    /// Longest wait for one message [ms].
+    /// Longest wait for one message (ms).
     pub timeout_ms: u64,
     /// iceoryx2 crate version.
     pub iceoryx2: &'static str,
@@ -96,7 +96,7 @@ pub struct Report {
     pub rows: Vec<Row>,
     /// The target ratios.
     pub ratios: Ratios,
-    /// Wall time of the whole run [s].
+    /// Wall time of the whole run (s).
     pub elapsed_s: f64,
 }
 

@@ -499,26 +499,25 @@ fn wait_name(code: u32) -> &'static str {
         shm_types::WAIT_SPIN => "spin",
         shm_types::WAIT_SPIN_YIELD => "spin-yield",
         shm_types::WAIT_DEADLINE => "deadline",
+        shm_types::WAIT_AFTER => "after",
         shm_types::WAIT_NONE => "-",
         _ => "?",
     }
 }
 
-fn rt_bits(bits: u32, st: &Status) -> String {
+/// The settings named by `bits`, with their values: policy, priority and CPUs as in `st`.
+fn rt_bits(bits: u32, policy: u32, priority: u32, cpus: &[usize]) -> String {
     let mut parts = Vec::new();
     if bits & shm_types::RT_SCHED != 0 {
-        let policy = match st.sched_policy {
+        let policy = match policy {
             shm_types::SCHED_FIFO_POLICY => "fifo",
             shm_types::SCHED_RR_POLICY => "rr",
             _ => "other",
         };
-        parts.push(format!("{policy} {}", st.sched_priority));
+        parts.push(format!("{policy} {priority}"));
     }
     if bits & shm_types::RT_AFFINITY != 0 {
-        let cpus: Vec<String> = (0..64)
-            .filter(|c| st.cpu_mask & (1u64 << c) != 0)
-            .map(|c| c.to_string())
-            .collect();
+        let cpus: Vec<String> = cpus.iter().map(|c| c.to_string()).collect();
         parts.push(format!("cpus {}", cpus.join(",")));
     }
     if bits & shm_types::RT_MLOCKALL != 0 {
@@ -545,12 +544,23 @@ impl ProcessTable {
                     cpu_total += cpu;
                     wall = wall.max(w);
                 }
+                // Granted: what the OS reports now; refused: what the stack asked for.
+                let asked = &p.spec.realtime;
                 let (wait, granted, refused) = match &p.ready {
-                    Some(st) => (
-                        wait_name(st.wait),
-                        rt_bits(st.rt_granted, st),
-                        rt_bits(st.rt_refused, st),
-                    ),
+                    Some(st) => {
+                        let cpus: Vec<usize> =
+                            (0..64).filter(|c| st.cpu_mask & (1u64 << c) != 0).collect();
+                        (
+                            wait_name(st.wait),
+                            rt_bits(st.rt_granted, st.sched_policy, st.sched_priority, &cpus),
+                            rt_bits(
+                                st.rt_refused,
+                                asked.policy.code(),
+                                u32::from(asked.priority),
+                                &asked.cpus,
+                            ),
+                        )
+                    }
                     None => ("?", "?".into(), "?".into()),
                 };
                 ProcessRow {

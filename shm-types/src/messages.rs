@@ -398,6 +398,8 @@ pub const WAIT_SPIN: u32 = 1;
 pub const WAIT_SPIN_YIELD: u32 = 2;
 /// Wait strategy: sleep until shortly before the next message is due, poll, then the listener.
 pub const WAIT_DEADLINE: u32 = 3;
+/// Wait strategy: sleep until shortly after the next message is due, then take it.
+pub const WAIT_AFTER: u32 = 4;
 /// The plant's own wait (it owns the clock) or a process without a trigger.
 pub const WAIT_NONE: u32 = 255;
 

@@ -131,7 +131,7 @@ impl Task for LearnerTask {
             l.step(k, st.s[c], st.dp_sys);
         }
         let section = &self.section;
-        if section.enabled && k % section.publish_every_ticks == 0 {
+        if section.enabled && k.is_multiple_of(section.publish_every_ticks) {
             for (c, l) in self.learners.iter().enumerate() {
                 if l.updates() == self.published_updates[c] {
                     continue;
@@ -152,7 +152,7 @@ impl Task for LearnerTask {
             }
         }
         if let Some(dir) = &section.checkpoint_dir {
-            if section.enabled && k > 0 && k % section.checkpoint_every_ticks == 0 {
+            if section.enabled && k > 0 && k.is_multiple_of(section.checkpoint_every_ticks) {
                 for l in &self.learners {
                     checkpoint(dir, l)?;
                 }

@@ -6,15 +6,17 @@
 //! | `spin` | busy-polls the subscriber for up to `max_spin_us`, then blocks | one core per process while data flows |
 //! | `spin-yield` | polls with `sched_yield` between polls, then blocks | like `spin`, but gives the core to runnable peers of equal priority |
 //! | `deadline` | sleeps on an absolute deadline until `wake_early_us` before the next message is due (the last one's sampling instant + one period), polls for up to `max_spin_us`, then blocks | about `wake_early_us` per period |
+//! | `after` | sleeps on an absolute deadline until `delay_us` after the next message is due, then takes it (or blocks until it comes) | none; for processes off the critical path, so they never wake (and interrupt the controllers) when the state arrives |
 //!
 //! Every strategy first takes a message that is already there, and every spin is bounded: after
 //! `max_spin_us` without data the wait falls back to the listener, so a stalled stack never
-//! burns a core. In lockstep mode there is no period to predict, so `deadline` waits as `block`.
+//! burns a core. In lockstep mode there is no period to predict, so `deadline` and `after` wait
+//! as `block`.
 
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
-use shm_types::{Message, WAIT_BLOCK, WAIT_DEADLINE, WAIT_SPIN, WAIT_SPIN_YIELD};
+use shm_types::{Message, WAIT_AFTER, WAIT_BLOCK, WAIT_DEADLINE, WAIT_SPIN, WAIT_SPIN_YIELD};
 
 use crate::{clock, RuntimeError, Subscriber};
 
@@ -26,6 +28,9 @@ fn default_long_spin_us() -> u64 {
 }
 fn default_wake_early_us() -> u64 {
     200
+}
+fn default_delay_us() -> u64 {
+    1_000
 }
 
 /// A wait strategy (`wait = { strategy = "deadline", wake_early_us = 200 }` in the stack file).
@@ -58,6 +63,13 @@ pub enum WaitStrategy {
         #[serde(default = "default_max_spin_us")]
         max_spin_us: u64,
     },
+    /// Sleep until `delay_us` after the next message is due, then take it (block if it is not
+    /// there yet).
+    After {
+        /// How long after the expected arrival to wake [µs] (default 1000).
+        #[serde(default = "default_delay_us")]
+        delay_us: u64,
+    },
 }
 
 impl WaitStrategy {
@@ -68,6 +80,7 @@ impl WaitStrategy {
             Self::Spin { .. } => WAIT_SPIN,
             Self::SpinYield { .. } => WAIT_SPIN_YIELD,
             Self::Deadline { .. } => WAIT_DEADLINE,
+            Self::After { .. } => WAIT_AFTER,
         }
     }
 
@@ -78,6 +91,7 @@ impl WaitStrategy {
             Self::Spin { .. } => "spin",
             Self::SpinYield { .. } => "spin-yield",
             Self::Deadline { .. } => "deadline",
+            Self::After { .. } => "after",
         }
     }
 
@@ -85,6 +99,10 @@ impl WaitStrategy {
     pub fn validate(&self) -> Result<(), String> {
         let (spin, early) = match *self {
             Self::Block => return Ok(()),
+            Self::After { delay_us } if delay_us > 1_000_000 => {
+                return Err(format!("delay_us must be ≤ 1000000, got {delay_us}"))
+            }
+            Self::After { .. } => return Ok(()),
             Self::Spin { max_spin_us } | Self::SpinYield { max_spin_us } => (max_spin_us, 0),
             Self::Deadline {
                 wake_early_us,
@@ -127,7 +145,9 @@ impl Waiter {
     /// runs (`lockstep`, where `deadline` becomes `block`).
     pub fn new(strategy: WaitStrategy, period_ns: u64, lockstep: bool) -> Self {
         let strategy = match strategy {
-            WaitStrategy::Deadline { .. } if lockstep => WaitStrategy::Block,
+            WaitStrategy::Deadline { .. } | WaitStrategy::After { .. } if lockstep => {
+                WaitStrategy::Block
+            }
             s => s,
         };
         Self {
@@ -200,6 +220,17 @@ impl Waiter {
                 }
                 None => None,
             },
+            WaitStrategy::After { delay_us } => {
+                if let Some(expected) = expected_ns {
+                    let wake = expected.saturating_add(delay_us * 1000);
+                    if now < wake {
+                        clock::sleep_until_ns(wake.min(until_ns));
+                    }
+                    sub.try_recv()?
+                } else {
+                    None
+                }
+            }
         };
         if let Some(m) = polled {
             self.counts.polled += 1;
@@ -217,7 +248,7 @@ impl Waiter {
     /// rest; `spin`/`spin-yield` sleep to `max_spin_us` before it and poll the clock.
     pub fn sleep_until(&self, deadline_ns: u64) {
         let early_ns = match self.strategy {
-            WaitStrategy::Block => 0,
+            WaitStrategy::Block | WaitStrategy::After { .. } => 0,
             WaitStrategy::Deadline { wake_early_us, .. } => wake_early_us * 1000,
             WaitStrategy::Spin { max_spin_us } | WaitStrategy::SpinYield { max_spin_us } => {
                 max_spin_us * 1000
