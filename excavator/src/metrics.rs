@@ -1,4 +1,4 @@
-//! Evaluation metrics, one definition everywhere (see DESIGN.md "Metrics").
+//! Evaluation metrics, one definition everywhere.
 //!
 //! Slices of unequal length are compared over their common prefix. Empty input gives NaN
 //! (documented, so a caller can tell "no data" from a real value).

@@ -51,6 +51,13 @@ pub struct LaunchOptions {
     /// Control period [ms], overriding `run.period_ms`.
     #[arg(long)]
     pub period_ms: Option<f64>,
+    /// Wait strategy for every process, overriding each `[[process]]`'s `wait` (with the
+    /// strategy's default parameters).
+    #[arg(long, value_parser = ["block", "spin", "spin-yield", "deadline", "after"])]
+    pub wait: Option<String>,
+    /// Ask for no realtime settings (drops every `[[process]]`'s `realtime`).
+    #[arg(long)]
+    pub no_realtime: bool,
     /// Do not print the summary.
     #[arg(long)]
     pub quiet: bool,
@@ -112,6 +119,22 @@ pub(crate) fn load(
     }
     if let Some(r) = &o.record {
         stack.record.path = Some(r.clone());
+    }
+    if let Some(w) = &o.wait {
+        // The strategy's defaults, through the same parser as the stack file.
+        let mut table = toml::Table::new();
+        table.insert("strategy".into(), toml::Value::String(w.clone()));
+        let wait: xcav_stack::WaitStrategy = toml::Value::Table(table)
+            .try_into()
+            .with_context(|| format!("--wait {w}"))?;
+        for p in &mut stack.processes {
+            p.wait = wait;
+        }
+    }
+    if o.no_realtime {
+        for p in &mut stack.processes {
+            p.realtime = Default::default();
+        }
     }
     // Re-check the overridden values through the same validation as a file.
     let text = stack.to_toml();
