@@ -59,6 +59,51 @@ pub fn clean_up(domain: &Domain) -> Leftovers {
     Leftovers { stale_nodes, paths }
 }
 
+/// Cleans up after earlier benchmark runs whose side A was killed (SIGKILL leaves its node and
+/// the domain's files behind): for every `xcav_bench<pid>_` domain whose pid is gone, iceoryx2
+/// removes the dead nodes, and the files (and the run's temporary directory) go only once no
+/// live node is left in it. Returns the domains cleaned.
+pub fn clean_dead_runs() -> Vec<String> {
+    let mut names = std::collections::BTreeSet::new();
+    let root =
+        String::from_utf8_lossy(Config::default().global.root_path().as_bytes()).into_owned();
+    let nodes = std::path::Path::new(&root).join("nodes");
+    for dir in [std::path::Path::new("/dev/shm"), nodes.as_path()] {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let file = e.file_name().to_string_lossy().into_owned();
+            let Some(rest) = file.strip_prefix("xcav_bench") else {
+                continue;
+            };
+            let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
+            if let Ok(pid) = digits.parse::<u32>() {
+                if rest[digits.len()..].starts_with('_') && pid != std::process::id() {
+                    names.insert(pid);
+                }
+            }
+        }
+    }
+    let mut cleaned = Vec::new();
+    for pid in names {
+        if std::path::Path::new(&format!("/proc/{pid}")).exists() {
+            continue;
+        }
+        let Ok(domain) = Domain::new(&format!("bench{pid}")) else {
+            continue;
+        };
+        domain.remove_stale_resources();
+        if domain.live_nodes() == 0 {
+            clean_up(&domain);
+            // The run's socket directory (see `TempDir`), if it is still there.
+            let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("xcav-bench-{pid}")));
+            cleaned.push(domain.name().to_string());
+        }
+    }
+    cleaned
+}
+
 fn remove_prefixed(
     dir: &std::path::Path,
     prefix: &str,

@@ -421,6 +421,13 @@ pub fn run_ipc(args: IpcArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let shutdown = Shutdown::install().context("cannot install the signal handlers")?;
     let pid = std::process::id();
+    let dead = iox::clean_dead_runs();
+    if !dead.is_empty() {
+        eprintln!(
+            "bench: removed what killed earlier runs left: {}",
+            dead.join(", ")
+        );
+    }
     let domain = Domain::new(&format!("bench{pid}")).context("benchmark domain")?;
     let tmp = peer::TempDir::create(&format!("xcav-bench-{pid}"))?;
     let node = iox::node(&domain, "bench-a")?;

@@ -44,7 +44,7 @@
 //!    published after the last command).
 //! 10. **`state → <p> received`** = `ack.t_recv − state[ack.tick].t_pub` (not for `ctrl-*`,
 //!     whose receive is hop 2) and **`<p>: tick work`**
-//!     = `ack.t_pub − ack.t_recv` (for `learner` this is the learner step time), every
+//!     = `ack.t_done − ack.t_recv` (for `learner` this is the learner step time), every
 //!     `TickDone` of that participant. Misses: none.
 //! 11. **`plant period error`** = `state.t_origin − state.t_deadline` for states with
 //!     `t_deadline_ns > 0` (realtime). Misses: states that started more than half a period late;
@@ -343,7 +343,7 @@ impl LatencyReport {
                 if let Some(st) = ix.states.get(&ack.header.tick) {
                     record(&mut recv, span(ack.header.t_recv_ns, st.header.t_pub_ns));
                 }
-                record(&mut work, span(ack.header.t_pub_ns, ack.header.t_recv_ns));
+                record(&mut work, span(ack.t_done_ns, ack.header.t_recv_ns));
             }
             // A controller's receive is hop 2 already (from its commands); no duplicate row.
             if !p.starts_with("ctrl-") {

@@ -102,10 +102,13 @@ fn header(tick: u64, t_origin_ns: u64, t_recv_ns: u64, t_pub_ns: u64) -> Header 
     }
 }
 
-fn ack(p: &str, tick: u64, t_recv_ns: u64, t_pub_ns: u64) -> TickDone {
+/// A done report whose work ended at `t_done_ns`, published 50 µs later (as realtime
+/// participants publish it at their next wake-up).
+fn ack(p: &str, tick: u64, t_recv_ns: u64, t_done_ns: u64) -> TickDone {
     TickDone {
-        header: header(tick, 0, t_recv_ns, t_pub_ns),
+        header: header(tick, 0, t_recv_ns, t_done_ns + 50_000),
         participant: Name32::new(p),
+        t_done_ns,
     }
 }
 

@@ -335,8 +335,10 @@ impl JsonSchema for Weights {
 /// `xcav/sys/done`: a participant finished its work for tick `header.tick`.
 ///
 /// Every participant publishes one per tick: in lockstep mode the plant waits for them (the
-/// barrier); in realtime mode they only record when the tick's work started (`t_recv_ns`, the
-/// trigger's arrival) and ended (`t_pub_ns`), and no listener is notified.
+/// barrier) and they are published as soon as the work is done; in realtime mode they only
+/// record when the tick's work started (`t_recv_ns`, the trigger's arrival) and ended
+/// (`t_done_ns`), no listener is notified, and they are published at the participant's next
+/// wake-up, off the critical path.
 #[derive(
     Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
 )]
@@ -347,6 +349,8 @@ pub struct TickDone {
     pub header: Header,
     /// Participant id, e.g. `planner`, `ctrl-boom`.
     pub participant: Name32,
+    /// When the tick's work ended (its outputs were published).
+    pub t_done_ns: u64,
 }
 
 /// Life-cycle state: the process is setting up its ports.

@@ -96,7 +96,8 @@ fn tables() -> Vec<Table> {
         }),
         layout!(TickDone {
             header: "Header",
-            participant: "u8[32]"
+            participant: "u8[32]",
+            t_done_ns: "u64"
         }),
         layout!(Status {
             header: "Header",
@@ -177,7 +178,7 @@ fn sizes_are_pinned() {
     assert_eq!(size_of::<Setpoint>(), H + 18 * 8 + 8 + 8);
     assert_eq!(size_of::<Command>(), H + 7 * 8 + 8 + 8 + 8 + 8);
     assert_eq!(size_of::<Weights>(), H + 3 * 8 + 16 + 512 * 8);
-    assert_eq!(size_of::<TickDone>(), H + 32);
+    assert_eq!(size_of::<TickDone>(), H + 32 + 8);
     assert_eq!(size_of::<Status>(), H + 32 + 8 * 4 + 8);
     assert_eq!(size_of::<RunControl>(), H + 8);
 }

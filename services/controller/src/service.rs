@@ -58,14 +58,11 @@ struct ControllerTask {
     setpoint: Option<Setpoint>,
 }
 
-impl Task for ControllerTask {
-    type Trigger = PlantState;
-
-    fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
-        let k = st.header.tick;
-        // Between ticks: weights the learner stamped before this tick (checked against the
-        // partition), and the setpoint for this tick. Messages for later ticks wait, so a
-        // lockstep run does not depend on which process ran first.
+impl ControllerTask {
+    /// Takes in the weights the learner stamped before tick `k` (checked against the
+    /// partition) and the setpoint for tick `k`. Messages for later ticks wait, so a lockstep
+    /// run does not depend on which process ran first; taking them in twice is harmless.
+    fn take_inputs(&mut self, k: u64) -> Result<(), TaskError> {
         if let Some(w) = self.weights.latest_before(k)? {
             if !self.ctrl.offer_weights(&w) {
                 tracing::warn!(
@@ -77,6 +74,20 @@ impl Task for ControllerTask {
         if let Some(sp) = self.setpoints.latest_before(k + 1)? {
             self.setpoint = Some(sp);
         }
+        Ok(())
+    }
+}
+
+impl Task for ControllerTask {
+    type Trigger = PlantState;
+
+    fn prepare(&mut self, next_tick: u64) -> Result<(), TaskError> {
+        // Before the state arrives, so the tick itself has less to do.
+        self.take_inputs(next_tick)
+    }
+
+    fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
+        self.take_inputs(st.header.tick)?;
         let mut cmd = self.ctrl.step(st, self.setpoint.as_ref());
         cmd.header = at.header();
         self.out.publish(cmd)?;

@@ -71,13 +71,15 @@ impl Lifecycle {
         self.report(STATE_FAILED)
     }
 
-    /// Reports that the work for `tick` (triggered by a message received at `t_recv_ns`) is
-    /// done. In lockstep mode this is the acknowledgement the plant's barrier waits for.
+    /// Reports that the work for `tick` (triggered by a message received at `t_recv_ns`) was
+    /// done at `t_done_ns`. In lockstep mode this is the acknowledgement the plant's barrier
+    /// waits for.
     pub fn tick_done(
         &mut self,
         tick: u64,
         t_origin_ns: u64,
         t_recv_ns: u64,
+        t_done_ns: u64,
     ) -> Result<(), RuntimeError> {
         self.done.publish(TickDone {
             header: Header {
@@ -87,6 +89,7 @@ impl Lifecycle {
                 ..Header::default()
             },
             participant: self.role,
+            t_done_ns,
         })
     }
 

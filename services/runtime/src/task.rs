@@ -62,6 +62,15 @@ pub trait Task {
     /// Handles one trigger. Must not block; on the realtime path it should not allocate.
     fn tick(&mut self, msg: &Self::Trigger, at: &TickInfo) -> Result<(), TaskError>;
 
+    /// Realtime only: called after the process woke for tick `next_tick` and before it waits
+    /// for that tick's trigger, to take in what can be taken in ahead of it (a controller's
+    /// setpoint and weights). Whatever `tick` does must give the same result whether or not
+    /// this ran (lockstep never calls it).
+    fn prepare(&mut self, next_tick: u64) -> Result<(), TaskError> {
+        let _ = next_tick;
+        Ok(())
+    }
+
     /// Called when no trigger came for a while (≈100 ms), e.g. to drain other topics.
     fn idle(&mut self) -> Result<(), TaskError> {
         Ok(())
@@ -180,7 +189,18 @@ impl Executor {
         let mut work = LatencyHistogram::new();
         let mut ticks = 0u64;
         let task_err = |e: TaskError| RuntimeError::Task(e);
+        // Realtime: the done report, the statistics and the listener clean-up of tick k wait
+        // until this process wakes for tick k+1 (ahead of the state), so they never delay the
+        // peers that share its core right after tick k. Lockstep: the plant waits for the
+        // report, so it goes out at once.
+        let mut deferred: Option<(Header, u64, u64)> = None;
         while !self.rt.shutdown().requested() {
+            waiter.doze();
+            if let Some((h, t_recv, t_done)) = deferred.take() {
+                self.finish_tick(&h, t_recv, t_done, &mut receive, &mut work)?;
+                waiter.after_message(trigger)?;
+                task.prepare(h.tick + 1).map_err(task_err)?;
+            }
             let Some(msg) = waiter.next(trigger, IDLE_AFTER)? else {
                 task.idle().map_err(task_err)?;
                 continue;
@@ -194,11 +214,16 @@ impl Executor {
             };
             task.tick(&msg, &at).map_err(task_err)?;
             let t_done = clock::now_ns();
-            self.life.tick_done(h.tick, h.t_origin_ns, t_recv)?;
-            receive.record_ns(t_recv.saturating_sub(h.t_pub_ns));
-            work.record_ns(t_done.saturating_sub(t_recv));
             ticks += 1;
-            waiter.after_message(trigger)?;
+            if self.settings.lockstep {
+                self.finish_tick(&h, t_recv, t_done, &mut receive, &mut work)?;
+                waiter.after_message(trigger)?;
+            } else {
+                deferred = Some((h, t_recv, t_done));
+            }
+        }
+        if let Some((h, t_recv, t_done)) = deferred.take() {
+            self.finish_tick(&h, t_recv, t_done, &mut receive, &mut work)?;
         }
         let report = TaskReport {
             ticks,
@@ -209,6 +234,23 @@ impl Executor {
         };
         task.stop(&report).map_err(task_err)?;
         Ok(report)
+    }
+}
+
+impl Executor {
+    /// The done report and statistics of one tick.
+    fn finish_tick(
+        &mut self,
+        h: &Header,
+        t_recv: u64,
+        t_done: u64,
+        receive: &mut LatencyHistogram,
+        work: &mut LatencyHistogram,
+    ) -> Result<(), RuntimeError> {
+        self.life.tick_done(h.tick, h.t_origin_ns, t_recv, t_done)?;
+        receive.record_ns(t_recv.saturating_sub(h.t_pub_ns));
+        work.record_ns(t_done.saturating_sub(t_recv));
+        Ok(())
     }
 }
 

@@ -177,6 +177,7 @@ mod tests {
                 ..Header::default()
             },
             participant: Name32::new(who),
+            t_done_ns: 0,
         }
     }
 

@@ -136,6 +136,8 @@ pub struct WaitCounts {
 pub struct Waiter {
     strategy: WaitStrategy,
     period_ns: u64,
+    /// Estimated start of the publisher's schedule: tick k is due at `t0 + k·period`.
+    t0_ns: Option<u64>,
     expected_ns: Option<u64>,
     counts: WaitCounts,
 }
@@ -153,6 +155,7 @@ impl Waiter {
         Self {
             strategy,
             period_ns,
+            t0_ns: None,
             expected_ns: None,
             counts: WaitCounts::default(),
         }
@@ -169,7 +172,8 @@ impl Waiter {
     }
 
     /// Waits up to `timeout` for the next message of `sub` (oldest first). `None` on timeout or
-    /// shutdown. The next arrival is predicted from the message's sampling instant.
+    /// shutdown. The next arrival is predicted from the publisher's schedule, estimated from
+    /// the ticks and sampling instants seen so far.
     pub fn next<T: Message>(
         &mut self,
         sub: &mut Subscriber<T>,
@@ -178,11 +182,36 @@ impl Waiter {
         let until = clock::now_ns().saturating_add(timeout.as_nanos() as u64);
         let msg = self.next_until(sub, self.expected_ns, until)?;
         if let Some(m) = &msg {
-            let origin = m.header().t_origin_ns;
-            let base = if origin > 0 { origin } else { clock::now_ns() };
-            self.expected_ns = Some(base.saturating_add(self.period_ns));
+            let h = m.header();
+            let origin = if h.t_origin_ns > 0 {
+                h.t_origin_ns
+            } else {
+                clock::now_ns()
+            };
+            self.expected_ns = Some(self.predict(h.tick, origin));
         }
         Ok(msg)
+    }
+
+    /// The instant tick `tick + 1` is due, after tick `tick` was sampled at `origin_ns`.
+    ///
+    /// A periodic publisher starts tick k at `t0 + k·period` or later, never earlier, so the
+    /// smallest `origin − k·period` seen is the best estimate of `t0`: one late tick does not
+    /// shift the prediction of the next (which would make the waiter sleep through an on-time
+    /// message). A jump by more than a period (the publisher restarted its schedule) resets it.
+    fn predict(&mut self, tick: u64, origin_ns: u64) -> u64 {
+        let offset = tick.saturating_mul(self.period_ns);
+        let Some(base) = origin_ns.checked_sub(offset) else {
+            // Tick numbers that do not fit the clock: fall back to the last instant.
+            self.t0_ns = None;
+            return origin_ns.saturating_add(self.period_ns);
+        };
+        let t0 = match self.t0_ns {
+            Some(t0) if base >= t0 && base - t0 < self.period_ns => t0,
+            _ => base,
+        };
+        self.t0_ns = Some(t0);
+        t0.saturating_add(offset).saturating_add(self.period_ns)
     }
 
     /// Waits until the absolute instant `until_ns` for the next message of `sub`, expecting it
@@ -241,6 +270,25 @@ impl Waiter {
             self.counts.fell_back += 1;
         }
         Ok(m)
+    }
+
+    /// Sleeps until the strategy's wake instant for the next message (`deadline`: `wake_early_us`
+    /// before it is due; `after`: `delay_us` after), so the caller can do deferred work before
+    /// [`next`](Self::next) polls. No-op for the other strategies or without a prediction.
+    pub fn doze(&self) {
+        let Some(expected) = self.expected_ns else {
+            return;
+        };
+        let wake = match self.strategy {
+            WaitStrategy::Deadline { wake_early_us, .. } => {
+                expected.saturating_sub(wake_early_us * 1000)
+            }
+            WaitStrategy::After { delay_us } => expected.saturating_add(delay_us * 1000),
+            _ => return,
+        };
+        if clock::now_ns() < wake {
+            clock::sleep_until_ns(wake);
+        }
     }
 
     /// Sleeps until the absolute instant `deadline_ns` as precisely as the strategy allows:
@@ -366,6 +414,21 @@ mod tests {
             WaitStrategy::Block
         );
         assert_eq!(Waiter::new(d, 10_000_000, false).strategy(), d);
+    }
+
+    #[test]
+    fn a_late_tick_does_not_shift_the_prediction() {
+        let p = 10_000;
+        let mut w = Waiter::new(WaitStrategy::Block, p, false);
+        assert_eq!(w.predict(0, 1_000), 1_000 + p);
+        // Tick 1 is 3000 ns late: tick 2 is still due on the schedule.
+        assert_eq!(w.predict(1, 1_000 + p + 3_000), 1_000 + 2 * p);
+        // An earlier-than-estimated tick refines the schedule.
+        assert_eq!(w.predict(2, 900 + 2 * p), 900 + 3 * p);
+        // A restart of the schedule (more than a period later) resets it.
+        assert_eq!(w.predict(3, 900 + 3 * p + 5 * p), 900 + 3 * p + 5 * p + p);
+        // Tick numbers larger than the clock can hold: the last instant plus a period.
+        assert_eq!(w.predict(u64::MAX, 5), 5 + p);
     }
 
     #[test]
