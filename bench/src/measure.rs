@@ -294,8 +294,10 @@ mod tests {
         )
         .expect("fake transport");
         assert!(rec.skipped >= 2, "skipped {}", rec.skipped);
-        // No back-to-back catch-up: the ping after the overrun still waits for a deadline.
-        assert!(sent[2] - sent[1] >= 3 * period, "{sent:?}");
+        // No back-to-back catch-up: the ping after the overrun waits for the next deadline
+        // (3 periods after ping 1 was due; catching up would send it 2.5 periods after ping 1
+        // was sent). The margin between the two is what ping 1's own wake-up may be late by.
+        assert!(sent[2] - sent[1] >= 11 * period / 4, "{sent:?}");
         assert!(sent[3] - sent[2] >= period / 2, "{sent:?}");
     }
 }
