@@ -71,7 +71,7 @@ impl ControllerTask {
                 );
             }
         }
-        if let Some(sp) = self.setpoints.latest_before(k + 1)? {
+        if let Some(sp) = self.setpoints.latest_before(k.saturating_add(1))? {
             self.setpoint = Some(sp);
         }
         Ok(())

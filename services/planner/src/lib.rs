@@ -82,10 +82,11 @@ impl Task for PlannerTask {
         }
         if let Some((traj, k0)) = &self.plan {
             // A plant that restarts its tick count is a new run: hold at the plan's start.
-            let t = (k + 1).saturating_sub(*k0) as f64 * self.period_s;
-            let mut sp = setpoint(traj, k + 1, t, self.section.preview_s);
+            let next = k.saturating_add(1);
+            let t = next.saturating_sub(*k0) as f64 * self.period_s;
+            let mut sp = setpoint(traj, next, t, self.section.preview_s);
             sp.header = Header {
-                tick: k + 1,
+                tick: next,
                 ..at.header()
             };
             self.out.publish(sp)?;

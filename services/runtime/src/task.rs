@@ -199,7 +199,7 @@ impl Executor {
             if let Some((h, t_recv, t_done)) = deferred.take() {
                 self.finish_tick(&h, t_recv, t_done, &mut receive, &mut work)?;
                 waiter.after_message(trigger)?;
-                task.prepare(h.tick + 1).map_err(task_err)?;
+                task.prepare(h.tick.saturating_add(1)).map_err(task_err)?;
             }
             let Some(msg) = waiter.next(trigger, IDLE_AFTER)? else {
                 task.idle().map_err(task_err)?;
