@@ -66,9 +66,11 @@ fn run_with(strategy: WaitStrategy, tag: &str) {
         ..TaskSettings::default()
     };
     let exec = Executor::with_runtime(rt, settings).expect("executor");
+    // Buffers deep enough that a test thread descheduled for a while on a loaded machine still
+    // finds every tick (losses would be counted in `report.lost`).
     let states = exec
         .runtime()
-        .subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 8)
+        .subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 256)
         .expect("trigger");
     let allocations = Arc::new(Mutex::new(None));
     let mut task = Echo {
@@ -93,7 +95,7 @@ fn run_with(strategy: WaitStrategy, tag: &str) {
             .publisher::<PlantState>(PLANT_STATE, ServiceQos::SINGLE)
             .expect("state publisher");
         let mut cmds = rt
-            .subscriber::<Command>("xcav/ctrl/boom/command", ServiceQos::SINGLE, 8)
+            .subscriber::<Command>("xcav/ctrl/boom/command", ServiceQos::SINGLE, 256)
             .expect("command subscriber");
         // Give the executor time to report ready and start waiting.
         std::thread::sleep(Duration::from_millis(50));
