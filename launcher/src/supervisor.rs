@@ -358,9 +358,11 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
         }
     }
     let outcome = supervise(&stack, &rt, &mut statuses, &mut control, &mut procs);
+    // The launcher's ports and node go before the domain's leftovers are cleaned up below.
+    drop((statuses, control));
     stop_all(&mut procs);
     let mut failed: Vec<String> = Vec::new();
-    let mut statuses = Vec::with_capacity(procs.len());
+    let mut exits = Vec::with_capacity(procs.len());
     for p in &procs {
         let shown = match p.exit {
             Some(st) => match (
@@ -373,14 +375,18 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
             },
             None => "unknown".into(),
         };
-        statuses.push(format!("{}={shown}", p.spec.name));
+        exits.push(format!("{}={shown}", p.spec.name));
         if let Some(st) = p.exit {
             if !st.success() && p.spec.critical {
                 failed.push(format!("{} ({st})", p.spec.name));
             }
         }
     }
-    eprintln!("xcav: exit statuses: {}", statuses.join(" "));
+    eprintln!("xcav: exit statuses: {}", exits.join(" "));
+    // Our own node goes first; then, if nothing else of the domain lives, its iceoryx2
+    // management segment (iceoryx2 leaves one per domain in /dev/shm).
+    drop(rt);
+    domain.remove_management_segment();
     let table = ProcessTable::of(&procs);
     let _ = std::fs::remove_dir_all(&run_dir);
     let code = match outcome {

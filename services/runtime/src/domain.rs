@@ -77,6 +77,39 @@ impl Domain {
         (removed, failed)
     }
 
+    /// Removes the management segment iceoryx2 keeps in `/dev/shm` for this domain's prefix (it
+    /// never removes it itself), once no node of the domain is alive. Returns the number of
+    /// files removed; with live nodes, removes nothing.
+    ///
+    /// Only files named `<prefix><40 hex digits>_…global_mgmt` match, so a domain whose name
+    /// extends this one's (`a` and `a_b`) is never touched.
+    pub fn remove_management_segment(&self) -> usize {
+        if self.live_nodes() > 0 {
+            return 0;
+        }
+        let prefix = format!("xcav_{}_", self.name);
+        let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+            return 0;
+        };
+        let mut removed = 0;
+        for e in entries.flatten() {
+            let file = e.file_name().to_string_lossy().into_owned();
+            let Some(rest) = file.strip_prefix(&prefix) else {
+                continue;
+            };
+            let hash_then_node = rest.len() > 41
+                && rest.as_bytes()[..40].iter().all(u8::is_ascii_hexdigit)
+                && rest.as_bytes()[40] == b'_';
+            if hash_then_node
+                && file.ends_with(".global_mgmt")
+                && std::fs::remove_file(e.path()).is_ok()
+            {
+                removed += 1;
+            }
+        }
+        removed
+    }
+
     /// Number of live nodes in this domain (used to check that a stack has fully stopped).
     pub fn live_nodes(&self) -> usize {
         let mut alive = 0;
@@ -93,6 +126,47 @@ impl Domain {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_management_segment_goes_once_the_domain_is_empty() {
+        let name = format!("seg{}", std::process::id());
+        let d = Domain::new(&name).expect("domain");
+        let longer = Domain::new(&format!("{name}_b")).expect("domain");
+        let count = |d: &Domain| {
+            std::fs::read_dir("/dev/shm")
+                .map(|es| {
+                    es.flatten()
+                        .filter(|e| {
+                            let f = e.file_name().to_string_lossy().into_owned();
+                            f.starts_with(&format!("xcav_{}_", d.name()))
+                                && f.ends_with(".global_mgmt")
+                                && !f[format!("xcav_{}_", d.name()).len()..].starts_with("b_")
+                        })
+                        .count()
+                })
+                .unwrap_or(0)
+        };
+        let node = NodeBuilder::new()
+            .config(d.config())
+            .create::<ipc::Service>()
+            .expect("node");
+        let other = NodeBuilder::new()
+            .config(longer.config())
+            .create::<ipc::Service>()
+            .expect("node");
+        assert_eq!(count(&d), 1, "iceoryx2 created the segment");
+        assert_eq!(d.remove_management_segment(), 0, "a live node keeps it");
+        drop(node);
+        assert_eq!(d.remove_management_segment(), 1);
+        assert_eq!(count(&d), 0);
+        assert_eq!(
+            count(&longer),
+            1,
+            "the longer domain's segment is untouched"
+        );
+        drop(other);
+        assert_eq!(longer.remove_management_segment(), 1);
+    }
 
     #[test]
     fn names_are_validated() {
