@@ -412,7 +412,9 @@ impl LatencyReport {
         json!({ "rows": rows })
     }
 
-    /// Draws the cumulative distribution of every µs hop with samples, log x axis in µs.
+    /// Draws the cumulative distribution of the critical-path hops (plant publish, state →
+    /// controller, sensor → command, command → plant, sensor → actuator, period error, learner
+    /// step) that have samples, log x axis in µs.
     pub fn write_cdf_png(&self, path: &Path) -> Result<(), xcav_plot::PlotError> {
         // The critical path only: thirty curves in one chart cannot be read.
         let key = |hop: &str| {
