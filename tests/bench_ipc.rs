@@ -56,21 +56,10 @@ fn files_with_prefix(prefix: &str) -> Vec<String> {
 
 /// Live processes whose command line names `needle`.
 fn processes_naming(needle: &str) -> Vec<u32> {
-    let mut found = Vec::new();
-    let Ok(entries) = std::fs::read_dir("/proc") else {
-        return found;
-    };
-    for e in entries.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let cmdline = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
-        let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
-        if String::from_utf8_lossy(&cmdline).contains(needle) && !stat.contains(") Z ") {
-            found.push(pid);
-        }
-    }
-    found
+    common::live_processes(|dir| {
+        let cmdline = std::fs::read(dir.join("cmdline")).unwrap_or_default();
+        String::from_utf8_lossy(&cmdline).contains(needle)
+    })
 }
 
 #[test]

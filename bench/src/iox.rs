@@ -13,7 +13,7 @@ use iceoryx2::prelude::*;
 use xcav_runtime::{clock, Domain, Shutdown};
 
 use crate::frame::{Frame, Payload, Stamps, SEQ_STOP};
-use crate::measure::{ping_pong, Echo, Recorded};
+use crate::measure::{ping_pong, spin_until, Echo, Recorded};
 use crate::peer::Peer;
 use crate::{signal_ready, BenchError, Ctx, PeerArgs, Transport};
 
@@ -267,23 +267,7 @@ impl<const N: usize> Ports<N> {
         until_ns: u64,
         shutdown: &Shutdown,
     ) -> Result<Option<(Stamps, u64)>, BenchError> {
-        let mut polls = 0u32;
-        loop {
-            if let Some(x) = self.try_take()? {
-                return Ok(Some(x));
-            }
-            polls = polls.wrapping_add(1);
-            // The clock costs about as much as a poll; look at it every 64 polls.
-            if polls & 63 == 0 {
-                if clock::now_ns() >= until_ns {
-                    return Ok(None);
-                }
-                if shutdown.requested() {
-                    return Err(BenchError::Interrupted);
-                }
-            }
-            std::hint::spin_loop();
-        }
+        spin_until(|| self.try_take(), until_ns, shutdown)
     }
 
     /// Sleeps on the listener until a frame arrives or `until_ns` passes (`None`).

@@ -104,6 +104,32 @@ impl Drop for NoTimerSlack {
     }
 }
 
+/// Busy-polls `take` until it yields a message or `until_ns` passes (`None`); the one polling
+/// loop of every polled transport, so all of them cost the same per poll.
+pub fn spin_until<T>(
+    mut take: impl FnMut() -> Result<Option<T>, BenchError>,
+    until_ns: u64,
+    shutdown: &Shutdown,
+) -> Result<Option<T>, BenchError> {
+    let mut polls = 0u32;
+    loop {
+        if let Some(x) = take()? {
+            return Ok(Some(x));
+        }
+        polls = polls.wrapping_add(1);
+        // The clock costs about as much as a poll; look at it every 64 polls.
+        if polls & 63 == 0 {
+            if clock::now_ns() >= until_ns {
+                return Ok(None);
+            }
+            if shutdown.requested() {
+                return Err(BenchError::Interrupted);
+            }
+        }
+        std::hint::spin_loop();
+    }
+}
+
 /// Runs `warmup + samples` pings through `exchange` (send ping `seq`, wait for its echo) and
 /// records the last `samples`. The first pings fault in pages, fill caches and wake the
 /// peer's CPU, so they are not representative.

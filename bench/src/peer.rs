@@ -92,21 +92,13 @@ impl Peer {
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit());
-        // SAFETY: getpid has no preconditions.
-        let parent = unsafe { libc::getpid() };
+        // B never outlives A, even when A is SIGKILLed.
+        xcav_runtime::die_with_parent(&mut cmd);
         let keep: Vec<RawFd> = inherit.to_vec();
-        // SAFETY: only async-signal-safe calls (prctl, getppid, fcntl, _exit) run between fork
-        // and exec, and `keep` is only read.
+        // SAFETY: only async-signal-safe calls (fcntl) run between fork and exec, and `keep`
+        // is only read.
         unsafe {
             cmd.pre_exec(move || {
-                // B never outlives A, even when A is SIGKILLed.
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                // A died between fork and prctl: the signal would never come.
-                if libc::getppid() != parent {
-                    libc::_exit(1);
-                }
                 for &fd in &keep {
                     if libc::fcntl(fd, libc::F_SETFD, 0) != 0 {
                         return Err(std::io::Error::last_os_error());

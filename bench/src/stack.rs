@@ -10,7 +10,7 @@ use shm_types::Message;
 use xcav_runtime::{clock, Domain, Runtime, ServiceQos, Shutdown, Subscriber, Waiter};
 
 use crate::frame::{Payload, Stamps, SEQ_STOP};
-use crate::measure::{ping_pong, Echo, Recorded};
+use crate::measure::{ping_pong, spin_until, Echo, Recorded};
 use crate::peer::Peer;
 use crate::{signal_ready, BenchError, Ctx, PeerArgs, Transport};
 
@@ -23,23 +23,7 @@ fn spin<T: Message>(
     until_ns: u64,
     shutdown: &Shutdown,
 ) -> Result<Option<T>, BenchError> {
-    let mut polls = 0u32;
-    loop {
-        if let Some(m) = sub.try_recv()? {
-            return Ok(Some(m));
-        }
-        polls = polls.wrapping_add(1);
-        // Same clock-check cadence as the raw iceoryx2 poll, so both loops cost the same.
-        if polls & 63 == 0 {
-            if clock::now_ns() >= until_ns {
-                return Ok(None);
-            }
-            if shutdown.requested() {
-                return Err(BenchError::Interrupted);
-            }
-        }
-        std::hint::spin_loop();
-    }
+    spin_until(|| Ok(sub.try_recv()?), until_ns, shutdown)
 }
 
 fn stamps<T: Message>(m: &T) -> Stamps {

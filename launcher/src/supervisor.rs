@@ -1,7 +1,6 @@
 //! Starting, supervising and stopping a stack.
 
 use std::io::{BufRead, BufReader};
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
@@ -231,20 +230,8 @@ fn spawn(spec: &ProcessSpec, stack: &Stack, stack_file: &Path, domain: &Domain) 
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
-    let parent = std::process::id() as libc::pid_t;
-    // SAFETY: only async-signal-safe calls between fork and exec.
-    unsafe {
-        cmd.pre_exec(move || {
-            // Children never outlive the launcher, even when it is killed with SIGKILL.
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            if libc::getppid() != parent {
-                libc::_exit(1);
-            }
-            Ok(())
-        });
-    }
+    // Children never outlive the launcher, even when it is killed with SIGKILL.
+    xcav_runtime::die_with_parent(&mut cmd);
     let mut child = cmd
         .spawn()
         .with_context(|| format!("process `{}`: cannot start `{}`", spec.name, argv.join(" ")))?;
@@ -522,27 +509,11 @@ struct ProcessRow {
     cpu_percent: Option<f64>,
 }
 
-fn wait_name(code: u32) -> &'static str {
-    match code {
-        shm_types::WAIT_BLOCK => "block",
-        shm_types::WAIT_SPIN => "spin",
-        shm_types::WAIT_SPIN_YIELD => "spin-yield",
-        shm_types::WAIT_DEADLINE => "deadline",
-        shm_types::WAIT_AFTER => "after",
-        shm_types::WAIT_NONE => "-",
-        _ => "?",
-    }
-}
-
 /// The settings named by `bits`, with their values: policy, priority and CPUs as in `st`.
 fn rt_bits(bits: u32, policy: u32, priority: u32, cpus: &[usize]) -> String {
     let mut parts = Vec::new();
     if bits & shm_types::RT_SCHED != 0 {
-        let policy = match policy {
-            shm_types::SCHED_FIFO_POLICY => "fifo",
-            shm_types::SCHED_RR_POLICY => "rr",
-            _ => "other",
-        };
+        let policy = xcav_stack::SchedPolicy::from_code(policy).name();
         parts.push(format!("{policy} {priority}"));
     }
     if bits & shm_types::RT_AFFINITY != 0 {
@@ -580,7 +551,7 @@ impl ProcessTable {
                         let cpus: Vec<usize> =
                             (0..64).filter(|c| st.cpu_mask & (1u64 << c) != 0).collect();
                         (
-                            wait_name(st.wait),
+                            xcav_stack::WaitStrategy::name_of_code(st.wait),
                             rt_bits(st.rt_granted, st.sched_policy, st.sched_priority, &cpus),
                             rt_bits(
                                 st.rt_refused,

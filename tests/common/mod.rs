@@ -127,9 +127,8 @@ pub fn run_xcav(args: &[&str], timeout: Duration) -> Output {
     Launcher::start(args).finish(timeout)
 }
 
-/// Processes (other than us) whose environment names `domain`.
-pub fn processes_in_domain(domain: &str) -> Vec<u32> {
-    let needle = format!("XCAV_DOMAIN={domain}");
+/// Live processes (zombies excluded) whose `/proc/<pid>` directory satisfies `matches`.
+pub fn live_processes(matches: impl Fn(&std::path::Path) -> bool) -> Vec<u32> {
     let mut found = Vec::new();
     let Ok(entries) = std::fs::read_dir("/proc") else {
         return found;
@@ -138,17 +137,24 @@ pub fn processes_in_domain(domain: &str) -> Vec<u32> {
         let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
             continue;
         };
-        if let Ok(env) = std::fs::read(e.path().join("environ")) {
-            if env.split(|b| *b == 0).any(|kv| kv == needle.as_bytes()) {
-                // Zombies already exited; only count live processes.
-                let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
-                if !stat.contains(") Z ") {
-                    found.push(pid);
-                }
+        if matches(&e.path()) {
+            // Zombies already exited; only count live processes.
+            let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+            if !stat.contains(") Z ") {
+                found.push(pid);
             }
         }
     }
     found
+}
+
+/// Processes (other than us) whose environment names `domain`.
+pub fn processes_in_domain(domain: &str) -> Vec<u32> {
+    let needle = format!("XCAV_DOMAIN={domain}");
+    live_processes(|dir| {
+        std::fs::read(dir.join("environ"))
+            .is_ok_and(|env| env.split(|b| *b == 0).any(|kv| kv == needle.as_bytes()))
+    })
 }
 
 /// Waits until no process of `domain` is left (children exit asynchronously after the launcher).

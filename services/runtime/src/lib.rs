@@ -21,6 +21,7 @@
 
 #![warn(missing_docs)]
 
+mod child;
 pub mod clock;
 mod domain;
 mod lifecycle;
@@ -33,6 +34,7 @@ mod task;
 mod tick;
 mod wait;
 
+pub use child::die_with_parent;
 pub use domain::{Domain, DomainError};
 pub use lifecycle::Lifecycle;
 pub use plant::{

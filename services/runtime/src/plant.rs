@@ -13,7 +13,7 @@ use shm_types::{
 use crate::task::TaskError;
 use crate::{
     clock, Barrier, BarrierOutcome, Domain, LatencyHistogram, LatencySummary, Lifecycle,
-    PeriodicClock, Runtime, RuntimeError, ServiceQos, Subscriber, TaskSettings, Waiter,
+    PeriodicClock, Runtime, RuntimeError, ServiceQos, Subscriber, TaskSettings,
 };
 
 /// Chooses the command to apply for each cylinder from the newest received ones.
@@ -259,14 +259,8 @@ impl PlantRunner {
     fn run_loop<P: PlantTask>(&mut self, task: &mut P) -> Result<PlantReport, RuntimeError> {
         let s = self.settings.clone();
         let lockstep = s.task.lockstep;
-        let granted = if lockstep {
-            crate::Granted::current()
-        } else {
-            s.task.realtime.apply()
-        };
-        let mut waiter = Waiter::new(s.task.wait, s.task.period_ns, lockstep);
-        crate::realtime::remove_timer_slack();
-        self.life.ready(s.task.wait.code(), &granted)?;
+        // The plant sleeps on its deadlines whatever the strategy: always precise.
+        let mut waiter = crate::task::enter_loop(&s.task, &mut self.life, true)?;
 
         // The launcher's start: by then every participant's subscribers exist.
         let start = loop {
@@ -355,7 +349,6 @@ impl PlantRunner {
                             None => break,
                         }
                     }
-                    waiter.after_message(sub)?;
                 }
             }
             t_actuated = clock::now_ns();
@@ -366,6 +359,10 @@ impl PlantRunner {
                 sensor_to_actuator.miss();
             }
             task.actuate(tick, &applied.u).map_err(RuntimeError::Task)?;
+            // Stale wake-ups of polled commands, cleared after actuation: off the critical path.
+            for sub in self.commands.iter_mut() {
+                waiter.after_message(sub)?;
+            }
             ran += 1;
         }
         Ok(PlantReport {

@@ -50,6 +50,15 @@ impl SchedPolicy {
         }
     }
 
+    /// The policy of a wire value (`SCHED_*_POLICY`); unknown values read as `Other`.
+    pub fn from_code(code: u32) -> Self {
+        match code {
+            SCHED_FIFO_POLICY => Self::Fifo,
+            SCHED_RR_POLICY => Self::Rr,
+            _ => Self::Other,
+        }
+    }
+
     /// Lower-case name as in the stack file.
     pub fn name(self) -> &'static str {
         match self {

@@ -173,17 +173,8 @@ impl Executor {
         trigger: &mut Subscriber<T::Trigger>,
         task: &mut T,
     ) -> Result<TaskReport, RuntimeError> {
-        let s = &self.settings;
-        let granted = if s.lockstep {
-            crate::Granted::current()
-        } else {
-            s.realtime.apply()
-        };
-        let mut waiter = Waiter::new(s.wait, s.period_ns, s.lockstep);
-        if matches!(waiter.strategy(), WaitStrategy::Deadline { .. }) {
-            remove_timer_slack();
-        }
-        self.life.ready(s.wait.code(), &granted)?;
+        let precise = matches!(self.settings.wait, WaitStrategy::Deadline { .. });
+        let mut waiter = enter_loop(&self.settings, &mut self.life, precise)?;
 
         let mut receive = LatencyHistogram::new();
         let mut work = LatencyHistogram::new();
@@ -235,6 +226,26 @@ impl Executor {
         task.stop(&report).map_err(task_err)?;
         Ok(report)
     }
+}
+
+/// What every loop does before its first wait: applies the realtime settings (realtime runs
+/// only), removes the timer slack where sleeps must end on time (`precise`), and reports ready
+/// with the wait strategy and what the OS granted.
+pub(crate) fn enter_loop(
+    s: &TaskSettings,
+    life: &mut Lifecycle,
+    precise: bool,
+) -> Result<Waiter, RuntimeError> {
+    let granted = if s.lockstep {
+        crate::Granted::current()
+    } else {
+        s.realtime.apply()
+    };
+    if precise {
+        remove_timer_slack();
+    }
+    life.ready(s.wait.code(), &granted)?;
+    Ok(Waiter::new(s.wait, s.period_ns, s.lockstep))
 }
 
 impl Executor {

@@ -16,7 +16,9 @@
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
-use shm_types::{Message, WAIT_AFTER, WAIT_BLOCK, WAIT_DEADLINE, WAIT_SPIN, WAIT_SPIN_YIELD};
+use shm_types::{
+    Message, WAIT_AFTER, WAIT_BLOCK, WAIT_DEADLINE, WAIT_NONE, WAIT_SPIN, WAIT_SPIN_YIELD,
+};
 
 use crate::{clock, RuntimeError, Subscriber};
 
@@ -86,12 +88,19 @@ impl WaitStrategy {
 
     /// The stack-file name.
     pub fn name(&self) -> &'static str {
-        match self {
-            Self::Block => "block",
-            Self::Spin { .. } => "spin",
-            Self::SpinYield { .. } => "spin-yield",
-            Self::Deadline { .. } => "deadline",
-            Self::After { .. } => "after",
+        Self::name_of_code(self.code())
+    }
+
+    /// The stack-file name of a wire value (`WAIT_*`): `-` for `WAIT_NONE`, `?` if unknown.
+    pub fn name_of_code(code: u32) -> &'static str {
+        match code {
+            WAIT_BLOCK => "block",
+            WAIT_SPIN => "spin",
+            WAIT_SPIN_YIELD => "spin-yield",
+            WAIT_DEADLINE => "deadline",
+            WAIT_AFTER => "after",
+            WAIT_NONE => "-",
+            _ => "?",
         }
     }
 
