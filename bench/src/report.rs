@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use serde::Serialize;
+use xcav_plot::Style;
 use xcav_runtime::LatencySummary;
 
 use crate::frame::Payload;
@@ -225,13 +226,13 @@ impl Report {
         transports.dedup();
         for t in transports {
             let rows: Vec<&Row> = self.rows.iter().filter(|r| r.transport == t).collect();
-            for (label, dashed, q) in [
+            for (label, style, q) in [
                 (
                     "p50",
-                    false,
+                    Style::Line,
                     (|l: &LatencySummary| l.p50_ns) as fn(&LatencySummary) -> u64,
                 ),
-                ("p99", true, |l: &LatencySummary| l.p99_ns),
+                ("p99", Style::Dashed, |l: &LatencySummary| l.p99_ns),
             ] {
                 series.push(xcav_plot::Series {
                     name: format!("{} {label}", t.name()),
@@ -239,7 +240,7 @@ impl Report {
                         .iter()
                         .map(|r| (r.bytes as f64, us(q(&r.summary.one_way))))
                         .collect(),
-                    dashed,
+                    style,
                 });
             }
         }
@@ -352,20 +353,20 @@ mod tests {
     fn the_chart_has_a_solid_median_and_a_dashed_p99_per_transport() {
         let c = report().chart();
         assert!(c.x_log && c.y_log);
-        let names: Vec<(&str, bool)> = c
+        let names: Vec<(&str, Style)> = c
             .series
             .iter()
-            .map(|s| (s.name.as_str(), s.dashed))
+            .map(|s| (s.name.as_str(), s.style))
             .collect();
         assert_eq!(
             names,
             [
-                ("iox-poll p50", false),
-                ("iox-poll p99", true),
-                ("stack-poll p50", false),
-                ("stack-poll p99", true),
-                ("pipe p50", false),
-                ("pipe p99", true)
+                ("iox-poll p50", Style::Line),
+                ("iox-poll p99", Style::Dashed),
+                ("stack-poll p50", Style::Line),
+                ("stack-poll p99", Style::Dashed),
+                ("pipe p50", Style::Line),
+                ("pipe p99", Style::Dashed)
             ]
         );
         assert_eq!(c.series[0].points.len(), 2);

@@ -86,19 +86,7 @@ pub fn height_error_stats(t: &[f64], e_z_m: &[f64]) -> HeightErrorStats {
     let max_abs_cm = e.iter().fold(0.0f64, |m, x| m.max(x.abs())) * 100.0;
     let within = |lim: f64| e.iter().filter(|x| x.abs() <= lim).count() as f64 / n as f64;
 
-    // Trailing-window moving RMSE with two pointers (windows shorter at the start).
-    let window = 2.0;
-    let mut mov = vec![0.0; n];
-    let mut lo = 0;
-    let mut ss = 0.0;
-    for k in 0..n {
-        ss += e[k] * e[k];
-        while t[k] - t[lo] > window {
-            ss -= e[lo] * e[lo];
-            lo += 1;
-        }
-        mov[k] = (ss.max(0.0) / (k - lo + 1) as f64).sqrt();
-    }
+    let mov = trailing_rms(&t[..n], e, 2.0);
     let mut conv = None;
     for k in (0..n).rev() {
         if mov[k] >= 0.02 {
@@ -116,9 +104,76 @@ pub fn height_error_stats(t: &[f64], e_z_m: &[f64]) -> HeightErrorStats {
     }
 }
 
+/// Trailing-window RMS of `err` sampled at increasing times `t` [s]: entry k covers the samples
+/// with t[k] − `window` < t ≤ t[k].
+pub fn trailing_rms(t: &[f64], err: &[f64], window: f64) -> Vec<f64> {
+    let n = t.len().min(err.len());
+    let mut out = vec![0.0; n];
+    let (mut lo, mut ss) = (0, 0.0);
+    for k in 0..n {
+        ss += err[k] * err[k];
+        while t[k] - t[lo] >= window {
+            ss -= err[lo] * err[lo];
+            lo += 1;
+        }
+        out[k] = (ss.max(0.0) / (k - lo + 1) as f64).sqrt();
+    }
+    out
+}
+
+/// Convergence time of a learning run: the time from `t_start` (the first learning update)
+/// until the trailing-window RMS of `err` (window `window` s) stays within `factor` × its final
+/// value (the RMS over the last window) for the rest of the run. `None` without samples after
+/// `t_start`. Samples before `t_start` count in the windows, not in the time.
+pub fn convergence_time(
+    t: &[f64],
+    err: &[f64],
+    window: f64,
+    factor: f64,
+    t_start: f64,
+) -> Option<f64> {
+    let rms = trailing_rms(t, err, window);
+    let (&last_t, &last) = (t.get(rms.len().checked_sub(1)?)?, rms.last()?);
+    if last_t < t_start {
+        return None;
+    }
+    let limit = factor.max(1.0) * last;
+    // The settled tail: the longest suffix within the limit (it holds the last sample).
+    let mut first = rms.len() - 1;
+    while first > 0 && rms[first - 1] <= limit {
+        first -= 1;
+    }
+    Some((t[first] - t_start).max(0.0))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn convergence_time_of_a_known_decay() {
+        // Error 1.0 until t = 10 s, then 0.1: with a 2 s window the trailing RMS reaches
+        // 1.5 × 0.1 once the window holds (almost) only small samples: sqrt((m·1 + (200−m)·0.01)/200)
+        // ≤ 0.15 ⇔ m ≤ 2 samples, i.e. from t = 11.97 s.
+        let t: Vec<f64> = (0..3000).map(|k| k as f64 * 0.01).collect();
+        let e: Vec<f64> = t
+            .iter()
+            .map(|&x| if x < 10.0 { 1.0 } else { 0.1 })
+            .collect();
+        let c = convergence_time(&t, &e, 2.0, 1.5, 5.0).expect("converges");
+        assert!((c - 6.97).abs() < 0.015, "{c}");
+        // A run that is within bounds from the first update converges at once.
+        assert_eq!(
+            convergence_time(&t, &vec![0.2; 3000], 2.0, 1.5, 5.0),
+            Some(0.0)
+        );
+        // A late excursion moves the time past it.
+        let mut late = e.clone();
+        late[2500] = 5.0;
+        let c2 = convergence_time(&t, &late, 2.0, 1.5, 5.0).unwrap();
+        assert!(c2 > 20.0 - 0.01, "{c2}");
+        assert_eq!(convergence_time(&t, &e, 2.0, 1.5, 40.0), None);
+    }
 
     #[test]
     fn rmse_and_percent() {

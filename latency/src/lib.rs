@@ -439,7 +439,11 @@ impl LatencyReport {
                     .map(|(ns, f)| (ns as f64 / 1000.0, f))
                     .collect(),
                 // Past the ten base colours, alternate blocks of ten are dashed to tell them apart.
-                dashed: (i / 10) % 2 == 1,
+                style: if (i / 10) % 2 == 1 {
+                    xcav_plot::Style::Dashed
+                } else {
+                    xcav_plot::Style::Line
+                },
             })
             .collect();
         // Tall enough for a legend entry per series beside the curves.

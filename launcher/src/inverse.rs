@@ -1,10 +1,11 @@
-//! Inverse-model samples from a recording: features (speed, acceleration, Δp_sys) at tick k,
-//! estimated offline with the zero-phase filters of `excavator` (no lag), against the command of
-//! tick k − d. One definition for training (`xcav train`) and for model accuracy
-//! (`xcav evaluate`).
+//! Inverse-model samples from a recording: features (speed, acceleration, Δp_sys) at tick k
+//! against the command of tick k − d, as `excavator::features` defines them. One definition for
+//! training (`xcav train`) and for model accuracy (`xcav evaluate`); features are either
+//! estimated from the sensors with the pipeline's smoother (centred, no lag) or, on the
+//! simulator, the plant's true values.
 
 use anyhow::{bail, Result};
-use excavator::estimation::{zero_phase_derivatives, zero_phase_lowpass};
+use excavator::Smoother;
 use shm_types::N_CYLINDERS;
 use xcav_recorder::Recording;
 
@@ -12,11 +13,20 @@ use xcav_recorder::Recording;
 pub struct Signals {
     v: [Vec<f64>; N_CYLINDERS],
     a: [Vec<f64>; N_CYLINDERS],
-    dp: Vec<f64>,
+    dp: [Vec<f64>; N_CYLINDERS],
     u: [Vec<Option<f64>>; N_CYLINDERS],
 }
 
-pub fn signals(rec: &Recording, file: &str) -> Result<(Signals, f64)> {
+/// Where the features come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Features {
+    /// Estimated from the sensors with a centred smoother of this half-width per cylinder.
+    Smoothed([usize; N_CYLINDERS]),
+    /// The simulator's true speed, acceleration and Δp_sys (`xcav/plant/truth`).
+    Truth,
+}
+
+fn check_grid(rec: &Recording, file: &str) -> Result<f64> {
     let n = rec.states.len();
     if n < 200 {
         bail!("{file}: only {n} plant states; a training run needs at least 200");
@@ -32,16 +42,54 @@ pub fn signals(rec: &Recording, file: &str) -> Result<(Signals, f64)> {
     if !(dt.is_finite() && dt > 0.0) {
         bail!("{file}: topic `xcav/plant/state`: field `time_s` does not increase");
     }
+    Ok(dt)
+}
+
+/// The signals of a recording with features from `features`; returns them and the period [s].
+pub fn signals(rec: &Recording, file: &str, features: Features) -> Result<(Signals, f64)> {
+    let dt = check_grid(rec, file)?;
+    let n = rec.states.len();
     let tick0 = rec.states[0].header.tick;
-    let mut v: [Vec<f64>; N_CYLINDERS] = Default::default();
-    let mut a: [Vec<f64>; N_CYLINDERS] = Default::default();
-    let mut u: [Vec<Option<f64>>; N_CYLINDERS] = Default::default();
+    let mut sig = Signals {
+        v: Default::default(),
+        a: Default::default(),
+        dp: Default::default(),
+        u: Default::default(),
+    };
+    match features {
+        Features::Smoothed(windows) => {
+            let dp_raw: Vec<f64> = rec.states.iter().map(|st| st.dp_sys).collect();
+            for (c, &window) in windows.iter().enumerate() {
+                let sm = Smoother::new(window, dt)?;
+                let s: Vec<f64> = rec.states.iter().map(|st| st.s[c]).collect();
+                let out = sm.smooth(&s);
+                sig.v[c] = out.v;
+                sig.a[c] = out.a;
+                sig.dp[c] = sm.smooth(&dp_raw).s;
+            }
+        }
+        Features::Truth => {
+            if rec.truths.len() != n
+                || rec
+                    .truths
+                    .iter()
+                    .zip(&rec.states)
+                    .any(|(t, s)| t.header.tick != s.header.tick)
+            {
+                bail!(
+                    "{file}: topic `xcav/plant/truth` does not match `xcav/plant/state` tick for tick \
+                     (true features exist only on the simulator)"
+                );
+            }
+            for c in 0..N_CYLINDERS {
+                sig.v[c] = rec.truths.iter().map(|t| t.v[c]).collect();
+                sig.a[c] = rec.truths.iter().map(|t| t.a[c]).collect();
+                sig.dp[c] = rec.truths.iter().map(|t| t.dp_sys).collect();
+            }
+        }
+    }
     for c in 0..N_CYLINDERS {
-        let s: Vec<f64> = rec.states.iter().map(|st| st.s[c]).collect();
-        let (vc, ac) = zero_phase_derivatives(&s, dt, 4.0);
-        v[c] = vc;
-        a[c] = ac;
-        u[c] = vec![None; n];
+        sig.u[c] = vec![None; n];
         for cmd in &rec.commands[c] {
             if let Some(i) = cmd
                 .header
@@ -50,13 +98,11 @@ pub fn signals(rec: &Recording, file: &str) -> Result<(Signals, f64)> {
                 .map(|i| i as usize)
                 .filter(|i| *i < n)
             {
-                u[c][i] = Some(cmd.u);
+                sig.u[c][i] = Some(cmd.u);
             }
         }
     }
-    let dp_raw: Vec<f64> = rec.states.iter().map(|st| st.dp_sys).collect();
-    let dp = zero_phase_lowpass(&dp_raw, dt, 4.0);
-    Ok((Signals { v, a, dp, u }, dt))
+    Ok((sig, dt))
 }
 
 /// Dead time in ticks: the shift that best correlates command and speed.
@@ -65,7 +111,7 @@ pub fn delay_ticks(sig: &[Signals], c: usize, min_speed: f64) -> usize {
     for d in 0..=30 {
         let (mut suv, mut suu, mut svv) = (0.0, 0.0, 0.0);
         for s in sig {
-            for k in d..s.dp.len() {
+            for k in d..s.v[c].len() {
                 let v = s.v[c][k];
                 if let Some(u) = s.u[c][k - d].filter(|_| v.abs() >= min_speed) {
                     suv += u * v;
@@ -98,7 +144,7 @@ where
 {
     let mut x = [0.0; 4];
     let n = inputs.len().min(x.len());
-    for k in delay..sig.dp.len() {
+    for k in delay..sig.v[c].len() {
         let Some(u) = sig.u[c][k - delay] else {
             continue;
         };
@@ -109,7 +155,8 @@ where
             *xi = match name.as_str() {
                 "speed" => sig.v[c][k],
                 "acceleration" => sig.a[c][k],
-                "dp_sys" => sig.dp[k],
+                "dp_sys" => sig.dp[c][k],
+                "direction" => excavator::features::direction(sig.v[c][k]),
                 other => bail!("unknown model feature `{other}`"),
             };
         }

@@ -1,9 +1,10 @@
 //! `xcav train`: recordings → the three golden-sample cylinder models (paper Table 1).
 //!
-//! Inverse-model samples are built offline with the zero-phase filters of `excavator` (no lag):
-//! features (speed, acceleration, Δp_sys) at tick k, target the command of tick k − d, where the
-//! dead time d is found per cylinder by maximising the correlation between command and speed.
-//! d is stored in the model (`metadata.delay_ticks`) so the online learner aligns the same way.
+//! Inverse-model samples are built offline with the centred smoother of the feature pipeline
+//! (`excavator::features`, no lag): features (speed, acceleration, Δp_sys) at tick k, target the
+//! command of tick k − d, where the dead time d is found per cylinder by maximising the
+//! correlation between command and speed. The pipeline (d, windows, gate) is stored in the
+//! model's metadata, so the learner, the controller and the evaluation use the same one.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -14,7 +15,8 @@ use lomonet::{Dataset, TrainConfig};
 use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_recorder::Recording;
 
-use crate::inverse::{delay_ticks, for_each_sample, signals};
+use crate::inverse::{delay_ticks, for_each_sample, signals, Features};
+use excavator::FeaturePipeline;
 
 /// `xcav train`.
 #[derive(Debug, clap::Args)]
@@ -51,10 +53,13 @@ pub fn table1(cylinder: usize) -> (Vec<&'static str>, usize, f64) {
 pub fn run(a: TrainArgs) -> Result<()> {
     let mut sigs = Vec::new();
     let mut dt = 0.0;
+    // Excitation data: every cylinder's training window is the same (see the pipeline's docs).
+    let windows =
+        [0, 1, 2].map(|c| FeaturePipeline::for_training(c, 0, a.min_speed).train_half_window);
     for p in &a.recordings {
         let file = p.display().to_string();
         let rec = Recording::open(p)?;
-        let (s, d) = signals(&rec, &file)?;
+        let (s, d) = signals(&rec, &file, Features::Smoothed(windows))?;
         sigs.push(s);
         dt = d;
     }
@@ -96,6 +101,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 ("speed".to_string(), "m/s".to_string()),
                 ("acceleration".to_string(), "m/s^2".to_string()),
                 ("dp_sys".to_string(), "bar".to_string()),
+                ("direction".to_string(), "sign".to_string()),
                 ("u".to_string(), "%".to_string()),
             ]),
             ..TrainConfig::default()
@@ -119,9 +125,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
         .with_context(|| format!("training the `{name}` model"))?;
         bar.finish();
         model.set_metadata("cylinder", name);
-        model.set_metadata("delay_ticks", d.to_string());
         model.set_metadata("period_ms", format!("{}", (dt * 1000.0).round()));
-        model.set_metadata("min_speed", format!("{}", a.min_speed));
+        let mut meta = model.metadata().clone();
+        FeaturePipeline::for_training(c, d, a.min_speed).to_metadata(&mut meta);
+        for (k, v) in meta {
+            model.set_metadata(k, v);
+        }
         let pred = model.predict_batch(&val);
         let rmse = excavator::metrics::rmse(&val.y, &pred);
         let r2 = excavator::metrics::r2(&val.y, &pred);

@@ -332,6 +332,11 @@ impl Lmn {
         self.metadata.insert(key.into(), value.into());
     }
 
+    /// Removes one metadata entry; returns its value.
+    pub fn remove_metadata(&mut self, key: &str) -> Option<String> {
+        self.metadata.remove(key)
+    }
+
     /// Hash of input layout, scaling and partition (not weights, not metadata): FNV-1a over
     /// little-endian bytes and f64 bit patterns, identical on every platform.
     pub fn fingerprint(&self) -> u64 {

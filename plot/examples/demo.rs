@@ -1,5 +1,5 @@
 //! Renders a sample chart: `cargo run -p xcav-plot --example demo -- out.png`.
-use xcav_plot::{render_png, Chart, Series};
+use xcav_plot::{render_png, Chart, Series, Style};
 
 fn main() -> Result<(), xcav_plot::PlotError> {
     let out = std::env::args().nth(1).unwrap_or_else(|| "demo.png".into());
@@ -21,17 +21,17 @@ fn main() -> Result<(), xcav_plot::PlotError> {
             Series {
                 name: "plant: sampled → published".into(),
                 points: cdf(20.0),
-                dashed: false,
+                style: Style::Line,
             },
             Series {
                 name: "sensor → command boom".into(),
                 points: cdf(150.0),
-                dashed: false,
+                style: Style::Line,
             },
             Series {
                 name: "sensor → command arm".into(),
                 points: cdf(180.0),
-                dashed: true,
+                style: Style::Dashed,
             },
         ],
     };

@@ -1,5 +1,6 @@
 //! The allocation-free controller tick.
 
+use excavator::{FeatureError, FeaturePipeline, LowPass};
 use lomonet::Lmn;
 use shm_types::{
     Command, Header, PlantState, Setpoint, Weights, MAX_FEATURES, MAX_WEIGHT_PARAMS, PHASE_IDLE,
@@ -12,8 +13,13 @@ pub enum Feature {
     Speed,
     /// `acceleration`: the reference cylinder acceleration at the preview horizon [m/s²].
     Acceleration,
-    /// `dp_sys`: the measured system pressure [bar].
+    /// `dp_sys`: the measured system pressure [bar], low-passed (the model's
+    /// `metadata.dp_sys_lowpass_hz`): raw, its noise would jitter the command.
     DpSys,
+    /// `direction`: the sign of the speed (+1 extending, −1 retracting, 0 standing). With it a
+    /// local linear model carries a per-direction offset, so the inverse's jump across the dead
+    /// band at v = 0 is represented crisply instead of being blurred by the validity functions.
+    Direction,
 }
 
 impl Feature {
@@ -23,6 +29,7 @@ impl Feature {
             "speed" => Some(Self::Speed),
             "acceleration" => Some(Self::Acceleration),
             "dp_sys" => Some(Self::DpSys),
+            "direction" => Some(Self::Direction),
             _ => None,
         }
     }
@@ -40,8 +47,21 @@ pub enum ModelCheckError {
         found: String,
     },
     /// A feature name the controller cannot supply.
-    #[error("field `inputs`: unknown feature `{0}` (known: speed, acceleration, dp_sys)")]
+    #[error(
+        "field `inputs`: unknown feature `{0}` (known: speed, acceleration, dp_sys, direction)"
+    )]
     UnknownFeature(String),
+    /// The model's feature pipeline is missing or invalid.
+    #[error(transparent)]
+    Pipeline(#[from] FeatureError),
+    /// The model was trained at another control period.
+    #[error("field `metadata.period_ms`: the model was trained at {model} ms, the stack runs at {stack} ms")]
+    Period {
+        /// The model's period (or `none`).
+        model: String,
+        /// The stack's period.
+        stack: f64,
+    },
     /// More inputs than the wire can carry.
     #[error("field `inputs`: {0} features, the wire carries at most {MAX_FEATURES} and {MAX_WEIGHT_PARAMS} parameters per local model")]
     TooManyFeatures(usize),
@@ -54,13 +74,20 @@ pub struct CylinderController {
     features: [Feature; MAX_FEATURES],
     n_features: usize,
     kp: f64,
+    dp_filter: LowPass,
     weights_version: u64,
     rejected_weights: u64,
 }
 
 impl CylinderController {
-    /// Checks `model` against `cylinder` and builds the controller; `kp` in % per m.
-    pub fn new(cylinder: usize, model: Lmn, kp: f64) -> Result<Self, ModelCheckError> {
+    /// Checks `model` against `cylinder` and the control period `period_s` and builds the
+    /// controller; `kp` in % per m.
+    pub fn new(
+        cylinder: usize,
+        model: Lmn,
+        kp: f64,
+        period_s: f64,
+    ) -> Result<Self, ModelCheckError> {
         let expected = shm_types::cylinder_name(cylinder).to_string();
         let found = model
             .metadata()
@@ -70,6 +97,18 @@ impl CylinderController {
         if found != expected {
             return Err(ModelCheckError::WrongCylinder { expected, found });
         }
+        let period_ms = period_s * 1000.0;
+        let model_period = model.metadata().get("period_ms");
+        if model_period
+            .and_then(|p| p.parse::<f64>().ok())
+            .is_none_or(|p| (p - period_ms).abs() > 1e-9)
+        {
+            return Err(ModelCheckError::Period {
+                model: model_period.cloned().unwrap_or_else(|| "none".into()),
+                stack: period_ms,
+            });
+        }
+        let pipeline = FeaturePipeline::from_metadata(model.metadata())?;
         let names = model.feature_names();
         if names.len() > MAX_FEATURES || model.n_params() > MAX_WEIGHT_PARAMS {
             return Err(ModelCheckError::TooManyFeatures(names.len()));
@@ -85,6 +124,7 @@ impl CylinderController {
             model,
             features,
             kp,
+            dp_filter: LowPass::new(period_s, pipeline.dp_sys_lowpass_hz),
             weights_version: 0,
             rejected_weights: 0,
         })
@@ -108,8 +148,11 @@ impl CylinderController {
     }
 
     /// The command for the tick of `state`, given the newest setpoint (if any). Allocation free.
-    pub fn step(&self, state: &PlantState, sp: Option<&Setpoint>) -> Command {
+    pub fn step(&mut self, state: &PlantState, sp: Option<&Setpoint>) -> Command {
         let c = self.cylinder;
+        // Filtered every tick, so the filter is settled when tracking starts; a non-finite
+        // reading is skipped (the filter holds).
+        let dp_sys = self.dp_filter.update(state.dp_sys);
         let mut x = [0.0; MAX_FEATURES];
         let (u_ff, u_fb) = match sp {
             Some(sp) if sp.phase != PHASE_IDLE => {
@@ -117,7 +160,8 @@ impl CylinderController {
                     *xi = match f {
                         Feature::Speed => sp.v_preview[c],
                         Feature::Acceleration => sp.a_preview[c],
-                        Feature::DpSys => state.dp_sys,
+                        Feature::DpSys => dp_sys,
+                        Feature::Direction => excavator::features::direction(sp.v_preview[c]),
                     };
                 }
                 let standing = sp.v_preview[c] == 0.0 && sp.a_preview[c] == 0.0 && sp.v[c] == 0.0;

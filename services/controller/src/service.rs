@@ -40,7 +40,13 @@ pub fn load_model(
     let name = cylinder_name(cylinder);
     let model = Lmn::load(path)
         .with_context(|| format!("{}: field `controller.models.{name}`", stack_file.display()))?;
-    CylinderController::new(cylinder, model, section.feedback_gain[cylinder]).with_context(|| {
+    CylinderController::new(
+        cylinder,
+        model,
+        section.feedback_gain[cylinder],
+        stack.period_s(),
+    )
+    .with_context(|| {
         format!(
             "{}: model file {} (controller.models.{name})",
             stack_file.display(),

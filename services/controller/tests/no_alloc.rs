@@ -29,8 +29,16 @@ fn model() -> lomonet::Lmn {
     };
     let mut m = lomonet::train(&d, None, &cfg, &mut |_| {}).expect("trains");
     m.set_metadata("cylinder", "boom");
+    m.set_metadata("period_ms", "10");
+    let mut meta = m.metadata().clone();
+    excavator::FeaturePipeline::for_training(0, 17, 0.004).to_metadata(&mut meta);
+    for (k, v) in meta {
+        m.set_metadata(k, v);
+    }
     m
 }
+
+const PERIOD: f64 = 0.01;
 
 #[test]
 fn controller_tick_and_weight_swap_do_not_allocate() {
@@ -45,7 +53,7 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
     };
     w.w[..m.weights().len()].copy_from_slice(m.weights());
     let mut ctrl =
-        CylinderController::new(0, m, 50.0).expect("boom model fits the boom controller");
+        CylinderController::new(0, m, 50.0, PERIOD).expect("boom model fits the boom controller");
     let state = PlantState {
         header: Header {
             tick: 5,
@@ -82,7 +90,7 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
 #[test]
 fn a_model_of_another_cylinder_is_refused() {
     let m = model();
-    let err = CylinderController::new(1, m, 0.0)
+    let err = CylinderController::new(1, m, 0.0, PERIOD)
         .err()
         .expect("boom model refused for the arm")
         .to_string();
@@ -95,7 +103,7 @@ fn a_model_of_another_cylinder_is_refused() {
 #[test]
 fn weights_of_another_partition_are_refused() {
     let m = model();
-    let mut ctrl = CylinderController::new(0, m.clone(), 0.0).expect("controller");
+    let mut ctrl = CylinderController::new(0, m.clone(), 0.0, PERIOD).expect("controller");
     let w = Weights {
         version: 1,
         fingerprint: m.fingerprint() ^ 1,
@@ -106,4 +114,65 @@ fn weights_of_another_partition_are_refused() {
     assert!(!ctrl.offer_weights(&w));
     assert_eq!(ctrl.weights_version(), 0);
     assert_eq!(ctrl.rejected_weights(), 1);
+}
+
+#[test]
+fn a_model_trained_at_another_period_is_refused() {
+    let err = CylinderController::new(0, model(), 0.0, 0.02)
+        .err()
+        .expect("10 ms model refused at 20 ms")
+        .to_string();
+    assert!(
+        err.contains("metadata.period_ms") && err.contains("20"),
+        "{err}"
+    );
+}
+
+#[test]
+fn pressure_noise_is_filtered_before_the_model() {
+    let m = model();
+    let mut ctrl = CylinderController::new(0, m.clone(), 0.0, PERIOD).expect("controller");
+    let sp = Setpoint {
+        v: [0.05; 3],
+        v_preview: [0.05; 3],
+        phase: PHASE_TRACKING,
+        ..Setpoint::default()
+    };
+    // Δp_sys = 20 bar with ±1.4 bar uniform noise (a fixed LCG, so the test is deterministic).
+    let mut seed = 12345u64;
+    let mut noise = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.8
+    };
+    let (mut filtered, mut raw) = (Vec::new(), Vec::new());
+    for k in 0..2000u64 {
+        let dp = 20.0 + noise();
+        let state = PlantState {
+            header: Header {
+                tick: k,
+                ..Header::default()
+            },
+            dp_sys: dp,
+            ..PlantState::default()
+        };
+        let u = ctrl.step(&state, Some(&sp)).u;
+        if k >= 500 {
+            filtered.push(u);
+            raw.push(m.predict(&[0.05, 0.0, dp]));
+        }
+    }
+    let sd = |x: &[f64]| {
+        let mean = x.iter().sum::<f64>() / x.len() as f64;
+        (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt()
+    };
+    // A 1 Hz first-order low-pass at 100 Hz passes sqrt(α/(2−α)) ≈ 0.18 of white noise.
+    assert!(sd(&raw) > 0.0);
+    assert!(
+        sd(&filtered) < 0.3 * sd(&raw),
+        "command jitter {} (filtered) vs {} (raw)",
+        sd(&filtered),
+        sd(&raw)
+    );
 }

@@ -1,12 +1,12 @@
 //! The per-cylinder learning step (allocation free after construction).
 
-use excavator::CausalEstimator;
+use excavator::{FeaturePipeline, FixedLagSmoother};
 use lomonet::{Lmn, LmnError, LocalRls, RlsConfig, WeightsFile};
 use shm_types::{Command, MAX_FEATURES};
 use xcav_controller::Feature;
 
-/// Length of the command history ring (ticks); must exceed dead time + filter lag.
-const HISTORY: usize = 64;
+/// Length of the command history ring (ticks); must exceed dead time + smoother lag.
+const HISTORY: usize = 512;
 
 /// Why a sample was or was not learned from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -41,41 +41,49 @@ pub struct CylinderLearner {
     cylinder: usize,
     model: Lmn,
     rls: LocalRls,
-    estimator: CausalEstimator,
-    /// The same filter on Δp_sys: its filtered value lags exactly like v̂ and â, so all features
-    /// refer to one instant, and the noise (which would bias the fit) is filtered alike.
-    dp_filter: CausalEstimator,
+    /// Fixed-lag smoother of the position: v and a of the tick `lag` back, exactly as the
+    /// offline evaluation computes them (the learner is off the critical path, so the lag is
+    /// free and buys the low-noise features that keep RLS unbiased).
+    smoother: FixedLagSmoother,
+    /// The same smoother on Δp_sys, so all features refer to one instant.
+    dp_smoother: FixedLagSmoother,
     features: [Feature; MAX_FEATURES],
     n_features: usize,
     u_ring: [f64; HISTORY],
     tick_ring: [u64; HISTORY],
     align_ticks: u64,
+    lag_ticks: u64,
     min_speed: f64,
     enabled: bool,
-    started: bool,
     counts: GateCounts,
 }
 
 impl CylinderLearner {
-    /// A learner for `model` (its metadata `delay_ticks` gives the dead time the model was
-    /// trained with), sampled every `period_s`.
+    /// A learner for `model`, sampled every `period_s`; the feature pipeline (dead time,
+    /// smoother window, speed gate) comes from the model's metadata.
     pub fn new(
         cylinder: usize,
         model: Lmn,
         rls: RlsConfig,
         period_s: f64,
-        bandwidth_hz: f64,
-        min_speed: f64,
         enabled: bool,
     ) -> Result<Self, LmnError> {
-        let delay: u64 = model
-            .metadata()
-            .get("delay_ticks")
-            .and_then(|d| d.parse().ok())
-            .unwrap_or(0);
-        let estimator = CausalEstimator::new(period_s, bandwidth_hz);
-        let dp_filter = CausalEstimator::new(period_s, bandwidth_hz);
-        let lag_ticks = (estimator.lag() / period_s).round() as u64;
+        let pipeline = FeaturePipeline::from_metadata(model.metadata())
+            .map_err(|e| LmnError::config("metadata", e.to_string()))?;
+        let smoother = pipeline
+            .smoother(period_s)
+            .map_err(|e| LmnError::config("metadata.smoother_half_window", e.to_string()))?;
+        let align = pipeline.delay_ticks + smoother.half_window();
+        if align >= HISTORY {
+            return Err(LmnError::config(
+                "metadata.delay_ticks",
+                format!(
+                    "dead time + smoother lag = {align} ticks; the learner keeps {HISTORY} ticks of commands"
+                ),
+            ));
+        }
+        let smoother = FixedLagSmoother::new(smoother);
+        let dp_smoother = smoother.clone();
         let mut features = [Feature::Speed; MAX_FEATURES];
         for (slot, name) in features.iter_mut().zip(model.feature_names()) {
             *slot = Feature::from_name(name)
@@ -86,16 +94,16 @@ impl CylinderLearner {
             cylinder,
             rls: LocalRls::new(&model, rls)?,
             model,
-            estimator,
-            dp_filter,
+            lag_ticks: smoother.lag_ticks() as u64,
+            smoother,
+            dp_smoother,
             features,
             n_features,
             u_ring: [0.0; HISTORY],
             tick_ring: [u64::MAX; HISTORY],
-            align_ticks: (delay + lag_ticks).min(HISTORY as u64 - 1),
-            min_speed,
+            align_ticks: align as u64,
+            min_speed: pipeline.min_speed,
             enabled,
-            started: false,
             counts: GateCounts::default(),
         })
     }
@@ -107,22 +115,23 @@ impl CylinderLearner {
         self.tick_ring[i] = cmd.header.tick;
     }
 
-    /// Processes the measurement of tick `tick`: estimates, aligns, gates and maybe updates.
+    /// Processes the measurement of tick `tick`: smooths, aligns, gates and maybe updates. The
+    /// features it learns from are those of tick `tick − lag`.
     pub fn step(&mut self, tick: u64, s: f64, dp_sys: f64) -> Gate {
-        if !s.is_finite() {
-            // A broken position reading must not reach the filter state.
+        if !(s.is_finite() && dp_sys.is_finite()) {
+            // A broken reading must not reach the smoother windows; both restart.
+            self.smoother.reset();
+            self.dp_smoother.reset();
             self.counts.refused += 1;
             return Gate::NonFinite;
         }
-        if !self.started {
-            self.estimator.reset(s);
-            self.dp_filter.reset(dp_sys);
-            self.started = true;
-        }
-        let (v, a) = self.estimator.update(s);
-        self.dp_filter.update(dp_sys);
-        let dp = self.dp_filter.position();
-        let gate = self.gate_and_learn(tick, v, a, dp);
+        let est = self.smoother.update(s);
+        let dp = self.dp_smoother.update(dp_sys);
+        let gate = match (est, dp) {
+            (Some((_, v, a)), Some((dp, _, _))) => self.gate_and_learn(tick, v, a, dp),
+            // The window is filling (start-up, after a broken reading).
+            _ => Gate::NoCommand,
+        };
         if gate == Gate::Learned {
             self.counts.learned += 1;
         } else {
@@ -160,6 +169,7 @@ impl CylinderLearner {
                 Feature::Speed => v,
                 Feature::Acceleration => a,
                 Feature::DpSys => dp,
+                Feature::Direction => excavator::features::direction(v),
             };
         }
         if !self.model.in_training_box(&x[..self.n_features]) {
@@ -208,8 +218,14 @@ impl CylinderLearner {
         self.cylinder
     }
 
-    /// Ticks between a command and the measurement it is paired with.
+    /// Ticks between a command and the measurement that completes its sample (dead time +
+    /// smoother lag).
     pub fn align_ticks(&self) -> u64 {
         self.align_ticks
+    }
+
+    /// Lag of the smoothed features behind the newest measurement [ticks].
+    pub fn lag_ticks(&self) -> u64 {
+        self.lag_ticks
     }
 }

@@ -41,16 +41,8 @@ pub fn run(args: LearnerArgs) -> Result<()> {
         let ctrl = xcav_controller::load_model(&stack, &args.common.stack, c)?;
         let model = ctrl.model().clone();
         learners.push(
-            CylinderLearner::new(
-                c,
-                model,
-                section.rls,
-                stack.period_s(),
-                section.estimator_bandwidth_hz,
-                section.min_speed,
-                section.enabled,
-            )
-            .with_context(|| format!("{file}: [learner] for `{}`", cylinder_name(c)))?,
+            CylinderLearner::new(c, model, section.rls, stack.period_s(), section.enabled)
+                .with_context(|| format!("{file}: [learner] for `{}`", cylinder_name(c)))?,
         );
     }
 

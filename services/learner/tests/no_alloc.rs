@@ -23,7 +23,18 @@ fn model() -> lomonet::Lmn {
     };
     let mut m = lomonet::train(&d, None, &cfg, &mut |_| {}).expect("trains");
     m.set_metadata("cylinder", "arm");
-    m.set_metadata("delay_ticks", "4");
+    let mut meta = m.metadata().clone();
+    excavator::FeaturePipeline {
+        delay_ticks: 4,
+        min_speed: 0.004,
+        train_half_window: 8,
+        half_window: 8,
+        dp_sys_lowpass_hz: 1.0,
+    }
+    .to_metadata(&mut meta);
+    for (k, v) in meta {
+        m.set_metadata(k, v);
+    }
     m
 }
 
@@ -41,8 +52,8 @@ fn command(tick: u64, u: f64) -> Command {
 
 #[test]
 fn learner_step_does_not_allocate_and_gates_bad_samples() {
-    let mut l = CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, 8.0, 0.004, true)
-        .expect("learner");
+    let mut l =
+        CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, true).expect("learner");
     // Warm up (first-sample paths), then count.
     let mut s = 2.0;
     let mut gates = Vec::with_capacity(4000);
@@ -79,8 +90,8 @@ fn learner_step_does_not_allocate_and_gates_bad_samples() {
 
 #[test]
 fn non_finite_measurements_are_refused_not_learned() {
-    let mut l = CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, 8.0, 0.004, true)
-        .expect("learner");
+    let mut l =
+        CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, true).expect("learner");
     for k in 0..50u64 {
         l.record_command(&command(k, 50.0));
         l.step(k, 2.0 + 0.001 * k as f64, 20.0);
@@ -91,7 +102,28 @@ fn non_finite_measurements_are_refused_not_learned() {
         assert_eq!(l.step(k, f64::NAN, 20.0), Gate::NonFinite);
     }
     assert_eq!(l.updates(), before, "nothing learned from NaN positions");
-    // And the filter recovers on the next good reading.
-    l.record_command(&command(60, 50.0));
-    assert!(l.step(60, 2.06, 20.0) != Gate::NonFinite);
+    // The smoother window refills (2·8 + 1 good readings), then learning resumes.
+    let mut gates = Vec::new();
+    for k in 60..80u64 {
+        l.record_command(&command(k, 50.0));
+        gates.push(l.step(k, 2.0 + 0.001 * k as f64, 20.0));
+    }
+    assert!(
+        gates[..16].iter().all(|g| *g == Gate::NoCommand),
+        "{gates:?}"
+    );
+    assert!(gates[16..].iter().all(|g| *g == Gate::Learned), "{gates:?}");
+    assert!(l.updates() > before);
+}
+
+#[test]
+fn a_model_without_its_feature_pipeline_is_refused_naming_the_key() {
+    let mut m = model();
+    // The learner must not assume a dead time of 0.
+    m.remove_metadata("delay_ticks");
+    let e = CylinderLearner::new(1, m, RlsConfig::default(), 0.01, true)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(e.contains("metadata.delay_ticks"), "{e}");
 }

@@ -75,8 +75,14 @@ pub fn run(args: PlantArgs) -> Result<()> {
     let stack = Stack::load(&args.common.stack)?;
     let machine = MachineConfig::load(&stack.plant.machine)
         .with_context(|| format!("loading machine file {}", stack.plant.machine.display()))?;
-    let mut plant = Plant::new(&machine, stack.plant.mode, stack.run.seed)
-        .context("building the plant model")?;
+    let mut plant = Plant::with_seeds(
+        &machine,
+        stack.plant.mode,
+        stack.plant.tolerance_seed,
+        stack.run.seed,
+        true,
+    )
+    .context("building the plant model")?;
     let kin = Kinematics::new(&machine);
     let initial = stack.plant.initial.unwrap_or_else(|| {
         let mid = |i| {

@@ -103,6 +103,11 @@ fn default_barrier_timeout() -> f64 {
 pub struct PlantSection {
     /// Machine file (relative to the stack file).
     pub machine: PathBuf,
+    /// Which unit of that machine type: its production tolerances (flow gains, dead bands,
+    /// spool time constants, payload) are drawn from this seed. A machine is the file plus this
+    /// draw, so the golden sample and a similar machine are named explicitly; the run's
+    /// `seed` only drives the sensor noise.
+    pub tolerance_seed: u64,
     /// Hydraulic mode.
     pub mode: Mode,
     /// Initial cylinder lengths [m]; default: mid-stroke.
@@ -155,7 +160,8 @@ impl<T> PerCylinder<T> {
         }
     }
 
-    fn get_mut(&mut self, i: usize) -> Option<&mut T> {
+    /// The value of cylinder `i`, mutable.
+    pub fn get_mut(&mut self, i: usize) -> Option<&mut T> {
         match i {
             0 => Some(&mut self.boom),
             1 => Some(&mut self.arm),
@@ -189,13 +195,6 @@ pub struct LearnerSection {
     /// RLS settings.
     #[serde(default)]
     pub rls: RlsConfig,
-    /// Samples with an estimated |v| below this are not learned from: the cylinder stands still
-    /// (dead band), so the command that produced it is ambiguous [m/s].
-    #[serde(default = "default_min_speed")]
-    pub min_speed: f64,
-    /// Bandwidth of the causal velocity/acceleration estimator [Hz].
-    #[serde(default = "default_bandwidth")]
-    pub estimator_bandwidth_hz: f64,
     /// Directory for atomic weight checkpoints (relative to the stack file); none = no checkpoints.
     #[serde(default)]
     pub checkpoint_dir: Option<PathBuf>,
@@ -218,14 +217,6 @@ fn yes() -> bool {
 fn default_publish_every() -> u64 {
     10
 }
-fn default_min_speed() -> f64 {
-    0.004
-}
-fn default_bandwidth() -> f64 {
-    // 3 Hz (106 ms lag, aligned for): less estimate noise means less errors-in-variables bias
-    // in the RLS fit; measured best for leveling (5 Hz doubled the boom tracking error).
-    3.0
-}
 
 impl Default for LearnerSection {
     fn default() -> Self {
@@ -233,8 +224,6 @@ impl Default for LearnerSection {
             enabled: true,
             publish_every_ticks: default_publish_every(),
             rls: RlsConfig::default(),
-            min_speed: default_min_speed(),
-            estimator_bandwidth_hz: default_bandwidth(),
             checkpoint_dir: None,
             checkpoint_every_ticks: default_checkpoint_every(),
             resume: true,
@@ -470,15 +459,6 @@ impl Stack {
         }
         if l.publish_every_ticks == 0 {
             return Err(bad("learner.publish_every_ticks", "must be ≥ 1".into()));
-        }
-        if !(l.min_speed.is_finite() && (0.0..1.0).contains(&l.min_speed)) {
-            return Err(bad(
-                "learner.min_speed",
-                format!("must be in [0, 1) m/s, got {}", l.min_speed),
-            ));
-        }
-        if !(l.estimator_bandwidth_hz.is_finite() && l.estimator_bandwidth_hz > 0.0) {
-            return Err(bad("learner.estimator_bandwidth_hz", "must be > 0".into()));
         }
         if self.processes.is_empty() {
             return Err(bad("process", "the stack names no processes".into()));

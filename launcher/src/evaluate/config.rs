@@ -1,0 +1,168 @@
+//! The evaluation file (`configs/evaluate.toml`): machines, noise seeds and held-out tasks.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use excavator::{MachineConfig, Mode, PlantParams, TaskConfig};
+use serde::Deserialize;
+
+/// The embedded default evaluation (paths as seen from `configs/`).
+pub const DEFAULT_EVALUATE: &str = include_str!("../../../configs/evaluate.toml");
+
+/// `configs/evaluate.toml`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluateConfig {
+    /// The base stack of every scenario.
+    pub stack: PathBuf,
+    /// Sensor-noise seeds.
+    pub seeds: Vec<u64>,
+    /// Position feedback gain of the feedback scenarios [% per m].
+    pub feedback_gain: f64,
+    /// The machines, in table order.
+    pub machine: Vec<MachineSpec>,
+    /// Held-out runs of the frozen adapted weights.
+    #[serde(default)]
+    pub held_out: Vec<HeldOutSpec>,
+}
+
+/// A machine: a machine file, one unit's tolerance draw and a mode.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MachineSpec {
+    /// Short name used in tables and file names.
+    pub name: String,
+    /// One line on what it is.
+    pub about: String,
+    /// Machine file.
+    pub file: PathBuf,
+    /// Seed of the unit's production tolerances.
+    pub tolerance_seed: u64,
+    /// Hydraulic mode.
+    pub mode: Mode,
+}
+
+/// A held-out run: another task, another noise seed, or both.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeldOutSpec {
+    /// Short name used in tables.
+    pub name: String,
+    /// One line on what it is.
+    pub about: String,
+    /// The task (default: the base stack's).
+    #[serde(default)]
+    pub task: Option<TaskConfig>,
+    /// Added to the run's noise seed.
+    #[serde(default)]
+    pub seed_offset: u64,
+}
+
+impl EvaluateConfig {
+    /// Reads `path`, or the embedded default; relative paths are resolved against the file's
+    /// directory (`configs/` for the embedded one) and every machine file is checked.
+    pub fn load(path: Option<&Path>) -> Result<(Self, String)> {
+        let (text, name, base) = match path {
+            Some(p) => (
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+                p.display().to_string(),
+                p.parent().unwrap_or(Path::new(".")).to_path_buf(),
+            ),
+            None => (
+                DEFAULT_EVALUATE.to_string(),
+                "embedded evaluate.toml".to_string(),
+                PathBuf::from("configs"),
+            ),
+        };
+        let mut cfg: EvaluateConfig = toml::from_str(&text).with_context(|| name.clone())?;
+        let base = std::path::absolute(&base).unwrap_or(base);
+        let abs = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        abs(&mut cfg.stack);
+        for m in &mut cfg.machine {
+            abs(&mut m.file);
+        }
+        cfg.check(&name)?;
+        Ok((cfg, name))
+    }
+
+    fn check(&self, name: &str) -> Result<()> {
+        if self.seeds.is_empty() {
+            bail!("{name}: field `seeds` is empty");
+        }
+        if self.machine.is_empty() {
+            bail!("{name}: no [[machine]]");
+        }
+        if !(self.feedback_gain.is_finite() && self.feedback_gain > 0.0) {
+            bail!("{name}: field `feedback_gain` must be > 0");
+        }
+        let mut names = std::collections::BTreeSet::new();
+        for (i, m) in self.machine.iter().enumerate() {
+            if !names.insert(&m.name) || m.name.is_empty() {
+                bail!(
+                    "{name}: machine[{i}].name `{}` is empty or repeated",
+                    m.name
+                );
+            }
+            MachineConfig::load(&m.file)
+                .with_context(|| format!("{name}: machine[{i}].file {}", m.file.display()))?;
+        }
+        Ok(())
+    }
+
+    /// The machines selected by `only` (all when empty); unknown names are an error.
+    pub fn machines(&self, only: &[String]) -> Result<Vec<&MachineSpec>> {
+        for o in only {
+            if !self.machine.iter().any(|m| &m.name == o) {
+                bail!(
+                    "--machine {o}: no such machine (known: {})",
+                    self.machine
+                        .iter()
+                        .map(|m| m.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            }
+        }
+        Ok(self
+            .machine
+            .iter()
+            .filter(|m| only.is_empty() || only.contains(&m.name))
+            .collect())
+    }
+}
+
+impl MachineSpec {
+    /// The unit's drawn parameters (dead bands, flows, payload), for the machines table.
+    pub fn params(&self) -> Result<PlantParams> {
+        let cfg = MachineConfig::load(&self.file)?;
+        Ok(PlantParams::new(&cfg, self.mode, self.tolerance_seed, true))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_evaluation_loads_and_names_three_machines() {
+        let (cfg, _) = EvaluateConfig::load(None).expect("embedded evaluate.toml");
+        let names: Vec<_> = cfg.machine.iter().map(|m| m.name.as_str()).collect();
+        assert_eq!(names, ["golden", "similar", "xcav12"]);
+        // The golden sample is the unit the golden data was collected on.
+        let collect = xcav_stack::Stack::from_toml(
+            xcav_stack::COLLECT_STACK,
+            "collect.toml",
+            Path::new("configs"),
+        )
+        .expect("collect stack");
+        let golden = &cfg.machine[0];
+        assert_eq!(golden.tolerance_seed, collect.plant.tolerance_seed);
+        assert_eq!(golden.mode, collect.plant.mode);
+        assert_eq!(golden.file, collect.plant.machine);
+        assert!(cfg.machines(&["nope".into()]).is_err());
+    }
+}

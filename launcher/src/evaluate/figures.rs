@@ -1,0 +1,200 @@
+//! The figures of `xcav evaluate`, after the paper's: speed tracking of the golden sample and
+//! the similar machine (Figs. 5–7), the height error during learning (Fig. 8), and the boom's
+//! inverse (command against speed).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use excavator::FeaturePipeline;
+use shm_types::{cylinder_name, N_CYLINDERS};
+use xcav_plot::{render_panels_png, render_png, Chart, Series, Style};
+
+use super::score::{Scored, Traces};
+use super::Evaluation;
+
+const WIDTH: u32 = 1200;
+const PANEL: u32 = 330;
+
+fn line(name: &str, points: Vec<(f64, f64)>, style: Style) -> Series {
+    Series {
+        name: name.into(),
+        points,
+        style,
+    }
+}
+
+/// Desired against measured speed per cylinder, one panel each [mm/s].
+fn speeds(title: &str, tr: &Traces) -> Vec<Chart> {
+    (0..N_CYLINDERS)
+        .map(|c| Chart {
+            title: format!("{title}: {}", cylinder_name(c)),
+            x_label: "t [s]".into(),
+            y_label: "cylinder speed [mm/s]".into(),
+            series: vec![
+                line(
+                    "desired v_R",
+                    tr.t.iter()
+                        .zip(&tr.v_ref[c])
+                        .map(|(t, v)| (*t, 1e3 * v))
+                        .collect(),
+                    Style::Dashed,
+                ),
+                line(
+                    "measured v (true)",
+                    tr.t.iter()
+                        .zip(&tr.v[c])
+                        .map(|(t, v)| (*t, 1e3 * v))
+                        .collect(),
+                    Style::Line,
+                ),
+            ],
+            ..Chart::default()
+        })
+        .collect()
+}
+
+/// Writes every figure into `dir`; returns the files.
+pub fn draw(evals: &[Evaluation], dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    // The first seed of each machine stands for it.
+    let first = |name: &str| evals.iter().find(|e| e.machine == name);
+    let mut panels = |file: &str, charts: Vec<Chart>| -> Result<()> {
+        if charts.is_empty() {
+            return Ok(());
+        }
+        let path = dir.join(file);
+        let h = PANEL * charts.len() as u32;
+        render_panels_png(&charts, &path, WIDTH, h)?;
+        out.push(path);
+        Ok(())
+    };
+    if let Some(g) = first("golden") {
+        panels(
+            "fig5-golden-fixed.png",
+            speeds(
+                &format!(
+                    "golden sample, normal mode, fixed weights (seed {})",
+                    g.seed
+                ),
+                &g.fixed.traces,
+            ),
+        )?;
+    }
+    if let Some(p) = first("similar") {
+        panels(
+            "fig6-similar-fixed.png",
+            speeds(
+                &format!(
+                    "similar machine, power mode, fixed weights (seed {})",
+                    p.seed
+                ),
+                &p.fixed.traces,
+            ),
+        )?;
+        panels(
+            "fig7-similar-learning.png",
+            speeds(
+                &format!("similar machine, power mode, learning (seed {})", p.seed),
+                &p.learning.traces,
+            ),
+        )?;
+    }
+    let mut machines: Vec<&str> = Vec::new();
+    for e in evals {
+        if !machines.contains(&e.machine.as_str()) {
+            machines.push(&e.machine);
+        }
+    }
+    let height: Vec<Chart> = machines
+        .iter()
+        .filter_map(|m| first(m))
+        .map(|e| Chart {
+            title: format!(
+                "height error during learning: {} (seed {})",
+                e.machine, e.seed
+            ),
+            x_label: "t [s]".into(),
+            y_label: "z_TCP − z_ref [cm]".into(),
+            series: vec![
+                line(
+                    "learning, feedback",
+                    zip_cm(&e.learning_fb.traces),
+                    Style::Line,
+                ),
+                line("fixed, feedback", zip_cm(&e.fixed_fb.traces), Style::Dashed),
+            ],
+            ..Chart::default()
+        })
+        .collect();
+    panels("fig8-height-error.png", height)?;
+    if let Some(p) = first("similar") {
+        let path = dir.join("boom-inverse.png");
+        render_png(&boom_inverse(p)?, &path, WIDTH, 800)?;
+        out.push(path);
+    }
+    Ok(out)
+}
+
+fn zip_cm(tr: &Traces) -> Vec<(f64, f64)> {
+    tr.t.iter()
+        .zip(&tr.e_z)
+        .map(|(t, e)| (*t, 100.0 * e))
+        .collect()
+}
+
+/// The boom's inverse on the similar machine: recorded commands against the true speed
+/// (learning run), and the golden and adapted models along the speed axis at a = 0 and the
+/// run's median Δp_sys.
+fn boom_inverse(e: &Evaluation) -> Result<Chart> {
+    let [golden, adapted] = &e.models;
+    let pipeline = FeaturePipeline::from_metadata(golden[0].metadata())?;
+    let sc = Scored::open(&e.records[1])?;
+    let samples = sc.speed_command_pairs(0, pipeline.delay_ticks);
+    let mut dp: Vec<f64> = sc
+        .recording()
+        .states
+        .iter()
+        .map(|s| s.dp_sys)
+        .filter(|x| x.is_finite())
+        .collect();
+    dp.sort_by(f64::total_cmp);
+    let dp_med = dp.get(dp.len() / 2).copied().unwrap_or(0.0);
+    let (lo, hi) = samples.iter().fold((0.0f64, 0.0f64), |(lo, hi), (v, _)| {
+        (lo.min(*v), hi.max(*v))
+    });
+    let curve = |m: &lomonet::Lmn| -> Vec<(f64, f64)> {
+        (0..=400)
+            .map(|i| {
+                let v = lo + (hi - lo) * i as f64 / 400.0;
+                let x: Vec<f64> = m
+                    .feature_names()
+                    .iter()
+                    .map(|n| match n.as_str() {
+                        "speed" => v,
+                        "dp_sys" => dp_med,
+                        _ => 0.0,
+                    })
+                    .collect();
+                (1e3 * v, m.predict(&x))
+            })
+            .collect()
+    };
+    Ok(Chart {
+        title: format!(
+            "boom inverse, similar machine (seed {}): command against speed (a = 0, Δp_sys = {dp_med:.1} bar)",
+            e.seed
+        ),
+        x_label: "boom speed [mm/s]".into(),
+        y_label: "command u [%]".into(),
+        series: vec![
+            line(
+                "recorded u(k − d) vs true v(k), learning run",
+                samples.iter().map(|(v, u)| (1e3 * v, *u)).collect(),
+                Style::Points,
+            ),
+            line("golden-sample model", curve(&golden[0]), Style::Dashed),
+            line("adapted model", curve(&adapted[0]), Style::Line),
+        ],
+        ..Chart::default()
+    })
+}

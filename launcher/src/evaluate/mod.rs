@@ -1,0 +1,325 @@
+//! `xcav evaluate`: the paper's experiment on the simulator, in one command.
+//!
+//! For every machine of the evaluation file (`configs/evaluate.toml`: machine file, tolerance
+//! draw, mode) and every noise seed, the base stack's leveling task runs in lockstep, over the
+//! whole plan, with the shipped golden-sample models:
+//!
+//! 1. fixed weights and learning, feed-forward only (the paper's validation setting: speed
+//!    tracking, model accuracy, convergence from the first RLS update);
+//! 2. fixed weights and learning with the stack's position feedback (the height error);
+//! 3. the weights adapted in the feed-forward learning run, frozen, on the held-out runs.
+//!
+//! Model accuracy is scored twice: on features smoothed from the sensors with each model's own
+//! pipeline (what a real machine allows), and on the simulator's true features. `report.md` in
+//! the output folder holds every table; the figures are PNGs beside it.
+
+mod config;
+mod figures;
+mod score;
+mod tables;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use excavator::{Kinematics, MachineConfig, Trajectory};
+use lomonet::Lmn;
+use shm_types::{cylinder_name, N_CYLINDERS};
+use xcav_stack::{Clock, Stack, DEFAULT_STACK};
+
+pub use config::EvaluateConfig;
+use score::{convergence, Fit, Scored, Scoring, Traces};
+
+use crate::report::Summary;
+use crate::supervisor::{launch, load, LaunchOptions};
+
+/// `xcav evaluate`.
+#[derive(Debug, clap::Args)]
+pub struct EvaluateArgs {
+    /// Evaluation file; default: the embedded `configs/evaluate.toml`.
+    pub config: Option<PathBuf>,
+    /// Evaluate only these machines (repeatable; default: all).
+    #[arg(long = "machine")]
+    pub machines: Vec<String>,
+    /// Use only these noise seeds (repeatable; default: the file's).
+    #[arg(long = "seed")]
+    pub seeds: Vec<u64>,
+    /// Where the recordings, adapted models, `report.md` and figures go.
+    #[arg(long, default_value = "runs/evaluate")]
+    pub out_dir: PathBuf,
+    /// Skip the figures.
+    #[arg(long)]
+    pub no_figures: bool,
+}
+
+/// One run's measurements.
+pub struct RunResult {
+    /// Run summary (speed tracking, height error).
+    pub summary: Summary,
+    /// Tracking-phase traces.
+    pub traces: Traces,
+    /// Convergence per cylinder [s from the first update] (learning runs).
+    pub convergence: [Option<f64>; N_CYLINDERS],
+}
+
+/// Everything measured on one machine with one seed.
+pub struct Evaluation {
+    /// Machine name.
+    pub machine: String,
+    /// Noise seed.
+    pub seed: u64,
+    /// Feed-forward only, golden weights.
+    pub fixed: RunResult,
+    /// Feed-forward only, learning.
+    pub learning: RunResult,
+    /// Feedback, golden weights.
+    pub fixed_fb: RunResult,
+    /// Feedback, learning.
+    pub learning_fb: RunResult,
+    /// Model accuracy: `[scoring][row][cylinder]`, rows as in [`tables::ACCURACY_ROWS`].
+    pub accuracy: [Vec<[Fit; N_CYLINDERS]>; 2],
+    /// Held-out runs (frozen adapted weights), in the file's order.
+    pub held_out: Vec<RunResult>,
+    /// The models (golden, adapted) for the figures.
+    pub models: [[Lmn; N_CYLINDERS]; 2],
+    /// Recordings of the fixed and learning feed-forward runs.
+    pub records: [PathBuf; 2],
+}
+
+/// Runs the evaluation and prints the tables.
+pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
+    let (cfg, cfg_name) = EvaluateConfig::load(a.config.as_deref())?;
+    let machines = cfg.machines(&a.machines)?;
+    let seeds = if a.seeds.is_empty() {
+        cfg.seeds.clone()
+    } else {
+        a.seeds.clone()
+    };
+    std::fs::create_dir_all(&a.out_dir)
+        .with_context(|| format!("creating {}", a.out_dir.display()))?;
+    // Absolute: the adapted model files are named in stack files that live elsewhere.
+    let out_dir = std::path::absolute(&a.out_dir)
+        .with_context(|| format!("resolving {}", a.out_dir.display()))?;
+    let started = std::time::Instant::now();
+    let mut evals = Vec::new();
+    for m in &machines {
+        for &seed in &seeds {
+            evals.push(evaluate_one(&cfg, m, seed, &out_dir)?);
+        }
+    }
+    let report = tables::report(&cfg, &cfg_name, &machines, &seeds, &evals)?;
+    println!("{report}");
+    let path = out_dir.join("report.md");
+    crate::latency::write_atomically(&path, report.as_bytes())?;
+    if !a.no_figures {
+        for f in figures::draw(&evals, &out_dir)? {
+            eprintln!("xcav evaluate: wrote {}", f.display());
+        }
+    }
+    eprintln!(
+        "xcav evaluate: {} runs in {:.0} s; tables in {}",
+        evals.len() * (4 + cfg.held_out.len()),
+        started.elapsed().as_secs_f64(),
+        path.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// How a scenario differs from the base stack.
+struct Scenario<'a> {
+    name: String,
+    learning: bool,
+    feedback: bool,
+    seed: u64,
+    task: Option<&'a excavator::TaskConfig>,
+    models: Option<[PathBuf; N_CYLINDERS]>,
+}
+
+fn evaluate_one(
+    cfg: &EvaluateConfig,
+    m: &config::MachineSpec,
+    seed: u64,
+    out: &Path,
+) -> Result<Evaluation> {
+    let dir = out.join(format!("{}-seed{seed}", m.name));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let base = |name: &str, learning, feedback| Scenario {
+        name: name.to_string(),
+        learning,
+        feedback,
+        seed,
+        task: None,
+        models: None,
+    };
+    let (fixed_rec, fixed) = run_scenario(cfg, m, &dir, base("fixed", false, false))?;
+    let (learn_rec, learning) = run_scenario(cfg, m, &dir, base("learning", true, false))?;
+    let (_, fixed_fb) = run_scenario(cfg, m, &dir, base("fixed-feedback", false, true))?;
+    let (_, learning_fb) = run_scenario(cfg, m, &dir, base("learning-feedback", true, true))?;
+
+    let golden = golden_models(cfg)?;
+    let fixed_sc = Scored::open(&fixed_rec)?;
+    let learn_sc = Scored::open(&learn_rec)?;
+    let adapted = learn_sc.adapted(&golden)?;
+    // The adapted weights, frozen: model files the held-out runs' controllers load.
+    let adapted_dir = dir.join("adapted");
+    std::fs::create_dir_all(&adapted_dir)?;
+    let adapted_files: [PathBuf; N_CYLINDERS] =
+        std::array::from_fn(|c| adapted_dir.join(format!("{}.json", cylinder_name(c))));
+    for (model, path) in adapted.iter().zip(&adapted_files) {
+        model
+            .save(path)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+
+    let mut accuracy: [Vec<[Fit; N_CYLINDERS]>; 2] = [Vec::new(), Vec::new()];
+    let mut held_out = Vec::new();
+    let mut held_scored = Vec::new();
+    for (i, h) in cfg.held_out.iter().enumerate() {
+        let sc = Scenario {
+            name: format!("held-out-{i}"),
+            learning: false,
+            feedback: false,
+            seed: seed + h.seed_offset,
+            task: h.task.as_ref(),
+            models: Some(adapted_files.clone()),
+        };
+        let (rec, res) = run_scenario(cfg, m, &dir, sc)?;
+        held_out.push(res);
+        held_scored.push(Scored::open(&rec)?);
+    }
+    for (s, scoring) in [Scoring::Smoothed, Scoring::Truth].into_iter().enumerate() {
+        let fits = |sc: &Scored, models: &[Lmn; N_CYLINDERS]| -> Result<[Fit; N_CYLINDERS]> {
+            let mut out = [Fit {
+                rmse: f64::NAN,
+                r2: f64::NAN,
+                samples: 0,
+            }; N_CYLINDERS];
+            for c in 0..N_CYLINDERS {
+                out[c] = sc.fit(c, &models[c], scoring)?;
+            }
+            Ok(out)
+        };
+        // Rows: golden in-sample, adapted in-sample, then golden and adapted on each held-out.
+        accuracy[s].push(fits(&fixed_sc, &golden)?);
+        accuracy[s].push(fits(&learn_sc, &adapted)?);
+        for sc in &held_scored {
+            accuracy[s].push(fits(sc, &golden)?);
+            accuracy[s].push(fits(sc, &adapted)?);
+        }
+    }
+    let _ = &learn_sc;
+    Ok(Evaluation {
+        machine: m.name.clone(),
+        seed,
+        fixed,
+        learning,
+        fixed_fb,
+        learning_fb,
+        accuracy,
+        held_out,
+        models: [golden, adapted],
+        records: [fixed_rec, learn_rec],
+    })
+}
+
+/// The base stack's models.
+fn golden_models(cfg: &EvaluateConfig) -> Result<[Lmn; N_CYLINDERS]> {
+    let stack = Stack::load(&cfg.stack)?;
+    let section = stack
+        .controller
+        .as_ref()
+        .with_context(|| format!("{}: no [controller] section", cfg.stack.display()))?;
+    let mut out = Vec::new();
+    for c in 0..N_CYLINDERS {
+        let p = section
+            .models
+            .get(c)
+            .with_context(|| format!("{}: no {} model", cfg.stack.display(), cylinder_name(c)))?;
+        out.push(Lmn::load(p).with_context(|| format!("loading {}", p.display()))?);
+    }
+    out.try_into()
+        .map_err(|_| anyhow::anyhow!("three models expected"))
+}
+
+fn run_scenario(
+    cfg: &EvaluateConfig,
+    m: &config::MachineSpec,
+    dir: &Path,
+    sc: Scenario<'_>,
+) -> Result<(PathBuf, RunResult)> {
+    let record = dir.join(format!("{}.mcap", sc.name));
+    let opts = LaunchOptions {
+        seed: Some(sc.seed),
+        record: Some(record.clone()),
+        quiet: true,
+        ..LaunchOptions::default()
+    };
+    let source = cfg.stack.display().to_string();
+    let (mut stack, _) = load(Some(&cfg.stack), DEFAULT_STACK, "", &opts)?;
+    stack.run.clock = Clock::Lockstep;
+    stack.plant.machine = m.file.clone();
+    stack.plant.tolerance_seed = m.tolerance_seed;
+    stack.plant.mode = m.mode;
+    stack.learner.enabled = sc.learning;
+    // Every scenario starts from the given weights, not from a calibration.
+    stack.learner.resume = false;
+    stack.learner.checkpoint_dir = None;
+    let planner = stack
+        .planner
+        .as_mut()
+        .with_context(|| format!("{source}: no [planner] section"))?;
+    if let Some(t) = sc.task {
+        planner.task = t.clone();
+    }
+    let task = planner.task.clone();
+    let Some(ctrl) = stack.controller.as_mut() else {
+        bail!("{source}: no [controller] section");
+    };
+    ctrl.feedback_gain = [if sc.feedback { cfg.feedback_gain } else { 0.0 }; N_CYLINDERS];
+    if let Some(models) = &sc.models {
+        for (c, p) in models.iter().enumerate() {
+            if let Some(slot) = ctrl.models.get_mut(c) {
+                *slot = p.clone();
+            }
+        }
+    }
+    stack.run.duration_s = plan_duration(&stack, &task)? + 1.0;
+    eprintln!(
+        "xcav evaluate: {} seed {} {} ({:.0} s) …",
+        m.name, sc.seed, sc.name, stack.run.duration_s
+    );
+    if launch(stack, &source, &opts)? != ExitCode::SUCCESS {
+        bail!("scenario {} of machine {} failed", sc.name, m.name);
+    }
+    let summary = Summary::of(&record)?;
+    let scored = Scored::open(&record)?;
+    let traces = scored.traces();
+    let conv = if sc.learning {
+        convergence(&scored, &traces)
+    } else {
+        [None; N_CYLINDERS]
+    };
+    Ok((
+        record,
+        RunResult {
+            summary,
+            traces,
+            convergence: conv,
+        },
+    ))
+}
+
+/// Length of the whole plan from the plant's initial pose [s].
+fn plan_duration(stack: &Stack, task: &excavator::TaskConfig) -> Result<f64> {
+    let machine = MachineConfig::load(&stack.plant.machine)?;
+    let kin = Kinematics::new(&machine);
+    let start = stack.plant.initial.unwrap_or_else(|| {
+        [0, 1, 2].map(|i| {
+            let (lo, hi) = kin.stroke(i);
+            0.5 * (lo + hi)
+        })
+    });
+    Ok(Trajectory::plan(task, &kin, start)
+        .context("planning the evaluation task")?
+        .duration())
+}

@@ -1,0 +1,240 @@
+//! What `xcav evaluate` measures in one recording: model accuracy on smoothed and on true
+//! features, speed tracking traces, convergence and the weights the learner ended with.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use excavator::metrics;
+use excavator::FeaturePipeline;
+use lomonet::Lmn;
+use shm_types::{cylinder_name, N_CYLINDERS, PHASE_TRACKING};
+use xcav_recorder::Recording;
+
+use crate::inverse::{for_each_sample, signals, Features};
+
+/// RMSE [% of full deflection] and R² of a model predicting the recorded commands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fit {
+    /// RMSE [%].
+    pub rmse: f64,
+    /// R².
+    pub r2: f64,
+    /// Samples scored.
+    pub samples: usize,
+}
+
+/// Which features a model is scored on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scoring {
+    /// The sensors through the model's own pipeline smoother (centred): what a real machine
+    /// allows.
+    Smoothed,
+    /// The simulator's true speed, acceleration and Δp_sys.
+    Truth,
+}
+
+/// A recording opened once and scored many ways.
+pub struct Scored {
+    file: String,
+    rec: Recording,
+    tracking: BTreeSet<usize>,
+}
+
+/// Per-cylinder tracking-phase traces: time since the first state [s], v_R and the true v.
+#[derive(Debug, Clone, Default)]
+pub struct Traces {
+    /// Time [s] (from the first plant state).
+    pub t: Vec<f64>,
+    /// Reference speed [m/s] per cylinder.
+    pub v_ref: [Vec<f64>; N_CYLINDERS],
+    /// True speed [m/s] per cylinder.
+    pub v: [Vec<f64>; N_CYLINDERS],
+    /// Height error z_TCP − z_ref [m].
+    pub e_z: Vec<f64>,
+}
+
+impl Scored {
+    /// Opens `path`.
+    pub fn open(path: &Path) -> Result<Self> {
+        let rec = Recording::open(path)?;
+        let file = path.display().to_string();
+        let Some(first) = rec.states.first() else {
+            bail!("{file}: no plant states");
+        };
+        let tick0 = first.header.tick;
+        let tracking = rec
+            .setpoints
+            .iter()
+            .filter(|sp| sp.phase == PHASE_TRACKING)
+            .filter_map(|sp| sp.header.tick.checked_sub(tick0))
+            .map(|k| k as usize)
+            .collect();
+        Ok(Scored {
+            file,
+            rec,
+            tracking,
+        })
+    }
+
+    /// The recording.
+    pub fn recording(&self) -> &Recording {
+        &self.rec
+    }
+
+    /// How well `model` (cylinder `c`) predicts the commands of the tracking phase.
+    pub fn fit(&self, c: usize, model: &Lmn, scoring: Scoring) -> Result<Fit> {
+        let p = FeaturePipeline::from_metadata(model.metadata())
+            .with_context(|| format!("the {} model", cylinder_name(c)))?;
+        let features = match scoring {
+            Scoring::Smoothed => Features::Smoothed([p.half_window; N_CYLINDERS]),
+            Scoring::Truth => Features::Truth,
+        };
+        let (sig, _) = signals(&self.rec, &self.file, features)?;
+        let names = model.feature_names().to_vec();
+        let mut data = lomonet::Dataset::new(names.clone(), model.output_name().to_string());
+        for_each_sample(&sig, c, &names, p.delay_ticks, p.min_speed, |k, x, u| {
+            if self.tracking.contains(&k) {
+                data.push(x, u)?;
+            }
+            Ok::<(), lomonet::LmnError>(())
+        })?;
+        if data.len() < 50 {
+            bail!(
+                "{}: only {} tracking samples of the {} cylinder to score",
+                self.file,
+                data.len(),
+                cylinder_name(c)
+            );
+        }
+        let pred = model.predict_batch(&data);
+        Ok(Fit {
+            rmse: metrics::rmse(&data.y, &pred),
+            r2: metrics::r2(&data.y, &pred),
+            samples: data.len(),
+        })
+    }
+
+    /// The models the controllers ended the run with: `models` with the learner's last weights
+    /// (an error when a cylinder has none or they belong to another partition).
+    pub fn adapted(&self, models: &[Lmn; N_CYLINDERS]) -> Result<[Lmn; N_CYLINDERS]> {
+        let mut out = models.clone();
+        for (c, m) in out.iter_mut().enumerate() {
+            let name = cylinder_name(c);
+            let w = self.rec.weights[c].last().with_context(|| {
+                format!("{}: the learner published no {name} weights", self.file)
+            })?;
+            if w.fingerprint != m.fingerprint() {
+                bail!(
+                    "{}: the {name} weights belong to partition {:016x}, the model is {:016x}",
+                    self.file,
+                    w.fingerprint,
+                    m.fingerprint()
+                );
+            }
+            m.set_weights(w.used())?;
+        }
+        Ok(out)
+    }
+
+    /// Time [s from the first state] of the first weights that carry an RLS update, per cylinder.
+    pub fn first_update_s(&self) -> [Option<f64>; N_CYLINDERS] {
+        let t0 = self.rec.states.first().map_or(0.0, |s| s.time_s);
+        let times: BTreeMap<u64, f64> = self
+            .rec
+            .states
+            .iter()
+            .map(|s| (s.header.tick, s.time_s - t0))
+            .collect();
+        std::array::from_fn(|c| {
+            self.rec.weights[c]
+                .iter()
+                .find(|w| w.updates > 0)
+                .and_then(|w| times.get(&w.header.tick).copied())
+        })
+    }
+
+    /// Tracking-phase traces (setpoint k against truth k).
+    pub fn traces(&self) -> Traces {
+        let t0 = self.rec.states.first().map_or(0.0, |s| s.time_s);
+        let truths: BTreeMap<u64, _> = self.rec.truths.iter().map(|t| (t.header.tick, t)).collect();
+        let times: BTreeMap<u64, f64> = self
+            .rec
+            .states
+            .iter()
+            .map(|s| (s.header.tick, s.time_s - t0))
+            .collect();
+        let mut tr = Traces::default();
+        for sp in self
+            .rec
+            .setpoints
+            .iter()
+            .filter(|sp| sp.phase == PHASE_TRACKING)
+        {
+            let (Some(truth), Some(&t)) = (truths.get(&sp.header.tick), times.get(&sp.header.tick))
+            else {
+                continue;
+            };
+            tr.t.push(t);
+            for c in 0..N_CYLINDERS {
+                tr.v_ref[c].push(sp.v[c]);
+                tr.v[c].push(truth.v[c]);
+            }
+            tr.e_z.push(truth.tcp[1] - sp.tcp[1]);
+        }
+        tr
+    }
+}
+
+/// Convergence of a learning run per cylinder: seconds from the first RLS update until the
+/// trailing 5 s speed-tracking RMSE stays within 1.5 × its final value.
+pub fn convergence(scored: &Scored, traces: &Traces) -> [Option<f64>; N_CYLINDERS] {
+    let first = scored.first_update_s();
+    std::array::from_fn(|c| {
+        let err: Vec<f64> = traces.v_ref[c]
+            .iter()
+            .zip(&traces.v[c])
+            .map(|(r, v)| r - v)
+            .collect();
+        metrics::convergence_time(
+            &traces.t,
+            &err,
+            CONVERGENCE_WINDOW_S,
+            CONVERGENCE_FACTOR,
+            first[c]?,
+        )
+    })
+}
+
+/// Trailing window of the convergence criterion [s].
+pub const CONVERGENCE_WINDOW_S: f64 = 5.0;
+/// "Converged": within this factor of the final trailing RMS.
+pub const CONVERGENCE_FACTOR: f64 = 1.5;
+
+impl Scored {
+    /// (true speed at k, command of k − `delay`) over the tracking phase, for cylinder `c`.
+    pub fn speed_command_pairs(&self, c: usize, delay: usize) -> Vec<(f64, f64)> {
+        let Some(first) = self.rec.states.first() else {
+            return Vec::new();
+        };
+        let tick0 = first.header.tick;
+        let u: BTreeMap<u64, f64> = self.rec.commands[c]
+            .iter()
+            .map(|m| (m.header.tick, m.u))
+            .collect();
+        self.rec
+            .truths
+            .iter()
+            .filter(|t| {
+                t.header
+                    .tick
+                    .checked_sub(tick0)
+                    .is_some_and(|k| self.tracking.contains(&(k as usize)))
+            })
+            .filter_map(|t| {
+                let j = t.header.tick.checked_sub(delay as u64)?;
+                u.get(&j).map(|&u| (t.v[c], u))
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,370 @@
+//! The report of `xcav evaluate`: markdown tables, each saying what it measures.
+
+use std::fmt::Write;
+
+use anyhow::Result;
+use shm_types::{cylinder_name, N_CYLINDERS};
+
+use super::config::{EvaluateConfig, MachineSpec};
+use super::score::{Fit, CONVERGENCE_FACTOR, CONVERGENCE_WINDOW_S};
+use super::{Evaluation, RunResult};
+
+/// Targets of the evaluation (see the README).
+pub const TARGET_IN_SAMPLE: f64 = 1.5;
+/// Held-out model RMSE target [%].
+pub const TARGET_HELD_OUT: f64 = 2.5;
+/// Max |height error| target with learning and feedback [cm].
+pub const TARGET_HEIGHT_CM: f64 = 2.0;
+/// Feed-forward speed-tracking target with learning [% of max |v_R|].
+pub const TARGET_TRACKING: f64 = 4.0;
+/// Convergence target [s from the first update].
+pub const TARGET_CONVERGENCE_S: f64 = 20.0;
+
+/// Mean and worst of a set of values (NaN-free input expected; NaN shows as such).
+fn mean_max(x: &[f64]) -> (f64, f64) {
+    let mean = x.iter().sum::<f64>() / x.len().max(1) as f64;
+    let max = x.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (mean, max)
+}
+
+fn fit_cell(fits: &[Fit]) -> String {
+    let (m, w) = mean_max(&fits.iter().map(|f| f.rmse).collect::<Vec<_>>());
+    let (r2, _) = mean_max(&fits.iter().map(|f| f.r2).collect::<Vec<_>>());
+    if fits.len() > 1 {
+        format!("{m:.2} % / {r2:.3} ({w:.2})")
+    } else {
+        format!("{m:.2} % / {r2:.3}")
+    }
+}
+
+fn opt_cell(x: &[Option<f64>], unit: &str) -> String {
+    if x.iter().any(Option::is_none) {
+        return "never".into();
+    }
+    let v: Vec<f64> = x.iter().flatten().copied().collect();
+    let (m, w) = mean_max(&v);
+    if v.len() > 1 {
+        format!("{m:.1}{unit} ({w:.1})")
+    } else {
+        format!("{m:.1}{unit}")
+    }
+}
+
+/// Rows of the accuracy tables: (weights, data).
+fn accuracy_rows(cfg: &EvaluateConfig) -> Vec<(String, String)> {
+    let mut rows = vec![
+        (
+            "golden sample".to_string(),
+            "fixed run (in-sample)".to_string(),
+        ),
+        (
+            "adapted".to_string(),
+            "learning run (in-sample)".to_string(),
+        ),
+    ];
+    for h in &cfg.held_out {
+        rows.push(("golden sample".into(), format!("held out: {}", h.name)));
+        rows.push(("adapted, frozen".into(), format!("held out: {}", h.name)));
+    }
+    rows
+}
+
+/// One machine's evaluations (one per seed).
+fn of<'a>(evals: &'a [Evaluation], m: &MachineSpec) -> Vec<&'a Evaluation> {
+    evals.iter().filter(|e| e.machine == m.name).collect()
+}
+
+/// The whole report.
+pub fn report(
+    cfg: &EvaluateConfig,
+    cfg_name: &str,
+    machines: &[&MachineSpec],
+    seeds: &[u64],
+    evals: &[Evaluation],
+) -> Result<String> {
+    let mut s = String::new();
+    let seeds_text = seeds
+        .iter()
+        .map(u64::to_string)
+        .collect::<Vec<_>>()
+        .join(", ");
+    writeln!(s, "# xcav evaluate\n")?;
+    writeln!(
+        s,
+        "Evaluation file `{cfg_name}`, base stack `{}`; noise seeds {seeds_text}. Every run is \
+         lockstep, 100 Hz, over the whole plan. Where a cell has a number in brackets, the first is \
+         the mean over the seeds and the bracket the worst seed.\n",
+        cfg.stack.file_name().map_or_else(|| cfg.stack.display().to_string(), |f| f.to_string_lossy().into_owned())
+    )?;
+
+    writeln!(s, "## Machines\n")?;
+    writeln!(s, "| machine | file | tolerance seed | mode | dead band boom / arm / bucket | payload | what |")?;
+    writeln!(s, "| --- | --- | --- | --- | --- | --- | --- |")?;
+    for m in machines {
+        let p = m.params()?;
+        let db: Vec<String> = p
+            .sections
+            .iter()
+            .map(|sec| format!("{:.1}", 100.0 * sec.deadband))
+            .collect();
+        writeln!(
+            s,
+            "| {} | {} | {} | {} | {} % | {:.0} kg | {} |",
+            m.name,
+            m.file
+                .file_name()
+                .map_or_else(String::new, |f| f.to_string_lossy().into_owned()),
+            m.tolerance_seed,
+            m.mode.as_str(),
+            db.join(" / "),
+            p.payload_kg,
+            m.about
+        )?;
+    }
+    writeln!(s)?;
+    if !cfg.held_out.is_empty() {
+        writeln!(s, "Held-out runs (the adapted weights of the feed-forward learning run, frozen, feed-forward only):\n")?;
+        for h in &cfg.held_out {
+            writeln!(s, "- **{}**: {}", h.name, h.about)?;
+        }
+        writeln!(s)?;
+    }
+
+    for (i, (title, what)) in [
+        (
+            "Model accuracy, smoothed features (paper Tables 2 and 3)",
+            "Each cylinder's inverse model predicts the recorded command u(k − d) from the speed, \
+             acceleration and Δp_sys of tick k, estimated from the sensors with the model's own \
+             centred smoother (boom ±50, arm ±45, bucket ±40 ticks; `excavator::features`); tracking \
+             phase, |v| ≥ 4 mm/s. RMSE in % of full deflection / R².",
+        ),
+        (
+            "Model accuracy, true features (simulator only)",
+            "The same, on the simulator's true speed, acceleration and Δp_sys (hidden from the \
+             stack): what the models are worth without estimation noise.",
+        ),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        writeln!(s, "## {title}\n\n{what}\n")?;
+        let mut header = String::from("| machine | weights | data |");
+        let mut rule = String::from("| --- | --- | --- |");
+        for c in 0..N_CYLINDERS {
+            write!(header, " {} |", cylinder_name(c))?;
+            rule.push_str(" --- |");
+        }
+        writeln!(s, "{header}\n{rule}")?;
+        for m in machines {
+            let es = of(evals, m);
+            for (r, (weights, data)) in accuracy_rows(cfg).iter().enumerate() {
+                let mut line = format!("| {} | {weights} | {data} |", m.name);
+                for c in 0..N_CYLINDERS {
+                    let fits: Vec<Fit> = es.iter().map(|e| e.accuracy[i][r][c]).collect();
+                    write!(line, " {} |", fit_cell(&fits))?;
+                }
+                writeln!(s, "{line}")?;
+            }
+        }
+        writeln!(s)?;
+    }
+
+    writeln!(
+        s,
+        "## Speed tracking, feed-forward only (the paper's validation setting)\n\n\
+         RMSE(v_R − v) in % of max |v_R| / R² over the tracking phase, v the simulator's true \
+         speed. Convergence: seconds from the first RLS update (during the approach) until the \
+         trailing {CONVERGENCE_WINDOW_S:.0} s RMSE stays within {CONVERGENCE_FACTOR}× its final value.\n"
+    )?;
+    let mut header = String::from("| machine | weights | run |");
+    let mut rule = String::from("| --- | --- | --- |");
+    for c in 0..N_CYLINDERS {
+        write!(header, " {} |", cylinder_name(c))?;
+        rule.push_str(" --- |");
+    }
+    header.push_str(" convergence boom / arm / bucket |");
+    rule.push_str(" --- |");
+    writeln!(s, "{header}\n{rule}")?;
+    let tracking_row = |runs: &[&RunResult]| -> String {
+        let mut line = String::new();
+        for c in 0..N_CYLINDERS {
+            let v: Vec<Option<f64>> = runs
+                .iter()
+                .map(|r| r.summary.cylinders[c].speed.map(|x| x.0))
+                .collect();
+            let r2: Vec<f64> = runs
+                .iter()
+                .filter_map(|r| r.summary.cylinders[c].speed.map(|x| x.1))
+                .collect();
+            let _ = write!(line, " {} / {:.3} |", opt_cell(&v, " %"), mean_max(&r2).0);
+        }
+        line
+    };
+    for m in machines {
+        let es = of(evals, m);
+        let fixed: Vec<&RunResult> = es.iter().map(|e| &e.fixed).collect();
+        let learning: Vec<&RunResult> = es.iter().map(|e| &e.learning).collect();
+        writeln!(
+            s,
+            "| {} | golden sample | leveling |{} – |",
+            m.name,
+            tracking_row(&fixed)
+        )?;
+        let conv: Vec<String> = (0..N_CYLINDERS)
+            .map(|c| {
+                opt_cell(
+                    &learning
+                        .iter()
+                        .map(|r| r.convergence[c])
+                        .collect::<Vec<_>>(),
+                    " s",
+                )
+            })
+            .collect();
+        writeln!(
+            s,
+            "| {} | learning | leveling |{} {} |",
+            m.name,
+            tracking_row(&learning),
+            conv.join(" / ")
+        )?;
+        for (i, h) in cfg.held_out.iter().enumerate() {
+            let runs: Vec<&RunResult> = es.iter().map(|e| &e.held_out[i]).collect();
+            writeln!(
+                s,
+                "| {} | adapted, frozen | held out: {} |{} – |",
+                m.name,
+                h.name,
+                tracking_row(&runs)
+            )?;
+        }
+    }
+    writeln!(s)?;
+
+    writeln!(
+        s,
+        "## Leveling with position feedback ({:.0} % per m)\n\n\
+         Height error z_TCP − z_ref over the tracking phase (true TCP height).\n",
+        cfg.feedback_gain
+    )?;
+    writeln!(
+        s,
+        "| machine | weights | height RMSE | max abs error | within ±2 cm |"
+    )?;
+    writeln!(s, "| --- | --- | --- | --- | --- |")?;
+    for m in machines {
+        let es = of(evals, m);
+        for (label, pick) in [("golden sample", 0usize), ("learning", 1usize)] {
+            let runs: Vec<&RunResult> = es
+                .iter()
+                .map(|e| {
+                    if pick == 0 {
+                        &e.fixed_fb
+                    } else {
+                        &e.learning_fb
+                    }
+                })
+                .collect();
+            let h: Vec<_> = runs.iter().filter_map(|r| r.summary.height).collect();
+            let (rmse, rmse_w) = mean_max(&h.iter().map(|h| h.rmse_cm).collect::<Vec<_>>());
+            let (mx, mx_w) = mean_max(&h.iter().map(|h| h.max_abs_cm).collect::<Vec<_>>());
+            let (w2, _) = mean_max(&h.iter().map(|h| 100.0 * h.within_2cm).collect::<Vec<_>>());
+            writeln!(
+                s,
+                "| {} | {label} | {rmse:.2} cm ({rmse_w:.2}) | {mx:.2} cm ({mx_w:.2}) | {w2:.1} % |",
+                m.name
+            )?;
+        }
+    }
+    writeln!(s)?;
+    s.push_str(&targets(cfg, machines, evals)?);
+    Ok(s)
+}
+
+/// The targets, each with the worst measured value.
+fn targets(
+    cfg: &EvaluateConfig,
+    machines: &[&MachineSpec],
+    evals: &[Evaluation],
+) -> Result<String> {
+    let mut s = String::new();
+    writeln!(
+        s,
+        "## Targets (smoothed features; worst machine, seed and cylinder)\n"
+    )?;
+    writeln!(s, "| target | worst measured | where | met |")?;
+    writeln!(s, "| --- | --- | --- | --- |")?;
+    let mut row = |name: &str, limit: f64, values: Vec<(f64, String)>| -> Result<()> {
+        let worst = values
+            .iter()
+            .cloned()
+            .fold((f64::NEG_INFINITY, String::new()), |a, b| {
+                if b.0 > a.0 {
+                    b
+                } else {
+                    a
+                }
+            });
+        writeln!(
+            s,
+            "| {name} | {:.2} | {} | {} |",
+            worst.0,
+            worst.1,
+            if worst.0 <= limit { "yes" } else { "**no**" }
+        )?;
+        Ok(())
+    };
+    let mut in_sample = Vec::new();
+    let mut held = Vec::new();
+    let mut height = Vec::new();
+    let mut track = Vec::new();
+    let mut conv = Vec::new();
+    let held_rows = cfg.held_out.len();
+    for m in machines {
+        for e in of(evals, m) {
+            let at = |c: usize| format!("{} seed {} {}", e.machine, e.seed, cylinder_name(c));
+            for c in 0..N_CYLINDERS {
+                in_sample.push((e.accuracy[0][1][c].rmse, at(c)));
+                for i in 0..held_rows {
+                    held.push((
+                        e.accuracy[0][3 + 2 * i][c].rmse,
+                        format!("{} ({})", at(c), cfg.held_out[i].name),
+                    ));
+                }
+                if let Some((v, _)) = e.learning.summary.cylinders[c].speed {
+                    track.push((v, at(c)));
+                }
+                conv.push((e.learning.convergence[c].unwrap_or(f64::INFINITY), at(c)));
+            }
+            if let Some(h) = e.learning_fb.summary.height {
+                height.push((h.max_abs_cm, format!("{} seed {}", e.machine, e.seed)));
+            }
+        }
+    }
+    row(
+        &format!("adapted model RMSE in-sample ≤ {TARGET_IN_SAMPLE} %"),
+        TARGET_IN_SAMPLE,
+        in_sample,
+    )?;
+    row(
+        &format!("adapted model RMSE held out ≤ {TARGET_HELD_OUT} %"),
+        TARGET_HELD_OUT,
+        held,
+    )?;
+    row(
+        &format!("learning + feedback: max |height error| < {TARGET_HEIGHT_CM} cm"),
+        TARGET_HEIGHT_CM,
+        height,
+    )?;
+    row(
+        &format!("feed-forward, learning: speed tracking ≤ {TARGET_TRACKING} %"),
+        TARGET_TRACKING,
+        track,
+    )?;
+    row(
+        &format!("converged within {TARGET_CONVERGENCE_S:.0} s of the first update"),
+        TARGET_CONVERGENCE_S,
+        conv,
+    )?;
+    Ok(s)
+}
