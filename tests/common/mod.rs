@@ -48,9 +48,20 @@ pub fn leveling_stack(dir: &TempDir, clock: &str, duration_s: f64) -> PathBuf {
     let text =
         std::fs::read_to_string(root().join("configs/leveling.toml")).expect("default stack");
     let configs = root().join("configs");
+    // The duration line, whatever the default's value.
+    let text: String = text
+        .lines()
+        .map(|l| {
+            if l.starts_with("duration_s = ") {
+                format!("duration_s = {duration_s}\n")
+            } else {
+                format!("{l}\n")
+            }
+        })
+        .collect();
+    assert!(text.contains(&format!("duration_s = {duration_s}\n")));
     let text = text
         .replace("clock = \"realtime\"", &format!("clock = \"{clock}\""))
-        .replace("duration_s = 60.0", &format!("duration_s = {duration_s}"))
         .replace("\"machines/", &format!("\"{}/machines/", configs.display()))
         .replace("\"../models/", &format!("\"{}/models/", root().display()))
         .replace(

@@ -111,6 +111,11 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
     println!("{report}");
     let path = out_dir.join("report.md");
     crate::latency::write_atomically(&path, report.as_bytes())?;
+    let json = tables::json(&cfg, &evals);
+    crate::latency::write_atomically(
+        &out_dir.join("report.json"),
+        format!("{json:#}\n").as_bytes(),
+    )?;
     if !a.no_figures {
         for f in figures::draw(&evals, &out_dir)? {
             eprintln!("xcav evaluate: wrote {}", f.display());

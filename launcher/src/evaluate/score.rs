@@ -187,7 +187,7 @@ impl Scored {
 }
 
 /// Convergence of a learning run per cylinder: seconds from the first RLS update until the
-/// trailing 5 s speed-tracking RMSE stays within 1.5 × its final value.
+/// trailing 10 s speed-tracking RMSE stays within 1.5 × its final value.
 pub fn convergence(scored: &Scored, traces: &Traces) -> [Option<f64>; N_CYLINDERS] {
     let first = scored.first_update_s();
     std::array::from_fn(|c| {
@@ -206,8 +206,9 @@ pub fn convergence(scored: &Scored, traces: &Traces) -> [Option<f64>; N_CYLINDER
     })
 }
 
-/// Trailing window of the convergence criterion [s].
-pub const CONVERGENCE_WINDOW_S: f64 = 5.0;
+/// Trailing window of the convergence criterion [s]: about one stroke with its pause, so the
+/// final value is not that of a stroke's slow end.
+pub const CONVERGENCE_WINDOW_S: f64 = 10.0;
 /// "Converged": within this factor of the final trailing RMS.
 pub const CONVERGENCE_FACTOR: f64 = 1.5;
 

@@ -352,7 +352,7 @@ fn targets(
         held,
     )?;
     row(
-        &format!("learning + feedback: max |height error| < {TARGET_HEIGHT_CM} cm"),
+        &format!("learning + feedback: max \\|height error\\| < {TARGET_HEIGHT_CM} cm"),
         TARGET_HEIGHT_CM,
         height,
     )?;
@@ -367,4 +367,56 @@ fn targets(
         conv,
     )?;
     Ok(s)
+}
+
+/// The measurements as JSON (`report.json`): per machine and seed, model accuracy rows
+/// (weights, data, scoring, RMSE and R² per cylinder), speed tracking, convergence and height
+/// error. Non-finite values are written as `null`.
+pub fn json(cfg: &EvaluateConfig, evals: &[Evaluation]) -> serde_json::Value {
+    use serde_json::{json, Value};
+    let num = |x: f64| if x.is_finite() { json!(x) } else { Value::Null };
+    let run = |r: &RunResult| {
+        json!({
+            "speed_rmse_percent": r.summary.cylinders.iter().map(|c| c.speed.map_or(Value::Null, |s| num(s.0))).collect::<Vec<_>>(),
+            "speed_r2": r.summary.cylinders.iter().map(|c| c.speed.map_or(Value::Null, |s| num(s.1))).collect::<Vec<_>>(),
+            "convergence_s": r.convergence.iter().map(|c| c.map_or(Value::Null, num)).collect::<Vec<_>>(),
+            "height_max_abs_cm": r.summary.height.map_or(Value::Null, |h| num(h.max_abs_cm)),
+            "height_rmse_cm": r.summary.height.map_or(Value::Null, |h| num(h.rmse_cm)),
+        })
+    };
+    let rows = accuracy_rows(cfg);
+    let out: Vec<Value> = evals
+        .iter()
+        .map(|e| {
+            let mut accuracy = Vec::new();
+            for (s, scoring) in ["smoothed", "truth"].iter().enumerate() {
+                for (r, (weights, data)) in rows.iter().enumerate() {
+                    let fits = &e.accuracy[s][r];
+                    accuracy.push(json!({
+                        "scoring": scoring,
+                        "weights": weights,
+                        "data": data,
+                        "rmse_percent": fits.iter().map(|f| num(f.rmse)).collect::<Vec<_>>(),
+                        "r2": fits.iter().map(|f| num(f.r2)).collect::<Vec<_>>(),
+                        "samples": fits.iter().map(|f| f.samples).collect::<Vec<_>>(),
+                    }));
+                }
+            }
+            json!({
+                "machine": e.machine,
+                "seed": e.seed,
+                "accuracy": accuracy,
+                "fixed": run(&e.fixed),
+                "learning": run(&e.learning),
+                "fixed_feedback": run(&e.fixed_fb),
+                "learning_feedback": run(&e.learning_fb),
+                "held_out": cfg.held_out.iter().zip(&e.held_out).map(|(h, r)| {
+                    let mut v = run(r);
+                    v["name"] = json!(h.name);
+                    v
+                }).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    json!({ "cylinders": ["boom", "arm", "bucket"], "evaluations": out })
 }
