@@ -262,11 +262,13 @@ fn signal_during_run(
 
 #[test]
 fn killing_the_learner_leaves_the_controllers_running_on_their_last_weights() {
+    // Killed after 6 s: the rollback guard publishes a cylinder's first weights only once it
+    // holds 50 samples out (about 3–5 s into the run).
     let (dir, d, out) = signal_during_run(
         "kill_learner",
-        6.0,
+        9.0,
         Target::Process("learner"),
-        Duration::from_secs(3),
+        Duration::from_secs(6),
         libc::SIGKILL,
     );
     let log = text(&out);
@@ -275,7 +277,7 @@ fn killing_the_learner_leaves_the_controllers_running_on_their_last_weights() {
         "a non-critical learner death must not stop the stack:\n{log}"
     );
     let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
-    assert_eq!(rec.states.len(), 600);
+    assert_eq!(rec.states.len(), 900);
     for c in 0..N_CYLINDERS {
         let tail = &rec.commands[c][rec.commands[c].len().saturating_sub(100)..];
         assert!(

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use lomonet::{Dataset, TrainConfig};
+use lomonet::{Dataset, Lmn, TrainConfig};
 use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_recorder::Recording;
 
@@ -38,6 +38,11 @@ pub struct TrainArgs {
     /// the command is ambiguous. Gating on the feature, not on u, keeps the fit unbiased.
     #[arg(long, default_value_t = 0.004)]
     pub min_speed: f64,
+    /// Cylinders whose model is one network per direction of motion, joined with a crisp cut
+    /// at speed 0 (the inverse jumps across the dead band there); the others get one network
+    /// over both directions, as in the paper.
+    #[arg(long, value_delimiter = ',', default_values_t = ["boom".to_string(), "arm".to_string(), "bucket".to_string()])]
+    pub direction_split: Vec<String>,
 }
 
 /// Paper Table 1: inputs, number of local models and smoothness per cylinder.
@@ -113,16 +118,49 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 .progress_chars("=> "),
         );
         bar.set_prefix(name);
-        let mut model = lomonet::train(&train, Some(&val), &cfg, &mut |p| {
-            bar.set_position(p.n_models as u64);
-            bar.set_message(format!(
-                "train {:.4}{}",
-                p.train_loss,
-                p.validation_loss
-                    .map_or(String::new(), |v| format!("  val {v:.4}"))
-            ));
-        })
-        .with_context(|| format!("training the `{name}` model"))?;
+        let fit = |train: &Dataset, val: &Dataset, max_models: usize, done: u64| {
+            let cfg = TrainConfig {
+                max_models,
+                ..cfg.clone()
+            };
+            lomonet::train(train, Some(val), &cfg, &mut |p| {
+                bar.set_position(done + p.n_models as u64);
+                bar.set_message(format!(
+                    "train {:.4}{}",
+                    p.train_loss,
+                    p.validation_loss
+                        .map_or(String::new(), |v| format!("  val {v:.4}"))
+                ));
+            })
+            .with_context(|| format!("training the `{name}` model"))
+        };
+        let mut model = if a.direction_split.iter().any(|n| n == name) {
+            // One network per direction; the local-model budget is shared by sample count.
+            let speed = names
+                .iter()
+                .position(|n| n == "speed")
+                .with_context(|| format!("`{name}`: a direction split needs the speed input"))?;
+            let side = |d: &Dataset, up: bool| {
+                let mut out = Dataset::new(names.clone(), "u".into());
+                for k in 0..d.len() {
+                    if (d.row(k)[speed] > 0.0) == up {
+                        out.push(d.row(k), d.y[k])?;
+                    }
+                }
+                Ok::<_, lomonet::LmnError>(out)
+            };
+            let (tn, tp) = (side(&train, false)?, side(&train, true)?);
+            let (vn, vp) = (side(&val, false)?, side(&val, true)?);
+            let m_neg = ((max_models as f64 * tn.len() as f64 / train.len() as f64).round()
+                as usize)
+                .clamp(1, max_models.saturating_sub(1).max(1));
+            let neg = fit(&tn, &vn, m_neg, 0)?;
+            let pos = fit(&tp, &vp, max_models - m_neg, neg.n_models() as u64)?;
+            Lmn::join_at(&neg, &pos, "speed", 0.0)
+                .with_context(|| format!("joining the `{name}` model at speed 0"))?
+        } else {
+            fit(&train, &val, max_models, 0)?
+        };
         bar.finish();
         model.set_metadata("cylinder", name);
         model.set_metadata("period_ms", format!("{}", (dt * 1000.0).round()));

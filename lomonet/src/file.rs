@@ -55,7 +55,20 @@ struct OutputFile {
 struct PartitionFile {
     coordinates: String,
     k_sigma: f64,
+    /// A crisp cut (absent: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    cut: Option<CutFile>,
     leaves: Vec<LeafFile>,
+}
+
+/// A crisp cut of the partition.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CutFile {
+    /// The z input it cuts.
+    input: String,
+    /// Where, in scaled coordinates like the leaves (exact round trip for the fingerprint).
+    at: f64,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -119,6 +132,10 @@ impl Lmn {
             partition: PartitionFile {
                 coordinates: SCALED.into(),
                 k_sigma: self.k_sigma,
+                cut: part.cut.map(|c| CutFile {
+                    input: self.feature_names[self.z_idx[c.dim]].clone(),
+                    at: c.at,
+                }),
                 leaves: (0..self.n_models())
                     .map(|i| LeafFile {
                         lower: leaf(i, &part.lower),
@@ -223,7 +240,20 @@ impl Lmn {
                 "a network without z inputs has exactly one leaf",
             ));
         }
-        let partition = Partition::new(nz, lo, up, ce, si)?;
+        let mut partition = Partition::new(nz, lo, up, ce, si)?;
+        if let Some(cut) = &f.partition.cut {
+            let dim = f
+                .z_inputs
+                .iter()
+                .position(|n| n == &cut.input)
+                .ok_or_else(|| {
+                    LmnError::field(
+                        "partition.cut.input",
+                        format!("`{}` is not a z input", cut.input),
+                    )
+                })?;
+            partition = partition.with_cut(crate::Cut { dim, at: cut.at })?;
+        }
         if f.weights.values.len() != partition.n_leaves() {
             return Err(LmnError::field(
                 "weights.values",

@@ -44,6 +44,7 @@ mod error;
 mod fastexp;
 mod file;
 mod fingerprint;
+pub mod join;
 mod model;
 pub mod partition;
 mod rls;
@@ -55,7 +56,7 @@ pub use dataset::Dataset;
 pub use error::LmnError;
 pub use file::{WeightsFile, MODEL_FORMAT_VERSION, WEIGHTS_FORMAT_VERSION};
 pub use model::{HistoryEntry, InputLayout, Lmn, TrainSummary};
-pub use partition::Partition;
+pub use partition::{Cut, Partition};
 pub use rls::{LocalRls, RlsConfig, RlsUpdate};
 pub use train::{train, TrainProgress};
 

@@ -365,6 +365,12 @@ impl Lmn {
         for v in [&p.lower, &p.upper, &p.centre, &p.sigma] {
             h.f64s(v);
         }
+        // Appended only when present, so networks without a cut keep their fingerprints.
+        if let Some(cut) = p.cut {
+            h.bytes(b"cut");
+            h.usize(cut.dim);
+            h.f64(cut.at);
+        }
         h.finish()
     }
 

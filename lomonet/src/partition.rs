@@ -3,13 +3,29 @@
 //! Leaf `i` has a hyper-rectangle `[lower_i, upper_i]`, a centre `c_i` and standard
 //! deviations `σ_i` (LoLiMoT: `c = (lower+upper)/2`, `σ = k_σ·(upper−lower)`).
 //! `μ_i(z) = exp(−½ Σ_d (z_d − c_id)²/σ_id²)` and `Φ_i = μ_i / Σ_j μ_j`.
+//!
+//! An optional crisp [`Cut`] splits the partition in one z dimension: a leaf on one side of it
+//! has no validity on the other, so a jump of the modelled function there (a dead band's
+//! inverse at v = 0) is kept instead of being blurred by the Gaussians.
 
 use crate::fastexp::exp_nonpos;
 use crate::{LmnError, MAX_MODELS};
 
+/// A crisp cut at scaled value `at` of z dimension `dim`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cut {
+    /// z dimension (index into the z inputs).
+    pub dim: usize,
+    /// Scaled position of the cut.
+    pub at: f64,
+}
+
 /// Leaves of a partition in scaled z coordinates, stored flat (`n_leaves × nz`, row-major).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Partition {
+    /// The crisp cut, if any, and for each leaf whether it lies at or above it.
+    pub(crate) cut: Option<Cut>,
+    above: Vec<bool>,
     pub(crate) nz: usize,
     pub(crate) lower: Vec<f64>,
     pub(crate) upper: Vec<f64>,
@@ -87,6 +103,8 @@ impl Partition {
                 .collect()
         };
         Ok(Partition {
+            cut: None,
+            above: Vec::new(),
             nz,
             centre_t: transpose(&centre),
             inv_var_t: transpose(&inv_var),
@@ -116,6 +134,50 @@ impl Partition {
             .map(|(l, u)| k_sigma * (u - l))
             .collect();
         Partition::new(nz, lower, upper, centre, sigma)
+    }
+
+    /// The same leaves with a crisp cut: every leaf must lie wholly on one side of it, and both
+    /// sides need a leaf.
+    pub fn with_cut(mut self, cut: Cut) -> Result<Partition, LmnError> {
+        if cut.dim >= self.nz || !cut.at.is_finite() {
+            return Err(LmnError::field(
+                "partition.cut",
+                format!(
+                    "dimension {} / position {} is not in the partition",
+                    cut.dim, cut.at
+                ),
+            ));
+        }
+        let nz = self.nz;
+        let mut above = Vec::with_capacity(self.n_leaves());
+        for i in 0..self.n_leaves() {
+            let (lo, up) = (self.lower[i * nz + cut.dim], self.upper[i * nz + cut.dim]);
+            let tol = 1e-9;
+            if lo >= cut.at - tol {
+                above.push(true);
+            } else if up <= cut.at + tol {
+                above.push(false);
+            } else {
+                return Err(LmnError::field(
+                    format!("partition.leaves[{i}]"),
+                    format!("spans the cut at {} ([{lo}, {up}])", cut.at),
+                ));
+            }
+        }
+        if above.iter().all(|&a| a) || above.iter().all(|&a| !a) {
+            return Err(LmnError::field(
+                "partition.cut",
+                "every leaf lies on one side of the cut",
+            ));
+        }
+        self.cut = Some(cut);
+        self.above = above;
+        Ok(self)
+    }
+
+    /// The crisp cut, if any.
+    pub fn cut(&self) -> Option<Cut> {
+        self.cut
     }
 
     /// Number of z dimensions.
@@ -152,6 +214,25 @@ impl Partition {
     /// their minimum. Allocation-free; monomorphised on the z count so the inner loop unrolls.
     #[inline]
     pub(crate) fn exponents(&self, zs: &[f64], q: &mut [f64; MAX_MODELS]) -> f64 {
+        let qmin = self.exponents_all(zs, q);
+        let Some(cut) = self.cut else {
+            return qmin;
+        };
+        // Leaves across the cut get no validity: an infinite exponent (e^−708 after the shift,
+        // negligible against the own side's largest term e^0).
+        let above = zs[cut.dim] >= cut.at;
+        let mut min = f64::INFINITY;
+        for (qi, &a) in q[..self.n_leaves()].iter_mut().zip(&self.above) {
+            if a != above {
+                *qi = f64::INFINITY;
+            }
+            min = min.min(*qi);
+        }
+        min
+    }
+
+    #[inline]
+    fn exponents_all(&self, zs: &[f64], q: &mut [f64; MAX_MODELS]) -> f64 {
         match self.nz {
             0 => {
                 q[0] = 0.0;
@@ -245,6 +326,41 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("centre") && e.contains("finite"), "{e}");
+    }
+
+    #[test]
+    fn a_cut_keeps_each_side_to_its_own_leaves() {
+        // Two leaves left of 0.5, one right of it.
+        let p = Partition::from_boxes(1, vec![0.0, 0.25, 0.5], vec![0.25, 0.5, 1.0], 0.6)
+            .unwrap()
+            .with_cut(Cut { dim: 0, at: 0.5 })
+            .unwrap();
+        let mut out = [0.0; MAX_MODELS];
+        p.validities_scaled(&[0.49], &mut out);
+        assert!(
+            (out[0] + out[1] - 1.0).abs() < 1e-12 && out[2] < 1e-300,
+            "{:?}",
+            &out[..3]
+        );
+        p.validities_scaled(&[0.51], &mut out);
+        assert!((out[2] - 1.0).abs() < 1e-12, "{:?}", &out[..3]);
+        // Without the cut, the right leaf reaches well across.
+        let smooth =
+            Partition::from_boxes(1, vec![0.0, 0.25, 0.5], vec![0.25, 0.5, 1.0], 0.6).unwrap();
+        smooth.validities_scaled(&[0.49], &mut out);
+        assert!(out[2] > 0.3, "{:?}", &out[..3]);
+        // A leaf across the cut, or all leaves on one side, are refused.
+        let straddle = Partition::from_boxes(1, vec![0.0, 0.4], vec![0.4, 1.0], 0.6).unwrap();
+        let e = straddle
+            .with_cut(Cut { dim: 0, at: 0.5 })
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("partition.leaves[1]") && e.contains("spans"),
+            "{e}"
+        );
+        let one_side = Partition::from_boxes(1, vec![0.6], vec![1.0], 0.6).unwrap();
+        assert!(one_side.with_cut(Cut { dim: 0, at: 0.5 }).is_err());
     }
 
     #[test]

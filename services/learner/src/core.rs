@@ -5,8 +5,14 @@ use lomonet::{Lmn, LmnError, LocalRls, RlsConfig, WeightsFile};
 use shm_types::{Command, MAX_FEATURES};
 use xcav_controller::Feature;
 
+use crate::guard::{RollbackGuard, Verdict};
+
 /// Length of the command history ring (ticks); must exceed dead time + smoother lag.
 const HISTORY: usize = 512;
+
+/// Position steps faster than this are sensor outliers, not motion [m/s] (hydraulic cylinders
+/// move at most a few tenths of a metre per second).
+pub const MAX_PLAUSIBLE_SPEED: f64 = 1.0;
 
 /// Why a sample was or was not learned from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,6 +31,10 @@ pub enum Gate {
     NonFinite,
     /// Learning is switched off.
     Disabled,
+    /// Kept out of the update for the rollback guard's scoring.
+    HeldOut,
+    /// The position jumped faster than [`MAX_PLAUSIBLE_SPEED`]: a sensor outlier.
+    Implausible,
 }
 
 /// Counts of gate decisions.
@@ -55,18 +65,25 @@ pub struct CylinderLearner {
     lag_ticks: u64,
     min_speed: f64,
     enabled: bool,
+    guard: Option<RollbackGuard>,
+    /// The previous position reading and the largest plausible step between two.
+    last_s: f64,
+    max_step: f64,
     counts: GateCounts,
 }
 
 impl CylinderLearner {
     /// A learner for `model`, sampled every `period_s`; the feature pipeline (dead time,
     /// smoother window, speed gate) comes from the model's metadata.
+    /// With `guard`, weights are published only when the rollback guard accepts them
+    /// ([`crate::guard`]).
     pub fn new(
         cylinder: usize,
         model: Lmn,
         rls: RlsConfig,
         period_s: f64,
         enabled: bool,
+        guard: bool,
     ) -> Result<Self, LmnError> {
         let pipeline = FeaturePipeline::from_metadata(model.metadata())
             .map_err(|e| LmnError::config("metadata", e.to_string()))?;
@@ -93,6 +110,9 @@ impl CylinderLearner {
         Ok(Self {
             cylinder,
             rls: LocalRls::new(&model, rls)?,
+            guard: guard.then(|| RollbackGuard::new(&model)),
+            last_s: f64::NAN,
+            max_step: MAX_PLAUSIBLE_SPEED * period_s,
             model,
             lag_ticks: smoother.lag_ticks() as u64,
             smoother,
@@ -118,13 +138,23 @@ impl CylinderLearner {
     /// Processes the measurement of tick `tick`: smooths, aligns, gates and maybe updates. The
     /// features it learns from are those of tick `tick − lag`.
     pub fn step(&mut self, tick: u64, s: f64, dp_sys: f64) -> Gate {
-        if !(s.is_finite() && dp_sys.is_finite()) {
-            // A broken reading must not reach the smoother windows; both restart.
+        let broken = if !(s.is_finite() && dp_sys.is_finite()) {
+            Some(Gate::NonFinite)
+        } else if (s - self.last_s).abs() > self.max_step {
+            Some(Gate::Implausible)
+        } else {
+            None
+        };
+        if let Some(gate) = broken {
+            // A broken reading must not reach the smoother windows; both restart, and the next
+            // reading starts a new baseline.
             self.smoother.reset();
             self.dp_smoother.reset();
+            self.last_s = f64::NAN;
             self.counts.refused += 1;
-            return Gate::NonFinite;
+            return gate;
         }
+        self.last_s = s;
         let est = self.smoother.update(s);
         let dp = self.dp_smoother.update(dp_sys);
         let gate = match (est, dp) {
@@ -175,6 +205,11 @@ impl CylinderLearner {
         if !self.model.in_training_box(&x[..self.n_features]) {
             return Gate::OutsideBox;
         }
+        if let Some(g) = self.guard.as_mut() {
+            if g.offer(&x[..self.n_features], u) {
+                return Gate::HeldOut;
+            }
+        }
         let r = self.rls.update(&x[..self.n_features], u);
         if r.rejected {
             Gate::NonFinite
@@ -183,9 +218,39 @@ impl CylinderLearner {
         }
     }
 
-    /// Continues from checkpointed weights (refused unless they belong to this partition).
+    /// Continues from checkpointed weights (refused unless they belong to this partition);
+    /// they were published before, so the guard counts them as good.
     pub fn restore(&mut self, w: &WeightsFile) -> Result<(), LmnError> {
-        self.rls.restore(w)
+        self.rls.restore(w)?;
+        if let Some(g) = self.guard.as_mut() {
+            g.set_good(self.rls.weights())?;
+        }
+        Ok(())
+    }
+
+    /// The weights to publish now, if any: without a guard the RLS weights; with one, what its
+    /// verdict allows (the candidate, or the golden weights on a fallback).
+    pub fn publishable(&mut self) -> Option<&[f64]> {
+        match self.guard.as_mut() {
+            None => Some(self.rls.weights()),
+            Some(g) => match g.judge(&mut self.rls) {
+                Verdict::Publish | Verdict::FallBack => Some(g.good_weights()),
+                Verdict::Keep | Verdict::Wait => None,
+            },
+        }
+    }
+
+    /// The weights the controllers were last given (the guard's good weights, or the RLS
+    /// weights without a guard).
+    pub fn published_weights(&self) -> &[f64] {
+        self.guard
+            .as_ref()
+            .map_or(self.rls.weights(), |g| g.good_weights())
+    }
+
+    /// The rollback guard, if enabled.
+    pub fn guard(&self) -> Option<&RollbackGuard> {
+        self.guard.as_ref()
     }
 
     /// The adapted weights (row-major `n_models × n_params`).

@@ -10,7 +10,9 @@
 #![warn(missing_docs)]
 
 mod core;
+pub mod guard;
 mod service;
 
 pub use crate::core::{CylinderLearner, Gate, GateCounts};
+pub use guard::{GuardCounts, RollbackGuard, Scores, Verdict};
 pub use service::{run, LearnerArgs};

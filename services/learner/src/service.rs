@@ -41,8 +41,15 @@ pub fn run(args: LearnerArgs) -> Result<()> {
         let ctrl = xcav_controller::load_model(&stack, &args.common.stack, c)?;
         let model = ctrl.model().clone();
         learners.push(
-            CylinderLearner::new(c, model, section.rls, stack.period_s(), section.enabled)
-                .with_context(|| format!("{file}: [learner] for `{}`", cylinder_name(c)))?,
+            CylinderLearner::new(
+                c,
+                model,
+                section.rls,
+                stack.period_s(),
+                section.enabled,
+                section.rollback_guard,
+            )
+            .with_context(|| format!("{file}: [learner] for `{}`", cylinder_name(c)))?,
         );
     }
 
@@ -90,6 +97,7 @@ pub fn run(args: LearnerArgs) -> Result<()> {
         cmd_subs,
         weight_pubs,
         version: 0,
+        resumed: published_updates.map(|p| p == u64::MAX),
         published_updates,
         msg: Weights::default(),
     };
@@ -105,6 +113,8 @@ struct LearnerTask {
     weight_pubs: Vec<Publisher<Weights>>,
     version: u64,
     published_updates: [u64; N_CYLINDERS],
+    /// Cylinders whose resumed checkpoint is still to be published.
+    resumed: [bool; N_CYLINDERS],
     /// One message buffer, reused: the weights are written in place, not rebuilt per publish.
     msg: Weights,
 }
@@ -124,23 +134,36 @@ impl Task for LearnerTask {
         }
         let section = &self.section;
         if section.enabled && k.is_multiple_of(section.publish_every_ticks) {
-            for (c, l) in self.learners.iter().enumerate() {
+            for (c, l) in self.learners.iter_mut().enumerate() {
                 if l.updates() == self.published_updates[c] {
                     continue;
                 }
+                self.published_updates[c] = l.updates();
+                let (fingerprint, n_models, n_params) = {
+                    let m = l.model();
+                    (m.fingerprint(), m.n_models(), m.n_params())
+                };
+                let updates = l.updates();
+                // Resumed weights (marked u64::MAX) were judged in the run that made them.
+                let resumed = std::mem::replace(&mut self.resumed[c], false);
+                let w = if resumed {
+                    l.published_weights()
+                } else {
+                    match l.publishable() {
+                        Some(w) => w,
+                        None => continue,
+                    }
+                };
                 self.version += 1;
-                let w = l.weights();
-                let m = l.model();
                 self.msg.header = at.header();
                 self.msg.version = self.version;
-                self.msg.fingerprint = m.fingerprint();
-                self.msg.updates = l.updates();
+                self.msg.fingerprint = fingerprint;
+                self.msg.updates = updates;
                 self.msg.cylinder = c as u32;
-                self.msg.n_models = m.n_models() as u32;
-                self.msg.n_params = m.n_params() as u32;
+                self.msg.n_models = n_models as u32;
+                self.msg.n_params = n_params as u32;
                 self.msg.w[..w.len()].copy_from_slice(w);
                 self.weight_pubs[c].publish(self.msg)?;
-                self.published_updates[c] = l.updates();
             }
         }
         if let Some(dir) = &section.checkpoint_dir {
@@ -156,11 +179,20 @@ impl Task for LearnerTask {
     fn stop(&mut self, _: &TaskReport) -> Result<(), TaskError> {
         for l in &self.learners {
             let counts = l.counts();
+            let g = l
+                .guard()
+                .map(|g| (g.counts(), g.scores()))
+                .unwrap_or_default();
             tracing::info!(
                 cylinder = cylinder_name(l.cylinder()),
                 learned = counts.learned,
                 refused = counts.refused,
                 updates = l.updates(),
+                published = g.0.published,
+                kept = g.0.kept,
+                fallbacks = g.0.fallbacks,
+                held_out_rms_candidate = g.1.candidate,
+                held_out_rms_golden = g.1.golden,
                 "learner stopped"
             );
             if let Some(dir) = &self.section.checkpoint_dir {

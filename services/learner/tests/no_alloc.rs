@@ -52,8 +52,9 @@ fn command(tick: u64, u: f64) -> Command {
 
 #[test]
 fn learner_step_does_not_allocate_and_gates_bad_samples() {
+    // With the rollback guard: holding out, judging and publishing are allocation free too.
     let mut l =
-        CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, true).expect("learner");
+        CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, true, true).expect("learner");
     // Warm up (first-sample paths), then count.
     let mut s = 2.0;
     let mut gates = Vec::with_capacity(4000);
@@ -67,12 +68,19 @@ fn learner_step_does_not_allocate_and_gates_bad_samples() {
                 s += 0.01 * u / 400.0;
             }
             gates.push(l.step(k, s, 20.0));
+            if k % 10 == 0 {
+                let _ = l.publishable();
+            }
         }
     });
     assert_eq!(allocations, 0, "the learner step allocated");
+    assert!(
+        l.guard().expect("guard").counts().published > 0,
+        "the guard judged and published in the counted loop"
+    );
     let count = |g: Gate| gates.iter().filter(|x| **x == g).count();
     assert!(
-        count(Gate::Learned) > 2000,
+        count(Gate::Learned) > 1600,
         "learned from the good samples: {}",
         count(Gate::Learned)
     );
@@ -91,7 +99,7 @@ fn learner_step_does_not_allocate_and_gates_bad_samples() {
 #[test]
 fn non_finite_measurements_are_refused_not_learned() {
     let mut l =
-        CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, true).expect("learner");
+        CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, true, false).expect("learner");
     for k in 0..50u64 {
         l.record_command(&command(k, 50.0));
         l.step(k, 2.0 + 0.001 * k as f64, 20.0);
@@ -121,7 +129,7 @@ fn a_model_without_its_feature_pipeline_is_refused_naming_the_key() {
     let mut m = model();
     // The learner must not assume a dead time of 0.
     m.remove_metadata("delay_ticks");
-    let e = CylinderLearner::new(1, m, RlsConfig::default(), 0.01, true)
+    let e = CylinderLearner::new(1, m, RlsConfig::default(), 0.01, true, false)
         .err()
         .expect("refused")
         .to_string();

@@ -195,6 +195,11 @@ pub struct LearnerSection {
     /// RLS settings.
     #[serde(default)]
     pub rls: RlsConfig,
+    /// Publish only weights that predict recent held-out samples at least as well as the
+    /// controllers' and the golden weights; fall back to the golden ones when they predict
+    /// better (`xcav_learner::guard`).
+    #[serde(default = "yes")]
+    pub rollback_guard: bool,
     /// Directory for atomic weight checkpoints (relative to the stack file); none = no checkpoints.
     #[serde(default)]
     pub checkpoint_dir: Option<PathBuf>,
@@ -224,6 +229,7 @@ impl Default for LearnerSection {
             enabled: true,
             publish_every_ticks: default_publish_every(),
             rls: RlsConfig::default(),
+            rollback_guard: true,
             checkpoint_dir: None,
             checkpoint_every_ticks: default_checkpoint_every(),
             resume: true,
