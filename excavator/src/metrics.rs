@@ -1,19 +1,12 @@
-//! Evaluation metrics, one definition everywhere.
+//! Evaluation metrics, one definition everywhere: RMSE and R² are `lomonet::metrics`'s
+//! (re-exported here), the rest build on them.
 //!
 //! Slices of unequal length are compared over their common prefix. Empty input gives NaN
 //! (documented, so a caller can tell "no data" from a real value).
 
 use serde::{Deserialize, Serialize};
 
-/// Root-mean-square of `a − b`.
-pub fn rmse(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    if n == 0 {
-        return f64::NAN;
-    }
-    let ss: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
-    (ss / n as f64).sqrt()
-}
+pub use lomonet::metrics::{r2, rmse};
 
 /// RMSE in percent of max |reference| (speed tracking, model accuracy in % of full scale).
 pub fn rmse_percent(reference: &[f64], measured: &[f64]) -> f64 {
@@ -23,30 +16,6 @@ pub fn rmse_percent(reference: &[f64], measured: &[f64]) -> f64 {
         return f64::NAN;
     }
     rmse(reference, measured) / peak * 100.0
-}
-
-/// Coefficient of determination R² = 1 − SS_res / SS_tot of `prediction` against `reference`
-/// (1 for a perfect fit; a constant reference gives 1 if matched exactly, −∞ otherwise).
-pub fn r2(reference: &[f64], prediction: &[f64]) -> f64 {
-    let n = reference.len().min(prediction.len());
-    if n == 0 {
-        return f64::NAN;
-    }
-    let mean = reference[..n].iter().sum::<f64>() / n as f64;
-    let ss_tot: f64 = reference[..n].iter().map(|y| (y - mean) * (y - mean)).sum();
-    let ss_res: f64 = reference
-        .iter()
-        .zip(prediction)
-        .map(|(y, p)| (y - p) * (y - p))
-        .sum();
-    if ss_tot <= 0.0 {
-        return if ss_res <= 0.0 {
-            1.0
-        } else {
-            f64::NEG_INFINITY
-        };
-    }
-    1.0 - ss_res / ss_tot
 }
 
 /// Leveling height-error statistics over the tracking phase.
@@ -185,14 +154,6 @@ mod tests {
                 < 1e-9
         );
         assert!(rmse(&[], &[]).is_nan());
-    }
-
-    #[test]
-    fn r2_values() {
-        let y = [1.0, 2.0, 3.0, 4.0];
-        assert_eq!(r2(&y, &y), 1.0);
-        assert!((r2(&y, &[2.5; 4]) - 0.0).abs() < 1e-12);
-        assert!(r2(&y, &[1.1, 1.9, 3.2, 3.9]) > 0.9);
     }
 
     #[test]

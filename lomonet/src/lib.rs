@@ -45,6 +45,7 @@ mod fastexp;
 mod file;
 mod fingerprint;
 pub mod join;
+pub mod metrics;
 mod model;
 pub mod partition;
 mod rls;

@@ -323,21 +323,13 @@ pub fn train(
     Ok(lmn)
 }
 
-/// RMSE and R² of `lmn` on `d` (R² := 1 for a perfect fit of constant data, else 0).
+/// RMSE and R² of `lmn` on `d` ([`crate::metrics`]).
 fn fit_stats(lmn: &Lmn, d: &Dataset) -> (f64, f64) {
     let pred = lmn.predict_batch(d);
-    let n = d.len().max(1) as f64;
-    let mean = d.y.iter().sum::<f64>() / n;
-    let sse: f64 = pred.iter().zip(&d.y).map(|(p, y)| (y - p).powi(2)).sum();
-    let sst: f64 = d.y.iter().map(|y| (y - mean).powi(2)).sum();
-    let r2 = if sst > 0.0 {
-        1.0 - sse / sst
-    } else if sse == 0.0 {
-        1.0
-    } else {
-        0.0
-    };
-    let rmse = (sse / n).sqrt();
+    let (rmse, r2) = (
+        crate::metrics::rmse(&d.y, &pred),
+        crate::metrics::r2(&d.y, &pred),
+    );
     if rmse.is_finite() && r2.is_finite() {
         (rmse, r2)
     } else {

@@ -57,21 +57,14 @@ pub fn hydraulic_data(n: usize, noise: f64, seed: u64) -> Dataset {
     d
 }
 
+/// The project's one RMSE, with the argument order of these tests (prediction first).
 pub fn rmse(pred: &[f64], y: &[f64]) -> f64 {
-    (pred
-        .iter()
-        .zip(y)
-        .map(|(p, y)| (p - y).powi(2))
-        .sum::<f64>()
-        / y.len() as f64)
-        .sqrt()
+    lomonet::metrics::rmse(y, pred)
 }
 
+/// The project's one R², with the argument order of these tests (prediction first).
 pub fn r2(pred: &[f64], y: &[f64]) -> f64 {
-    let m = y.iter().sum::<f64>() / y.len() as f64;
-    let sst: f64 = y.iter().map(|v| (v - m).powi(2)).sum();
-    let sse: f64 = pred.iter().zip(y).map(|(p, y)| (p - y).powi(2)).sum();
-    1.0 - sse / sst
+    lomonet::metrics::r2(y, pred)
 }
 
 /// 2-D test process on [0,1]²: y = 1/(0.1+u1) + (2 u2)².
