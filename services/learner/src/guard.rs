@@ -19,12 +19,15 @@ pub const HOLD_OUT_EVERY: u64 = 5;
 /// stroke and back, so both directions are scored; 5 s let a candidate that fits one direction
 /// only pass).
 pub const HOLDOUT: usize = 300;
-/// Samples needed before any verdict.
-pub const MIN_HELD_OUT: usize = 50;
+/// Samples needed before any verdict. Fewer is noise; more keeps the controllers on the golden
+/// weights for longer at start-up, and measured, the power-mode arm then runs so far off during
+/// the approach that its adapted model ends worse (50: 2.0 % model RMSE against 1.4 % at 25);
+/// 50 did lower the first stroke's height error (3.0 against 4.4 cm).
+pub const MIN_HELD_OUT: usize = 25;
 /// A candidate may score this much worse than the good weights and still be published: on
-/// the held-out samples the two are within noise of each other, and refusing every such candidate left
-/// the controllers on stale weights (measured: arm model RMSE 1.9 % instead of 1.1 %). Against
-/// the golden weights there is no margin.
+/// the held-out samples the two are within noise of each other, and without a margin about
+/// half of all candidates were refused (boom: 283 of 477), leaving the controllers on older
+/// weights. Against the golden weights there is no margin.
 pub const GOOD_MARGIN: f64 = 0.10;
 
 /// What to publish.
