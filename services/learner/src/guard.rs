@@ -71,6 +71,9 @@ pub struct RollbackGuard {
     good: Lmn,
     x: [[f64; MAX_FEATURES]; HOLDOUT],
     u: [f64; HOLDOUT],
+    /// The golden weights' squared error of each held-out sample, computed once on entry (the
+    /// golden weights never change).
+    golden_e2: [f64; HOLDOUT],
     len: usize,
     head: usize,
     seen: u64,
@@ -86,6 +89,7 @@ impl RollbackGuard {
             good: model.clone(),
             x: [[0.0; MAX_FEATURES]; HOLDOUT],
             u: [0.0; HOLDOUT],
+            golden_e2: [0.0; HOLDOUT],
             len: 0,
             head: 0,
             seen: 0,
@@ -104,6 +108,8 @@ impl RollbackGuard {
         let n = x.len().min(MAX_FEATURES);
         self.x[self.head][..n].copy_from_slice(&x[..n]);
         self.u[self.head] = u;
+        let e = self.golden.predict(&x[..n]) - u;
+        self.golden_e2[self.head] = e * e;
         self.head = (self.head + 1) % HOLDOUT;
         self.len = (self.len + 1).min(HOLDOUT);
         true
@@ -128,7 +134,7 @@ impl RollbackGuard {
         let n = self.golden.n_features();
         let candidate = self.rms(|x| rls.predict(x), n);
         let good = self.rms(|x| self.good.predict(x), n);
-        let golden = self.rms(|x| self.golden.predict(x), n);
+        let golden = (self.golden_e2[..self.len].iter().sum::<f64>() / self.len as f64).sqrt();
         self.scores = Scores {
             candidate,
             good,

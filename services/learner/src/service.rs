@@ -133,9 +133,14 @@ impl Task for LearnerTask {
             l.step(k, st.s[c], st.dp_sys);
         }
         let section = &self.section;
-        if section.enabled && k.is_multiple_of(section.publish_every_ticks) {
+        if section.enabled {
             for (c, l) in self.learners.iter_mut().enumerate() {
-                if l.updates() == self.published_updates[c] {
+                // Staggered: cylinder c on ticks ≡ c (mod publish_every_ticks), so the guard's
+                // scoring of the three never lands on one tick; a resumed calibration goes out
+                // on the first tick.
+                let every = section.publish_every_ticks;
+                let due = self.resumed[c] || k % every == c as u64 % every;
+                if !due || l.updates() == self.published_updates[c] {
                     continue;
                 }
                 self.published_updates[c] = l.updates();
