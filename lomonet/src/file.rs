@@ -8,8 +8,8 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 
-/// Model file format version written and accepted by this build.
-pub const MODEL_FORMAT_VERSION: u32 = 1;
+/// Model file format version written by this build (it reads 1 and 2; 2 added `partition.cut`).
+pub const MODEL_FORMAT_VERSION: u32 = 2;
 /// Weights file format version written and accepted by this build.
 pub const WEIGHTS_FORMAT_VERSION: u32 = 1;
 const MODEL_FORMAT_TAG: &str = "lomonet-lmn";
@@ -177,7 +177,8 @@ impl Lmn {
             ));
         }
         match probe.format_version {
-            Some(MODEL_FORMAT_VERSION) => {}
+            // Version 2 added the optional `partition.cut`; a version 1 file is one without.
+            Some(1 | MODEL_FORMAT_VERSION) => {}
             Some(v) => {
                 return Err(LmnError::Version {
                     what: what.into(),
