@@ -14,7 +14,6 @@ use xcav_runtime::{clock, Domain, Shutdown};
 
 use crate::frame::{Frame, Payload, Stamps, SEQ_STOP};
 use crate::measure::{ping_pong, spin_until, Echo, Recorded};
-use crate::peer::Peer;
 use crate::{signal_ready, BenchError, Ctx, PeerArgs, Transport};
 
 type Svc = ipc::Service;
@@ -348,11 +347,7 @@ pub fn drive<const N: usize>(
     let events = t != Transport::IoxPoll;
     let stem = ctx.stem(t, p);
     let ports = Ports::<N>::open(ctx.node, &stem, true, events)?;
-    let mut args = PeerArgs::for_cell(ctx.args, t, p);
-    args.domain = ctx.domain.name().to_string();
-    args.stem = stem.clone();
-    let mut peer = Peer::spawn(&args, &[], ctx.budget(t, n), ctx.shutdown)?;
-    peer.wait_ready()?;
+    let peer = ctx.spawn_shm_peer(t, p, &stem, n)?;
     let timeout = ctx.timeout();
     let pace = ctx.pace(t);
     let rec = ping_pong(t.name(), n, ctx.args.warmup, pace, ctx.shutdown, |seq| {

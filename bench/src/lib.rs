@@ -413,6 +413,22 @@ impl Ctx<'_> {
     pub fn stem(&self, t: Transport, p: Payload) -> String {
         format!("bench/{}/{}", t.name(), p.name())
     }
+
+    /// Side B of a shared-memory cell on the services under `stem`, started and ready.
+    pub fn spawn_shm_peer(
+        &self,
+        t: Transport,
+        p: Payload,
+        stem: &str,
+        n: usize,
+    ) -> Result<peer::Peer, BenchError> {
+        let mut args = PeerArgs::for_cell(self.args, t, p);
+        args.domain = self.domain.name().to_string();
+        args.stem = stem.to_string();
+        let mut peer = peer::Peer::spawn(&args, &[], self.budget(t, n), self.shutdown)?;
+        peer.wait_ready()?;
+        Ok(peer)
+    }
 }
 
 /// `xcav bench ipc`: measures the whole matrix and prints the table (plus `--json`, `--png`).

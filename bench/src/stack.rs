@@ -11,7 +11,6 @@ use xcav_runtime::{clock, Domain, Runtime, ServiceQos, Shutdown, Subscriber, Wai
 
 use crate::frame::{Payload, Stamps, SEQ_STOP};
 use crate::measure::{ping_pong, spin_until, Echo, Recorded};
-use crate::peer::Peer;
 use crate::{signal_ready, BenchError, Ctx, PeerArgs, Transport};
 
 /// Subscriber buffer of both directions (one message in flight).
@@ -49,11 +48,7 @@ pub fn drive<T: Message>(
     let mut rx = ctx
         .rt
         .subscriber::<T>(&format!("{stem}/pong"), ServiceQos::SINGLE, BUFFER)?;
-    let mut args = PeerArgs::for_cell(ctx.args, t, p);
-    args.domain = ctx.domain.name().to_string();
-    args.stem = stem.clone();
-    let mut peer = Peer::spawn(&args, &[], ctx.budget(t, n), ctx.shutdown)?;
-    peer.wait_ready()?;
+    let peer = ctx.spawn_shm_peer(t, p, &stem, n)?;
     let timeout = ctx.timeout();
     // Built once, like a service's message; `publish` takes it by value (a copy).
     let mut msg = T::default();

@@ -6,7 +6,6 @@
 //! | feature | training (`xcav train`) | learner | controller | evaluation |
 //! | --- | --- | --- | --- | --- |
 //! | `speed`, `acceleration` | local cubic smoother, ±`train_half_window`, centred | the same smoother, ±`half_window`, with that many ticks of lag (fixed-lag) | the planner's reference v_R, a_R at the preview horizon | smoother ±`half_window`, centred; on the simulator also the true values |
-//! | `direction` | sign of the smoothed speed | the same | sign of v_R | the same (true speed on truth) |
 //! | `dp_sys` | the smoother's position kernel on Δp_sys, same window | the same, same window | first-order low-pass at `dp_sys_lowpass_hz` (causal) | as the learner, centred; also the true value |
 //!
 //! Samples where the smoothed speed is below `min_speed` are left out everywhere: standing
@@ -62,18 +61,6 @@ pub enum FeatureError {
         /// Why.
         source: SmootherError,
     },
-}
-
-/// The `direction` feature of a speed: its sign (+1 extending, −1 retracting), 0 at rest. The
-/// learner and the evaluation take it from the smoothed speed, the controller from v_R.
-pub fn direction(v: f64) -> f64 {
-    if v > 0.0 {
-        1.0
-    } else if v < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
 }
 
 const DELAY: &str = "delay_ticks";
@@ -140,7 +127,16 @@ impl FeaturePipeline {
         Ok(p)
     }
 
-    /// Writes the pipeline into a model's metadata.
+    /// Writes the pipeline into `model`'s metadata.
+    pub fn stamp(&self, model: &mut lomonet::Lmn) {
+        let mut m = BTreeMap::new();
+        self.to_metadata(&mut m);
+        for (k, v) in m {
+            model.set_metadata(k, v);
+        }
+    }
+
+    /// Writes the pipeline into a metadata map.
     pub fn to_metadata(&self, m: &mut BTreeMap<String, String>) {
         m.insert(DELAY.into(), self.delay_ticks.to_string());
         m.insert(MIN_SPEED.into(), self.min_speed.to_string());

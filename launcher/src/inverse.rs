@@ -156,7 +156,6 @@ where
                 "speed" => sig.v[c][k],
                 "acceleration" => sig.a[c][k],
                 "dp_sys" => sig.dp[c][k],
-                "direction" => excavator::features::direction(sig.v[c][k]),
                 other => bail!("unknown model feature `{other}`"),
             };
         }

@@ -59,10 +59,17 @@ pub struct Summary {
 impl Summary {
     /// Reads a recording and computes its summary.
     pub fn of(path: &Path) -> Result<Self> {
-        let rec = Recording::open(path)?;
+        Ok(Self::of_recording(
+            &Recording::open(path)?,
+            &path.display().to_string(),
+        ))
+    }
+
+    /// The summary of an opened recording named `file`.
+    pub fn of_recording(rec: &Recording, file: &str) -> Self {
         let last = rec.states.last();
         let mut s = Summary {
-            file: path.display().to_string(),
+            file: file.to_string(),
             ticks: rec.states.len(),
             late_commands: last.map_or(0, |s| s.late_commands),
             overruns: last.map_or(0, |s| s.overruns),
@@ -70,7 +77,7 @@ impl Summary {
             cylinders: Default::default(),
             height: None,
             height_thirds: None,
-            latency: LatencyReport::of(&rec),
+            latency: LatencyReport::of(rec),
         };
         for (c, cs) in s.cylinders.iter_mut().enumerate() {
             cs.commands = rec.commands[c].len();
@@ -92,7 +99,7 @@ impl Summary {
             .filter_map(|sp| truths.get(&sp.header.tick).map(|t| (sp, *t)))
             .collect();
         let Some(first) = tracked.first() else {
-            return Ok(s);
+            return s;
         };
         for (c, cs) in s.cylinders.iter_mut().enumerate() {
             let v_ref: Vec<f64> = tracked.iter().map(|(sp, _)| sp.v[c]).collect();
@@ -122,7 +129,7 @@ impl Summary {
                 |x: &[f64]| (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt() * 100.0;
             s.height_thirds = Some((rms(&e[..third]), rms(&e[n - third..])));
         }
-        Ok(s)
+        s
     }
 }
 

@@ -106,7 +106,6 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 ("speed".to_string(), "m/s".to_string()),
                 ("acceleration".to_string(), "m/s^2".to_string()),
                 ("dp_sys".to_string(), "bar".to_string()),
-                ("direction".to_string(), "sign".to_string()),
                 ("u".to_string(), "%".to_string()),
             ]),
             ..TrainConfig::default()
@@ -164,11 +163,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         bar.finish();
         model.set_metadata("cylinder", name);
         model.set_metadata("period_ms", format!("{}", (dt * 1000.0).round()));
-        let mut meta = model.metadata().clone();
-        FeaturePipeline::for_training(c, d, a.min_speed).to_metadata(&mut meta);
-        for (k, v) in meta {
-            model.set_metadata(k, v);
-        }
+        FeaturePipeline::for_training(c, d, a.min_speed).stamp(&mut model);
         let pred = model.predict_batch(&val);
         let rmse = excavator::metrics::rmse(&val.y, &pred);
         let r2 = excavator::metrics::r2(&val.y, &pred);

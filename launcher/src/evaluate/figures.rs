@@ -9,7 +9,7 @@ use excavator::FeaturePipeline;
 use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_plot::{render_panels_png, render_png, Chart, Series, Style};
 
-use super::score::{Scored, Traces};
+use super::score::Traces;
 use super::Evaluation;
 
 const WIDTH: u32 = 1200;
@@ -148,7 +148,7 @@ fn zip_cm(tr: &Traces) -> Vec<(f64, f64)> {
 fn boom_inverse(e: &Evaluation) -> Result<Chart> {
     let [golden, adapted] = &e.models;
     let pipeline = FeaturePipeline::from_metadata(golden[0].metadata())?;
-    let sc = Scored::open(&e.records[1])?;
+    let sc = &e.learning_run;
     let samples = sc.speed_command_pairs(0, pipeline.delay_ticks);
     let mut dp: Vec<f64> = sc
         .recording()

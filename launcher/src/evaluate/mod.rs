@@ -82,8 +82,8 @@ pub struct Evaluation {
     pub held_out: Vec<RunResult>,
     /// The models (golden, adapted) for the figures.
     pub models: [[Lmn; N_CYLINDERS]; 2],
-    /// Recordings of the fixed and learning feed-forward runs.
-    pub records: [PathBuf; 2],
+    /// The feed-forward learning run's recording, for the boom-inverse figure.
+    pub learning_run: Scored,
 }
 
 /// Runs the evaluation and prints the tables.
@@ -156,14 +156,12 @@ fn evaluate_one(
         task: None,
         models: None,
     };
-    let (fixed_rec, fixed) = run_scenario(cfg, m, &dir, base("fixed", false, false))?;
-    let (learn_rec, learning) = run_scenario(cfg, m, &dir, base("learning", true, false))?;
+    let (fixed_sc, fixed) = run_scenario(cfg, m, &dir, base("fixed", false, false))?;
+    let (learn_sc, learning) = run_scenario(cfg, m, &dir, base("learning", true, false))?;
     let (_, fixed_fb) = run_scenario(cfg, m, &dir, base("fixed-feedback", false, true))?;
     let (_, learning_fb) = run_scenario(cfg, m, &dir, base("learning-feedback", true, true))?;
 
     let golden = golden_models(cfg)?;
-    let fixed_sc = Scored::open(&fixed_rec)?;
-    let learn_sc = Scored::open(&learn_rec)?;
     let adapted = learn_sc.adapted(&golden)?;
     // The adapted weights, frozen: model files the held-out runs' controllers load.
     let adapted_dir = dir.join("adapted");
@@ -188,21 +186,17 @@ fn evaluate_one(
             task: h.task.as_ref(),
             models: Some(adapted_files.clone()),
         };
-        let (rec, res) = run_scenario(cfg, m, &dir, sc)?;
+        let (scored, res) = run_scenario(cfg, m, &dir, sc)?;
         held_out.push(res);
-        held_scored.push(Scored::open(&rec)?);
+        held_scored.push(scored);
     }
     for (s, scoring) in [Scoring::Smoothed, Scoring::Truth].into_iter().enumerate() {
         let fits = |sc: &Scored, models: &[Lmn; N_CYLINDERS]| -> Result<[Fit; N_CYLINDERS]> {
-            let mut out = [Fit {
-                rmse: f64::NAN,
-                r2: f64::NAN,
-                samples: 0,
-            }; N_CYLINDERS];
-            for c in 0..N_CYLINDERS {
-                out[c] = sc.fit(c, &models[c], scoring)?;
-            }
-            Ok(out)
+            Ok([
+                sc.fit(0, &models[0], scoring)?,
+                sc.fit(1, &models[1], scoring)?,
+                sc.fit(2, &models[2], scoring)?,
+            ])
         };
         // Rows: golden in-sample, adapted in-sample, then golden and adapted on each held-out.
         accuracy[s].push(fits(&fixed_sc, &golden)?);
@@ -212,7 +206,6 @@ fn evaluate_one(
             accuracy[s].push(fits(sc, &adapted)?);
         }
     }
-    let _ = &learn_sc;
     Ok(Evaluation {
         machine: m.name.clone(),
         seed,
@@ -223,7 +216,7 @@ fn evaluate_one(
         accuracy,
         held_out,
         models: [golden, adapted],
-        records: [fixed_rec, learn_rec],
+        learning_run: learn_sc,
     })
 }
 
@@ -251,7 +244,7 @@ fn run_scenario(
     m: &config::MachineSpec,
     dir: &Path,
     sc: Scenario<'_>,
-) -> Result<(PathBuf, RunResult)> {
+) -> Result<(Scored, RunResult)> {
     let record = dir.join(format!("{}.mcap", sc.name));
     let opts = LaunchOptions {
         seed: Some(sc.seed),
@@ -296,8 +289,9 @@ fn run_scenario(
     if launch(stack, &source, &opts)? != ExitCode::SUCCESS {
         bail!("scenario {} of machine {} failed", sc.name, m.name);
     }
-    let summary = Summary::of(&record)?;
+    // Opened once: the summary, the traces and the model scores all read this one copy.
     let scored = Scored::open(&record)?;
+    let summary = Summary::of_recording(scored.recording(), scored.file());
     let traces = scored.traces();
     let conv = if sc.learning {
         convergence(&scored, &traces)
@@ -305,7 +299,7 @@ fn run_scenario(
         [None; N_CYLINDERS]
     };
     Ok((
-        record,
+        scored,
         RunResult {
             summary,
             traces,

@@ -39,6 +39,8 @@ pub struct Scored {
     file: String,
     rec: Recording,
     tracking: BTreeSet<usize>,
+    /// Time of each plant tick since the first state [s].
+    times: BTreeMap<u64, f64>,
 }
 
 /// Per-cylinder tracking-phase traces: time since the first state [s], v_R and the true v.
@@ -70,11 +72,23 @@ impl Scored {
             .filter_map(|sp| sp.header.tick.checked_sub(tick0))
             .map(|k| k as usize)
             .collect();
+        let t0 = first.time_s;
+        let times = rec
+            .states
+            .iter()
+            .map(|s| (s.header.tick, s.time_s - t0))
+            .collect();
         Ok(Scored {
             file,
             rec,
             tracking,
+            times,
         })
+    }
+
+    /// The recording's file name, for messages.
+    pub fn file(&self) -> &str {
+        &self.file
     }
 
     /// The recording.
@@ -139,31 +153,17 @@ impl Scored {
 
     /// Time [s from the first state] of the first weights that carry an RLS update, per cylinder.
     pub fn first_update_s(&self) -> [Option<f64>; N_CYLINDERS] {
-        let t0 = self.rec.states.first().map_or(0.0, |s| s.time_s);
-        let times: BTreeMap<u64, f64> = self
-            .rec
-            .states
-            .iter()
-            .map(|s| (s.header.tick, s.time_s - t0))
-            .collect();
         std::array::from_fn(|c| {
             self.rec.weights[c]
                 .iter()
                 .find(|w| w.updates > 0)
-                .and_then(|w| times.get(&w.header.tick).copied())
+                .and_then(|w| self.times.get(&w.header.tick).copied())
         })
     }
 
     /// Tracking-phase traces (setpoint k against truth k).
     pub fn traces(&self) -> Traces {
-        let t0 = self.rec.states.first().map_or(0.0, |s| s.time_s);
         let truths: BTreeMap<u64, _> = self.rec.truths.iter().map(|t| (t.header.tick, t)).collect();
-        let times: BTreeMap<u64, f64> = self
-            .rec
-            .states
-            .iter()
-            .map(|s| (s.header.tick, s.time_s - t0))
-            .collect();
         let mut tr = Traces::default();
         for sp in self
             .rec
@@ -171,7 +171,8 @@ impl Scored {
             .iter()
             .filter(|sp| sp.phase == PHASE_TRACKING)
         {
-            let (Some(truth), Some(&t)) = (truths.get(&sp.header.tick), times.get(&sp.header.tick))
+            let (Some(truth), Some(&t)) =
+                (truths.get(&sp.header.tick), self.times.get(&sp.header.tick))
             else {
                 continue;
             };

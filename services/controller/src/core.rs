@@ -16,10 +16,6 @@ pub enum Feature {
     /// `dp_sys`: the measured system pressure [bar], low-passed (the model's
     /// `metadata.dp_sys_lowpass_hz`): raw, its noise would jitter the command.
     DpSys,
-    /// `direction`: the sign of the speed (+1 extending, −1 retracting, 0 standing). With it a
-    /// local linear model carries a per-direction offset, so the inverse's jump across the dead
-    /// band at v = 0 is represented crisply instead of being blurred by the validity functions.
-    Direction,
 }
 
 impl Feature {
@@ -29,7 +25,6 @@ impl Feature {
             "speed" => Some(Self::Speed),
             "acceleration" => Some(Self::Acceleration),
             "dp_sys" => Some(Self::DpSys),
-            "direction" => Some(Self::Direction),
             _ => None,
         }
     }
@@ -47,9 +42,7 @@ pub enum ModelCheckError {
         found: String,
     },
     /// A feature name the controller cannot supply.
-    #[error(
-        "field `inputs`: unknown feature `{0}` (known: speed, acceleration, dp_sys, direction)"
-    )]
+    #[error("field `inputs`: unknown feature `{0}` (known: speed, acceleration, dp_sys)")]
     UnknownFeature(String),
     /// The model's feature pipeline is missing or invalid.
     #[error(transparent)]
@@ -161,7 +154,6 @@ impl CylinderController {
                         Feature::Speed => sp.v_preview[c],
                         Feature::Acceleration => sp.a_preview[c],
                         Feature::DpSys => dp_sys,
-                        Feature::Direction => excavator::features::direction(sp.v_preview[c]),
                     };
                 }
                 let standing = sp.v_preview[c] == 0.0 && sp.a_preview[c] == 0.0 && sp.v[c] == 0.0;

@@ -30,11 +30,7 @@ fn model() -> lomonet::Lmn {
     let mut m = lomonet::train(&d, None, &cfg, &mut |_| {}).expect("trains");
     m.set_metadata("cylinder", "boom");
     m.set_metadata("period_ms", "10");
-    let mut meta = m.metadata().clone();
-    excavator::FeaturePipeline::for_training(0, 17, 0.004).to_metadata(&mut meta);
-    for (k, v) in meta {
-        m.set_metadata(k, v);
-    }
+    excavator::FeaturePipeline::for_training(0, 17, 0.004).stamp(&mut m);
     m
 }
 

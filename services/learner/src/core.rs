@@ -49,7 +49,6 @@ pub struct GateCounts {
 /// Online learner of one cylinder.
 pub struct CylinderLearner {
     cylinder: usize,
-    model: Lmn,
     rls: LocalRls,
     /// Fixed-lag smoother of the position: v and a of the tick `lag` back, exactly as the
     /// offline evaluation computes them (the learner is off the critical path, so the lag is
@@ -62,7 +61,6 @@ pub struct CylinderLearner {
     u_ring: [f64; HISTORY],
     tick_ring: [u64; HISTORY],
     align_ticks: u64,
-    lag_ticks: u64,
     min_speed: f64,
     enabled: bool,
     guard: Option<RollbackGuard>,
@@ -113,8 +111,6 @@ impl CylinderLearner {
             guard: guard.then(|| RollbackGuard::new(&model)),
             last_s: f64::NAN,
             max_step: MAX_PLAUSIBLE_SPEED * period_s,
-            model,
-            lag_ticks: smoother.lag_ticks() as u64,
             smoother,
             dp_smoother,
             features,
@@ -199,10 +195,9 @@ impl CylinderLearner {
                 Feature::Speed => v,
                 Feature::Acceleration => a,
                 Feature::DpSys => dp,
-                Feature::Direction => excavator::features::direction(v),
             };
         }
-        if !self.model.in_training_box(&x[..self.n_features]) {
+        if !self.rls.model().in_training_box(&x[..self.n_features]) {
             return Gate::OutsideBox;
         }
         if let Some(g) = self.guard.as_mut() {
@@ -270,7 +265,7 @@ impl CylinderLearner {
 
     /// The model (partition, fingerprint).
     pub fn model(&self) -> &Lmn {
-        &self.model
+        self.rls.model()
     }
 
     /// The RLS state (for checkpoints).
@@ -291,6 +286,6 @@ impl CylinderLearner {
 
     /// Lag of the smoothed features behind the newest measurement [ticks].
     pub fn lag_ticks(&self) -> u64 {
-        self.lag_ticks
+        self.smoother.lag_ticks() as u64
     }
 }

@@ -2,8 +2,9 @@
 //! falls back to the golden sample when it predicts better, and after an injected fault the
 //! published weights predict normal data no worse than the golden ones.
 
-use lomonet::{Dataset, LocalRls, RlsConfig, TrainConfig};
-use shm_types::{Command, Header};
+mod common;
+
+use lomonet::{LocalRls, RlsConfig};
 use xcav_learner::{CylinderLearner, RollbackGuard, Verdict};
 
 /// The "true" inverse of the test machine: u = 400·v + 2·a (+ a dead-band offset).
@@ -12,36 +13,14 @@ fn truth(v: f64, a: f64) -> f64 {
 }
 
 fn model() -> lomonet::Lmn {
-    let names = vec!["speed".to_string(), "acceleration".to_string()];
-    let mut d = Dataset::new(names.clone(), "u".into());
-    for i in 0..3000 {
-        let v = (i as f64 * 0.37).sin() * 0.15;
-        let a = (i as f64 * 0.11).cos();
-        if v.abs() > 0.004 {
-            d.push(&[v, a], truth(v, a)).expect("finite");
-        }
-    }
-    let cfg = TrainConfig {
-        x_inputs: names.clone(),
-        z_inputs: names,
-        max_models: 6,
-        ..TrainConfig::default()
-    };
-    let mut m = lomonet::train(&d, None, &cfg, &mut |_| {}).expect("trains");
-    m.set_metadata("cylinder", "arm");
-    let mut meta = m.metadata().clone();
-    excavator::FeaturePipeline {
-        delay_ticks: 0,
-        min_speed: 0.004,
-        train_half_window: 8,
-        half_window: 8,
-        dp_sys_lowpass_hz: 1.0,
-    }
-    .to_metadata(&mut meta);
-    for (k, v) in meta {
-        m.set_metadata(k, v);
-    }
-    m
+    let samples = (0..3000)
+        .map(|i| {
+            let v = (i as f64 * 0.37).sin() * 0.15;
+            let a = (i as f64 * 0.11).cos();
+            ([v, a], truth(v, a))
+        })
+        .filter(|(x, _)| x[0].abs() > 0.004);
+    common::arm_model(samples, 6, 0)
 }
 
 /// Clean samples of the true inverse where the machine works (the reference motion of `run`;
@@ -126,14 +105,7 @@ fn run_scored(guard: bool, load_after: f64, fault: impl Fn(u64) -> (f64, f64)) -
         } else {
             0.0
         };
-        l.record_command(&Command {
-            header: Header {
-                tick: k,
-                ..Header::default()
-            },
-            u,
-            ..Command::default()
-        });
+        l.record_command(&common::command(k, u));
         let (load, outlier) = fault(k);
         s += 0.01 * v_ref * load;
         l.step(k, s + outlier, 20.0);

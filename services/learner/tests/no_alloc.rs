@@ -1,53 +1,21 @@
 //! The learner's per-tick step allocates nothing, and it learns only from good samples.
 
-use lomonet::{Dataset, RlsConfig, TrainConfig};
-use shm_types::{Command, Header};
+mod common;
+
+use common::command;
+use lomonet::RlsConfig;
 use xcav_learner::{CylinderLearner, Gate};
 
 #[global_allocator]
 static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
 
 fn model() -> lomonet::Lmn {
-    let names = vec!["speed".to_string(), "acceleration".to_string()];
-    let mut d = Dataset::new(names.clone(), "u".into());
-    for i in 0..2000 {
+    let samples = (0..2000).map(|i| {
         let v = (i as f64 * 0.37).sin() * 0.2;
         let a = (i as f64 * 0.11).cos();
-        d.push(&[v, a], 400.0 * v + a).expect("finite");
-    }
-    let cfg = TrainConfig {
-        x_inputs: names.clone(),
-        z_inputs: names,
-        max_models: 4,
-        ..TrainConfig::default()
-    };
-    let mut m = lomonet::train(&d, None, &cfg, &mut |_| {}).expect("trains");
-    m.set_metadata("cylinder", "arm");
-    let mut meta = m.metadata().clone();
-    excavator::FeaturePipeline {
-        delay_ticks: 4,
-        min_speed: 0.004,
-        train_half_window: 8,
-        half_window: 8,
-        dp_sys_lowpass_hz: 1.0,
-    }
-    .to_metadata(&mut meta);
-    for (k, v) in meta {
-        m.set_metadata(k, v);
-    }
-    m
-}
-
-/// The command the learner saw for `tick`.
-fn command(tick: u64, u: f64) -> Command {
-    Command {
-        header: Header {
-            tick,
-            ..Header::default()
-        },
-        u,
-        ..Command::default()
-    }
+        ([v, a], 400.0 * v + a)
+    });
+    common::arm_model(samples, 4, 4)
 }
 
 #[test]
