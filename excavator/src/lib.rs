@@ -20,7 +20,7 @@ pub mod hydraulics;
 pub mod plant;
 pub mod sensors;
 
-pub use plant::{Plant, PlantParams, Truth};
+pub use plant::{Plant, PlantParams, SectionFlow, Truth};
 pub use sensors::Measurement;
 pub mod estimation;
 pub use estimation::{zero_phase_derivatives, CausalEstimator, LowPass};

@@ -176,6 +176,57 @@ impl PlantParams {
         }
     }
 
+    /// Flow demand of section `i` at spool position `x` against holding force `force` [N]:
+    /// meter-in through the opening, reduced near relief; a section dead-headed against its end
+    /// stop (`at_stop`) has no flow path but raises the LS pressure to relief.
+    pub fn section_flow(&self, i: usize, x: f64, at_stop: bool, force: f64) -> SectionFlow {
+        let closed = SectionFlow {
+            open: 0.0,
+            demand: 0.0,
+            load_pressure: 0.0,
+        };
+        let sec = &self.sections[i.min(2)];
+        let open = hydraulics::opening(x, self.overlap, self.kappa);
+        if open <= 0.0 {
+            return closed;
+        }
+        if at_stop {
+            return SectionFlow {
+                open,
+                demand: 0.0,
+                load_pressure: self.relief - self.dp_margin,
+            };
+        }
+        let (pa, pb) =
+            hydraulics::chamber_pressures(force, sec.area_a, sec.area_b, self.back_pressure);
+        let p_in = if x > 0.0 { pa } else { pb };
+        let q = if x > 0.0 { sec.q_extend } else { sec.q_retract };
+        SectionFlow {
+            open,
+            demand: q * open * hydraulics::stall_factor(p_in, self.relief, self.stall_band),
+            load_pressure: p_in.min(self.relief - self.dp_margin),
+        }
+    }
+
+    /// Steady velocity [m/s] of section `i` at spool `x` receiving flow `q` [m³/s]: meter-in, or
+    /// meter-out when an overrunning load drives it faster than the inlet flow.
+    pub fn section_speed(&self, i: usize, x: f64, q: f64, force: f64, open: f64) -> f64 {
+        let sec = &self.sections[i.min(2)];
+        let dir = x.signum();
+        let v_in = if dir > 0.0 {
+            q / sec.area_a
+        } else {
+            -q / sec.area_b
+        };
+        let v_out =
+            hydraulics::meter_out_speed(dir, force, open, sec.k_out, sec.area_a, sec.area_b);
+        if v_out.abs() > v_in.abs() {
+            v_out
+        } else {
+            v_in
+        }
+    }
+
     /// Free-flow steady speed [m/s] of cylinder `i` for spool command magnitude at full
     /// deflection in direction `dir` (meter-in only, no sharing) — a planning bound.
     pub fn max_speed(&self, i: usize, dir: f64) -> f64 {
@@ -187,6 +238,17 @@ impl PlantParams {
             s.q_retract * open / s.area_b
         }
     }
+}
+
+/// One section's share of a step: what its opening asks of the pump.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SectionFlow {
+    /// Metering opening 0..1.
+    pub open: f64,
+    /// Flow demand [m³/s].
+    pub demand: f64,
+    /// Load pressure the section reports to the LS line [bar] (0 when closed).
+    pub load_pressure: f64,
 }
 
 /// The simulated excavator.
@@ -342,30 +404,13 @@ impl Plant {
         // An idle LS line drains to tank, so it never reads below the back pressure.
         let mut p_ls: f64 = p.back_pressure;
         for i in 0..3 {
-            let sec = &p.sections[i];
             let x = self.spool[i];
-            open[i] = hydraulics::opening(x, p.overlap, p.kappa);
-            if open[i] <= 0.0 {
-                continue;
-            }
-            let dir = x.signum();
             let (lo, hi) = self.kin.stroke(i);
-            let at_stop = (dir > 0.0 && self.s[i] >= hi) || (dir < 0.0 && self.s[i] <= lo);
-            if at_stop {
-                // Dead-headed function: LS relief caps its load pressure, no flow path.
-                p_ls = p_ls.max(p.relief - p.dp_margin);
-                continue;
-            }
-            let (pa, pb) =
-                hydraulics::chamber_pressures(forces[i], sec.area_a, sec.area_b, p.back_pressure);
-            let p_in = if dir > 0.0 { pa } else { pb };
-            p_ls = p_ls.max(p_in.min(p.relief - p.dp_margin));
-            let q = if dir > 0.0 {
-                sec.q_extend
-            } else {
-                sec.q_retract
-            };
-            demand[i] = q * open[i] * hydraulics::stall_factor(p_in, p.relief, p.stall_band);
+            let at_stop = (x > 0.0 && self.s[i] >= hi) || (x < 0.0 && self.s[i] <= lo);
+            let flow = p.section_flow(i, x, at_stop, forces[i]);
+            open[i] = flow.open;
+            demand[i] = flow.demand;
+            p_ls = p_ls.max(flow.load_pressure);
         }
         let total: f64 = demand.iter().sum();
 
@@ -377,22 +422,13 @@ impl Plant {
 
         // Cylinder velocity targets and first-order lag; end stops absorb the motion.
         for i in 0..3 {
-            let sec = &p.sections[i];
-            let dir = self.spool[i].signum();
-            let q = sharing.share * demand[i];
-            let v_in = if dir > 0.0 {
-                q / sec.area_a
-            } else {
-                -q / sec.area_b
-            };
-            let v_out = hydraulics::meter_out_speed(
-                dir, forces[i], open[i], sec.k_out, sec.area_a, sec.area_b,
+            let mut v_star = p.section_speed(
+                i,
+                self.spool[i],
+                sharing.share * demand[i],
+                forces[i],
+                open[i],
             );
-            let mut v_star = if v_out.abs() > v_in.abs() {
-                v_out
-            } else {
-                v_in
-            };
             let (lo, hi) = self.kin.stroke(i);
             if (self.s[i] >= hi && v_star > 0.0) || (self.s[i] <= lo && v_star < 0.0) {
                 v_star = 0.0;
@@ -473,6 +509,38 @@ impl Plant {
     pub fn truth(&self) -> Truth {
         self.last
     }
+
+    /// The plant's static forward map (evaluation only): steady speed [m/s] of cylinder `i`
+    /// moving alone at pose `s` under command `u_percent` once spool, pump and cylinder have
+    /// settled. Inverting it along `u` gives the true inverse a model learns; inside the dead
+    /// band the speed is 0 for a range of commands.
+    pub fn steady_speed(&self, i: usize, u_percent: f64, s: [f64; 3]) -> f64 {
+        let p = &self.p;
+        let i = i.min(2);
+        let u = if u_percent.is_finite() {
+            u_percent.clamp(-100.0, 100.0)
+        } else {
+            0.0
+        };
+        let x = hydraulics::shape_command(
+            u,
+            p.sections[i].deadband,
+            p.spool_start,
+            p.curve_exponent,
+            p.k_max,
+        );
+        let force = self.kin.gravity_forces(s, p.payload_kg)[i];
+        let flow = p.section_flow(i, x, false, force);
+        let p_ls = p.back_pressure.max(flow.load_pressure);
+        let q_lim = hydraulics::pump_limit(
+            p.pump_max,
+            p.power_limit,
+            (p_ls + p.dp_margin).min(p.relief),
+        );
+        // Settled pump: it delivers min(demand, limit), shared as in `step`.
+        let sharing = hydraulics::flow_sharing(flow.demand, flow.demand.min(q_lim), p.dp_margin);
+        p.section_speed(i, x, sharing.share * flow.demand, force, flow.open)
+    }
 }
 
 #[cfg(test)]
@@ -488,6 +556,33 @@ mod tests {
         assert_eq!(p.truth().s, s0);
         assert!((p.time() - 2.0).abs() < 1e-12);
         assert!((p.truth().dp_sys - 25.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn steady_speed_is_where_the_simulation_settles() {
+        let cfg = MachineConfig::default_machine();
+        for (i, u) in [
+            (0, 60.0),
+            (0, -45.0),
+            (1, 70.0),
+            (1, -30.0),
+            (2, 50.0),
+            (0, 10.0),
+        ] {
+            let mut p = Plant::new(&cfg, Mode::Power, 3).unwrap();
+            let mut cmd = [0.0; 3];
+            cmd[i] = u;
+            p.apply(cmd);
+            // Spool, pump and cylinder lags settle within 1.5 s (to 0.04 %); compared at the pose
+            // reached, since gravity and hence meter-out and the power limit depend on it.
+            p.advance(1.5);
+            let t = p.truth();
+            let (v, expected) = (t.v[i], p.steady_speed(i, u, t.s));
+            assert!(
+                (v - expected).abs() <= 1e-3 * expected.abs().max(1e-3),
+                "cylinder {i}, u = {u}: simulated {v}, static {expected}"
+            );
+        }
     }
 
     #[test]

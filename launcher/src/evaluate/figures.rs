@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
-use excavator::FeaturePipeline;
+use excavator::{FeaturePipeline, MachineConfig, Plant};
 use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_plot::{render_panels_png, render_png, Chart, Series, Style};
 
@@ -143,8 +143,9 @@ fn zip_cm(tr: &Traces) -> Vec<(f64, f64)> {
 }
 
 /// The boom's inverse on the similar machine: recorded commands against the true speed
-/// (learning run), and the golden and adapted models along the speed axis at a = 0 and the
-/// run's median Δp_sys.
+/// (learning run), the golden and adapted models along the speed axis at a = 0 and the run's
+/// median Δp_sys, and the plant's true static inverse at the run's median pose (simulator only:
+/// it reads the unit's hidden parameters).
 fn boom_inverse(e: &Evaluation) -> Result<Chart> {
     let [golden, adapted] = &e.models;
     let pipeline = FeaturePipeline::from_metadata(golden[0].metadata())?;
@@ -179,6 +180,7 @@ fn boom_inverse(e: &Evaluation) -> Result<Chart> {
             })
             .collect()
     };
+    let truth = true_inverse(e, 0, lo, hi)?;
     Ok(Chart {
         title: format!(
             "boom inverse, similar machine (seed {}): command against speed (a = 0, Δp_sys = {dp_med:.1} bar)",
@@ -192,9 +194,44 @@ fn boom_inverse(e: &Evaluation) -> Result<Chart> {
                 samples.iter().map(|(v, u)| (1e3 * v, *u)).collect(),
                 Style::Points,
             ),
+            line(
+                "plant's true static inverse (median pose, boom alone)",
+                truth,
+                Style::Line,
+            ),
             line("golden-sample model", curve(&golden[0]), Style::Dashed),
             line("adapted model", curve(&adapted[0]), Style::Line),
         ],
         ..Chart::default()
     })
+}
+
+/// The simulated unit's steady command-to-speed map of cylinder `c`, swept over the whole
+/// command range at the median pose of the learning run's tracking phase, as (speed [mm/s],
+/// command [%]) points within the plotted speed range `lo..=hi` [m/s]. Inside the dead band it
+/// is a vertical line at 0.
+fn true_inverse(e: &Evaluation, c: usize, lo: f64, hi: f64) -> Result<Vec<(f64, f64)>> {
+    let machine = MachineConfig::load(&e.spec.file)?;
+    let plant = Plant::with_seeds(&machine, e.spec.mode, e.spec.tolerance_seed, 0, true)?;
+    let truths = &e.learning_run.recording().truths;
+    let pose: [f64; N_CYLINDERS] = std::array::from_fn(|i| {
+        let mut s: Vec<f64> = truths
+            .iter()
+            .map(|t| t.s[i])
+            .filter(|x| x.is_finite())
+            .collect();
+        s.sort_by(f64::total_cmp);
+        s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
+    });
+    if pose.iter().any(|x| !x.is_finite()) {
+        anyhow::bail!("{}: no plant truth recorded", e.learning_run.file());
+    }
+    Ok((-400..=400)
+        .map(|k| {
+            let u = k as f64 / 4.0;
+            (plant.steady_speed(c, u, pose), u)
+        })
+        .filter(|(v, _)| (lo..=hi).contains(v))
+        .map(|(v, u)| (1e3 * v, u))
+        .collect())
 }

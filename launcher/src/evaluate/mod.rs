@@ -66,6 +66,8 @@ pub struct RunResult {
 pub struct Evaluation {
     /// Machine name.
     pub machine: String,
+    /// The machine (file, tolerance draw, mode), for the plant's true inverse.
+    pub spec: config::MachineSpec,
     /// Noise seed.
     pub seed: u64,
     /// Feed-forward only, golden weights.
@@ -208,6 +210,7 @@ fn evaluate_one(
     }
     Ok(Evaluation {
         machine: m.name.clone(),
+        spec: m.clone(),
         seed,
         fixed,
         learning,
