@@ -17,9 +17,11 @@ pub mod machine;
 pub use kinematics::{Kinematics, KinematicsError, Pose};
 pub use machine::{MachineConfig, MachineError, Mode, CYLINDERS};
 pub mod hydraulics;
+pub mod load;
 pub mod plant;
 pub mod sensors;
 
+pub use load::{ExternalLoad, LoadError, LoadSegment};
 pub use plant::{Plant, PlantParams, SectionFlow, Truth};
 pub use sensors::Measurement;
 pub mod estimation;

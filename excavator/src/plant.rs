@@ -6,6 +6,7 @@
 
 use crate::hydraulics::{self, LPM};
 use crate::kinematics::{Kinematics, Pose};
+use crate::load::ExternalLoad;
 use crate::machine::{MachineConfig, MachineError, Mode};
 use crate::sensors::{Measurement, SensorModel};
 use rand::{Rng, SeedableRng};
@@ -38,7 +39,7 @@ pub struct Truth {
     pub share: f64,
     /// Spool positions (−1..1).
     pub spool: [f64; 3],
-    /// Gravity holding forces of the cylinders [N] (positive = push).
+    /// Holding forces of the cylinders [N] (positive = push): gravity and any external load.
     pub gravity_force: [f64; 3],
     /// Piston-side pressures [bar].
     pub p_a: [f64; 3],
@@ -269,6 +270,7 @@ pub struct Plant {
     s: [f64; 3],
     v: [f64; 3],
     a: [f64; 3],
+    load: ExternalLoad,
     last: Truth,
 }
 
@@ -308,6 +310,7 @@ impl Plant {
             s: mid,
             v: [0.0; 3],
             a: [0.0; 3],
+            load: ExternalLoad::default(),
             last: Truth::default(),
         };
         plant.evaluate();
@@ -357,6 +360,32 @@ impl Plant {
         }
     }
 
+    /// Puts an external load on the machine until the next call (non-finite or negative parts
+    /// count as none).
+    pub fn set_load(&mut self, load: ExternalLoad) {
+        let ok = |x: f64| x.is_finite() && x >= 0.0;
+        self.load = ExternalLoad {
+            resist_n: load.resist_n.map(|f| if ok(f) { f } else { 0.0 }),
+            payload_kg: load.payload_kg.filter(|m| ok(*m)),
+        };
+    }
+
+    /// Holding forces of the cylinders [N] (positive = push): gravity with the payload in use,
+    /// plus the external resistance against the direction each spool drives.
+    fn forces(&self) -> [f64; 3] {
+        let payload = self.load.payload_kg.unwrap_or(self.p.payload_kg);
+        let mut f = self.kin.gravity_forces(self.s, payload);
+        for i in 0..3 {
+            let x = self.spool[i];
+            if x > 0.0 {
+                f[i] += self.load.resist_n[i];
+            } else if x < 0.0 {
+                f[i] -= self.load.resist_n[i];
+            }
+        }
+        f
+    }
+
     /// Commands currently applied [%].
     pub fn command(&self) -> [f64; 3] {
         self.u
@@ -396,7 +425,7 @@ impl Plant {
                 .clamp(-p.spool_rate * h, p.spool_rate * h);
             *x += dx;
         }
-        let forces = self.kin.gravity_forces(self.s, p.payload_kg);
+        let forces = self.forces();
 
         // Demand and load pressure of each section.
         let mut demand = [0.0; 3];
@@ -457,7 +486,7 @@ impl Plant {
 
     /// Recompute the cached truth at the current state without stepping (after a reset).
     fn evaluate(&mut self) {
-        let forces = self.kin.gravity_forces(self.s, self.p.payload_kg);
+        let forces = self.forces();
         let sharing = hydraulics::flow_sharing(0.0, self.pump_flow, self.p.dp_margin);
         self.record(forces, sharing, 0.0, self.p.back_pressure);
     }
@@ -512,7 +541,7 @@ impl Plant {
 
     /// The plant's static forward map (evaluation only): steady speed [m/s] of cylinder `i`
     /// moving alone at pose `s` under command `u_percent` once spool, pump and cylinder have
-    /// settled. Inverting it along `u` gives the true inverse a model learns; inside the dead
+    /// settled, with the unit's own payload and no external load. Inverting it along `u` gives the true inverse a model learns; inside the dead
     /// band the speed is 0 for a range of commands.
     pub fn steady_speed(&self, i: usize, u_percent: f64, s: [f64; 3]) -> f64 {
         let p = &self.p;
@@ -583,6 +612,38 @@ mod tests {
                 "cylinder {i}, u = {u}: simulated {v}, static {expected}"
             );
         }
+    }
+
+    #[test]
+    fn soil_resistance_slows_and_stalls_a_cylinder() {
+        let cfg = MachineConfig::default_machine();
+        let speed = |resist_kn: f64| {
+            let mut p = Plant::new(&cfg, Mode::Normal, 3).unwrap();
+            p.set_load(ExternalLoad {
+                resist_n: [0.0, 1e3 * resist_kn, 0.0],
+                payload_kg: None,
+            });
+            p.apply([0.0, 80.0, 0.0]);
+            p.advance(1.0);
+            (p.truth().v[1], p.truth().p_a[1])
+        };
+        let (free, p_free) = speed(0.0);
+        let (soil, p_soil) = speed(150.0);
+        let (near_relief, _) = speed(280.0);
+        let (stall, _) = speed(1000.0);
+        assert!(free > 0.05, "free arm speed {free}");
+        // Post-compensated LS valves keep the flow whatever the load, until the inlet pressure
+        // enters the stall band below relief (measured: 99 mm/s at 0 and 150 kN, 49 at 280).
+        assert!(p_soil > p_free + 100.0, "{p_free} → {p_soil} bar");
+        assert!((soil - free).abs() < 1e-6, "{free} → {soil}");
+        assert!(
+            (0.3 * free..0.7 * free).contains(&near_relief),
+            "in the stall band: {near_relief}"
+        );
+        assert!(
+            stall.abs() < 1e-3 * free,
+            "a load beyond relief stalls: {stall}"
+        );
     }
 
     #[test]

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use excavator::{MachineConfig, Mode, PlantParams, TaskConfig};
+use excavator::{LoadSegment, MachineConfig, Mode, PlantParams, TaskConfig};
 use serde::Deserialize;
 
 /// The embedded default evaluation (paths as seen from `configs/`).
@@ -24,6 +24,10 @@ pub struct EvaluateConfig {
     /// Held-out runs of the frozen adapted weights.
     #[serde(default)]
     pub held_out: Vec<HeldOutSpec>,
+    /// Learning runs with bad data, each followed by a clean run that scores what the learner
+    /// published.
+    #[serde(default)]
+    pub bad_data: Vec<BadDataSpec>,
 }
 
 /// A machine: a machine file, one unit's tolerance draw and a mode.
@@ -56,6 +60,41 @@ pub struct HeldOutSpec {
     /// Added to the run's noise seed.
     #[serde(default)]
     pub seed_offset: u64,
+}
+
+/// Bad data the learner must survive: a feed-forward learning run with external loads (and
+/// perhaps another task), then the weights it published, frozen, on a clean run of the base task
+/// that scores them against the golden and the cleanly adapted weights.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BadDataSpec {
+    /// Short name used in tables.
+    pub name: String,
+    /// One line on what it is.
+    pub about: String,
+    /// Loads on the machine during the learning run (`[[plant.load]]` segments).
+    #[serde(default)]
+    pub load: Vec<LoadSegment>,
+    /// The learning run's task (default: the base stack's).
+    #[serde(default)]
+    pub task: Option<TaskConfig>,
+    /// Added to the noise seed of the clean scoring run.
+    pub score_seed_offset: u64,
+}
+
+impl BadDataSpec {
+    /// The loads of the clean scoring run: the lasting ones (a payload change stays), from the
+    /// start.
+    pub fn lasting_loads(&self) -> Vec<LoadSegment> {
+        self.load
+            .iter()
+            .filter(|l| l.is_lasting())
+            .map(|l| LoadSegment {
+                start_s: 0.0,
+                ..l.clone()
+            })
+            .collect()
+    }
 }
 
 impl EvaluateConfig {
@@ -109,6 +148,10 @@ impl EvaluateConfig {
             }
             MachineConfig::load(&m.file)
                 .with_context(|| format!("{name}: machine[{i}].file {}", m.file.display()))?;
+        }
+        for (i, b) in self.bad_data.iter().enumerate() {
+            excavator::load::validate(&b.load)
+                .with_context(|| format!("{name}: bad_data[{i}] `{}`", b.name))?;
         }
         Ok(())
     }

@@ -86,6 +86,19 @@ pub struct Evaluation {
     pub models: [[Lmn; N_CYLINDERS]; 2],
     /// The feed-forward learning run's recording, for the boom-inverse figure.
     pub learning_run: Scored,
+    /// Bad-data runs, in the file's order.
+    pub bad_data: Vec<BadDataResult>,
+}
+
+/// One bad-data scenario: the learning run with the fault and the clean scoring run.
+pub struct BadDataResult {
+    /// The learning run with the fault (feed-forward).
+    pub learning: RunResult,
+    /// The published weights, frozen, on the clean run.
+    pub clean: RunResult,
+    /// Model accuracy on the clean run, `[scoring][weights][cylinder]`, weights as in
+    /// [`tables::BAD_DATA_WEIGHTS`].
+    pub accuracy: [Vec<[Fit; N_CYLINDERS]>; 2],
 }
 
 /// Runs the evaluation and prints the tables.
@@ -125,7 +138,7 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
     }
     eprintln!(
         "xcav evaluate: {} runs in {:.0} s; tables in {}",
-        evals.len() * (4 + cfg.held_out.len()),
+        evals.len() * (4 + cfg.held_out.len() + 2 * cfg.bad_data.len()),
         started.elapsed().as_secs_f64(),
         path.display()
     );
@@ -140,6 +153,8 @@ struct Scenario<'a> {
     seed: u64,
     task: Option<&'a excavator::TaskConfig>,
     models: Option<[PathBuf; N_CYLINDERS]>,
+    /// Loads on the plant instead of the base stack's.
+    loads: Option<Vec<excavator::LoadSegment>>,
 }
 
 fn evaluate_one(
@@ -157,6 +172,7 @@ fn evaluate_one(
         seed,
         task: None,
         models: None,
+        loads: None,
     };
     let (fixed_sc, fixed) = run_scenario(cfg, m, &dir, base("fixed", false, false))?;
     let (learn_sc, learning) = run_scenario(cfg, m, &dir, base("learning", true, false))?;
@@ -166,15 +182,7 @@ fn evaluate_one(
     let golden = golden_models(cfg)?;
     let adapted = learn_sc.adapted(&golden)?;
     // The adapted weights, frozen: model files the held-out runs' controllers load.
-    let adapted_dir = dir.join("adapted");
-    std::fs::create_dir_all(&adapted_dir)?;
-    let adapted_files: [PathBuf; N_CYLINDERS] =
-        std::array::from_fn(|c| adapted_dir.join(format!("{}.json", cylinder_name(c))));
-    for (model, path) in adapted.iter().zip(&adapted_files) {
-        model
-            .save(path)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
+    let adapted_files = save_models(&adapted, &dir.join("adapted"))?;
 
     let mut accuracy: [Vec<[Fit; N_CYLINDERS]>; 2] = [Vec::new(), Vec::new()];
     let mut held_out = Vec::new();
@@ -187,6 +195,7 @@ fn evaluate_one(
             seed: seed + h.seed_offset,
             task: h.task.as_ref(),
             models: Some(adapted_files.clone()),
+            loads: None,
         };
         let (scored, res) = run_scenario(cfg, m, &dir, sc)?;
         held_out.push(res);
@@ -208,6 +217,46 @@ fn evaluate_one(
             accuracy[s].push(fits(sc, &adapted)?);
         }
     }
+    let mut bad_data = Vec::new();
+    for (i, b) in cfg.bad_data.iter().enumerate() {
+        let faulty = Scenario {
+            name: format!("bad-data-{i}"),
+            learning: true,
+            feedback: false,
+            seed,
+            task: b.task.as_ref(),
+            models: None,
+            loads: Some(b.load.clone()),
+        };
+        let (bad_sc, learning) = run_scenario(cfg, m, &dir, faulty)?;
+        let published = bad_sc.adapted(&golden)?;
+        let files = save_models(&published, &dir.join(format!("bad-data-{i}-published")))?;
+        let clean = Scenario {
+            name: format!("bad-data-{i}-clean"),
+            learning: false,
+            feedback: false,
+            seed: seed + b.score_seed_offset,
+            task: None,
+            models: Some(files),
+            loads: Some(b.lasting_loads()),
+        };
+        let (clean_sc, clean) = run_scenario(cfg, m, &dir, clean)?;
+        let mut accuracy: [Vec<[Fit; N_CYLINDERS]>; 2] = [Vec::new(), Vec::new()];
+        for (s, scoring) in [Scoring::Smoothed, Scoring::Truth].into_iter().enumerate() {
+            for models in [&golden, &adapted, &published] {
+                accuracy[s].push([
+                    clean_sc.fit(0, &models[0], scoring)?,
+                    clean_sc.fit(1, &models[1], scoring)?,
+                    clean_sc.fit(2, &models[2], scoring)?,
+                ]);
+            }
+        }
+        bad_data.push(BadDataResult {
+            learning,
+            clean,
+            accuracy,
+        });
+    }
     Ok(Evaluation {
         machine: m.name.clone(),
         spec: m.clone(),
@@ -220,7 +269,21 @@ fn evaluate_one(
         held_out,
         models: [golden, adapted],
         learning_run: learn_sc,
+        bad_data,
     })
+}
+
+/// Writes frozen weights as model files in `dir` for the controllers of a later run.
+fn save_models(models: &[Lmn; N_CYLINDERS], dir: &Path) -> Result<[PathBuf; N_CYLINDERS]> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let files: [PathBuf; N_CYLINDERS] =
+        std::array::from_fn(|c| dir.join(format!("{}.json", cylinder_name(c))));
+    for (model, path) in models.iter().zip(&files) {
+        model
+            .save(path)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(files)
 }
 
 /// The base stack's models.
@@ -271,6 +334,9 @@ fn run_scenario(
         .with_context(|| format!("{source}: no [planner] section"))?;
     if let Some(t) = sc.task {
         planner.task = t.clone();
+    }
+    if let Some(loads) = sc.loads {
+        stack.plant.loads = loads;
     }
     let task = planner.task.clone();
     let Some(ctrl) = stack.controller.as_mut() else {

@@ -17,8 +17,18 @@ pub const TARGET_HELD_OUT: f64 = 2.5;
 pub const TARGET_HEIGHT_CM: f64 = 2.0;
 /// Feed-forward speed-tracking target with learning [% of max |v_R|].
 pub const TARGET_TRACKING: f64 = 4.0;
+/// What a fault may cost the published weights against learning on clean data [percentage
+/// points of RMSE].
+pub const TARGET_BAD_DATA_COST: f64 = 1.0;
 /// Convergence target [s from the first update].
 pub const TARGET_CONVERGENCE_S: f64 = 20.0;
+
+/// The weights scored on each bad-data scenario's clean run, in [`super::BadDataResult`] order.
+pub const BAD_DATA_WEIGHTS: [&str; 3] = [
+    "golden sample",
+    "adapted on clean data",
+    "published after the fault",
+];
 
 /// Mean and worst of a set of values (NaN-free input expected; NaN shows as such).
 fn mean_max(x: &[f64]) -> (f64, f64) {
@@ -277,7 +287,78 @@ pub fn report(
         }
     }
     writeln!(s)?;
+    if !cfg.bad_data.is_empty() {
+        s.push_str(&bad_data(cfg, machines, evals)?);
+    }
     s.push_str(&targets(cfg, machines, evals)?);
+    Ok(s)
+}
+
+/// Learning through bad data: what the learner published after each fault, scored on a clean
+/// run next to the golden and the cleanly adapted weights.
+fn bad_data(
+    cfg: &EvaluateConfig,
+    machines: &[&MachineSpec],
+    evals: &[Evaluation],
+) -> Result<String> {
+    let mut s = String::new();
+    writeln!(
+        s,
+        "## Learning through bad data\n\n\
+         Each fault is injected into a feed-forward learning run of the base task; the weights \
+         the learner published at its end (what the rollback guard let through) are then frozen \
+         and run, with a fresh noise seed, on the clean base task (a lasting change, such as a \
+         payload, stays). Model RMSE on that clean run, smoothed features, in % of full \
+         deflection / R², for the golden weights, the weights adapted on clean data (the \
+         learning run above) and the weights published after the fault. The last column is the \
+         speed tracking of the fault's own learning run (feed-forward, % of max |v_R|).\n"
+    )?;
+    for b in &cfg.bad_data {
+        writeln!(s, "- **{}**: {}", b.name, b.about)?;
+    }
+    writeln!(s)?;
+    let mut header = String::from("| machine | fault | weights |");
+    let mut rule = String::from("| --- | --- | --- |");
+    for c in 0..N_CYLINDERS {
+        write!(header, " {} |", cylinder_name(c))?;
+        rule.push_str(" --- |");
+    }
+    header.push_str(" tracking during the fault boom / arm / bucket |");
+    rule.push_str(" --- |");
+    writeln!(s, "{header}\n{rule}")?;
+    for m in machines {
+        let es = of(evals, m);
+        for (i, b) in cfg.bad_data.iter().enumerate() {
+            for (w, weights) in BAD_DATA_WEIGHTS.iter().enumerate() {
+                let mut line = format!("| {} | {} | {weights} |", m.name, b.name);
+                for c in 0..N_CYLINDERS {
+                    let fits: Vec<Fit> =
+                        es.iter().map(|e| e.bad_data[i].accuracy[0][w][c]).collect();
+                    write!(line, " {} |", fit_cell(&fits))?;
+                }
+                if w == 2 {
+                    let cells: Vec<String> = (0..N_CYLINDERS)
+                        .map(|c| {
+                            let v: Vec<Option<f64>> = es
+                                .iter()
+                                .map(|e| {
+                                    e.bad_data[i].learning.summary.cylinders[c]
+                                        .speed
+                                        .map(|x| x.0)
+                                })
+                                .collect();
+                            opt_cell(&v, " %")
+                        })
+                        .collect();
+                    write!(line, " {} |", cells.join(" / "))?;
+                } else {
+                    line.push_str(" |");
+                }
+                writeln!(s, "{line}")?;
+            }
+        }
+    }
+    writeln!(s)?;
     Ok(s)
 }
 
@@ -319,6 +400,8 @@ fn targets(
     let mut height = Vec::new();
     let mut track = Vec::new();
     let mut conv = Vec::new();
+    let mut worse = Vec::new();
+    let mut cost = Vec::new();
     let held_rows = cfg.held_out.len();
     for m in machines {
         for e in of(evals, m) {
@@ -335,6 +418,13 @@ fn targets(
                     track.push((v, at(c)));
                 }
                 conv.push((e.learning.convergence[c].unwrap_or(f64::INFINITY), at(c)));
+            }
+            for (b, r) in cfg.bad_data.iter().zip(&e.bad_data) {
+                for c in 0..N_CYLINDERS {
+                    let [golden, clean, published] = [0, 1, 2].map(|w| r.accuracy[0][w][c].rmse);
+                    worse.push((published - golden, format!("{} ({})", at(c), b.name)));
+                    cost.push((published - clean, format!("{} ({})", at(c), b.name)));
+                }
             }
             if let Some(h) = e.learning_fb.summary.height {
                 height.push((h.max_abs_cm, format!("{} seed {}", e.machine, e.seed)));
@@ -366,6 +456,18 @@ fn targets(
         TARGET_CONVERGENCE_S,
         conv,
     )?;
+    if !worse.is_empty() {
+        row(
+            "after bad data: published RMSE − golden RMSE ≤ 0 (percentage points)",
+            0.0,
+            worse,
+        )?;
+        row(
+            &format!("after bad data: published RMSE − RMSE adapted on clean data ≤ {TARGET_BAD_DATA_COST} (percentage points)"),
+            TARGET_BAD_DATA_COST,
+            cost,
+        )?;
+    }
     Ok(s)
 }
 
@@ -414,6 +516,25 @@ pub fn json(cfg: &EvaluateConfig, evals: &[Evaluation]) -> serde_json::Value {
                     let mut v = run(r);
                     v["name"] = json!(h.name);
                     v
+                }).collect::<Vec<_>>(),
+                "bad_data": cfg.bad_data.iter().zip(&e.bad_data).map(|(b, r)| {
+                    let accuracy: Vec<Value> = ["smoothed", "truth"].iter().enumerate().flat_map(|(s, scoring)| {
+                        BAD_DATA_WEIGHTS.iter().enumerate().map(move |(w, weights)| {
+                            let fits = &r.accuracy[s][w];
+                            json!({
+                                "scoring": scoring,
+                                "weights": weights,
+                                "rmse_percent": fits.iter().map(|f| num(f.rmse)).collect::<Vec<_>>(),
+                                "r2": fits.iter().map(|f| num(f.r2)).collect::<Vec<_>>(),
+                            })
+                        })
+                    }).collect();
+                    json!({
+                        "name": b.name,
+                        "learning": run(&r.learning),
+                        "clean": run(&r.clean),
+                        "accuracy": accuracy,
+                    })
                 }).collect::<Vec<_>>(),
             })
         })

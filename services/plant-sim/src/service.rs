@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
-use excavator::{Kinematics, MachineConfig, Mode, Plant};
+use excavator::{Kinematics, LoadSegment, MachineConfig, Mode, Plant};
 use shm_types::*;
 use xcav_runtime::{
     CommonArgs, Domain, PlantRunner, PlantSettings, PlantTask, PlantTick, Publisher, ServiceQos,
@@ -27,6 +27,7 @@ struct SimPlant {
     plant: Plant,
     mode: u32,
     period_s: f64,
+    loads: Vec<LoadSegment>,
     state_pub: Publisher<PlantState>,
     truth_pub: Publisher<PlantTruth>,
 }
@@ -65,6 +66,8 @@ impl PlantTask for SimPlant {
 
     fn actuate(&mut self, _tick: u64, u: &[f64; N_CYLINDERS]) -> Result<(), TaskError> {
         self.plant.apply(*u);
+        self.plant
+            .set_load(excavator::load::load_at(&self.loads, self.plant.time()));
         self.plant.advance(self.period_s);
         Ok(())
     }
@@ -112,6 +115,7 @@ pub fn run(args: PlantArgs) -> Result<()> {
         plant,
         mode,
         period_s: stack.period_s(),
+        loads: stack.plant.loads.clone(),
         state_pub: rt.publisher::<PlantState>(PLANT_STATE, ServiceQos::SINGLE)?,
         truth_pub: rt.publisher::<PlantTruth>(PLANT_TRUTH, ServiceQos::SINGLE)?,
     };

@@ -116,6 +116,10 @@ pub struct PlantSection {
     /// A cylinder whose newest command is older than this many ticks gets the safe command 0.
     #[serde(default = "default_stale_ticks")]
     pub stale_ticks: u64,
+    /// External loads scheduled on the simulated machine (`[[plant.load]]`: digging soil, a
+    /// stall, a payload change); none by default. A hardware plant ignores them.
+    #[serde(default, rename = "load", skip_serializing_if = "Vec::is_empty")]
+    pub loads: Vec<excavator::LoadSegment>,
 }
 
 fn default_stale_ticks() -> u64 {
@@ -443,6 +447,12 @@ impl Stack {
                 return Err(bad(f, format!("must be > 0, got {v}")));
             }
         }
+        excavator::load::validate(&self.plant.loads).map_err(|e| {
+            bad(
+                &format!("plant.load[{}].{}", e.index, e.field),
+                e.reason.into(),
+            )
+        })?;
         if let Some(p) = &self.planner {
             if !(p.preview_s.is_finite() && (0.0..=1.0).contains(&p.preview_s)) {
                 return Err(bad(
@@ -593,5 +603,28 @@ mod tests {
             .expect_err("negative duration refused")
             .to_string();
         assert!(e.contains("run.duration_s"), "{e}");
+    }
+
+    #[test]
+    fn load_segments_parse_round_trip_and_name_bad_fields() {
+        let with = |seg: &str| {
+            DEFAULT_STACK.replacen(
+                "[planner]",
+                &format!("[[plant.load]]\n{seg}\n\n[planner]"),
+                1,
+            )
+        };
+        let ok = with("start_s = 20.0\nduration_s = 5.0\nresist_kn = [0.0, 150.0, 80.0]");
+        let s = Stack::from_toml(&ok, "x.toml", Path::new(".")).expect("load segment");
+        assert_eq!(s.plant.loads.len(), 1);
+        assert_eq!(s.plant.loads[0].resist_kn, [0.0, 150.0, 80.0]);
+        // The children of a launcher read the same segments back.
+        let again = Stack::from_toml(&s.to_toml(), "again.toml", Path::new(".")).expect("again");
+        assert_eq!(again.plant.loads, s.plant.loads);
+        let bad = with("start_s = 20.0\nresist_kn = [0.0, -1.0, 0.0]");
+        let e = Stack::from_toml(&bad, "x.toml", Path::new("."))
+            .expect_err("negative force refused")
+            .to_string();
+        assert!(e.contains("plant.load[0].resist_kn"), "{e}");
     }
 }

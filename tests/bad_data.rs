@@ -1,0 +1,124 @@
+//! Learning that stays on through bad data, end to end: `xcav evaluate` injects each fault into
+//! a learning run of the golden sample (the machine whose golden model is already good, so a
+//! learner that learns the fault shows), then scores the weights the learner published on a
+//! clean run. Faults: soil resisting arm and bucket into the stall band, a boom stalled at
+//! relief, a faster task that saturates the pump, and a lasting payload change.
+
+mod common;
+
+use std::time::Duration;
+
+use common::{run_xcav, text, TempDir};
+
+#[test]
+fn after_each_fault_the_published_weights_predict_no_worse_than_golden() {
+    let dir = TempDir::new("bad-data");
+    let stack = common::leveling_stack(&dir, "lockstep", 30.0);
+    let short = std::fs::read_to_string(&stack)
+        .unwrap()
+        .replace("strokes = 6", "strokes = 2");
+    std::fs::write(&stack, short).unwrap();
+    // The two strokes run from about 8 to 28 s.
+    let cfg = format!(
+        r#"stack = "stack.toml"
+seeds = [7]
+feedback_gain = 1000.0
+
+[[machine]]
+name = "golden"
+about = "the golden sample"
+file = "{root}/configs/machines/xcav11.toml"
+tolerance_seed = 1
+mode = "normal"
+
+[[bad_data]]
+name = "digging"
+about = "soil against arm and bucket"
+score_seed_offset = 100
+load = [
+  {{ start_s = 10.0, duration_s = 5.0, resist_kn = [0.0, 140.0, 90.0] }},
+  {{ start_s = 19.0, duration_s = 5.0, resist_kn = [0.0, 140.0, 90.0] }},
+]
+
+[[bad_data]]
+name = "stall"
+about = "a boom load beyond relief"
+score_seed_offset = 100
+load = [{{ start_s = 12.0, duration_s = 3.0, resist_kn = [600.0, 0.0, 0.0] }}]
+
+[[bad_data]]
+name = "saturation"
+about = "a faster task"
+score_seed_offset = 100
+task = {{ kind = "leveling", z = -1.6, x_start = 6.7, x_end = 4.0, speed = 0.45, accel = 0.7, bucket_angle = -0.8, strokes = 2, pause = 1.0 }}
+
+[[bad_data]]
+name = "payload"
+about = "400 kg from 15 s on"
+score_seed_offset = 100
+load = [{{ start_s = 15.0, resist_kn = [0.0, 0.0, 0.0], payload_kg = 400.0 }}]
+"#,
+        root = common::root().display()
+    );
+    let cfg_path = dir.path("evaluate.toml");
+    std::fs::write(&cfg_path, cfg).unwrap();
+    let out_dir = dir.path("out");
+    let out = run_xcav(
+        &[
+            "evaluate",
+            cfg_path.to_str().unwrap(),
+            "--out-dir",
+            out_dir.to_str().unwrap(),
+            "--no-figures",
+        ],
+        Duration::from_secs(600),
+    );
+    assert!(
+        out.status.success(),
+        "xcav evaluate failed:\n{}",
+        text(&out)
+    );
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("report.json")).unwrap()).unwrap();
+    let bad = report["evaluations"][0]["bad_data"]
+        .as_array()
+        .expect("bad_data results");
+    assert_eq!(bad.len(), 4);
+    for b in bad {
+        let rmse = |weights: &str| -> Vec<f64> {
+            b["accuracy"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|r| r["scoring"] == "smoothed" && r["weights"] == weights)
+                .unwrap_or_else(|| panic!("no row {weights}"))["rmse_percent"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().expect("finite RMSE"))
+                .collect()
+        };
+        let golden = rmse("golden sample");
+        let clean = rmse("adapted on clean data");
+        let published = rmse("published after the fault");
+        // Measured: published ≤ 0.62 × golden (the saturated bucket) and at most +0.29
+        // percentage points against the weights adapted on clean data (the saturated arm; the
+        // learner without its rollback guard: +0.50).
+        for c in 0..3 {
+            assert!(
+                published[c] <= 0.7 * golden[c],
+                "{} cylinder {c}: published {:.2} % vs golden {:.2} %",
+                b["name"],
+                published[c],
+                golden[c]
+            );
+            assert!(
+                published[c] <= clean[c] + 0.6,
+                "{} cylinder {c}: published {:.2} % vs adapted on clean data {:.2} %",
+                b["name"],
+                published[c],
+                clean[c]
+            );
+        }
+    }
+}
