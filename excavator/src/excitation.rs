@@ -8,7 +8,8 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use thiserror::Error;
 
-/// Excitation signal, as written in a stack file (`kind = "aprbs"` or `kind = "multisine"`).
+/// Excitation signal, as written in a stack file (`kind = "aprbs"`, `"multisine"` or
+/// `"staircase"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum ExcitationConfig {
@@ -37,6 +38,24 @@ pub enum ExcitationConfig {
         period: f64,
         /// Peak amplitude [%].
         amplitude: f64,
+        /// Cylinders to excite.
+        cylinders: Vec<usize>,
+    },
+    /// Quasi-static staircase: the command ramps from 0 up through `levels` levels from `from`
+    /// to `amplitude`, holding each, back down and to 0, then the same in the other direction.
+    /// Slow, steady motions across the dead band's edge in both directions, at whatever poses
+    /// the holds carry the cylinder to. Several cylinders are offset by a third of the cycle.
+    Staircase {
+        /// First level [%] (about the dead band's edge).
+        from: f64,
+        /// Last level [%].
+        amplitude: f64,
+        /// Levels from `from` to `amplitude` (≥ 2).
+        levels: usize,
+        /// Ramp between two levels [s].
+        ramp_s: f64,
+        /// Hold at each level [s].
+        hold_s: f64,
         /// Cylinders to excite.
         cylinders: Vec<usize>,
     },
@@ -104,6 +123,12 @@ enum Signal {
         /// Per cylinder: (angular frequency, phase) of each harmonic.
         terms: [Vec<(f64, f64)>; 3],
         scale: [f64; 3],
+    },
+    Staircase {
+        /// The level each step ramps to, one whole cycle.
+        targets: Vec<f64>,
+        ramp_s: f64,
+        hold_s: f64,
     },
 }
 
@@ -216,6 +241,43 @@ impl Excitation {
                     signal: Signal::Multisine { terms, scale },
                 })
             }
+            ExcitationConfig::Staircase {
+                from,
+                amplitude,
+                levels,
+                ramp_s,
+                hold_s,
+                cylinders,
+            } => {
+                check_pos("from", *from)?;
+                check_pos("amplitude", *amplitude)?;
+                check_pos("ramp_s", *ramp_s)?;
+                check_pos("hold_s", *hold_s)?;
+                if *amplitude > 100.0 || amplitude < from {
+                    return Err(bad("amplitude", "must be in [from, 100] %"));
+                }
+                if !(2..=100).contains(levels) {
+                    return Err(bad("levels", "must be in [2, 100]"));
+                }
+                let on = check_cylinders(cylinders)?;
+                let level = |j: usize| from + (amplitude - from) * j as f64 / (*levels - 1) as f64;
+                let mut targets = Vec::with_capacity(4 * levels);
+                for dir in [1.0, -1.0] {
+                    let up = (0..*levels).map(level);
+                    let down = (0..levels - 1).rev().map(level);
+                    targets.extend(up.chain(down).map(|l| dir * l));
+                    targets.push(0.0);
+                }
+                Ok(Excitation {
+                    on,
+                    seed,
+                    signal: Signal::Staircase {
+                        targets,
+                        ramp_s: *ramp_s,
+                        hold_s: *hold_s,
+                    },
+                })
+            }
         }
     }
 
@@ -270,6 +332,31 @@ impl Excitation {
                     if on[c] {
                         out[c] = scale[c] * Self::sum(&terms[c], t);
                     }
+                }
+                out
+            }
+            Signal::Staircase {
+                targets,
+                ramp_s,
+                hold_s,
+            } => {
+                let step = *ramp_s + *hold_s;
+                let n = targets.len();
+                let cycle = step * n as f64;
+                let mut out = [0.0; 3];
+                for c in 0..3 {
+                    if !on[c] {
+                        continue;
+                    }
+                    let tc = (t.max(0.0) + c as f64 * cycle / 3.0) % cycle;
+                    let k = ((tc / step) as usize).min(n - 1);
+                    let into = tc - k as f64 * step;
+                    let (prev, next) = (targets[(k + n - 1) % n], targets[k]);
+                    out[c] = if into < *ramp_s {
+                        prev + (next - prev) * into / *ramp_s
+                    } else {
+                        next
+                    };
                 }
                 out
             }
@@ -430,6 +517,41 @@ mod tests {
         let later = e.sample(20.0 + 1.23);
         let now = e.sample(1.23);
         assert!((later[0] - now[0]).abs() < 1e-6);
+    }
+
+    #[test]
+    fn staircase_ramps_holds_and_turns() {
+        let cfg = ExcitationConfig::Staircase {
+            from: 15.0,
+            amplitude: 45.0,
+            levels: 4,
+            ramp_s: 1.0,
+            hold_s: 2.0,
+            cylinders: vec![0, 1],
+        };
+        let mut e = Excitation::new(&cfg, 0, 0.01).unwrap();
+        // Step 0 ramps 0 → 15 in 1 s, then holds; step 1 ramps to 25.
+        assert!((e.sample(0.5)[0] - 7.5).abs() < 1e-9);
+        assert_eq!(e.sample(2.0)[0], 15.0);
+        assert!((e.sample(3.5)[0] - 20.0).abs() < 1e-9);
+        assert_eq!(e.sample(11.0)[0], 45.0);
+        // 8 steps per direction (4 up, 3 down, 0): the other direction after 24 s.
+        assert_eq!(e.sample(23.0)[0], 0.0);
+        assert_eq!(e.sample(26.0)[0], -15.0);
+        assert_eq!(e.sample(35.0)[0], -45.0);
+        // Periodic over the 48 s cycle; the arm runs a third of a cycle ahead.
+        assert_eq!(e.sample(48.0 + 26.0)[0], -15.0);
+        assert_eq!(e.sample(10.0)[1], e.sample(26.0)[0]);
+        assert_eq!(e.sample(10.0)[2], 0.0);
+        let bad = ExcitationConfig::Staircase {
+            from: 50.0,
+            amplitude: 45.0,
+            levels: 4,
+            ramp_s: 1.0,
+            hold_s: 2.0,
+            cylinders: vec![0],
+        };
+        assert_eq!(Excitation::new(&bad, 0, 0.01).unwrap_err().key, "amplitude");
     }
 
     #[test]

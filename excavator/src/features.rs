@@ -82,7 +82,7 @@ impl FeaturePipeline {
                 1 => 45,
                 _ => 40,
             },
-            dp_sys_lowpass_hz: 1.0,
+            dp_sys_lowpass_hz: 3.0,
         }
     }
 

@@ -6,6 +6,7 @@
 //! subcommands (`plant-sim`, `planner`, `controller`, `learner`, `exciter`, `recorder`) are what
 //! the launcher spawns; a stack file may name any other executable instead.
 
+mod embedded;
 mod evaluate;
 mod inverse;
 mod latency;

@@ -8,12 +8,14 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use shm_types::{Header, RunControl, Status, RUN_CONTROL, RUN_START, STATE_READY, STATUS};
 use xcav_runtime::{Domain, Runtime, ServiceQos};
-use xcav_stack::{Clock, ProcessSpec, Role, Stack, COLLECT_STACK, DEFAULT_STACK};
+use xcav_stack::{Clock, ProcessSpec, Role, Stack};
+
+use crate::embedded::EmbeddedStack;
 
 /// `xcav run`.
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
-    /// Stack file; default: the embedded leveling stack (paths relative to the current directory).
+    /// Stack file; default: the embedded leveling stack (it writes to `./runs/`).
     pub stack: Option<PathBuf>,
     #[command(flatten)]
     pub common: LaunchOptions,
@@ -64,23 +66,13 @@ pub struct LaunchOptions {
 
 /// Runs a stack.
 pub fn run(a: RunArgs) -> Result<ExitCode> {
-    let (stack, source) = load(
-        a.stack.as_deref(),
-        DEFAULT_STACK,
-        "embedded leveling stack",
-        &a.common,
-    )?;
+    let (stack, source) = load(a.stack.as_deref(), EmbeddedStack::Leveling, &a.common)?;
     launch(stack, &source, &a.common)
 }
 
 /// Runs a collection stack.
 pub fn collect(a: CollectArgs) -> Result<ExitCode> {
-    let (stack, source) = load(
-        a.stack.as_deref(),
-        COLLECT_STACK,
-        "embedded collection stack",
-        &a.common,
-    )?;
+    let (stack, source) = load(a.stack.as_deref(), EmbeddedStack::Collect, &a.common)?;
     if stack.exciter.is_none() {
         bail!("{source}: the collection stack has no [exciter] section");
     }
@@ -91,14 +83,12 @@ pub fn collect(a: CollectArgs) -> Result<ExitCode> {
 /// stack and the name to use for it in messages.
 pub(crate) fn load(
     path: Option<&Path>,
-    embedded: &str,
-    embedded_name: &str,
+    embedded: EmbeddedStack,
     o: &LaunchOptions,
 ) -> Result<(Stack, String)> {
-    let mut stack = match path {
-        Some(p) => Stack::load(p)?,
-        // The embedded stacks refer to `machines/…` and `../models/…` as seen from `configs/`.
-        None => Stack::from_toml(embedded, embedded_name, Path::new("configs"))?,
+    let (mut stack, source) = match path {
+        Some(p) => (Stack::load(p)?, p.display().to_string()),
+        None => (embedded.load()?, embedded.name()),
     };
     if let Some(d) = o.duration {
         stack.run.duration_s = d;
@@ -136,11 +126,8 @@ pub(crate) fn load(
         }
     }
     // Re-check the overridden values through the same validation as a file.
-    let text = stack.to_toml();
-    let name = path
-        .map(|p| p.display().to_string())
-        .unwrap_or_else(|| embedded_name.to_string());
-    Ok((Stack::from_toml(&text, &name, Path::new("."))?, name))
+    let text = stack.to_toml()?;
+    Ok((Stack::from_toml(&text, &source, Path::new("."))?, source))
 }
 
 /// Checks everything the processes will load, before any of them starts.
@@ -314,7 +301,7 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
     let run_dir = std::env::temp_dir().join(format!("xcav-{domain_name}"));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let stack_file = run_dir.join("stack.toml");
-    std::fs::write(&stack_file, stack.to_toml())
+    std::fs::write(&stack_file, stack.to_toml()?)
         .with_context(|| format!("writing {}", stack_file.display()))?;
     preflight(&stack, Path::new(source))?;
     if let Some(rec) = &stack.record.path {

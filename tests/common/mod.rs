@@ -88,9 +88,19 @@ pub struct Launcher {
 
 impl Launcher {
     pub fn start(args: &[&str]) -> Self {
+        Self::start_in(&root(), &[], args)
+    }
+
+    /// Starts `xcav` in directory `dir` with extra environment variables.
+    pub fn start_in(
+        dir: &std::path::Path,
+        env: &[(&str, &std::path::Path)],
+        args: &[&str],
+    ) -> Self {
         let child = Command::new(xcav())
             .args(args)
-            .current_dir(root())
+            .current_dir(dir)
+            .envs(env.iter().map(|(k, v)| (*k, *v)))
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()

@@ -6,9 +6,6 @@ use anyhow::{bail, Context, Result};
 use excavator::{LoadSegment, MachineConfig, Mode, PlantParams, TaskConfig};
 use serde::Deserialize;
 
-/// The embedded default evaluation (paths as seen from `configs/`).
-pub const DEFAULT_EVALUATE: &str = include_str!("../../../configs/evaluate.toml");
-
 /// `configs/evaluate.toml`.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -107,11 +104,14 @@ impl EvaluateConfig {
                 p.display().to_string(),
                 p.parent().unwrap_or(Path::new(".")).to_path_buf(),
             ),
-            None => (
-                DEFAULT_EVALUATE.to_string(),
-                "embedded evaluate.toml".to_string(),
-                PathBuf::from("configs"),
-            ),
+            None => {
+                let (text, base) = crate::embedded::evaluate_file()?;
+                (
+                    text.to_string(),
+                    "embedded configs/evaluate.toml".to_string(),
+                    base,
+                )
+            }
         };
         let mut cfg: EvaluateConfig = toml::from_str(&text).with_context(|| name.clone())?;
         let base = std::path::absolute(&base).unwrap_or(base);
@@ -196,12 +196,9 @@ mod tests {
         let names: Vec<_> = cfg.machine.iter().map(|m| m.name.as_str()).collect();
         assert_eq!(names, ["golden", "similar", "xcav12"]);
         // The golden sample is the unit the golden data was collected on.
-        let collect = xcav_stack::Stack::from_toml(
-            xcav_stack::COLLECT_STACK,
-            "collect.toml",
-            Path::new("configs"),
-        )
-        .expect("collect stack");
+        let collect = crate::embedded::EmbeddedStack::Collect
+            .load()
+            .expect("collect stack");
         let golden = &cfg.machine[0];
         assert_eq!(golden.tolerance_seed, collect.plant.tolerance_seed);
         assert_eq!(golden.mode, collect.plant.mode);

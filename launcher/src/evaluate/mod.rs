@@ -25,11 +25,12 @@ use anyhow::{bail, Context, Result};
 use excavator::{Kinematics, MachineConfig, Trajectory};
 use lomonet::Lmn;
 use shm_types::{cylinder_name, N_CYLINDERS};
-use xcav_stack::{Clock, Stack, DEFAULT_STACK};
+use xcav_stack::{Clock, Stack};
 
 pub use config::EvaluateConfig;
 use score::{convergence, Fit, Scored, Scoring, Traces};
 
+use crate::embedded::EmbeddedStack;
 use crate::report::Summary;
 use crate::supervisor::{launch, load, LaunchOptions};
 
@@ -319,7 +320,7 @@ fn run_scenario(
         ..LaunchOptions::default()
     };
     let source = cfg.stack.display().to_string();
-    let (mut stack, _) = load(Some(&cfg.stack), DEFAULT_STACK, "", &opts)?;
+    let (mut stack, _) = load(Some(&cfg.stack), EmbeddedStack::Leveling, &opts)?;
     stack.run.clock = Clock::Lockstep;
     stack.plant.machine = m.file.clone();
     stack.plant.tolerance_seed = m.tolerance_seed;

@@ -163,11 +163,18 @@ fn pressure_noise_is_filtered_before_the_model() {
         let mean = x.iter().sum::<f64>() / x.len() as f64;
         (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt()
     };
-    // A 1 Hz first-order low-pass at 100 Hz passes sqrt(α/(2−α)) ≈ 0.18 of white noise.
+    // A first-order low-pass at f_c passes sqrt(α/(2−α)) of white noise, α = 1 − exp(−2π f_c T)
+    // (3 Hz at 100 Hz: 0.31); the model is linear in Δp_sys here, so the command's jitter too.
+    let f_c = excavator::FeaturePipeline::from_metadata(m.metadata())
+        .expect("pipeline")
+        .dp_sys_lowpass_hz;
+    let alpha = 1.0 - (-2.0 * std::f64::consts::PI * f_c * PERIOD).exp();
+    let expected = (alpha / (2.0 - alpha)).sqrt();
+    let ratio = sd(&filtered) / sd(&raw);
     assert!(sd(&raw) > 0.0);
     assert!(
-        sd(&filtered) < 0.3 * sd(&raw),
-        "command jitter {} (filtered) vs {} (raw)",
+        (0.8 * expected..1.25 * expected).contains(&ratio),
+        "command jitter {} (filtered) vs {} (raw): ratio {ratio:.3}, expected {expected:.3}",
         sd(&filtered),
         sd(&raw)
     );

@@ -51,6 +51,12 @@ pub enum StackError {
         /// What is wrong.
         reason: String,
     },
+    /// The stack could not be written back as TOML (for the children of a launcher).
+    #[error("writing the stack as TOML: {message}")]
+    Serialize {
+        /// The TOML error.
+        message: String,
+    },
 }
 
 /// Clock mode of a run.
@@ -349,11 +355,24 @@ impl Stack {
     /// Parses a stack from TOML; `file` names it in errors; relative paths are resolved against
     /// `base`.
     pub fn from_toml(text: &str, file: &str, base: &Path) -> Result<Self, StackError> {
+        Self::from_toml_at(text, file, base, base)
+    }
+
+    /// As [`Stack::from_toml`], but the paths the run reads (machine file, models) resolve
+    /// against `inputs` and the paths it writes (recording, checkpoints) against `outputs`: how an
+    /// embedded stack reads the defaults the binary carries and writes below the current
+    /// directory.
+    pub fn from_toml_at(
+        text: &str,
+        file: &str,
+        inputs: &Path,
+        outputs: &Path,
+    ) -> Result<Self, StackError> {
         let mut stack: Stack = toml::from_str(text).map_err(|e| StackError::Parse {
             file: file.into(),
             message: e.to_string(),
         })?;
-        stack.resolve(base);
+        stack.resolve(inputs, outputs);
         stack.check(file)?;
         Ok(stack)
     }
@@ -370,8 +389,10 @@ impl Stack {
     }
 
     /// Serialises the (resolved) stack back to TOML, for the children of a launcher.
-    pub fn to_toml(&self) -> String {
-        toml::to_string(self).unwrap_or_default()
+    pub fn to_toml(&self) -> Result<String, StackError> {
+        toml::to_string(self).map_err(|e| StackError::Serialize {
+            message: e.to_string(),
+        })
     }
 
     /// Number of plant ticks of the run.
@@ -384,33 +405,36 @@ impl Stack {
         self.run.period_ms / 1000.0
     }
 
-    fn resolve(&mut self, base: &Path) {
+    fn resolve(&mut self, inputs: &Path, outputs: &Path) {
         // Absolute paths, so that the resolved stack means the same from any directory.
-        let base = if base.is_absolute() {
-            base.to_path_buf()
-        } else {
-            std::env::current_dir()
-                .map(|d| d.join(base))
-                .unwrap_or_else(|_| base.to_path_buf())
+        let absolute = |base: &Path| {
+            if base.is_absolute() {
+                base.to_path_buf()
+            } else {
+                std::env::current_dir()
+                    .map(|d| d.join(base))
+                    .unwrap_or_else(|_| base.to_path_buf())
+            }
         };
-        let abs = |p: &mut PathBuf| {
+        let (inputs, outputs) = (absolute(inputs), absolute(outputs));
+        let abs = |base: &Path, p: &mut PathBuf| {
             if p.is_relative() {
                 *p = normalize(&base.join(&*p));
             }
         };
-        abs(&mut self.plant.machine);
+        abs(&inputs, &mut self.plant.machine);
         if let Some(c) = self.controller.as_mut() {
             for i in 0..3 {
                 if let Some(p) = c.models.get_mut(i) {
-                    abs(p);
+                    abs(&inputs, p);
                 }
             }
         }
         if let Some(p) = self.learner.checkpoint_dir.as_mut() {
-            abs(p);
+            abs(&outputs, p);
         }
         if let Some(p) = self.record.path.as_mut() {
-            abs(p);
+            abs(&outputs, p);
         }
     }
 
@@ -619,7 +643,8 @@ mod tests {
         assert_eq!(s.plant.loads.len(), 1);
         assert_eq!(s.plant.loads[0].resist_kn, [0.0, 150.0, 80.0]);
         // The children of a launcher read the same segments back.
-        let again = Stack::from_toml(&s.to_toml(), "again.toml", Path::new(".")).expect("again");
+        let again = Stack::from_toml(&s.to_toml().expect("toml"), "again.toml", Path::new("."))
+            .expect("again");
         assert_eq!(again.plant.loads, s.plant.loads);
         let bad = with("start_s = 20.0\nresist_kn = [0.0, -1.0, 0.0]");
         let e = Stack::from_toml(&bad, "x.toml", Path::new("."))

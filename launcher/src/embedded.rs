@@ -1,0 +1,200 @@
+//! The defaults compiled into the binary: the stacks, the machine files and the golden-sample
+//! models, so that an installed `xcav run` works in any directory.
+//!
+//! The processes of a stack read their machine file and models from disk, so the first run
+//! writes the defaults once into a cache folder named by their content hash
+//! (`$XDG_CACHE_HOME/xcav/`, else `~/.cache/xcav/`, else the temp dir), in the repository's
+//! layout. An embedded stack reads from there and writes (recordings, checkpoints) as if the
+//! current directory were a checkout: to `./runs/`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use xcav_stack::Stack;
+
+/// One embedded file: its path in the repository and its contents.
+struct Asset {
+    path: &'static str,
+    bytes: &'static [u8],
+}
+
+macro_rules! asset {
+    ($path:literal) => {
+        Asset {
+            path: $path,
+            bytes: include_bytes!(concat!("../../", $path)),
+        }
+    };
+}
+
+const ASSETS: &[Asset] = &[
+    asset!("configs/leveling.toml"),
+    asset!("configs/collect.toml"),
+    asset!("configs/evaluate.toml"),
+    asset!("configs/machines/xcav11.toml"),
+    asset!("configs/machines/xcav12.toml"),
+    asset!("models/golden/boom.json"),
+    asset!("models/golden/arm.json"),
+    asset!("models/golden/bucket.json"),
+];
+
+/// The embedded stacks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EmbeddedStack {
+    /// `configs/leveling.toml`, the default of `xcav run`.
+    Leveling,
+    /// `configs/collect.toml`, the default of `xcav collect`.
+    Collect,
+}
+
+impl EmbeddedStack {
+    fn path(self) -> &'static str {
+        match self {
+            EmbeddedStack::Leveling => "configs/leveling.toml",
+            EmbeddedStack::Collect => "configs/collect.toml",
+        }
+    }
+
+    /// How messages name it.
+    pub fn name(self) -> String {
+        format!("embedded {}", self.path())
+    }
+
+    /// The stack, its inputs from the defaults folder, its outputs below the current directory.
+    pub fn load(self) -> Result<Stack> {
+        let dir = defaults_dir()?;
+        let text = std::str::from_utf8(asset(self.path()).bytes)
+            .with_context(|| format!("{} is not UTF-8", self.name()))?;
+        // The stack's relative paths are written as seen from `configs/`.
+        let cwd = std::env::current_dir().context("reading the current directory")?;
+        Ok(Stack::from_toml_at(
+            text,
+            &self.name(),
+            &dir.join("configs"),
+            &cwd.join("configs"),
+        )?)
+    }
+}
+
+fn asset(path: &str) -> &'static Asset {
+    ASSETS
+        .iter()
+        .find(|a| a.path == path)
+        .expect("every embedded path is in ASSETS")
+}
+
+/// The embedded evaluation file and the folder its relative paths resolve against.
+pub fn evaluate_file() -> Result<(&'static str, PathBuf)> {
+    let text = std::str::from_utf8(asset("configs/evaluate.toml").bytes)
+        .context("embedded configs/evaluate.toml is not UTF-8")?;
+    Ok((text, defaults_dir()?.join("configs")))
+}
+
+/// FNV-1a over every path and content: names the folder, so a binary with other defaults never
+/// reads this one's.
+fn content_hash() -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for a in ASSETS {
+        for b in a.path.bytes().chain([0]).chain(a.bytes.iter().copied()) {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
+}
+
+fn cache_root() -> PathBuf {
+    let non_empty = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    if let Some(d) = non_empty("XDG_CACHE_HOME") {
+        d.join("xcav")
+    } else if let Some(h) = non_empty("HOME") {
+        h.join(".cache").join("xcav")
+    } else {
+        std::env::temp_dir().join("xcav")
+    }
+}
+
+/// The folder holding the embedded defaults, written on first use (complete or not at all: a
+/// temporary folder renamed into place) and rewritten if a file in it was changed.
+pub fn defaults_dir() -> Result<PathBuf> {
+    let root = cache_root();
+    let dir = root.join(format!("defaults-{:016x}", content_hash()));
+    if is_complete(&dir) {
+        return Ok(dir);
+    }
+    let tmp = root.join(format!(
+        ".defaults-{}-{}",
+        std::process::id(),
+        content_hash()
+    ));
+    let _ = std::fs::remove_dir_all(&tmp);
+    for a in ASSETS {
+        let path = tmp.join(a.path);
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("creating {}", parent.display()))?;
+        }
+        std::fs::write(&path, a.bytes).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if dir.exists() {
+        // Changed by hand: replace it.
+        std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
+    }
+    match std::fs::rename(&tmp, &dir) {
+        Ok(()) => Ok(dir),
+        // Another launcher got there first with the same contents.
+        Err(_) if is_complete(&dir) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Ok(dir)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Err(e).with_context(|| format!("moving the defaults into {}", dir.display()))
+        }
+    }
+}
+
+fn is_complete(dir: &Path) -> bool {
+    ASSETS
+        .iter()
+        .all(|a| std::fs::read(dir.join(a.path)).is_ok_and(|b| b == a.bytes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_files_are_the_repository_files() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        for a in ASSETS {
+            let on_disk = std::fs::read(root.join(a.path)).expect(a.path);
+            assert_eq!(on_disk, a.bytes, "{}", a.path);
+        }
+        // Every file the embedded stacks and evaluation name is embedded.
+        for s in [EmbeddedStack::Leveling, EmbeddedStack::Collect] {
+            let stack = s.load().expect("embedded stack");
+            let dir = defaults_dir().unwrap();
+            assert!(stack.plant.machine.starts_with(&dir), "{s:?}");
+            if let Some(c) = &stack.controller {
+                for i in 0..3 {
+                    assert!(
+                        c.models.get(i).unwrap().starts_with(&dir),
+                        "{s:?} model {i}"
+                    );
+                }
+            }
+            let cwd = std::env::current_dir().unwrap();
+            assert!(stack
+                .record
+                .path
+                .as_ref()
+                .unwrap()
+                .starts_with(cwd.join("runs")));
+        }
+    }
+}
