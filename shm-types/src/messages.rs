@@ -1,9 +1,11 @@
 //! The messages of the contract. Field order is the wire order; see `CONTRACT.md`.
 
-use iceoryx2::prelude::ZeroCopySend;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::describe::{wire_consts, wire_struct};
 use crate::{Name32, MAX_FEATURES, MAX_WEIGHT_MODELS, MAX_WEIGHT_PARAMS, N_CYLINDERS};
 
 /// What every message type of the contract provides.
@@ -25,204 +27,201 @@ pub trait Message:
     fn header_mut(&mut self) -> &mut Header;
 }
 
-/// Common header of every message (40 bytes). Times are CLOCK_MONOTONIC in ns; 0 = not stamped.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
-)]
-#[repr(C)]
-pub struct Header {
-    /// Per-publisher sequence number, starting at 0; a gap means a lost sample.
-    pub seq: u64,
-    /// The plant tick this message belongs to.
-    pub tick: u64,
-    /// When the sensor sample that caused this message was taken.
-    pub t_origin_ns: u64,
-    /// When the publishing process received the message that caused this one (for a command:
-    /// the plant state it answers); 0 when no received message caused it.
-    pub t_recv_ns: u64,
-    /// When this message was published.
-    pub t_pub_ns: u64,
+wire_struct! { header Header {
+    /// Common header of every message (40 bytes). Times are CLOCK_MONOTONIC in ns; 0 = not stamped.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+    fields {
+        /// Per-publisher sequence number, starting at 0; a gap means a lost sample.
+        seq: u64,
+        /// The plant tick this message belongs to.
+        tick: u64,
+        /// When the sensor sample that caused this message was taken.
+        t_origin_ns: u64,
+        /// When the publishing process received the message that caused this one (for a command:
+        /// the plant state it answers); 0 when no received message caused it.
+        t_recv_ns: u64,
+        /// When this message was published.
+        t_pub_ns: u64,
+    }
+} }
+
+wire_consts! { FAULT_BITS:
+    /// Plant fault bit: commands were stale, the plant holds the safe state (zero commands).
+    pub const FAULT_STALE_COMMANDS: u32 = 1;
+    /// Plant fault bit: a lockstep participant stopped acknowledging and was dropped from the barrier.
+    pub const FAULT_PARTICIPANT_LOST: u32 = 2;
+    /// Plant fault bit: a cylinder is at an end stop.
+    pub const FAULT_END_STOP: u32 = 4;
 }
 
-/// Plant fault bit: commands were stale, the plant holds the safe state (zero commands).
-pub const FAULT_STALE_COMMANDS: u32 = 1;
-/// Plant fault bit: a lockstep participant stopped acknowledging and was dropped from the barrier.
-pub const FAULT_PARTICIPANT_LOST: u32 = 2;
-/// Plant fault bit: a cylinder is at an end stop.
-pub const FAULT_END_STOP: u32 = 4;
-
-/// Plant mode value for a simulated normal-mode machine.
-pub const MODE_NORMAL: u32 = 0;
-/// Plant mode value for a simulated power-mode machine.
-pub const MODE_POWER: u32 = 1;
-/// Plant mode value for a plant that does not report a mode (e.g. hardware).
-pub const MODE_UNKNOWN: u32 = 255;
-
-/// `xcav/plant/state`: what the machine's sensors measured at tick `header.tick`.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
-)]
-#[type_name("xcav.v2.PlantState")]
-#[repr(C)]
-pub struct PlantState {
-    /// Common header; `t_origin_ns` is the sampling instant.
-    pub header: Header,
-    /// Measured cylinder lengths [m].
-    pub s: [f64; N_CYLINDERS],
-    /// Measured piston-side pressures [bar].
-    pub p_a: [f64; N_CYLINDERS],
-    /// Measured rod-side pressures [bar].
-    pub p_b: [f64; N_CYLINDERS],
-    /// Pump pressure [bar].
-    pub p_pump: f64,
-    /// Load-sensing pressure [bar].
-    pub p_ls: f64,
-    /// System pressure Δp_sys = p_pump − p_ls [bar].
-    pub dp_sys: f64,
-    /// Plant time of the sample since the start of the run [s].
-    pub time_s: f64,
-    /// Tick of the command applied to each cylinder during the last period (`u64::MAX` = none).
-    pub cmd_tick_applied: [u64; N_CYLINDERS],
-    /// When the plant received each of those commands (0 = none).
-    pub cmd_recv_ns: [u64; N_CYLINDERS],
-    /// When this tick was scheduled to start: `t_origin_ns − t_deadline_ns` is the plant's period
-    /// error (realtime; 0 in lockstep).
-    pub t_deadline_ns: u64,
-    /// When the plant handed the last period's commands to the actuators: at the arrival of the
-    /// last of the three, or at the fallback deadline (0 = none yet).
-    pub t_actuated_ns: u64,
-    /// Cumulative count of commands that arrived too late for their tick.
-    pub late_commands: u64,
-    /// Cumulative count of plant periods that started after their deadline (realtime mode).
-    pub overruns: u64,
-    /// `MODE_NORMAL`, `MODE_POWER` or `MODE_UNKNOWN`.
-    pub mode: u32,
-    /// Bit set of `FAULT_*` flags.
-    pub faults: u32,
+wire_consts! { MODES:
+    /// Plant mode value for a simulated normal-mode machine.
+    pub const MODE_NORMAL: u32 = 0;
+    /// Plant mode value for a simulated power-mode machine.
+    pub const MODE_POWER: u32 = 1;
+    /// Plant mode value for a plant that does not report a mode (e.g. hardware).
+    pub const MODE_UNKNOWN: u32 = 255;
 }
 
-/// `xcav/plant/truth`: true simulator state, for evaluation only, never for control.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
-)]
-#[type_name("xcav.v2.PlantTruth")]
-#[repr(C)]
-pub struct PlantTruth {
-    /// Common header, same tick as the matching [`PlantState`].
-    pub header: Header,
-    /// True cylinder lengths [m].
-    pub s: [f64; N_CYLINDERS],
-    /// True cylinder velocities [m/s].
-    pub v: [f64; N_CYLINDERS],
-    /// True cylinder accelerations [m/s²].
-    pub a: [f64; N_CYLINDERS],
-    /// TCP pose: x [m], z [m], bucket angle φ [rad], boom-foot frame.
-    pub tcp: [f64; 3],
-    /// True system pressure [bar].
-    pub dp_sys: f64,
-    /// Pump flow [l/min].
-    pub pump_flow_lpm: f64,
-    /// 1 when the pump was flow- or power-saturated during the last period.
-    pub saturated: u32,
-    /// Padding, always 0.
-    pub reserved: u32,
+wire_struct! { message PlantState {
+    /// `xcav/plant/state`: what the machine's sensors measured at tick `header.tick`.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    fields {
+        /// Common header; `t_origin_ns` is the sampling instant.
+        header: Header,
+        /// Measured cylinder lengths [m].
+        s: [f64; N_CYLINDERS],
+        /// Measured piston-side pressures [bar].
+        p_a: [f64; N_CYLINDERS],
+        /// Measured rod-side pressures [bar].
+        p_b: [f64; N_CYLINDERS],
+        /// Pump pressure [bar].
+        p_pump: f64,
+        /// Load-sensing pressure [bar].
+        p_ls: f64,
+        /// System pressure Δp_sys = p_pump − p_ls [bar].
+        dp_sys: f64,
+        /// Plant time of the sample since the start of the run [s].
+        time_s: f64,
+        /// Tick of the command applied to each cylinder during the last period (`TICK_NONE` = none).
+        cmd_tick_applied: [u64; N_CYLINDERS],
+        /// When the plant received each of those commands (0 = none).
+        cmd_recv_ns: [u64; N_CYLINDERS],
+        /// When this tick was scheduled to start: `t_origin_ns − t_deadline_ns` is the plant's period
+        /// error (realtime; 0 in lockstep).
+        t_deadline_ns: u64,
+        /// When the plant handed the last period's commands to the actuators: at the arrival of the
+        /// last of the three, or at the fallback deadline (0 = none yet).
+        t_actuated_ns: u64,
+        /// Cumulative count of commands that arrived too late for their tick.
+        late_commands: u64,
+        /// Cumulative count of plant periods that started after their deadline (realtime mode).
+        overruns: u64,
+        /// `MODE_NORMAL`, `MODE_POWER` or `MODE_UNKNOWN`.
+        mode: u32,
+        /// Bit set of `FAULT_*` flags.
+        faults: u32,
+    }
+} }
+
+wire_struct! { message PlantTruth {
+    /// `xcav/plant/truth`: true simulator state, for evaluation only, never for control.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    fields {
+        /// Common header, same tick as the matching [`PlantState`].
+        header: Header,
+        /// True cylinder lengths [m].
+        s: [f64; N_CYLINDERS],
+        /// True cylinder velocities [m/s].
+        v: [f64; N_CYLINDERS],
+        /// True cylinder accelerations [m/s²].
+        a: [f64; N_CYLINDERS],
+        /// TCP pose: x [m], z [m], bucket angle φ [rad], boom-foot frame.
+        tcp: [f64; 3],
+        /// True system pressure [bar].
+        dp_sys: f64,
+        /// Pump flow [l/min].
+        pump_flow_lpm: f64,
+        /// 1 when the pump was flow- or power-saturated during the last period.
+        saturated: u32,
+        /// Padding, always 0.
+        reserved: u32,
+    }
+} }
+
+wire_consts! { PHASES:
+    /// Planner phase: approaching the start pose.
+    pub const PHASE_APPROACH: u32 = 0;
+    /// Planner phase: tracking the TCP path (metrics are computed over this phase).
+    pub const PHASE_TRACKING: u32 = 1;
+    /// Planner phase: pause between strokes.
+    pub const PHASE_PAUSE: u32 = 2;
+    /// Planner phase: task finished, holding.
+    pub const PHASE_DONE: u32 = 3;
+    /// Planner phase: no trajectory yet (waiting for the first plant state).
+    pub const PHASE_IDLE: u32 = 4;
 }
 
-/// Planner phase: approaching the start pose.
-pub const PHASE_APPROACH: u32 = 0;
-/// Planner phase: tracking the TCP path (metrics are computed over this phase).
-pub const PHASE_TRACKING: u32 = 1;
-/// Planner phase: pause between strokes.
-pub const PHASE_PAUSE: u32 = 2;
-/// Planner phase: task finished, holding.
-pub const PHASE_DONE: u32 = 3;
-/// Planner phase: no trajectory yet (waiting for the first plant state).
-pub const PHASE_IDLE: u32 = 4;
+wire_struct! { message Setpoint {
+    /// `xcav/plan/setpoint`: cylinder references for tick `header.tick`.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    fields {
+        /// Common header; `tick` is the tick these references are for.
+        header: Header,
+        /// Reference cylinder lengths s_R at the tick [m].
+        s: [f64; N_CYLINDERS],
+        /// Reference cylinder velocities v_R at the tick [m/s].
+        v: [f64; N_CYLINDERS],
+        /// Reference cylinder accelerations a_R at the tick [m/s²].
+        a: [f64; N_CYLINDERS],
+        /// v_R at tick time + `preview_s`, for the feed-forward to lead the plant's dead time [m/s].
+        v_preview: [f64; N_CYLINDERS],
+        /// a_R at tick time + `preview_s` [m/s²].
+        a_preview: [f64; N_CYLINDERS],
+        /// TCP reference: x [m], z [m], bucket angle φ [rad].
+        tcp: [f64; 3],
+        /// Preview horizon [s].
+        preview_s: f64,
+        /// One of the `PHASE_*` values.
+        phase: u32,
+        /// Padding, always 0.
+        reserved: u32,
+    }
+} }
 
-/// `xcav/plan/setpoint`: cylinder references for tick `header.tick`.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
-)]
-#[type_name("xcav.v2.Setpoint")]
-#[repr(C)]
-pub struct Setpoint {
-    /// Common header; `tick` is the tick these references are for.
-    pub header: Header,
-    /// Reference cylinder lengths s_R at the tick [m].
-    pub s: [f64; N_CYLINDERS],
-    /// Reference cylinder velocities v_R at the tick [m/s].
-    pub v: [f64; N_CYLINDERS],
-    /// Reference cylinder accelerations a_R at the tick [m/s²].
-    pub a: [f64; N_CYLINDERS],
-    /// v_R at tick time + `preview_s`, for the feed-forward to lead the plant's dead time [m/s].
-    pub v_preview: [f64; N_CYLINDERS],
-    /// a_R at tick time + `preview_s` [m/s²].
-    pub a_preview: [f64; N_CYLINDERS],
-    /// TCP reference: x [m], z [m], bucket angle φ [rad].
-    pub tcp: [f64; 3],
-    /// Preview horizon [s].
-    pub preview_s: f64,
-    /// One of the `PHASE_*` values.
-    pub phase: u32,
-    /// Padding, always 0.
-    pub reserved: u32,
-}
+wire_struct! { message Command {
+    /// `xcav/ctrl/<cylinder>/command`: the joystick command for one cylinder at tick `header.tick`.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    fields {
+        /// Common header; `t_origin_ns` is copied from the plant state that caused it.
+        header: Header,
+        /// Command to apply [% of full deflection], saturated to ±100.
+        u: f64,
+        /// Feed-forward part (LMN output) [%].
+        u_ff: f64,
+        /// Feedback part [%].
+        u_fb: f64,
+        /// Model features used (in the model's feature order; unused entries 0).
+        features: [f64; MAX_FEATURES],
+        /// Number of valid entries in `features`.
+        n_features: u32,
+        /// Cylinder index (0 boom, 1 arm, 2 bucket).
+        cylinder: u32,
+        /// Version of the weights the LMN evaluated with (0 = the model file's weights).
+        weights_version: u64,
+        /// Tick of the setpoint the command was computed from (`TICK_NONE` = none).
+        setpoint_tick: u64,
+        /// 1 when `u` was saturated.
+        saturated: u32,
+        /// Padding, always 0.
+        reserved: u32,
+    }
+} }
 
-/// `xcav/ctrl/<cylinder>/command`: the joystick command for one cylinder at tick `header.tick`.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
-)]
-#[type_name("xcav.v2.Command")]
-#[repr(C)]
-pub struct Command {
-    /// Common header; `t_origin_ns` is copied from the plant state that caused it.
-    pub header: Header,
-    /// Command to apply [% of full deflection], saturated to ±100.
-    pub u: f64,
-    /// Feed-forward part (LMN output) [%].
-    pub u_ff: f64,
-    /// Feedback part [%].
-    pub u_fb: f64,
-    /// Model features used (in the model's feature order; unused entries 0).
-    pub features: [f64; MAX_FEATURES],
-    /// Number of valid entries in `features`.
-    pub n_features: u32,
-    /// Cylinder index (0 boom, 1 arm, 2 bucket).
-    pub cylinder: u32,
-    /// Version of the weights the LMN evaluated with (0 = the model file's weights).
-    pub weights_version: u64,
-    /// Tick of the setpoint the command was computed from (`u64::MAX` = none).
-    pub setpoint_tick: u64,
-    /// 1 when `u` was saturated.
-    pub saturated: u32,
-    /// Padding, always 0.
-    pub reserved: u32,
-}
-
-/// `xcav/learn/<cylinder>/weights`: adapted local-model weights for one cylinder.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("xcav.v2.Weights")]
-#[repr(C)]
-pub struct Weights {
-    /// Common header.
-    pub header: Header,
-    /// Monotonic weights version, starting at 1 for the first adapted set.
-    pub version: u64,
-    /// Partition fingerprint of the model these weights belong to.
-    pub fingerprint: u64,
-    /// Number of RLS updates folded into these weights.
-    pub updates: u64,
-    /// Cylinder index.
-    pub cylinder: u32,
-    /// Number of local models in use.
-    pub n_models: u32,
-    /// Parameters per local model in use.
-    pub n_params: u32,
-    /// Padding, always 0.
-    pub reserved: u32,
-    /// Row-major `n_models × n_params` weights; the rest is 0.
-    pub w: [f64; MAX_WEIGHT_MODELS * MAX_WEIGHT_PARAMS],
-}
+wire_struct! { message Weights {
+    /// `xcav/learn/<cylinder>/weights`: adapted local-model weights for one cylinder.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    fields {
+        /// Common header.
+        header: Header,
+        /// Monotonic weights version, starting at 1 for the first adapted set.
+        version: u64,
+        /// Partition fingerprint of the model these weights belong to.
+        fingerprint: u64,
+        /// Number of RLS updates folded into these weights.
+        updates: u64,
+        /// Cylinder index.
+        cylinder: u32,
+        /// Number of local models in use.
+        n_models: u32,
+        /// Parameters per local model in use.
+        n_params: u32,
+        /// Padding, always 0.
+        reserved: u32,
+        /// Row-major `n_models × n_params` weights; the rest is 0.
+        w: [f64; MAX_WEIGHT_MODELS * MAX_WEIGHT_PARAMS],
+    }
+} }
 
 impl Default for Weights {
     fn default() -> Self {
@@ -332,132 +331,115 @@ impl JsonSchema for Weights {
     }
 }
 
-/// `xcav/sys/done`: a participant finished its work for tick `header.tick`.
-///
-/// Every participant publishes one per tick: in lockstep mode the plant waits for them (the
-/// barrier) and they are published as soon as the work is done; in realtime mode they only
-/// record when the tick's work started (`t_recv_ns`, the trigger's arrival) and ended
-/// (`t_done_ns`), no listener is notified, and they are published at the participant's next
-/// wake-up, off the critical path.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
-)]
-#[type_name("xcav.v2.TickDone")]
-#[repr(C)]
-pub struct TickDone {
-    /// Common header.
-    pub header: Header,
-    /// Participant id, e.g. `planner`, `ctrl-boom`.
-    pub participant: Name32,
-    /// When the tick's work ended (its outputs were published).
-    pub t_done_ns: u64,
+wire_struct! { message TickDone {
+    /// `xcav/sys/done`: a participant finished its work for tick `header.tick`.
+    ///
+    /// Every participant publishes one per tick: in lockstep mode the plant waits for them (the
+    /// barrier) and they are published as soon as the work is done; in realtime mode they only
+    /// record when the tick's work started (`t_recv_ns`, the trigger's arrival) and ended
+    /// (`t_done_ns`), no listener is notified, and they are published at the participant's next
+    /// wake-up, off the critical path.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    fields {
+        /// Common header.
+        header: Header,
+        /// Participant id, e.g. `planner`, `ctrl-boom`.
+        participant: Name32,
+        /// When the tick's work ended (its outputs were published).
+        t_done_ns: u64,
+    }
+} }
+
+wire_consts! { STATES:
+    /// Life-cycle state: the process is setting up its ports.
+    pub const STATE_STARTING: u32 = 1;
+    /// Life-cycle state: ports are up, the process waits for data.
+    pub const STATE_READY: u32 = 2;
+    /// Life-cycle state: the process finished its work (e.g. the plant ran all ticks).
+    pub const STATE_DONE: u32 = 3;
+    /// Life-cycle state: the process is shutting down after an error.
+    pub const STATE_FAILED: u32 = 4;
 }
 
-/// Life-cycle state: the process is setting up its ports.
-pub const STATE_STARTING: u32 = 1;
-/// Life-cycle state: ports are up, the process waits for data.
-pub const STATE_READY: u32 = 2;
-/// Life-cycle state: the process finished its work (e.g. the plant ran all ticks).
-pub const STATE_DONE: u32 = 3;
-/// Life-cycle state: the process is shutting down after an error.
-pub const STATE_FAILED: u32 = 4;
+wire_struct! { message Status {
+    /// `xcav/sys/status`: life-cycle reports of every process.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    fields {
+        /// Common header.
+        header: Header,
+        /// Process role id, e.g. `plant`, `ctrl-arm`.
+        role: Name32,
+        /// Operating-system process id.
+        pid: u32,
+        /// One of the `STATE_*` values.
+        state: u32,
+        /// 1 when the process acknowledges ticks in lockstep mode.
+        lockstep: u32,
+        /// How the process waits for its trigger: one of the `WAIT_*` values.
+        wait: u32,
+        /// Scheduling policy granted by the OS: `SCHED_OTHER_POLICY`, `SCHED_FIFO_POLICY` or
+        /// `SCHED_RR_POLICY` (the Linux values).
+        sched_policy: u32,
+        /// Scheduling priority granted (1..=99 for FIFO/RR, 0 otherwise).
+        sched_priority: u32,
+        /// `RT_*` bits of the realtime settings the OS granted.
+        rt_granted: u32,
+        /// `RT_*` bits of the realtime settings that were asked for and refused.
+        rt_refused: u32,
+        /// CPUs the process may run on (bit i = CPU i; all ones when not restricted).
+        cpu_mask: u64,
+    }
+} }
 
-/// `xcav/sys/status`: life-cycle reports of every process.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
-)]
-#[type_name("xcav.v2.Status")]
-#[repr(C)]
-pub struct Status {
-    /// Common header.
-    pub header: Header,
-    /// Process role id, e.g. `plant`, `ctrl-arm`.
-    pub role: Name32,
-    /// Operating-system process id.
-    pub pid: u32,
-    /// One of the `STATE_*` values.
-    pub state: u32,
-    /// 1 when the process acknowledges ticks in lockstep mode.
-    pub lockstep: u32,
-    /// How the process waits for its trigger: one of the `WAIT_*` values.
-    pub wait: u32,
-    /// Scheduling policy granted by the OS: `SCHED_OTHER_POLICY`, `SCHED_FIFO_POLICY` or
-    /// `SCHED_RR_POLICY` (the Linux values).
-    pub sched_policy: u32,
-    /// Scheduling priority granted (1..=99 for FIFO/RR, 0 otherwise).
-    pub sched_priority: u32,
-    /// `RT_*` bits of the realtime settings the OS granted.
-    pub rt_granted: u32,
-    /// `RT_*` bits of the realtime settings that were asked for and refused.
-    pub rt_refused: u32,
-    /// CPUs the process may run on (bit i = CPU i; all ones when not restricted).
-    pub cpu_mask: u64,
+wire_consts! { WAITS:
+    /// Wait strategy: sleep on the event listener.
+    pub const WAIT_BLOCK: u32 = 0;
+    /// Wait strategy: busy-poll (bounded), then the listener.
+    pub const WAIT_SPIN: u32 = 1;
+    /// Wait strategy: poll with `sched_yield` between polls (bounded), then the listener.
+    pub const WAIT_SPIN_YIELD: u32 = 2;
+    /// Wait strategy: sleep until shortly before the next message is due, poll, then the listener.
+    pub const WAIT_DEADLINE: u32 = 3;
+    /// Wait strategy: sleep until shortly after the next message is due, then take it.
+    pub const WAIT_AFTER: u32 = 4;
+    /// The plant's own wait (it owns the clock) or a process without a trigger.
+    pub const WAIT_NONE: u32 = 255;
 }
 
-/// Wait strategy: sleep on the event listener.
-pub const WAIT_BLOCK: u32 = 0;
-/// Wait strategy: busy-poll (bounded), then the listener.
-pub const WAIT_SPIN: u32 = 1;
-/// Wait strategy: poll with `sched_yield` between polls (bounded), then the listener.
-pub const WAIT_SPIN_YIELD: u32 = 2;
-/// Wait strategy: sleep until shortly before the next message is due, poll, then the listener.
-pub const WAIT_DEADLINE: u32 = 3;
-/// Wait strategy: sleep until shortly after the next message is due, then take it.
-pub const WAIT_AFTER: u32 = 4;
-/// The plant's own wait (it owns the clock) or a process without a trigger.
-pub const WAIT_NONE: u32 = 255;
-
-/// Scheduling policy value: the default time-sharing scheduler (Linux `SCHED_OTHER`).
-pub const SCHED_OTHER_POLICY: u32 = 0;
-/// Scheduling policy value: fixed-priority first-in first-out (Linux `SCHED_FIFO`).
-pub const SCHED_FIFO_POLICY: u32 = 1;
-/// Scheduling policy value: fixed-priority round robin (Linux `SCHED_RR`).
-pub const SCHED_RR_POLICY: u32 = 2;
-
-/// Realtime setting bit: the requested scheduling policy and priority.
-pub const RT_SCHED: u32 = 1;
-/// Realtime setting bit: the requested CPU affinity.
-pub const RT_AFFINITY: u32 = 2;
-/// Realtime setting bit: `mlockall(MCL_CURRENT | MCL_FUTURE)`.
-pub const RT_MLOCKALL: u32 = 4;
-/// Realtime setting bit: the pre-faulted stack.
-pub const RT_PREFAULT: u32 = 8;
-
-/// Run-control command: start ticking.
-pub const RUN_START: u32 = 1;
-
-/// `xcav/sys/control`: published by the launcher once every process is ready.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema, ZeroCopySend,
-)]
-#[type_name("xcav.v2.RunControl")]
-#[repr(C)]
-pub struct RunControl {
-    /// Common header.
-    pub header: Header,
-    /// `RUN_START`.
-    pub command: u32,
-    /// Number of lockstep participants the plant waits for each tick (0 in realtime mode).
-    pub participants: u32,
+wire_consts! { SCHED_POLICIES:
+    /// Scheduling policy value: the default time-sharing scheduler (Linux `SCHED_OTHER`).
+    pub const SCHED_OTHER_POLICY: u32 = 0;
+    /// Scheduling policy value: fixed-priority first-in first-out (Linux `SCHED_FIFO`).
+    pub const SCHED_FIFO_POLICY: u32 = 1;
+    /// Scheduling policy value: fixed-priority round robin (Linux `SCHED_RR`).
+    pub const SCHED_RR_POLICY: u32 = 2;
 }
 
-macro_rules! impl_message {
-    ($($t:ty => $name:literal),* $(,)?) => {$(
-        impl Message for $t {
-            const TYPE_NAME: &'static str = $name;
-            fn header(&self) -> &Header { &self.header }
-            fn header_mut(&mut self) -> &mut Header { &mut self.header }
-        }
-    )*};
+wire_consts! { RT_BITS:
+    /// Realtime setting bit: the requested scheduling policy and priority.
+    pub const RT_SCHED: u32 = 1;
+    /// Realtime setting bit: the requested CPU affinity.
+    pub const RT_AFFINITY: u32 = 2;
+    /// Realtime setting bit: `mlockall(MCL_CURRENT | MCL_FUTURE)`.
+    pub const RT_MLOCKALL: u32 = 4;
+    /// Realtime setting bit: the pre-faulted stack.
+    pub const RT_PREFAULT: u32 = 8;
 }
 
-impl_message! {
-    PlantState => "xcav.v2.PlantState",
-    PlantTruth => "xcav.v2.PlantTruth",
-    Setpoint => "xcav.v2.Setpoint",
-    Command => "xcav.v2.Command",
-    Weights => "xcav.v2.Weights",
-    TickDone => "xcav.v2.TickDone",
-    Status => "xcav.v2.Status",
-    RunControl => "xcav.v2.RunControl",
+wire_consts! { RUN_COMMANDS:
+    /// Run-control command: start ticking.
+    pub const RUN_START: u32 = 1;
 }
+
+wire_struct! { message RunControl {
+    /// `xcav/sys/control`: published by the launcher once every process is ready.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    fields {
+        /// Common header.
+        header: Header,
+        /// `RUN_START`.
+        command: u32,
+        /// Number of lockstep participants the plant waits for each tick (0 in realtime mode).
+        participants: u32,
+    }
+} }

@@ -4,6 +4,7 @@ use excavator::{FeatureError, FeaturePipeline, LowPass};
 use lomonet::Lmn;
 use shm_types::{
     Command, Header, PlantState, Setpoint, Weights, MAX_FEATURES, MAX_WEIGHT_PARAMS, PHASE_IDLE,
+    TICK_NONE,
 };
 
 /// Where a model feature comes from on the wire.
@@ -186,7 +187,7 @@ impl CylinderController {
             n_features: self.n_features as u32,
             cylinder: c as u32,
             weights_version: self.weights_version,
-            setpoint_tick: sp.map_or(u64::MAX, |sp| sp.header.tick),
+            setpoint_tick: sp.map_or(TICK_NONE, |sp| sp.header.tick),
             saturated: u32::from(raw.abs() > 100.0 || !raw.is_finite()),
             reserved: 0,
         }

@@ -93,7 +93,7 @@ impl Task for ExciterTask {
                 u_ff: raw[c],
                 u_fb: u[c] - raw[c],
                 cylinder: c as u32,
-                setpoint_tick: u64::MAX,
+                setpoint_tick: TICK_NONE,
                 ..Command::default()
             })?;
         }

@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use shm_types::{
     command_service, Command, PlantState, RunControl, TickDone, FAULT_PARTICIPANT_LOST,
-    FAULT_STALE_COMMANDS, N_CYLINDERS, RUN_CONTROL, RUN_START, TICK_DONE,
+    FAULT_STALE_COMMANDS, N_CYLINDERS, RUN_CONTROL, RUN_START, TICK_DONE, TICK_NONE,
 };
 
 use crate::task::TaskError;
@@ -29,7 +29,7 @@ pub struct CommandGate {
 pub struct Selection {
     /// Command per cylinder [%], 0 (safe) where stale or non-finite, clamped to ±100.
     pub u: [f64; N_CYLINDERS],
-    /// Tick of each command used (`u64::MAX` = none).
+    /// Tick of each command used (`TICK_NONE` = none).
     pub tick: [u64; N_CYLINDERS],
     /// When each command used was received (0 = none).
     pub recv_ns: [u64; N_CYLINDERS],
@@ -71,7 +71,7 @@ impl CommandGate {
     pub fn select(&mut self, tick: u64) -> Selection {
         let mut s = Selection {
             u: [0.0; N_CYLINDERS],
-            tick: [u64::MAX; N_CYLINDERS],
+            tick: [TICK_NONE; N_CYLINDERS],
             recv_ns: [0; N_CYLINDERS],
             faults: 0,
         };
@@ -286,7 +286,7 @@ impl PlantRunner {
         let mut faults = 0u32;
         let mut applied = Selection {
             u: [0.0; N_CYLINDERS],
-            tick: [u64::MAX; N_CYLINDERS],
+            tick: [TICK_NONE; N_CYLINDERS],
             recv_ns: [0; N_CYLINDERS],
             faults: 0,
         };

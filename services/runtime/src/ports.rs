@@ -10,27 +10,9 @@ use shm_types::{Message, EVENT_SUFFIX};
 
 use crate::{clock, Domain, RuntimeError, Shutdown};
 
-/// Per-service quality of service. Every process opening a service uses the same values, so
-/// `open_or_create` never finds an incompatible service.
-#[derive(Debug, Clone, Copy)]
-pub struct ServiceQos {
-    /// Maximum publishers; 1 for actuator commands so a second controller for a cylinder is
-    /// refused instead of mixing commands.
-    pub max_publishers: usize,
-}
+pub use shm_types::qos::ServiceQos;
+use shm_types::qos::{EVENT_QOS, PUBLISHER_MAX_LOANED_SAMPLES};
 
-impl ServiceQos {
-    /// One publisher (state, setpoints, commands, weights, run control).
-    pub const SINGLE: Self = Self { max_publishers: 1 };
-    /// Many publishers (status reports, lockstep acks).
-    pub const SHARED: Self = Self { max_publishers: 16 };
-}
-
-/// Largest subscriber buffer any process may ask for (the recorder's).
-const MAX_BUFFER: usize = 256;
-const MAX_SUBSCRIBERS: usize = 16;
-const MAX_NODES: usize = 32;
-const HISTORY: usize = 1;
 /// Publishers whose sequence numbers a subscriber tracks without reallocating.
 const MAX_PUBLISHERS_TRACKED: usize = 16;
 
@@ -110,12 +92,12 @@ impl Runtime {
             .service_builder(&sname)
             .publish_subscribe::<T>()
             .max_publishers(qos.max_publishers)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
-            .history_size(HISTORY)
-            .subscriber_max_buffer_size(MAX_BUFFER)
-            .subscriber_max_borrowed_samples(2)
-            .enable_safe_overflow(true)
+            .max_subscribers(qos.max_subscribers)
+            .max_nodes(qos.max_nodes)
+            .history_size(qos.history_size)
+            .subscriber_max_buffer_size(qos.subscriber_max_buffer_size)
+            .subscriber_max_borrowed_samples(qos.subscriber_max_borrowed_samples)
+            .enable_safe_overflow(qos.safe_overflow)
             .open_or_create()
             .map_err(|e| err(name, format!("{e:?} (payload {})", T::TYPE_NAME)))?;
         let ev_name = format!("{name}{EVENT_SUFFIX}");
@@ -127,9 +109,9 @@ impl Runtime {
             .node
             .service_builder(&ev_sname)
             .event()
-            .max_notifiers(MAX_SUBSCRIBERS)
-            .max_listeners(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
+            .max_notifiers(EVENT_QOS.max_notifiers)
+            .max_listeners(EVENT_QOS.max_listeners)
+            .max_nodes(EVENT_QOS.max_nodes)
             .open_or_create()
             .map_err(|e| err(&ev_name, format!("{e:?}")))?;
         Ok((data, event))
@@ -148,7 +130,7 @@ impl Runtime {
         };
         let publisher = data
             .publisher_builder()
-            .max_loaned_samples(2)
+            .max_loaned_samples(PUBLISHER_MAX_LOANED_SAMPLES)
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(|e| err(format!("cannot create publisher: {e:?}")))?;
@@ -204,7 +186,7 @@ impl Runtime {
         };
         let subscriber = data
             .subscriber_builder()
-            .buffer_size(buffer.clamp(1, MAX_BUFFER))
+            .buffer_size(buffer.clamp(1, qos.subscriber_max_buffer_size))
             .create()
             .map_err(|e| err(format!("cannot create subscriber: {e:?}")))?;
         let listener = if wakeups {
