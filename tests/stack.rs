@@ -29,7 +29,49 @@ fn assert_foxglove_readable(path: &std::path::Path) {
         let parsed: serde_json::Value =
             serde_json::from_slice(&schema.data).expect("schema is JSON");
         assert_eq!(parsed["type"], "object", "{}: an object schema", ch.topic);
+        assert_eq!(
+            parsed["additionalProperties"], false,
+            "{}: a strict schema",
+            ch.topic
+        );
     }
+    // Every message has exactly the schema's properties; life-cycle events are logged when
+    // they were published, not when the recorder drained them.
+    let mut exact_strings = 0;
+    for m in mcap::MessageStream::new(&bytes).expect("messages") {
+        let m = m.expect("a readable message");
+        let schema = m.channel.schema.as_ref().unwrap();
+        let schema: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+        let msg: serde_json::Value = serde_json::from_slice(&m.data).expect("JSON message");
+        let mut keys: Vec<&String> = msg.as_object().expect("an object").keys().collect();
+        let mut props: Vec<&String> = schema["properties"].as_object().unwrap().keys().collect();
+        keys.sort();
+        props.sort();
+        assert_eq!(
+            keys, props,
+            "{}: message keys against schema",
+            m.channel.topic
+        );
+        if m.channel.topic == shm_types::STATUS {
+            assert_eq!(
+                serde_json::json!(m.log_time),
+                msg["header"]["t_pub_ns"],
+                "status logged at its publish time"
+            );
+        }
+        // u64 values above 2^53 (TICK_NONE) are written as decimal strings.
+        if m.channel.topic.ends_with("/command") {
+            if let Some(t) = msg["setpoint_tick"].as_str() {
+                assert_eq!(t.parse::<u64>().unwrap(), shm_types::TICK_NONE);
+                exact_strings += 1;
+            }
+        }
+    }
+    // Tick 0's commands have no setpoint yet (the planner sends tick k + 1's on tick k).
+    assert!(
+        exact_strings >= N_CYLINDERS,
+        "TICK_NONE written as a string"
+    );
 }
 
 fn lockstep_run(tag: &str, seed: u64, duration_s: f64) -> (TempDir, Recording, String) {
@@ -62,6 +104,36 @@ fn lockstep_leveling_records_every_topic_and_delivers_new_weights() {
     let ticks = 2000;
     assert_eq!(rec.states.len(), ticks, "one state per tick");
     assert_eq!(rec.truths.len(), ticks, "one truth per tick");
+    // Pump flow in L/min: the simulated pump delivers tens of litres a minute while leveling
+    // (it was once recorded in m³/s).
+    let flow_max = rec
+        .truths
+        .iter()
+        .map(|t| t.pump_flow_lpm)
+        .fold(0.0f64, f64::max);
+    assert!(
+        (20.0..=300.0).contains(&flow_max),
+        "peak pump flow {flow_max} L/min"
+    );
+    // Every process's life cycle is recorded, STARTING included.
+    for role in [
+        "plant",
+        "planner",
+        "ctrl-boom",
+        "ctrl-arm",
+        "ctrl-bucket",
+        "learner",
+        "recorder",
+    ] {
+        for state in [shm_types::STATE_STARTING, shm_types::STATE_READY] {
+            assert!(
+                rec.statuses
+                    .iter()
+                    .any(|s| s.role.as_str() == role && s.state == state),
+                "{role}: no status {state} recorded"
+            );
+        }
+    }
     assert_eq!(rec.setpoints.len(), ticks, "one setpoint per tick");
     for c in 0..N_CYLINDERS {
         assert_eq!(

@@ -311,7 +311,7 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
     }
 
     let rt = Runtime::new(&domain, "launcher")?;
-    let mut statuses = rt.subscriber::<Status>(STATUS, ServiceQos::SHARED, 128)?;
+    let mut statuses = rt.subscriber::<Status>(STATUS, ServiceQos::LIFECYCLE, 128)?;
     let mut control = rt.publisher::<RunControl>(RUN_CONTROL, ServiceQos::SINGLE)?;
 
     let mut procs: Vec<Running> = Vec::new();

@@ -62,26 +62,25 @@ RUN_START = 1
 
 EVENT_SUFFIX = "/event"
 
-# Every service: name -> (payload type name, max_publishers)
+# Every service: name -> (payload type name, max_publishers, history_size)
 SERVICES = {
-    "xcav/plant/state": ("xcav.v2.PlantState", 1),
-    "xcav/plant/truth": ("xcav.v2.PlantTruth", 1),
-    "xcav/plan/setpoint": ("xcav.v2.Setpoint", 1),
-    "xcav/ctrl/boom/command": ("xcav.v2.Command", 1),
-    "xcav/ctrl/arm/command": ("xcav.v2.Command", 1),
-    "xcav/ctrl/bucket/command": ("xcav.v2.Command", 1),
-    "xcav/learn/boom/weights": ("xcav.v2.Weights", 1),
-    "xcav/learn/arm/weights": ("xcav.v2.Weights", 1),
-    "xcav/learn/bucket/weights": ("xcav.v2.Weights", 1),
-    "xcav/sys/done": ("xcav.v2.TickDone", 16),
-    "xcav/sys/status": ("xcav.v2.Status", 16),
-    "xcav/sys/control": ("xcav.v2.RunControl", 1),
+    "xcav/plant/state": ("xcav.v2.PlantState", 1, 1),
+    "xcav/plant/truth": ("xcav.v2.PlantTruth", 1, 1),
+    "xcav/plan/setpoint": ("xcav.v2.Setpoint", 1, 1),
+    "xcav/ctrl/boom/command": ("xcav.v2.Command", 1, 1),
+    "xcav/ctrl/arm/command": ("xcav.v2.Command", 1, 1),
+    "xcav/ctrl/bucket/command": ("xcav.v2.Command", 1, 1),
+    "xcav/learn/boom/weights": ("xcav.v2.Weights", 1, 1),
+    "xcav/learn/arm/weights": ("xcav.v2.Weights", 1, 1),
+    "xcav/learn/bucket/weights": ("xcav.v2.Weights", 1, 1),
+    "xcav/sys/done": ("xcav.v2.TickDone", 16, 1),
+    "xcav/sys/status": ("xcav.v2.Status", 16, 4),
+    "xcav/sys/control": ("xcav.v2.RunControl", 1, 1),
 }
 
-# Settings of every publish-subscribe service (max_publishers per service above)
+# Settings of every publish-subscribe service (max_publishers and history_size: per service)
 MAX_SUBSCRIBERS = 16
 MAX_NODES = 32
-HISTORY_SIZE = 1
 SUBSCRIBER_MAX_BUFFER_SIZE = 256
 SUBSCRIBER_MAX_BORROWED_SAMPLES = 2
 ENABLE_SAFE_OVERFLOW = True

@@ -147,7 +147,7 @@ pub struct Constant {
 /// Defines a `#[repr(C)]` struct of the contract, its [`Described`] layout and its
 /// `ZeroCopySend` impl; `message` structs also get their [`Message`](crate::Message) impl and the
 /// type name `xcav.v<CONTRACT_VERSION>.<Name>`. Order: doc comments, `#[derive(...)]`, further
-/// attributes; fields carry only doc comments.
+/// attributes; fields carry doc comments, then optional `serde` and `schemars` attributes.
 macro_rules! wire_struct {
     (header $($rest:tt)*) => {
         $crate::describe::wire_struct!(@def None, $($rest)*);
@@ -172,7 +172,12 @@ macro_rules! wire_struct {
         #[derive($($derive:tt)*)]
         $(#[$meta:meta])*
         fields {
-            $( $(#[doc = $fdoc:literal])* $field:ident : $fty:ty, )*
+            $(
+                $(#[doc = $fdoc:literal])*
+                $(#[serde($($serde:tt)*)])*
+                $(#[schemars($($schemars:tt)*)])*
+                $field:ident : $fty:ty,
+            )*
         }
     }) => {
         $(#[doc = $doc])*
@@ -180,7 +185,12 @@ macro_rules! wire_struct {
         $(#[$meta])*
         #[repr(C)]
         pub struct $name {
-            $( $(#[doc = $fdoc])* pub $field: $fty, )*
+            $(
+                $(#[doc = $fdoc])*
+                $(#[serde($($serde)*)])*
+                $(#[schemars($($schemars)*)])*
+                pub $field: $fty,
+            )*
         }
 
         impl $crate::describe::Described for $name {

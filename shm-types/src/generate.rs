@@ -62,28 +62,33 @@ pub fn services_md() -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| service | payload `type_name` | size | publishers | max publishers | notes |"
+        "| service | payload `type_name` | size | publishers | `max_publishers` | `history_size` | notes |"
     );
-    let _ = writeln!(s, "| --- | --- | ---: | --- | ---: | --- |");
+    let _ = writeln!(s, "| --- | --- | ---: | --- | ---: | ---: | --- |");
     for x in services() {
         let _ = writeln!(
             s,
-            "| `{}` | `{}` | {} | {} | {} | {} |",
-            x.name, x.payload, x.payload_size, x.publishers, x.qos.max_publishers, x.notes
+            "| `{}` | `{}` | {} | {} | {} | {} | {} |",
+            x.name,
+            x.payload,
+            x.payload_size,
+            x.publishers,
+            x.qos.max_publishers,
+            x.qos.history_size,
+            x.notes
         );
     }
     let q = ServiceQos::SINGLE;
     let _ = writeln!(
         s,
         "\nEvery publish-subscribe service is created with these settings (iceoryx2 \
-         `service_builder(name).publish_subscribe::<T>()`), only `max_publishers` differs as \
-         listed above:\n"
+         `service_builder(name).publish_subscribe::<T>()`); `max_publishers` and `history_size` \
+         are per service, as listed above:\n"
     );
     let _ = writeln!(s, "| setting | value |\n| --- | ---: |");
     for (k, v) in [
         ("max_subscribers", q.max_subscribers.to_string()),
         ("max_nodes", q.max_nodes.to_string()),
-        ("history_size", q.history_size.to_string()),
         (
             "subscriber_max_buffer_size",
             q.subscriber_max_buffer_size.to_string(),
@@ -315,26 +320,25 @@ pub fn python_module() -> String {
     let _ = writeln!(s, "EVENT_SUFFIX = \"{EVENT_SUFFIX}\"\n");
     let _ = writeln!(
         s,
-        "# Every service: name -> (payload type name, max_publishers)\nSERVICES = {{"
+        "# Every service: name -> (payload type name, max_publishers, history_size)\nSERVICES = {{"
     );
     for x in services() {
         let _ = writeln!(
             s,
-            "    \"{}\": (\"{}\", {}),",
-            x.name, x.payload, x.qos.max_publishers
+            "    \"{}\": (\"{}\", {}, {}),",
+            x.name, x.payload, x.qos.max_publishers, x.qos.history_size
         );
     }
     let q = ServiceQos::SINGLE;
     let _ = writeln!(
         s,
-        "}}\n\n# Settings of every publish-subscribe service (max_publishers per service above)\n\
-         MAX_SUBSCRIBERS = {}\nMAX_NODES = {}\nHISTORY_SIZE = {}\nSUBSCRIBER_MAX_BUFFER_SIZE = {}\n\
+        "}}\n\n# Settings of every publish-subscribe service (max_publishers and history_size: per service)\n\
+         MAX_SUBSCRIBERS = {}\nMAX_NODES = {}\nSUBSCRIBER_MAX_BUFFER_SIZE = {}\n\
          SUBSCRIBER_MAX_BORROWED_SAMPLES = {}\nENABLE_SAFE_OVERFLOW = {}\n\n\
          # Settings of every event service\nEVENT_MAX_NOTIFIERS = {}\nEVENT_MAX_LISTENERS = {}\n\
          EVENT_MAX_NODES = {}\n",
         q.max_subscribers,
         q.max_nodes,
-        q.history_size,
         q.subscriber_max_buffer_size,
         q.subscriber_max_borrowed_samples,
         if q.safe_overflow { "True" } else { "False" },

@@ -26,6 +26,7 @@ macro_rules! version {
 
 pub mod describe;
 pub mod generate;
+pub mod json;
 mod messages;
 mod names;
 pub mod qos;

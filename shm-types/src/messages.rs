@@ -30,17 +30,24 @@ pub trait Message:
 wire_struct! { header Header {
     /// Common header of every message (40 bytes). Times are CLOCK_MONOTONIC in ns; 0 = not stamped.
     #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+    #[serde(deny_unknown_fields)]
     fields {
         /// Per-publisher sequence number, starting at 0; a gap means a lost sample.
         seq: u64,
         /// The plant tick this message belongs to.
         tick: u64,
         /// When the sensor sample that caused this message was taken.
+        #[serde(with = "crate::json::exact")]
+        #[schemars(with = "crate::json::Exact")]
         t_origin_ns: u64,
         /// When the publishing process received the message that caused this one (for a command:
         /// the plant state it answers); 0 when no received message caused it.
+        #[serde(with = "crate::json::exact")]
+        #[schemars(with = "crate::json::Exact")]
         t_recv_ns: u64,
         /// When this message was published.
+        #[serde(with = "crate::json::exact")]
+        #[schemars(with = "crate::json::Exact")]
         t_pub_ns: u64,
     }
 } }
@@ -66,6 +73,7 @@ wire_consts! { MODES:
 wire_struct! { message PlantState {
     /// `xcav/plant/state`: what the machine's sensors measured at tick `header.tick`.
     #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    #[serde(deny_unknown_fields)]
     fields {
         /// Common header; `t_origin_ns` is the sampling instant.
         header: Header,
@@ -84,14 +92,22 @@ wire_struct! { message PlantState {
         /// Plant time of the sample since the start of the run [s].
         time_s: f64,
         /// Tick of the command applied to each cylinder during the last period (`TICK_NONE` = none).
+        #[serde(with = "crate::json::exact")]
+        #[schemars(with = "crate::json::Exact3")]
         cmd_tick_applied: [u64; N_CYLINDERS],
         /// When the plant received each of those commands (0 = none).
+        #[serde(with = "crate::json::exact")]
+        #[schemars(with = "crate::json::Exact3")]
         cmd_recv_ns: [u64; N_CYLINDERS],
         /// When this tick was scheduled to start: `t_origin_ns − t_deadline_ns` is the plant's period
         /// error (realtime; 0 in lockstep).
+        #[serde(with = "crate::json::exact")]
+        #[schemars(with = "crate::json::Exact")]
         t_deadline_ns: u64,
         /// When the plant handed the last period's commands to the actuators: at the arrival of the
         /// last of the three, or at the fallback deadline (0 = none yet).
+        #[serde(with = "crate::json::exact")]
+        #[schemars(with = "crate::json::Exact")]
         t_actuated_ns: u64,
         /// Cumulative count of commands that arrived too late for their tick.
         late_commands: u64,
@@ -107,6 +123,7 @@ wire_struct! { message PlantState {
 wire_struct! { message PlantTruth {
     /// `xcav/plant/truth`: true simulator state, for evaluation only, never for control.
     #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    #[serde(deny_unknown_fields)]
     fields {
         /// Common header, same tick as the matching [`PlantState`].
         header: Header,
@@ -145,6 +162,7 @@ wire_consts! { PHASES:
 wire_struct! { message Setpoint {
     /// `xcav/plan/setpoint`: cylinder references for tick `header.tick`.
     #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    #[serde(deny_unknown_fields)]
     fields {
         /// Common header; `tick` is the tick these references are for.
         header: Header,
@@ -172,6 +190,7 @@ wire_struct! { message Setpoint {
 wire_struct! { message Command {
     /// `xcav/ctrl/<cylinder>/command`: the joystick command for one cylinder at tick `header.tick`.
     #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    #[serde(deny_unknown_fields)]
     fields {
         /// Common header; `t_origin_ns` is copied from the plant state that caused it.
         header: Header,
@@ -190,6 +209,8 @@ wire_struct! { message Command {
         /// Version of the weights the LMN evaluated with (0 = the model file's weights).
         weights_version: u64,
         /// Tick of the setpoint the command was computed from (`TICK_NONE` = none).
+        #[serde(with = "crate::json::exact")]
+        #[schemars(with = "crate::json::Exact")]
         setpoint_tick: u64,
         /// 1 when `u` was saturated.
         saturated: u32,
@@ -249,9 +270,12 @@ impl Weights {
 
 /// JSON view of [`Weights`]: only the used weights are serialized.
 #[derive(Serialize, JsonSchema)]
+#[schemars(deny_unknown_fields)]
 struct WeightsJson<'a> {
     header: Header,
     version: u64,
+    #[serde(with = "crate::json::exact")]
+    #[schemars(with = "crate::json::Exact")]
     fingerprint: u64,
     updates: u64,
     cylinder: u32,
@@ -283,9 +307,11 @@ impl Serialize for Weights {
 
 /// Owned JSON view, for reading recordings back.
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct WeightsJsonOwned {
     header: Header,
     version: u64,
+    #[serde(with = "crate::json::exact")]
     fingerprint: u64,
     updates: u64,
     cylinder: u32,
@@ -340,12 +366,15 @@ wire_struct! { message TickDone {
     /// (`t_done_ns`), no listener is notified, and they are published at the participant's next
     /// wake-up, off the critical path.
     #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    #[serde(deny_unknown_fields)]
     fields {
         /// Common header.
         header: Header,
         /// Participant id, e.g. `planner`, `ctrl-boom`.
         participant: Name32,
         /// When the tick's work ended (its outputs were published).
+        #[serde(with = "crate::json::exact")]
+        #[schemars(with = "crate::json::Exact")]
         t_done_ns: u64,
     }
 } }
@@ -364,6 +393,7 @@ wire_consts! { STATES:
 wire_struct! { message Status {
     /// `xcav/sys/status`: life-cycle reports of every process.
     #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    #[serde(deny_unknown_fields)]
     fields {
         /// Common header.
         header: Header,
@@ -387,6 +417,8 @@ wire_struct! { message Status {
         /// `RT_*` bits of the realtime settings that were asked for and refused.
         rt_refused: u32,
         /// CPUs the process may run on (bit i = CPU i; all ones when not restricted).
+        #[serde(with = "crate::json::exact")]
+        #[schemars(with = "crate::json::Exact")]
         cpu_mask: u64,
     }
 } }
@@ -434,6 +466,7 @@ wire_consts! { RUN_COMMANDS:
 wire_struct! { message RunControl {
     /// `xcav/sys/control`: published by the launcher once every process is ready.
     #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    #[serde(deny_unknown_fields)]
     fields {
         /// Common header.
         header: Header,

@@ -44,10 +44,16 @@ impl ServiceQos {
         subscriber_max_borrowed_samples: 2,
         safe_overflow: true,
     };
-    /// Many publishers (status reports, lockstep acknowledgements).
+    /// Many publishers (lockstep acknowledgements).
     pub const SHARED: Self = Self {
         max_publishers: 16,
         ..Self::SINGLE
+    };
+    /// Life-cycle reports: many publishers, and a history that holds a process's whole start
+    /// (STARTING, READY), so a subscriber that comes later still sees when each happened.
+    pub const LIFECYCLE: Self = Self {
+        history_size: 4,
+        ..Self::SHARED
     };
 }
 
@@ -163,7 +169,7 @@ pub fn services() -> Vec<ServiceSpec> {
         ),
         ServiceSpec::of::<Status>(
             STATUS,
-            Q::SHARED,
+            Q::LIFECYCLE,
             "every process",
             "life cycle: STARTING, READY, DONE or FAILED",
         ),

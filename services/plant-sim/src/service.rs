@@ -57,7 +57,7 @@ impl PlantTask for SimPlant {
             a: truth.a,
             tcp: [truth.tcp.x, truth.tcp.z, truth.tcp.phi],
             dp_sys: truth.dp_sys,
-            pump_flow_lpm: truth.pump_flow,
+            pump_flow_lpm: truth.pump_flow / excavator::hydraulics::LPM,
             saturated: u32::from(truth.saturated),
             reserved: 0,
         })?;

@@ -45,6 +45,9 @@ trait Tap {
 struct TypedTap<T: Message> {
     channel: usize,
     sub: Subscriber<T>,
+    /// Logged at their publish time instead of when drained: life-cycle events, which a late
+    /// subscriber receives from the service's history.
+    log_at_publish: bool,
 }
 
 impl<T: Message> Tap for TypedTap<T> {
@@ -53,7 +56,11 @@ impl<T: Message> Tap for TypedTap<T> {
             let h = *msg.header();
             let data = serde_json::to_vec(&msg)
                 .with_context(|| format!("encoding a message of {}", self.sub.service()))?;
-            let log_time = xcav_runtime::clock::now_ns();
+            let log_time = if self.log_at_publish {
+                h.t_pub_ns
+            } else {
+                xcav_runtime::clock::now_ns()
+            };
             // A closed channel means the writer failed; its error is reported on join.
             let _ = out.send(Record {
                 channel: self.channel,
@@ -80,8 +87,9 @@ struct ChannelInfo {
     schema: Vec<u8>,
 }
 
-fn schema_of<T: Message>() -> Vec<u8> {
-    serde_json::to_vec(&schemars::schema_for!(T)).unwrap_or_default()
+fn schema_of<T: Message>() -> Result<Vec<u8>> {
+    serde_json::to_vec(&shm_types::json::strict_schema::<T>())
+        .with_context(|| format!("encoding the schema of {}", T::TYPE_NAME))
 }
 
 fn tap<T: Message>(
@@ -95,11 +103,12 @@ fn tap<T: Message>(
     infos.push(ChannelInfo {
         topic: topic.to_string(),
         schema_name: T::TYPE_NAME,
-        schema: schema_of::<T>(),
+        schema: schema_of::<T>()?,
     });
     taps.push(Box::new(TypedTap {
         channel: infos.len() - 1,
         sub,
+        log_at_publish: topic == STATUS,
     }));
     Ok(())
 }
@@ -119,7 +128,7 @@ pub fn run(args: RecorderArgs) -> Result<()> {
     infos.push(ChannelInfo {
         topic: PLANT_STATE.into(),
         schema_name: PlantState::TYPE_NAME,
-        schema: schema_of::<PlantState>(),
+        schema: schema_of::<PlantState>()?,
     });
     tap::<PlantTruth>(rt, PLANT_TRUTH, ServiceQos::SINGLE, &mut taps, &mut infos)?;
     tap::<Setpoint>(rt, SETPOINT, ServiceQos::SINGLE, &mut taps, &mut infos)?;
@@ -142,7 +151,7 @@ pub fn run(args: RecorderArgs) -> Result<()> {
         )?;
     }
     tap::<TickDone>(rt, TICK_DONE, ServiceQos::SHARED, &mut taps, &mut infos)?;
-    tap::<Status>(rt, STATUS, ServiceQos::SHARED, &mut taps, &mut infos)?;
+    tap::<Status>(rt, STATUS, ServiceQos::LIFECYCLE, &mut taps, &mut infos)?;
     tap::<RunControl>(rt, RUN_CONTROL, ServiceQos::SINGLE, &mut taps, &mut infos)?;
 
     let part = part_path(&args.out);

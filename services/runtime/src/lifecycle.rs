@@ -29,7 +29,7 @@ impl Lifecycle {
             lockstep,
             wait: WAIT_NONE,
             granted: Granted::current(),
-            status: rt.publisher(STATUS, ServiceQos::SHARED)?,
+            status: rt.publisher(STATUS, ServiceQos::LIFECYCLE)?,
             done,
         };
         me.report(STATE_STARTING)?;
