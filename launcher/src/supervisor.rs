@@ -311,6 +311,11 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
     }
 
     let rt = Runtime::new(&domain, "launcher")?;
+    // Every service exists, with the contract's settings, before anything is spawned: any
+    // start order works, and a foreign client that created one otherwise is named here.
+    let services = rt
+        .create_contract_services()
+        .context("creating the stack's services")?;
     let mut statuses = rt.subscriber::<Status>(STATUS, ServiceQos::LIFECYCLE, 128)?;
     let mut control = rt.publisher::<RunControl>(RUN_CONTROL, ServiceQos::SINGLE)?;
 
@@ -335,6 +340,7 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
     // The launcher's ports and node go before the domain's leftovers are cleaned up below.
     drop((statuses, control));
     stop_all(&mut procs);
+    drop(services);
     let mut failed: Vec<String> = Vec::new();
     let mut exits = Vec::with_capacity(procs.len());
     for p in &procs {

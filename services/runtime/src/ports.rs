@@ -99,7 +99,7 @@ impl Runtime {
             .subscriber_max_borrowed_samples(qos.subscriber_max_borrowed_samples)
             .enable_safe_overflow(qos.safe_overflow)
             .open_or_create()
-            .map_err(|e| err(name, format!("{e:?} (payload {})", T::TYPE_NAME)))?;
+            .map_err(|e| err(name, explain(&format!("{e:?}"), T::TYPE_NAME)))?;
         let ev_name = format!("{name}{EVENT_SUFFIX}");
         let ev_sname: ServiceName = ev_name
             .as_str()
@@ -113,8 +113,38 @@ impl Runtime {
             .max_listeners(EVENT_QOS.max_listeners)
             .max_nodes(EVENT_QOS.max_nodes)
             .open_or_create()
-            .map_err(|e| err(&ev_name, format!("{e:?}")))?;
+            .map_err(|e| err(&ev_name, explain(&format!("{e:?}"), "event")))?;
         Ok((data, event))
+    }
+
+    /// Creates (or opens) every service of the contract with its settings and holds them while
+    /// the result lives, so that the stack's processes and foreign clients may start in any
+    /// order. A service that exists with other settings is an error naming the service and the
+    /// setting.
+    pub fn create_contract_services(&self) -> Result<HeldServices, RuntimeError> {
+        use shm_types::*;
+        let mut held: Vec<Box<dyn std::any::Any>> = Vec::new();
+        for spec in shm_types::qos::services() {
+            let (name, qos) = (spec.name.as_str(), spec.qos);
+            let boxed: Box<dyn std::any::Any> = match spec.payload {
+                t if t == PlantState::TYPE_NAME => Box::new(self.service::<PlantState>(name, qos)?),
+                t if t == PlantTruth::TYPE_NAME => Box::new(self.service::<PlantTruth>(name, qos)?),
+                t if t == Setpoint::TYPE_NAME => Box::new(self.service::<Setpoint>(name, qos)?),
+                t if t == Command::TYPE_NAME => Box::new(self.service::<Command>(name, qos)?),
+                t if t == Weights::TYPE_NAME => Box::new(self.service::<Weights>(name, qos)?),
+                t if t == TickDone::TYPE_NAME => Box::new(self.service::<TickDone>(name, qos)?),
+                t if t == Status::TYPE_NAME => Box::new(self.service::<Status>(name, qos)?),
+                t if t == RunControl::TYPE_NAME => Box::new(self.service::<RunControl>(name, qos)?),
+                other => {
+                    return Err(RuntimeError::Service {
+                        service: name.to_string(),
+                        reason: format!("no message type {other} in this build"),
+                    })
+                }
+            };
+            held.push(boxed);
+        }
+        Ok(HeldServices { _held: held })
     }
 
     /// Opens (or creates) `service` and a publisher on it.
@@ -208,6 +238,49 @@ impl Runtime {
             ahead: None,
             lost: 0,
         })
+    }
+}
+
+/// The contract's services, held open by [`Runtime::create_contract_services`].
+pub struct HeldServices {
+    _held: Vec<Box<dyn std::any::Any>>,
+}
+
+/// An iceoryx2 open error, with the contract setting it is about when it is one.
+fn explain(error: &str, payload: &str) -> String {
+    const SETTINGS: &[(&str, &str)] = &[
+        (
+            "DoesNotSupportRequestedAmountOfPublishers",
+            "max_publishers",
+        ),
+        (
+            "DoesNotSupportRequestedAmountOfSubscribers",
+            "max_subscribers",
+        ),
+        ("DoesNotSupportRequestedAmountOfNodes", "max_nodes"),
+        ("DoesNotSupportRequestedMinHistorySize", "history_size"),
+        (
+            "DoesNotSupportRequestedMinBufferSize",
+            "subscriber_max_buffer_size",
+        ),
+        (
+            "DoesNotSupportRequestedMinSubscriberBorrowedSamples",
+            "subscriber_max_borrowed_samples",
+        ),
+        ("IncompatibleOverflowBehavior", "enable_safe_overflow"),
+        (
+            "IncompatibleTypes",
+            "the payload type (name, size or alignment)",
+        ),
+        ("DoesNotSupportRequestedAmountOfNotifiers", "max_notifiers"),
+        ("DoesNotSupportRequestedAmountOfListeners", "max_listeners"),
+    ];
+    match SETTINGS.iter().find(|(variant, _)| error.contains(variant)) {
+        Some((_, setting)) => format!(
+            "{error}: the service exists with another `{setting}` than the contract's \
+             (payload {payload}; see CONTRACT.md, Services)"
+        ),
+        None => format!("{error} (payload {payload})"),
     }
 }
 
