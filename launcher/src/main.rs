@@ -12,6 +12,7 @@ mod inverse;
 mod latency;
 mod report;
 mod supervisor;
+mod tools;
 mod train;
 
 use std::path::PathBuf;
@@ -49,6 +50,14 @@ enum Cmd {
     },
     /// Per-hop latency of a recording: a table, JSON, and a PNG of the distributions.
     Latency(latency::LatencyArgs),
+    /// The domains (stacks) on this machine, with their services and live nodes.
+    Domains(tools::DomainsArgs),
+    /// The services of a running stack: type, size, publishers, subscribers.
+    Topics(tools::TopicsArgs),
+    /// Print a topic of a running stack as JSON lines.
+    Echo(tools::EchoArgs),
+    /// Measure the publish rate of a topic of a running stack.
+    Hz(tools::HzArgs),
     /// Service: the simulated plant.
     PlantSim(xcav_plant_sim::PlantArgs),
     /// Service: TCP planner + inverse kinematics.
@@ -85,6 +94,10 @@ fn main() -> ExitCode {
         Cmd::Evaluate(a) => evaluate::run(a),
         Cmd::Report { recording } => report::print(&recording).map(|_| ExitCode::SUCCESS),
         Cmd::Latency(a) => latency::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Domains(a) => tools::domains(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Topics(a) => tools::topics(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Echo(a) => tools::echo(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Hz(a) => tools::hz(a).map(|_| ExitCode::SUCCESS),
         Cmd::PlantSim(a) => xcav_plant_sim::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Planner(a) => xcav_planner::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Controller(a) => xcav_controller::run(a).map(|_| ExitCode::SUCCESS),

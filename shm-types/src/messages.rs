@@ -476,3 +476,28 @@ wire_struct! { message RunControl {
         participants: u32,
     }
 } }
+
+/// Something to do with one message type, chosen at run time by its type name
+/// ([`for_message`]).
+pub trait ForMessage {
+    /// What it returns.
+    type Output;
+    /// Does it for message type `T`.
+    fn run<T: Message>(self) -> Self::Output;
+}
+
+/// Runs `f` for the message type named `type_name` (`xcav.v<N>.<Message>`); `None` when no
+/// message of this contract version has that name.
+pub fn for_message<F: ForMessage>(type_name: &str, f: F) -> Option<F::Output> {
+    Some(match type_name {
+        t if t == PlantState::TYPE_NAME => f.run::<PlantState>(),
+        t if t == PlantTruth::TYPE_NAME => f.run::<PlantTruth>(),
+        t if t == Setpoint::TYPE_NAME => f.run::<Setpoint>(),
+        t if t == Command::TYPE_NAME => f.run::<Command>(),
+        t if t == Weights::TYPE_NAME => f.run::<Weights>(),
+        t if t == TickDone::TYPE_NAME => f.run::<TickDone>(),
+        t if t == Status::TYPE_NAME => f.run::<Status>(),
+        t if t == RunControl::TYPE_NAME => f.run::<RunControl>(),
+        _ => return None,
+    })
+}

@@ -24,6 +24,7 @@
 mod child;
 pub mod clock;
 mod domain;
+pub mod introspect;
 mod lifecycle;
 mod plant;
 mod ports;

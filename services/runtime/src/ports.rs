@@ -122,27 +122,31 @@ impl Runtime {
     /// order. A service that exists with other settings is an error naming the service and the
     /// setting.
     pub fn create_contract_services(&self) -> Result<HeldServices, RuntimeError> {
-        use shm_types::*;
-        let mut held: Vec<Box<dyn std::any::Any>> = Vec::new();
+        struct Create<'a> {
+            rt: &'a Runtime,
+            spec: &'a shm_types::qos::ServiceSpec,
+        }
+        impl shm_types::ForMessage for Create<'_> {
+            type Output = Result<Box<dyn std::any::Any>, RuntimeError>;
+            fn run<T: Message>(self) -> Self::Output {
+                let pair = self.rt.service::<T>(&self.spec.name, self.spec.qos)?;
+                Ok(Box::new(pair))
+            }
+        }
+        let mut held = Vec::new();
         for spec in shm_types::qos::services() {
-            let (name, qos) = (spec.name.as_str(), spec.qos);
-            let boxed: Box<dyn std::any::Any> = match spec.payload {
-                t if t == PlantState::TYPE_NAME => Box::new(self.service::<PlantState>(name, qos)?),
-                t if t == PlantTruth::TYPE_NAME => Box::new(self.service::<PlantTruth>(name, qos)?),
-                t if t == Setpoint::TYPE_NAME => Box::new(self.service::<Setpoint>(name, qos)?),
-                t if t == Command::TYPE_NAME => Box::new(self.service::<Command>(name, qos)?),
-                t if t == Weights::TYPE_NAME => Box::new(self.service::<Weights>(name, qos)?),
-                t if t == TickDone::TYPE_NAME => Box::new(self.service::<TickDone>(name, qos)?),
-                t if t == Status::TYPE_NAME => Box::new(self.service::<Status>(name, qos)?),
-                t if t == RunControl::TYPE_NAME => Box::new(self.service::<RunControl>(name, qos)?),
-                other => {
-                    return Err(RuntimeError::Service {
-                        service: name.to_string(),
-                        reason: format!("no message type {other} in this build"),
-                    })
-                }
-            };
-            held.push(boxed);
+            let created = shm_types::for_message(
+                spec.payload,
+                Create {
+                    rt: self,
+                    spec: &spec,
+                },
+            )
+            .ok_or_else(|| RuntimeError::Service {
+                service: spec.name.clone(),
+                reason: format!("no message type {} in this build", spec.payload),
+            })?;
+            held.push(created?);
         }
         Ok(HeldServices { _held: held })
     }

@@ -1,0 +1,115 @@
+//! The introspection tools against a running realtime stack: `xcav domains`, `topics`, `echo`
+//! and `hz` see what the stack publishes, from outside it.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::{run_xcav, text, Launcher, TempDir};
+use shm_types::{PlantState, PLANT_STATE};
+
+fn json_lines(out: &std::process::Output) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON: {l}: {e}")))
+        .collect()
+}
+
+#[test]
+fn domains_topics_echo_and_hz_see_a_running_stack() {
+    let dir = TempDir::new("tools");
+    let domain = common::domain("tools");
+    let stack = common::leveling_stack(&dir, "realtime", 8.0);
+    let stack = stack.to_str().unwrap().to_string();
+    let launcher = Launcher::start(&["run", &stack, "--domain", &domain, "--quiet"]);
+    let quick = Duration::from_secs(30);
+
+    // Wait until the plant publishes (the launcher created the services before that).
+    let started = Instant::now();
+    let topics = loop {
+        let out = run_xcav(&["topics", "--domain", &domain, "--json"], quick);
+        let topics = if out.status.success() {
+            json_lines(&out)
+        } else {
+            Vec::new()
+        };
+        let plant_up = topics
+            .iter()
+            .any(|t| t["topic"] == PLANT_STATE && t["publishers"] == 1);
+        if plant_up {
+            break topics;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "the plant never published"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    // Every service of the contract, with its event service.
+    for s in shm_types::qos::services() {
+        for name in [s.name.clone(), s.event_service()] {
+            assert!(
+                topics.iter().any(|t| t["topic"] == name.as_str()),
+                "{name} listed"
+            );
+        }
+    }
+    let state = topics.iter().find(|t| t["topic"] == PLANT_STATE).unwrap();
+    assert_eq!(state["type"], "xcav.v2.PlantState");
+    assert_eq!(state["payload_size"], std::mem::size_of::<PlantState>());
+    // Planner, three controllers, learner and recorder subscribe to the state.
+    assert!(state["subscribers"].as_u64().unwrap() >= 6, "{state}");
+
+    let out = run_xcav(&["domains", "--json"], quick);
+    assert!(out.status.success(), "{}", text(&out));
+    let ours = json_lines(&out)
+        .into_iter()
+        .find(|d| d["domain"] == domain.as_str())
+        .expect("our domain is listed");
+    assert!(ours["live_nodes"].as_u64().unwrap() >= 7, "{ours}");
+
+    let out = run_xcav(
+        &["echo", PLANT_STATE, "--domain", &domain, "--count", "5"],
+        quick,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let states: Vec<PlantState> = json_lines(&out)
+        .into_iter()
+        .map(|v| serde_json::from_value(v).expect("a PlantState"))
+        .collect();
+    assert_eq!(states.len(), 5);
+    // The first is the history sample, the rest follow it without gaps.
+    assert!(
+        states
+            .windows(2)
+            .all(|w| w[1].header.tick == w[0].header.tick + 1),
+        "{states:?}"
+    );
+
+    let out = run_xcav(
+        &["hz", PLANT_STATE, "--domain", &domain, "--duration", "1"],
+        quick,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let report = String::from_utf8_lossy(&out.stdout).into_owned();
+    let rate: f64 = report
+        .split("average rate ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("no rate in {report}"));
+    // The plant ticks on absolute 10 ms deadlines; the average over a second stays near 100 Hz
+    // even when a period runs late.
+    assert!((80.0..120.0).contains(&rate), "{report}");
+
+    let out = launcher.finish(Duration::from_secs(60));
+    assert!(out.status.success(), "the stack failed:\n{}", text(&out));
+    common::assert_no_processes_left(&domain);
+
+    // Afterwards the domain has no live node, and the tools say so instead of creating services.
+    let out = run_xcav(
+        &["echo", PLANT_STATE, "--domain", &domain, "--timeout", "0.2"],
+        quick,
+    );
+    assert!(!out.status.success());
+}
