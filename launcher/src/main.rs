@@ -6,6 +6,7 @@
 //! subcommands (`plant-sim`, `planner`, `controller`, `learner`, `exciter`, `recorder`) are what
 //! the launcher spawns; a stack file may name any other executable instead.
 
+mod conformance;
 mod embedded;
 mod evaluate;
 mod inverse;
@@ -50,6 +51,11 @@ enum Cmd {
     },
     /// Per-hop latency of a recording: a table, JSON, and a PNG of the distributions.
     Latency(latency::LatencyArgs),
+    /// The hardware conformance kit: run the stack on a plant command and check the contract.
+    Conformance(conformance::ConformanceArgs),
+    /// The kit's probe (started by `xcav conformance`).
+    #[command(hide = true)]
+    ConformanceProbe(conformance::ProbeArgs),
     /// The domains (stacks) on this machine, with their services and live nodes.
     Domains(tools::DomainsArgs),
     /// The services of a running stack: type, size, publishers, subscribers.
@@ -84,6 +90,7 @@ fn main() -> ExitCode {
         Cmd::Learner(_) => "learner",
         Cmd::Exciter(_) => "exciter",
         Cmd::Recorder(_) => "recorder",
+        Cmd::ConformanceProbe(_) => "probe",
         _ => "xcav",
     };
     xcav_runtime::init_logging(role);
@@ -94,6 +101,8 @@ fn main() -> ExitCode {
         Cmd::Evaluate(a) => evaluate::run(a),
         Cmd::Report { recording } => report::print(&recording).map(|_| ExitCode::SUCCESS),
         Cmd::Latency(a) => latency::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Conformance(a) => conformance::run(a),
+        Cmd::ConformanceProbe(a) => conformance::run_probe(a).map(|_| ExitCode::SUCCESS),
         Cmd::Domains(a) => tools::domains(a).map(|_| ExitCode::SUCCESS),
         Cmd::Topics(a) => tools::topics(a).map(|_| ExitCode::SUCCESS),
         Cmd::Echo(a) => tools::echo(a).map(|_| ExitCode::SUCCESS),

@@ -1,8 +1,10 @@
-//! A test-only plant built on nothing but the wire contract (`shm-types`) and the runtime ports:
-//! three cylinders as first-order velocity lags, v̇ = (k·u − v)/τ, no hydraulics, no `excavator`.
-//! It stands in for a hardware process in the end-to-end test of the plant swap.
+//! A deliberately non-conforming test plant, for the conformance kit's tests: three cylinders as
+//! first-order velocity lags, v̇ = (k·u − v)/τ, on the runtime's ports. It keeps every cylinder's
+//! last command forever (no staleness handling), reports no applied command ticks and never
+//! flags a lost participant; `--break gap` also skips tick 100, `--break ready` never reports
+//! READY. `xcav conformance` must reject each, naming the contract point.
 //!
-//! Usage: `xcav-contract-plant --domain D --ticks N [--lockstep]` (domain also from XCAV_DOMAIN).
+//! Usage: `xcav-contract-plant --ticks N [--break gap|ready]` (domain from XCAV_DOMAIN).
 
 use std::time::Duration;
 
@@ -23,6 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .or_else(|| std::env::var("XCAV_DOMAIN").ok())
         .ok_or("--domain missing")?;
     let ticks: u64 = arg("--ticks").ok_or("--ticks missing")?.parse()?;
+    let broken = arg("--break").unwrap_or_default();
     let rt = Runtime::new(&Domain::new(&domain)?, "plant")?;
     let mut life = Lifecycle::new(&rt, false)?;
     let mut state_pub = rt.publisher::<PlantState>(PLANT_STATE, ServiceQos::SINGLE)?;
@@ -31,7 +34,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect::<Result<_, _>>()?;
     let mut acks = rt.subscriber::<TickDone>(TICK_DONE, ServiceQos::SHARED, 64)?;
     let mut control = rt.subscriber::<RunControl>(RUN_CONTROL, ServiceQos::SINGLE, 4)?;
-    life.ready(WAIT_NONE, &Granted::current())?;
+    if broken != "ready" {
+        life.ready(WAIT_NONE, &Granted::current())?;
+    }
     let participants = loop {
         if rt.shutdown().requested() {
             return Ok(());
@@ -53,6 +58,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if participants == 0 {
             periodic.wait_for(tick);
         }
+        if broken == "gap" && tick == 100 {
+            continue;
+        }
         state_pub.publish(PlantState {
             header: Header {
                 tick,
@@ -63,7 +71,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             dp_sys: 25.0,
             time_s: tick as f64 * dt,
             mode: MODE_UNKNOWN,
-            cmd_tick_applied: [u64::MAX; N_CYLINDERS],
+            cmd_tick_applied: [TICK_NONE; N_CYLINDERS],
             ..PlantState::default()
         })?;
         if participants > 0 {

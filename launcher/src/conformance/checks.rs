@@ -1,0 +1,299 @@
+//! The contract points, checked on the recording of one run against the plant.
+
+use shm_types::*;
+use xcav_recorder::Recording;
+
+/// One checked point: the contract duty it belongs to, what was checked, and what was found.
+#[derive(Debug, Clone)]
+pub struct Check {
+    /// The duty's number in CONTRACT.md ("The plant contract", Duties).
+    pub point: u32,
+    /// What was checked.
+    pub what: &'static str,
+    /// `Err(reason)` when the plant broke it.
+    pub result: Result<(), String>,
+}
+
+/// What the kit did during the run.
+#[derive(Debug, Clone, Copy)]
+pub struct Plan {
+    /// Ticks the run lasts.
+    pub ticks: u64,
+    /// Lockstep or realtime.
+    pub lockstep: bool,
+    /// `plant.stale_ticks`.
+    pub stale_ticks: u64,
+    /// The probe's cylinder.
+    pub probe: usize,
+    /// Ticks without a probe command.
+    pub withhold: (u64, u64),
+    /// Tick at which the probe left (lockstep).
+    pub exit_at: Option<u64>,
+}
+
+fn check(point: u32, what: &'static str, result: Result<(), String>) -> Check {
+    Check {
+        point,
+        what,
+        result,
+    }
+}
+
+/// Every check on one run.
+pub fn run_checks(rec: &Recording, p: &Plan) -> Vec<Check> {
+    let states = &rec.states;
+    let mut out = Vec::new();
+    out.push(check(1, "one state per tick, ticks from 0 without gaps", {
+        let bad = states
+            .iter()
+            .enumerate()
+            .find(|(k, s)| s.header.tick != *k as u64);
+        match bad {
+            Some((k, s)) => Err(format!("state {k} has tick {}", s.header.tick)),
+            None if states.len() as u64 != p.ticks => Err(format!(
+                "{} states for a run of {} ticks",
+                states.len(),
+                p.ticks
+            )),
+            None => Ok(()),
+        }
+    }));
+    out.push(check(1, "finite measurements", {
+        match states.iter().find(|s| {
+            !s.s.iter()
+                .chain(&s.p_a)
+                .chain(&s.p_b)
+                .chain(&[s.p_pump, s.p_ls, s.dp_sys, s.time_s])
+                .all(|x| x.is_finite())
+        }) {
+            Some(s) => Err(format!("tick {}: a non-finite value", s.header.tick)),
+            None => Ok(()),
+        }
+    }));
+    out.push(check(1, "sampling instants strictly increasing", {
+        match states
+            .windows(2)
+            .find(|w| w[1].header.t_origin_ns <= w[0].header.t_origin_ns)
+        {
+            Some(w) => Err(format!(
+                "tick {}: t_origin_ns {} after {}",
+                w[1].header.tick, w[1].header.t_origin_ns, w[0].header.t_origin_ns
+            )),
+            None => Ok(()),
+        }
+    }));
+    out.push(check(
+        2,
+        "the newest command applied and reported",
+        newest_applied(rec, p),
+    ));
+    out.push(check(
+        3,
+        "a cylinder without commands goes safe and is flagged",
+        staleness(rec, p),
+    ));
+    out.push(check(4, "status life cycle (STARTING, READY, DONE)", {
+        let plant: Vec<u32> = rec
+            .statuses
+            .iter()
+            .filter(|s| s.role.as_str() == "plant")
+            .map(|s| s.state)
+            .collect();
+        let missing: Vec<&str> = [
+            (STATE_STARTING, "STARTING"),
+            (STATE_READY, "READY"),
+            (STATE_DONE, "DONE"),
+        ]
+        .iter()
+        .filter(|(st, _)| !plant.contains(st))
+        .map(|(_, n)| *n)
+        .collect();
+        if missing.is_empty() {
+            Ok(())
+        } else {
+            Err(format!("no {} from role \"plant\"", missing.join(", ")))
+        }
+    }));
+    if p.lockstep {
+        out.push(check(
+            5,
+            "lockstep: tick k+1 only after every ack of tick k",
+            barrier(rec, p),
+        ));
+        out.push(check(
+            5,
+            "lockstep: a participant that leaves is dropped and flagged",
+            {
+                match p.exit_at {
+                    None => Ok(()),
+                    Some(x) => {
+                        let flagged = states
+                            .iter()
+                            .skip(x as usize)
+                            .any(|s| s.faults & FAULT_PARTICIPANT_LOST != 0);
+                        if (states.len() as u64) < p.ticks {
+                            Err(format!("the run stopped at tick {}", states.len()))
+                        } else if !flagged {
+                            Err("FAULT_PARTICIPANT_LOST never set".into())
+                        } else {
+                            Ok(())
+                        }
+                    }
+                }
+            },
+        ));
+    }
+    out
+}
+
+/// Outside the probe's silent ticks every cylinder's command of tick k is applied in the
+/// period after k (lockstep: exactly; realtime: k or, late, an older one within the staleness
+/// limit, or none with the stale flag; the tick's own in most periods), and the arrival stamp is
+/// not before the command was published.
+fn newest_applied(rec: &Recording, p: &Plan) -> Result<(), String> {
+    let silent = |c: usize, k: u64| {
+        c == p.probe
+            && ((p.withhold.0..p.withhold.1 + 2).contains(&k) || p.exit_at.is_some_and(|x| k >= x))
+    };
+    let mut exact = 0u64;
+    let mut counted = 0u64;
+    for s in rec.states.iter().skip(1) {
+        let k = s.header.tick;
+        for c in 0..N_CYLINDERS {
+            if silent(c, k) {
+                continue;
+            }
+            let applied = s.cmd_tick_applied[c];
+            counted += 1;
+            if applied == k - 1 {
+                exact += 1;
+            } else if p.lockstep {
+                return Err(format!(
+                    "tick {k}, {}: applied command {} instead of {}",
+                    cylinder_name(c),
+                    shown(applied),
+                    k - 1
+                ));
+            } else if applied == TICK_NONE {
+                // Realtime: none yet at the start, or safe because the command came too late
+                // (which the plant must flag).
+                if k > p.stale_ticks + 1 && s.faults & FAULT_STALE_COMMANDS == 0 {
+                    return Err(format!(
+                        "tick {k}, {}: applied no command without flagging FAULT_STALE_COMMANDS",
+                        cylinder_name(c)
+                    ));
+                }
+            } else if applied >= k || applied + p.stale_ticks < k - 1 {
+                return Err(format!(
+                    "tick {k}, {}: applied command {} (expected {} or a late one within {} ticks)",
+                    cylinder_name(c),
+                    shown(applied),
+                    k - 1,
+                    p.stale_ticks
+                ));
+            }
+            if let Some(cmd) = rec.commands[c].iter().find(|m| m.header.tick == applied) {
+                if s.cmd_recv_ns[c] < cmd.header.t_pub_ns {
+                    return Err(format!(
+                        "tick {k}, {}: received at {} ns, before it was published ({} ns)",
+                        cylinder_name(c),
+                        s.cmd_recv_ns[c],
+                        cmd.header.t_pub_ns
+                    ));
+                }
+            }
+        }
+    }
+    // Realtime: a plant that applies an old command most of the time is not taking the newest.
+    if !p.lockstep && counted > 0 && exact * 2 < counted {
+        return Err(format!(
+            "the tick's own command applied in only {exact} of {counted} cases"
+        ));
+    }
+    Ok(())
+}
+
+fn shown(t: u64) -> String {
+    if t == TICK_NONE {
+        "none".into()
+    } else {
+        t.to_string()
+    }
+}
+
+/// After the probe's last command (tick w − 1) the plant must apply none for its cylinder and
+/// set `FAULT_STALE_COMMANDS` once the command is older than `stale_ticks`, until commands
+/// come again.
+fn staleness(rec: &Recording, p: &Plan) -> Result<(), String> {
+    let (w, end) = p.withhold;
+    let c = p.probe;
+    // The last command (tick w − 1) may be used through selection tick w − 1 + stale; that
+    // selection is reported in the state one tick later.
+    let safe_from = w - 1 + p.stale_ticks + 2;
+    if end <= safe_from + 1 {
+        return Err("the withheld window is shorter than the staleness limit".into());
+    }
+    for s in rec
+        .states
+        .iter()
+        .filter(|s| (safe_from..end).contains(&s.header.tick))
+    {
+        let k = s.header.tick;
+        if s.cmd_tick_applied[c] != TICK_NONE {
+            return Err(format!(
+                "tick {k}: {} still applies command {} (last one: {}; stale after {} ticks)",
+                cylinder_name(c),
+                shown(s.cmd_tick_applied[c]),
+                w - 1,
+                p.stale_ticks
+            ));
+        }
+        if s.faults & FAULT_STALE_COMMANDS == 0 {
+            return Err(format!("tick {k}: FAULT_STALE_COMMANDS not set"));
+        }
+    }
+    if !rec.states.iter().any(|s| s.header.tick == safe_from) {
+        return Err(format!("no state for tick {safe_from}"));
+    }
+    // Commands again: the fault clears (unless another cylinder or a lost participant).
+    let resumed = end + 2 + if p.lockstep { 0 } else { p.stale_ticks };
+    match rec.states.iter().find(|s| s.header.tick == resumed) {
+        Some(s) if s.cmd_tick_applied[c] == TICK_NONE => Err(format!(
+            "tick {resumed}: {} still safe after commands resumed at {end}",
+            cylinder_name(c)
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// Every recorded ack of tick k was done before the plant sampled tick k + 1.
+fn barrier(rec: &Recording, p: &Plan) -> Result<(), String> {
+    let origin: std::collections::BTreeMap<u64, u64> = rec
+        .states
+        .iter()
+        .map(|s| (s.header.tick, s.header.t_origin_ns))
+        .collect();
+    let probe = format!("probe-{}", cylinder_name(p.probe));
+    let mut checked = 0;
+    for a in &rec.acks {
+        let k = a.header.tick;
+        if a.participant.as_str() == probe && p.exit_at.is_some_and(|x| k + 1 >= x) {
+            continue;
+        }
+        if let Some(&next) = origin.get(&(k + 1)) {
+            checked += 1;
+            if next < a.t_done_ns {
+                return Err(format!(
+                    "tick {} sampled at {next} ns before {} finished tick {k} at {} ns",
+                    k + 1,
+                    a.participant.as_str(),
+                    a.t_done_ns
+                ));
+            }
+        }
+    }
+    if checked == 0 {
+        return Err("no acknowledgements recorded".into());
+    }
+    Ok(())
+}

@@ -1,0 +1,81 @@
+//! `xcav conformance` end to end: the simulator passes every point in both clock modes, and the
+//! kit rejects deliberately broken plants naming the point each breaks (`tests/bin/
+//! contract_plant.rs`: no staleness handling, a tick gap, no READY).
+
+mod common;
+
+use std::time::Duration;
+
+use common::{run_xcav, text};
+
+const TICKS: &str = "300";
+
+fn conformance(plant: &[&str]) -> (bool, String) {
+    let mut args = vec!["conformance", "--ticks", TICKS, "--"];
+    args.extend_from_slice(plant);
+    let out = run_xcav(&args, Duration::from_secs(600));
+    (out.status.success(), text(&out))
+}
+
+fn broken(mode: &str) -> Vec<&'static str> {
+    let mut v = vec![env!("CARGO_BIN_EXE_xcav-contract-plant"), "--ticks", TICKS];
+    if !mode.is_empty() {
+        v.extend(["--break", if mode == "gap" { "gap" } else { "ready" }]);
+    }
+    v
+}
+
+#[test]
+fn the_simulator_passes_every_point_in_both_clock_modes() {
+    let (ok, log) = conformance(&["{xcav}", "plant-sim"]);
+    assert!(ok, "{log}");
+    assert!(!log.contains('✗'), "{log}");
+    // Both modes, the lockstep-only barrier points and the SIGTERM run.
+    for line in [
+        "✓ lockstep 3. a cylinder without commands goes safe and is flagged",
+        "✓ realtime 3. a cylinder without commands goes safe and is flagged",
+        "✓ lockstep 5. lockstep: a participant that leaves is dropped and flagged",
+        "✓ realtime 4. stops cleanly (exit 0 within 5 s) on SIGTERM",
+    ] {
+        assert!(log.contains(line), "missing `{line}`:\n{log}");
+    }
+}
+
+#[test]
+fn a_plant_without_staleness_handling_is_rejected_at_point_3() {
+    let (ok, log) = conformance(&broken(""));
+    assert!(!ok, "{log}");
+    assert!(
+        log.contains("✗ lockstep 3.") && log.contains("✗ realtime 3."),
+        "{log}"
+    );
+    assert!(log.contains("FAULT_STALE_COMMANDS not set"), "{log}");
+    // It also never reports which command it applied, nor a lost participant.
+    assert!(
+        log.contains("✗ lockstep 2.") && log.contains("✗ lockstep 5."),
+        "{log}"
+    );
+}
+
+#[test]
+fn a_plant_that_skips_a_tick_is_rejected_at_point_1() {
+    let (ok, log) = conformance(&broken("gap"));
+    assert!(!ok, "{log}");
+    assert!(
+        log.contains(
+            "✗ lockstep 1. one state per tick, ticks from 0 without gaps: state 100 has tick 101"
+        ),
+        "{log}"
+    );
+}
+
+#[test]
+fn a_plant_that_never_reports_ready_is_rejected_at_point_4() {
+    let (ok, log) = conformance(&broken("ready"));
+    assert!(!ok, "{log}");
+    assert!(
+        log.contains("✗ lockstep 4. the unchanged stack runs on the plant to its end"),
+        "{log}"
+    );
+    assert!(log.contains("✗ realtime 4. stops cleanly"), "{log}");
+}

@@ -1,0 +1,189 @@
+//! The examples of `examples/`, end to end. The Python ones need a `python3` with iceoryx2's
+//! Python bindings on `PATH` (`examples/requirements.txt`); CI provides it and runs them with
+//! `cargo test --release --test examples -- --ignored`.
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{run_xcav, text, Launcher, TempDir};
+
+fn json_ticks(stdout: &[u8]) -> Vec<u64> {
+    String::from_utf8_lossy(stdout)
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value =
+                serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON: {l}: {e}"));
+            v["tick"].as_u64().expect("a tick")
+        })
+        .collect()
+}
+
+/// Runs `cmd` to completion (killed after `timeout`).
+fn finish(mut cmd: Command, timeout: Duration) -> std::process::Output {
+    let child = cmd
+        .current_dir(common::root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the example");
+    Launcher { child: Some(child) }.finish(timeout)
+}
+
+/// A realtime stack, running once its plant publishes.
+fn running_stack(dir: &TempDir, domain: &str, seconds: f64) -> Launcher {
+    let stack = common::leveling_stack(dir, "realtime", seconds);
+    let launcher = Launcher::start(&[
+        "run",
+        stack.to_str().unwrap(),
+        "--domain",
+        domain,
+        "--quiet",
+    ]);
+    let t0 = Instant::now();
+    loop {
+        let out = run_xcav(
+            &["topics", "--domain", domain, "--json"],
+            Duration::from_secs(30),
+        );
+        let up = String::from_utf8_lossy(&out.stdout).lines().any(|l| {
+            l.contains("\"topic\":\"xcav/plant/state\"") && l.contains("\"publishers\":1")
+        });
+        if up {
+            return launcher;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the stack never came up"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn rust_subscriber() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_xcav-example-subscriber"))
+}
+
+#[test]
+fn the_rust_subscriber_prints_states_of_a_running_stack() {
+    let dir = TempDir::new("ex-rust");
+    let domain = common::domain("ex_rust");
+    let stack = running_stack(&dir, &domain, 6.0);
+    let mut cmd = Command::new(rust_subscriber());
+    cmd.args([domain.as_str(), "20"]);
+    let out = finish(cmd, Duration::from_secs(30));
+    assert!(out.status.success(), "{}", text(&out));
+    let ticks = json_ticks(&out.stdout);
+    assert_eq!(ticks.len(), 20);
+    assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "{ticks:?}");
+    assert!(stack.finish(Duration::from_secs(60)).status.success());
+    common::assert_no_processes_left(&domain);
+}
+
+#[test]
+#[ignore = "needs python3 with iceoryx2 0.10 (examples/requirements.txt); CI runs it"]
+fn the_python_subscriber_works_started_before_or_after_the_stack() {
+    // After: it joins a running realtime stack.
+    let dir = TempDir::new("ex-py-after");
+    let domain = common::domain("ex_py_after");
+    let stack = running_stack(&dir, &domain, 6.0);
+    let mut cmd = Command::new("python3");
+    cmd.args([
+        "examples/python-subscriber/subscriber.py",
+        "--domain",
+        &domain,
+        "--count",
+        "10",
+    ]);
+    let out = finish(cmd, Duration::from_secs(30));
+    assert!(out.status.success(), "{}", text(&out));
+    let ticks = json_ticks(&out.stdout);
+    assert_eq!(ticks.len(), 10);
+    assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "{ticks:?}");
+    assert!(stack.finish(Duration::from_secs(60)).status.success());
+    common::assert_no_processes_left(&domain);
+
+    // Before: it creates the service with the contract's settings, then the stack starts.
+    let dir = TempDir::new("ex-py-before");
+    let domain = common::domain("ex_py_before");
+    let mut cmd = Command::new("python3");
+    cmd.args([
+        "examples/python-subscriber/subscriber.py",
+        "--domain",
+        &domain,
+        "--timeout",
+        "30",
+    ])
+    .current_dir(common::root())
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped());
+    let subscriber = Launcher {
+        child: Some(cmd.spawn().unwrap()),
+    };
+    std::thread::sleep(Duration::from_secs(2));
+    let stack = common::leveling_stack(&dir, "lockstep", 3.0);
+    let run = run_xcav(
+        &[
+            "run",
+            stack.to_str().unwrap(),
+            "--domain",
+            &domain,
+            "--quiet",
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(run.status.success(), "{}", text(&run));
+    let out = subscriber.finish(Duration::from_secs(60));
+    assert!(out.status.success(), "{}", text(&out));
+    let ticks = json_ticks(&out.stdout);
+    assert!(
+        ticks.len() >= 100 && ticks[0] == 0,
+        "{} states from {:?}",
+        ticks.len(),
+        ticks.first()
+    );
+    assert!(ticks.windows(2).all(|w| w[1] > w[0]));
+    common::assert_no_processes_left(&domain);
+}
+
+#[test]
+#[ignore = "needs python3 with iceoryx2 0.10 (examples/requirements.txt); CI runs it"]
+fn the_python_plant_passes_the_conformance_kit_and_runs_its_stack() {
+    let out = run_xcav(
+        &[
+            "conformance",
+            "--ticks",
+            "300",
+            "--",
+            "python3",
+            "examples/python-plant/plant.py",
+        ],
+        Duration::from_secs(600),
+    );
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("all 17 checks passed"), "{log}");
+    // The example's own stack, as its README runs it.
+    let domain = common::domain("ex_py_plant");
+    let dir = TempDir::new("ex-py-plant");
+    let record = dir.path("run.mcap");
+    let out = run_xcav(
+        &[
+            "run",
+            "examples/python-plant/stack.toml",
+            "--domain",
+            &domain,
+            "--quiet",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let rec = xcav_recorder::Recording::open(&record).expect("recording");
+    assert_eq!(rec.states.len(), 500);
+    assert!(rec.states.iter().all(|s| s.mode == shm_types::MODE_UNKNOWN));
+    common::assert_no_processes_left(&domain);
+}
