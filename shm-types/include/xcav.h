@@ -106,8 +106,8 @@ typedef struct xcav_PlantState {
     uint64_t cmd_recv_ns[3]; /* When the plant received each of those commands (0 = none). */
     uint64_t t_deadline_ns; /* When this tick was scheduled to start: `t_origin_ns − t_deadline_ns` is the plant's period error (realtime; 0 in lockstep). */
     uint64_t t_actuated_ns; /* When the plant handed the last period's commands to the actuators: at the arrival of the last of the three, or at the fallback deadline (0 = none yet). */
-    uint64_t late_commands; /* Cumulative count of commands that arrived too late for their tick. */
-    uint64_t overruns; /* Cumulative count of plant periods that started after their deadline (realtime mode). */
+    uint64_t late_commands; /* Cumulative count, per cylinder and period, of applied commands that were not the tick's own (an older one, or none). */
+    uint64_t overruns; /* Cumulative count of ticks that started more than half a period after their deadline (realtime mode). */
     uint32_t mode; /* `MODE_NORMAL`, `MODE_POWER` or `MODE_UNKNOWN`. */
     uint32_t faults; /* Bit set of `FAULT_*` flags. */
 } xcav_PlantState;
@@ -262,7 +262,7 @@ typedef struct xcav_Status {
     uint32_t sched_priority; /* Scheduling priority granted (1..=99 for FIFO/RR, 0 otherwise). */
     uint32_t rt_granted; /* `RT_*` bits of the realtime settings the OS granted. */
     uint32_t rt_refused; /* `RT_*` bits of the realtime settings that were asked for and refused. */
-    uint64_t cpu_mask; /* CPUs the process may run on (bit i = CPU i; all ones when not restricted). */
+    uint64_t cpu_mask; /* CPUs the process may run on, as the OS reports its affinity (bit i = CPU i; all ones when it cannot tell). */
 } xcav_Status;
 _Static_assert(sizeof(xcav_Status) == 112, "xcav_Status size");
 _Static_assert(_Alignof(xcav_Status) == 8, "xcav_Status alignment");

@@ -109,9 +109,11 @@ wire_struct! { message PlantState {
         #[serde(with = "crate::json::exact")]
         #[schemars(with = "crate::json::Exact")]
         t_actuated_ns: u64,
-        /// Cumulative count of commands that arrived too late for their tick.
+        /// Cumulative count, per cylinder and period, of applied commands that were not the
+        /// tick's own (an older one, or none).
         late_commands: u64,
-        /// Cumulative count of plant periods that started after their deadline (realtime mode).
+        /// Cumulative count of ticks that started more than half a period after their deadline
+        /// (realtime mode).
         overruns: u64,
         /// `MODE_NORMAL`, `MODE_POWER` or `MODE_UNKNOWN`.
         mode: u32,
@@ -416,7 +418,8 @@ wire_struct! { message Status {
         rt_granted: u32,
         /// `RT_*` bits of the realtime settings that were asked for and refused.
         rt_refused: u32,
-        /// CPUs the process may run on (bit i = CPU i; all ones when not restricted).
+        /// CPUs the process may run on, as the OS reports its affinity (bit i = CPU i; all ones
+        /// when it cannot tell).
         #[serde(with = "crate::json::exact")]
         #[schemars(with = "crate::json::Exact")]
         cpu_mask: u64,
