@@ -76,6 +76,8 @@ enum Cmd {
     Exciter(xcav_exciter::ExciterArgs),
     /// Service: record every topic to MCAP.
     Recorder(xcav_recorder::RecorderArgs),
+    /// Service: serve every topic to Foxglove over WebSocket (`xcav run --foxglove`).
+    FoxgloveBridge(xcav_foxglove::BridgeArgs),
     /// Benchmarks: `xcav bench ipc` measures IPC latency between two processes.
     #[command(subcommand)]
     Bench(xcav_bench::BenchCmd),
@@ -90,6 +92,7 @@ fn main() -> ExitCode {
         Cmd::Learner(_) => "learner",
         Cmd::Exciter(_) => "exciter",
         Cmd::Recorder(_) => "recorder",
+        Cmd::FoxgloveBridge(_) => "foxglove",
         Cmd::ConformanceProbe(_) => "probe",
         _ => "xcav",
     };
@@ -113,6 +116,7 @@ fn main() -> ExitCode {
         Cmd::Learner(a) => xcav_learner::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Exciter(a) => xcav_exciter::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Recorder(a) => xcav_recorder::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::FoxgloveBridge(a) => xcav_foxglove::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Bench(c) => c.run().map(|_| ExitCode::SUCCESS),
     };
     match result {

@@ -62,6 +62,10 @@ pub struct LaunchOptions {
     /// Do not print the summary.
     #[arg(long)]
     pub quiet: bool,
+    /// Serve the stack's topics live to Foxglove over WebSocket at this address (a process of
+    /// its own, off the control path).
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub foxglove: Option<String>,
 }
 
 /// Runs a stack.
@@ -124,6 +128,14 @@ pub(crate) fn load(
         for p in &mut stack.processes {
             p.realtime = Default::default();
         }
+    }
+    if let Some(addr) = &o.foxglove {
+        let spec: ProcessSpec = toml::from_str(&format!(
+            "name = \"foxglove\"\ncritical = false\nlockstep = false\n\
+             command = [\"{{xcav}}\", \"foxglove-bridge\", \"--listen\", {addr:?}]\n"
+        ))
+        .with_context(|| format!("--foxglove {addr}"))?;
+        stack.processes.push(spec);
     }
     // Re-check the overridden values through the same validation as a file.
     let text = stack.to_toml()?;
