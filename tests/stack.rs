@@ -160,8 +160,8 @@ fn lockstep_leveling_records_every_topic_and_delivers_new_weights() {
     }
     assert_eq!(
         rec.total_drops(),
-        0,
-        "the recorder lost nothing in lockstep mode"
+        Some(0),
+        "the recorder lost nothing in lockstep mode (and says so)"
     );
     assert!(log.contains("height error"), "summary printed:\n{log}");
     println!("{log}");
@@ -543,4 +543,50 @@ fn a_restarted_stack_resumes_the_learned_calibration() {
             "cylinder {c} starts calibrated"
         );
     }
+}
+
+#[test]
+fn a_stack_without_a_controller_for_a_cylinder_is_refused_unless_it_says_so() {
+    let dir = TempDir::new("no-bucket");
+    let stack = leveling_stack(&dir, "lockstep", 2.0);
+    let toml = std::fs::read_to_string(&stack).unwrap();
+    // Drop the bucket controller's [[process]] entry.
+    let start = toml.find("name = \"ctrl-bucket\"").expect("ctrl-bucket");
+    let block_start = toml[..start].rfind("[[process]]").unwrap();
+    let block_end = toml[start..]
+        .find("[[process]]")
+        .map_or(toml.len(), |i| start + i);
+    let without = format!("{}{}", &toml[..block_start], &toml[block_end..]);
+    std::fs::write(&stack, &without).unwrap();
+    let d = domain("no_bucket");
+    let out = run_xcav(
+        &["run", stack.to_str().unwrap(), "--domain", &d, "--quiet"],
+        LONG,
+    );
+    let log = text(&out);
+    assert!(!out.status.success(), "refused:\n{log}");
+    assert!(
+        log.contains("no process publishes `xcav/ctrl/bucket/command`")
+            && log.contains("plant.uncommanded"),
+        "{log}"
+    );
+    assert_no_processes_left(&d);
+    // Said explicitly: the run goes ahead, the bucket held safe (and flagged stale).
+    let explicit = without.replacen("[plant]\n", "[plant]\nuncommanded = [\"bucket\"]\n", 1);
+    assert!(explicit.contains("uncommanded"));
+    std::fs::write(&stack, explicit).unwrap();
+    let out = run_xcav(
+        &["run", stack.to_str().unwrap(), "--domain", &d, "--quiet"],
+        LONG,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
+    assert!(rec.commands[2].is_empty());
+    assert!(rec
+        .states
+        .iter()
+        .skip(10)
+        .all(|s| s.faults & FAULT_STALE_COMMANDS != 0
+            && s.cmd_tick_applied[2] == shm_types::TICK_NONE));
+    assert_no_processes_left(&d);
 }

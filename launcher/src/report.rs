@@ -45,7 +45,7 @@ pub struct Summary {
     /// Plant periods that started late (realtime).
     pub overruns: u64,
     /// Samples the recorder lost.
-    pub drops: u64,
+    pub drops: Option<u64>,
     /// Boom, arm, bucket.
     pub cylinders: [CylinderSummary; N_CYLINDERS],
     /// Height error over the tracking phase.
@@ -139,7 +139,13 @@ impl fmt::Display for Summary {
         writeln!(
             f,
             "ticks {}   late commands {}   missed deadlines {}   recorder drops {}",
-            self.ticks, self.late_commands, self.overruns, self.drops
+            self.ticks,
+            self.late_commands,
+            self.overruns,
+            self.drops.map_or_else(
+                || "unknown (no xcav.drops metadata)".to_string(),
+                |d| d.to_string()
+            )
         )?;
         for (c, cs) in self.cylinders.iter().enumerate() {
             writeln!(

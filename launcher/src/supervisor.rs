@@ -6,7 +6,10 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use shm_types::{Header, RunControl, Status, RUN_CONTROL, RUN_START, STATE_READY, STATUS};
+use shm_types::{
+    command_service, cylinder_name, Header, RunControl, Status, N_CYLINDERS, RUN_CONTROL,
+    RUN_START, STATE_READY, STATUS,
+};
 use xcav_runtime::{Domain, Runtime, ServiceQos};
 use xcav_stack::{Clock, ProcessSpec, Role, Stack};
 
@@ -413,6 +416,34 @@ enum Outcome {
     Interrupted,
 }
 
+/// Every cylinder has a process publishing its commands once all are ready, unless the stack
+/// names it in `plant.uncommanded`: otherwise the plant would hold it in the safe state all run
+/// while the run reported success.
+fn check_commanders(stack: &Stack, domain: &Domain) -> Result<()> {
+    let topics = xcav_runtime::introspect::topics(domain)?;
+    for c in 0..N_CYLINDERS {
+        let service = command_service(c);
+        let publishers = topics
+            .iter()
+            .find(|t| t.name == service)
+            .and_then(|t| t.publishers)
+            .unwrap_or(0);
+        let on_purpose = stack
+            .plant
+            .uncommanded
+            .iter()
+            .any(|u| u == cylinder_name(c));
+        if publishers == 0 && !on_purpose {
+            bail!(
+                "no process publishes `{service}`: the {} would stay in the safe state for the \
+                 whole run (name it in `plant.uncommanded` if that is intended)",
+                cylinder_name(c)
+            );
+        }
+    }
+    Ok(())
+}
+
 fn supervise(
     stack: &Stack,
     rt: &Runtime,
@@ -447,6 +478,7 @@ fn supervise(
             }
         }
     }
+    check_commanders(stack, rt.domain())?;
     control.publish(RunControl {
         header: Header::default(),
         command: RUN_START,

@@ -57,8 +57,9 @@ pub struct Recording {
     pub statuses: Vec<Status>,
     /// Number of messages per topic.
     pub counts: BTreeMap<String, usize>,
-    /// Samples the recorder lost per topic (from the `xcav.drops` metadata).
-    pub drops: BTreeMap<String, u64>,
+    /// Samples the recorder lost per topic (from the `xcav.drops` metadata); `None` when the
+    /// file has none (a recorder that did not finish, or another writer).
+    pub drops: Option<BTreeMap<String, u64>>,
 }
 
 impl Recording {
@@ -117,17 +118,68 @@ impl Recording {
                     continue;
                 };
                 if meta.name == "xcav.drops" {
+                    let mut drops = BTreeMap::new();
                     for (k, v) in meta.metadata {
-                        rec.drops.insert(k, v.parse().unwrap_or(0));
+                        let n = v.parse().map_err(|_| RecordingError::Message {
+                            path: path.into(),
+                            topic: "metadata xcav.drops".into(),
+                            index: 0,
+                            reason: format!("`{k}` = `{v}` is not a count"),
+                        })?;
+                        drops.insert(k, n);
                     }
+                    rec.drops = Some(drops);
                 }
             }
         }
         Ok(rec)
     }
 
-    /// Total samples the recorder lost.
-    pub fn total_drops(&self) -> u64 {
-        self.drops.values().sum()
+    /// Total samples the recorder lost; `None` when the recording does not say.
+    pub fn total_drops(&self) -> Option<u64> {
+        self.drops.as_ref().map(|d| d.values().sum())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(path: &Path, drops: Option<&[(&str, &str)]>) {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(path).unwrap(),
+        ))
+        .unwrap();
+        if let Some(d) = drops {
+            w.write_metadata(&mcap::records::Metadata {
+                name: "xcav.drops".into(),
+                metadata: d
+                    .iter()
+                    .map(|(k, v)| (k.to_string(), v.to_string()))
+                    .collect(),
+            })
+            .unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn drops_are_unknown_without_their_metadata_and_bad_counts_are_errors() {
+        let dir = std::env::temp_dir().join(format!("xcav-rec-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let none = dir.join("none.mcap");
+        write(&none, None);
+        assert_eq!(Recording::open(&none).unwrap().total_drops(), None);
+        let some = dir.join("some.mcap");
+        write(
+            &some,
+            Some(&[("xcav/plant/state", "0"), ("xcav/sys/done", "3")]),
+        );
+        assert_eq!(Recording::open(&some).unwrap().total_drops(), Some(3));
+        let bad = dir.join("bad.mcap");
+        write(&bad, Some(&[("xcav/plant/state", "many")]));
+        let e = Recording::open(&bad).unwrap_err().to_string();
+        assert!(e.contains("xcav.drops") && e.contains("many"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

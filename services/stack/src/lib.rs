@@ -126,6 +126,10 @@ pub struct PlantSection {
     /// stall, a payload change); none by default. A hardware plant ignores them.
     #[serde(default, rename = "load", skip_serializing_if = "Vec::is_empty")]
     pub loads: Vec<excavator::LoadSegment>,
+    /// Cylinders no process of the stack commands, on purpose (they stay in the safe state).
+    /// Without this, the launcher refuses a stack that leaves a cylinder without a commander.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub uncommanded: Vec<String>,
 }
 
 fn default_stale_ticks() -> u64 {
@@ -470,6 +474,17 @@ impl Stack {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(f, format!("must be > 0, got {v}")));
             }
+        }
+        if let Some(name) = self
+            .plant
+            .uncommanded
+            .iter()
+            .find(|c| !excavator::CYLINDERS.contains(&c.as_str()))
+        {
+            return Err(bad(
+                "plant.uncommanded",
+                format!("`{name}` is not a cylinder (boom, arm, bucket)"),
+            ));
         }
         excavator::load::validate(&self.plant.loads).map_err(|e| {
             bad(
