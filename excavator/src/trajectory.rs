@@ -16,6 +16,12 @@ fn default_approach_accel() -> f64 {
     0.2
 }
 
+/// Most one-way strokes a task may ask for: a plan holds two segments per stroke, so an
+/// unbounded count from a stack file would be an unbounded allocation.
+pub const MAX_STROKES: usize = 10_000;
+/// Longest pause between strokes [s].
+pub const MAX_PAUSE_S: f64 = 3600.0;
+
 /// A TCP task, as written in a stack file (`kind = "leveling"` or `kind = "sloping"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
@@ -380,16 +386,16 @@ impl Trajectory {
         finite_pos("accel", accel)?;
         finite_pos("approach_speed", app_v)?;
         finite_pos("approach_accel", app_a)?;
-        if strokes == 0 {
+        if !(1..=MAX_STROKES).contains(&strokes) {
             return Err(TrajectoryError::Invalid {
                 key: "strokes",
-                reason: "must be at least 1".into(),
+                reason: format!("must be in 1..={MAX_STROKES}, got {strokes}"),
             });
         }
-        if !(pause.is_finite() && pause >= 0.0) {
+        if !(pause.is_finite() && (0.0..=MAX_PAUSE_S).contains(&pause)) {
             return Err(TrajectoryError::Invalid {
                 key: "pause",
-                reason: format!("must be a finite number >= 0, got {pause}"),
+                reason: format!("must be a finite number in [0, {MAX_PAUSE_S}] s, got {pause}"),
             });
         }
         let dx = pb.x - pa.x;
@@ -662,6 +668,32 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("sped"), "{e}");
+    }
+
+    #[test]
+    fn stroke_counts_and_pauses_are_bounded() {
+        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let start = kin.inverse(Pose::new(6.0, -1.0, -0.8)).unwrap();
+        for (strokes, pause, key) in [
+            (usize::MAX, 1.0, "strokes"),
+            (MAX_STROKES + 1, 1.0, "strokes"),
+            (2, 1e300, "pause"),
+        ] {
+            let mut t = TaskConfig::default_leveling();
+            if let TaskConfig::Leveling {
+                strokes: s,
+                pause: p,
+                ..
+            } = &mut t
+            {
+                *s = strokes;
+                *p = pause;
+            }
+            match Trajectory::plan(&t, &kin, start) {
+                Err(TrajectoryError::Invalid { key: k, .. }) => assert_eq!(k, key),
+                other => panic!("strokes {strokes}, pause {pause}: {other:?}"),
+            }
+        }
     }
 
     #[test]

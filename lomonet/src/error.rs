@@ -48,6 +48,15 @@ pub enum LmnError {
         #[source]
         source: serde_json::Error,
     },
+    /// A model or weights could not be written as JSON.
+    #[error("cannot write {what} as JSON: {source}")]
+    Serialize {
+        /// What was written.
+        what: String,
+        /// The serde error.
+        #[source]
+        source: serde_json::Error,
+    },
     /// The file format version is not supported.
     #[error("{what}: unsupported format_version {found} (this build reads version {supported})")]
     Version {

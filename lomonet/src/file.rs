@@ -98,7 +98,7 @@ const SCALED: &str = "scaled: s = (v - lower) / (upper - lower)";
 
 impl Lmn {
     /// Serialises the model as pretty JSON (deterministic: fixed field order, BTreeMaps).
-    pub fn to_json_string(&self) -> String {
+    pub fn to_json_string(&self) -> Result<String, LmnError> {
         let nz = self.z_idx.len();
         let p = self.n_params();
         let part = &self.partition;
@@ -153,8 +153,12 @@ impl Lmn {
             training: self.summary.clone(),
             metadata: self.metadata.clone(),
         };
-        // Serialising plain structs of strings/finite floats cannot fail.
-        serde_json::to_string_pretty(&file).unwrap_or_default() + "\n"
+        serde_json::to_string_pretty(&file)
+            .map(|t| t + "\n")
+            .map_err(|source| LmnError::Serialize {
+                what: "model".into(),
+                source,
+            })
     }
 
     /// Parses and validates a model (version, dimensions, finiteness, σ > 0, fingerprint).
@@ -329,7 +333,7 @@ impl Lmn {
 
     /// Writes the model atomically (temporary file in the same folder, then rename).
     pub fn save(&self, path: &Path) -> Result<(), LmnError> {
-        write_atomic(path, self.to_json_string().as_bytes())
+        write_atomic(path, self.to_json_string()?.as_bytes())
     }
 
     /// The current weights as a stand-alone, fingerprint-tagged file (`updates = 0`).
@@ -418,8 +422,13 @@ impl WeightsFile {
     }
 
     /// JSON text (deterministic).
-    pub fn to_json_string(&self) -> String {
-        serde_json::to_string_pretty(self).unwrap_or_default() + "\n"
+    pub fn to_json_string(&self) -> Result<String, LmnError> {
+        serde_json::to_string_pretty(self)
+            .map(|t| t + "\n")
+            .map_err(|source| LmnError::Serialize {
+                what: "weights".into(),
+                source,
+            })
     }
 
     /// Parses and validates.
@@ -434,7 +443,7 @@ impl WeightsFile {
 
     /// Writes atomically.
     pub fn save(&self, path: &Path) -> Result<(), LmnError> {
-        write_atomic(path, self.to_json_string().as_bytes())
+        write_atomic(path, self.to_json_string()?.as_bytes())
     }
 
     /// Loads and validates.

@@ -209,7 +209,7 @@ mod tests {
             smooth.predict(&[0.001])
         );
         // The cut survives a file round trip, with the same fingerprint and outputs.
-        let back = Lmn::from_json_str(&joined.to_json_string()).unwrap();
+        let back = Lmn::from_json_str(&joined.to_json_string().unwrap()).unwrap();
         assert_eq!(back.fingerprint(), joined.fingerprint());
         assert_eq!(back.predict(&[0.001]), joined.predict(&[0.001]));
         assert_ne!(joined.fingerprint(), smooth.fingerprint());

@@ -27,7 +27,7 @@
 //! let model = train(&data, None, &cfg, &mut |_| {})?;
 //! assert_eq!(model.n_models(), 10);
 //! assert!((model.predict(&[0.5]) - 1.0 / 0.6).abs() < 0.02);
-//! let copy = lomonet::Lmn::from_json_str(&model.to_json_string())?;
+//! let copy = lomonet::Lmn::from_json_str(&model.to_json_string()?)?;
 //! assert_eq!(copy.fingerprint(), model.fingerprint());
 //! let mut rls = LocalRls::new(&model, RlsConfig::default())?;
 //! let step = rls.update(&[0.5], 2.0);

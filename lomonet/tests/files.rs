@@ -18,7 +18,7 @@ fn round_trip_is_byte_identical_and_predicts_the_same() {
     m.save(&path).unwrap();
     let back = Lmn::load(&path).unwrap();
     assert_eq!(back, m);
-    assert_eq!(back.to_json_string(), m.to_json_string());
+    assert_eq!(back.to_json_string().unwrap(), m.to_json_string().unwrap());
     assert_eq!(back.fingerprint(), m.fingerprint());
     assert_eq!(
         back.metadata().get("cylinder").map(String::as_str),
@@ -44,7 +44,7 @@ fn training_is_deterministic() {
     let v = data2(500, 22, f2);
     let a = train(&d, Some(&v), &cfg2(25), &mut |_| {}).unwrap();
     let b = train(&d, Some(&v), &cfg2(25), &mut |_| {}).unwrap();
-    assert_eq!(a.to_json_string(), b.to_json_string());
+    assert_eq!(a.to_json_string().unwrap(), b.to_json_string().unwrap());
     let h = hydraulic_data(5000, 1.0, 4);
     let c = lomonet::TrainConfig {
         x_inputs: vec!["speed".into(), "accel".into(), "dp_sys".into()],
@@ -55,7 +55,7 @@ fn training_is_deterministic() {
     };
     let a = train(&h, None, &c, &mut |_| {}).unwrap();
     let b = train(&h, None, &c, &mut |_| {}).unwrap();
-    assert_eq!(a.to_json_string(), b.to_json_string());
+    assert_eq!(a.to_json_string().unwrap(), b.to_json_string().unwrap());
 }
 
 fn err_of(json: &str) -> String {
@@ -65,7 +65,7 @@ fn err_of(json: &str) -> String {
 #[test]
 fn corrupted_truncated_and_nan_files_are_refused() {
     let m = model2(6);
-    let json = m.to_json_string();
+    let json = m.to_json_string().unwrap();
     // Truncated.
     let e = err_of(&json[..json.len() / 2]);
     assert!(e.contains("EOF") && e.contains("line"), "{e}");
@@ -136,9 +136,14 @@ fn weights_export_import_and_fingerprint_mismatch() {
     // Same partition, other weights: accepted.
     let mut m2 = m.clone();
     let mut w2 = w.clone();
-    w2.weights.iter_mut().for_each(|v| *v += 1.0);
+    // +1 on every local model's offset: the validities sum to 1, so every prediction moves by 1.
+    let p = m.n_params();
+    w2.weights.chunks_mut(p).for_each(|llm| llm[0] += 1.0);
     m2.import_weights(&w2).unwrap();
-    assert!((m2.predict(&[0.3, 0.3]) - m.predict(&[0.3, 0.3]) - 1.0).abs() > 0.0);
+    for x in [[0.3, 0.3], [-0.7, 0.1], [0.9, -0.4]] {
+        let moved = m2.predict(&x) - m.predict(&x);
+        assert!((moved - 1.0).abs() < 1e-9, "at {x:?}: moved by {moved}");
+    }
     assert_eq!(
         m2.fingerprint(),
         m.fingerprint(),

@@ -65,7 +65,7 @@ proptest! {
     #[test]
     fn json_round_trip_preserves_predictions(a in -1.0f64..2.0, b in -1.0f64..2.0) {
         let m = model();
-        let back = lomonet::Lmn::from_json_str(&m.to_json_string()).unwrap();
+        let back = lomonet::Lmn::from_json_str(&m.to_json_string().unwrap()).unwrap();
         prop_assert_eq!(back.predict(&[a, b]).to_bits(), m.predict(&[a, b]).to_bits());
     }
 }
