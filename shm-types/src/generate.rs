@@ -57,6 +57,55 @@ fn hex_or_dec(c: &Constant) -> String {
     }
 }
 
+/// A setting's value.
+enum Setting {
+    Count(usize),
+    Flag(bool),
+}
+
+impl Setting {
+    fn md(&self) -> String {
+        match self {
+            Setting::Count(n) => n.to_string(),
+            Setting::Flag(b) => b.to_string(),
+        }
+    }
+    fn py(&self) -> String {
+        match self {
+            Setting::Count(n) => n.to_string(),
+            Setting::Flag(true) => "True".into(),
+            Setting::Flag(false) => "False".into(),
+        }
+    }
+}
+
+/// The publish-subscribe settings every service shares, by their iceoryx2 builder names.
+fn pubsub_settings() -> [(&'static str, Setting); 5] {
+    let q = ServiceQos::SINGLE;
+    [
+        ("max_subscribers", Setting::Count(q.max_subscribers)),
+        ("max_nodes", Setting::Count(q.max_nodes)),
+        (
+            "subscriber_max_buffer_size",
+            Setting::Count(q.subscriber_max_buffer_size),
+        ),
+        (
+            "subscriber_max_borrowed_samples",
+            Setting::Count(q.subscriber_max_borrowed_samples),
+        ),
+        ("enable_safe_overflow", Setting::Flag(q.safe_overflow)),
+    ]
+}
+
+/// The settings of every event service.
+fn event_settings() -> [(&'static str, usize); 3] {
+    [
+        ("max_notifiers", EVENT_QOS.max_notifiers),
+        ("max_listeners", EVENT_QOS.max_listeners),
+        ("max_nodes", EVENT_QOS.max_nodes),
+    ]
+}
+
 /// `CONTRACT.md`'s services section: names, payloads and every service setting.
 pub fn services_md() -> String {
     let mut s = String::new();
@@ -78,7 +127,6 @@ pub fn services_md() -> String {
             x.notes
         );
     }
-    let q = ServiceQos::SINGLE;
     let _ = writeln!(
         s,
         "\nEvery publish-subscribe service is created with these settings (iceoryx2 \
@@ -86,20 +134,8 @@ pub fn services_md() -> String {
          are per service, as listed above:\n"
     );
     let _ = writeln!(s, "| setting | value |\n| --- | ---: |");
-    for (k, v) in [
-        ("max_subscribers", q.max_subscribers.to_string()),
-        ("max_nodes", q.max_nodes.to_string()),
-        (
-            "subscriber_max_buffer_size",
-            q.subscriber_max_buffer_size.to_string(),
-        ),
-        (
-            "subscriber_max_borrowed_samples",
-            q.subscriber_max_borrowed_samples.to_string(),
-        ),
-        ("enable_safe_overflow", q.safe_overflow.to_string()),
-    ] {
-        let _ = writeln!(s, "| `{k}` | {v} |");
+    for (k, v) in pubsub_settings() {
+        let _ = writeln!(s, "| `{k}` | {} |", v.md());
     }
     let _ = writeln!(
         s,
@@ -107,11 +143,7 @@ pub fn services_md() -> String {
          `service_builder(name).event()`), created with:\n"
     );
     let _ = writeln!(s, "| setting | value |\n| --- | ---: |");
-    for (k, v) in [
-        ("max_notifiers", EVENT_QOS.max_notifiers),
-        ("max_listeners", EVENT_QOS.max_listeners),
-        ("max_nodes", EVENT_QOS.max_nodes),
-    ] {
+    for (k, v) in event_settings() {
         let _ = writeln!(s, "| `{k}` | {v} |");
     }
     let _ = writeln!(
@@ -329,23 +361,18 @@ pub fn python_module() -> String {
             x.name, x.payload, x.qos.max_publishers, x.qos.history_size
         );
     }
-    let q = ServiceQos::SINGLE;
     let _ = writeln!(
         s,
-        "}}\n\n# Settings of every publish-subscribe service (max_publishers and history_size: per service)\n\
-         MAX_SUBSCRIBERS = {}\nMAX_NODES = {}\nSUBSCRIBER_MAX_BUFFER_SIZE = {}\n\
-         SUBSCRIBER_MAX_BORROWED_SAMPLES = {}\nENABLE_SAFE_OVERFLOW = {}\n\n\
-         # Settings of every event service\nEVENT_MAX_NOTIFIERS = {}\nEVENT_MAX_LISTENERS = {}\n\
-         EVENT_MAX_NODES = {}\n",
-        q.max_subscribers,
-        q.max_nodes,
-        q.subscriber_max_buffer_size,
-        q.subscriber_max_borrowed_samples,
-        if q.safe_overflow { "True" } else { "False" },
-        EVENT_QOS.max_notifiers,
-        EVENT_QOS.max_listeners,
-        EVENT_QOS.max_nodes,
+        "}}\n\n# Settings of every publish-subscribe service (max_publishers and history_size: per service)"
     );
+    for (k, v) in pubsub_settings() {
+        let _ = writeln!(s, "{} = {}", k.to_uppercase(), v.py());
+    }
+    let _ = writeln!(s, "\n# Settings of every event service");
+    for (k, v) in event_settings() {
+        let _ = writeln!(s, "EVENT_{} = {v}", k.to_uppercase());
+    }
+    s.push('\n');
     for l in layouts() {
         let _ = writeln!(s, "\nclass {}(ctypes.Structure):", l.name);
         let _ = writeln!(s, "    \"\"\"{}\"\"\"\n", summary(l.doc).replace('"', "'"));

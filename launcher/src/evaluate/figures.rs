@@ -151,15 +151,7 @@ fn boom_inverse(e: &Evaluation) -> Result<Chart> {
     let pipeline = FeaturePipeline::from_metadata(golden[0].metadata())?;
     let sc = &e.learning_run;
     let samples = sc.speed_command_pairs(0, pipeline.delay_ticks);
-    let mut dp: Vec<f64> = sc
-        .recording()
-        .states
-        .iter()
-        .map(|s| s.dp_sys)
-        .filter(|x| x.is_finite())
-        .collect();
-    dp.sort_by(f64::total_cmp);
-    let dp_med = dp.get(dp.len() / 2).copied().unwrap_or(0.0);
+    let dp_med = median(sc.recording().states.iter().map(|s| s.dp_sys)).unwrap_or(0.0);
     let (lo, hi) = samples.iter().fold((0.0f64, 0.0f64), |(lo, hi), (v, _)| {
         (lo.min(*v), hi.max(*v))
     });
@@ -214,15 +206,8 @@ fn true_inverse(e: &Evaluation, c: usize, lo: f64, hi: f64) -> Result<Vec<(f64, 
     let machine = MachineConfig::load(&e.spec.file)?;
     let plant = Plant::with_seeds(&machine, e.spec.mode, e.spec.tolerance_seed, 0, true)?;
     let truths = &e.learning_run.recording().truths;
-    let pose: [f64; N_CYLINDERS] = std::array::from_fn(|i| {
-        let mut s: Vec<f64> = truths
-            .iter()
-            .map(|t| t.s[i])
-            .filter(|x| x.is_finite())
-            .collect();
-        s.sort_by(f64::total_cmp);
-        s.get(s.len() / 2).copied().unwrap_or(f64::NAN)
-    });
+    let pose: [f64; N_CYLINDERS] =
+        std::array::from_fn(|i| median(truths.iter().map(|t| t.s[i])).unwrap_or(f64::NAN));
     if pose.iter().any(|x| !x.is_finite()) {
         anyhow::bail!("{}: no plant truth recorded", e.learning_run.file());
     }
@@ -234,4 +219,11 @@ fn true_inverse(e: &Evaluation, c: usize, lo: f64, hi: f64) -> Result<Vec<(f64, 
         .filter(|(v, _)| (lo..=hi).contains(v))
         .map(|(v, u)| (1e3 * v, u))
         .collect())
+}
+
+/// The median of the finite values, if there are any.
+fn median(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied()
 }

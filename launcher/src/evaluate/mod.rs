@@ -203,19 +203,12 @@ fn evaluate_one(
         held_scored.push(scored);
     }
     for (s, scoring) in [Scoring::Smoothed, Scoring::Truth].into_iter().enumerate() {
-        let fits = |sc: &Scored, models: &[Lmn; N_CYLINDERS]| -> Result<[Fit; N_CYLINDERS]> {
-            Ok([
-                sc.fit(0, &models[0], scoring)?,
-                sc.fit(1, &models[1], scoring)?,
-                sc.fit(2, &models[2], scoring)?,
-            ])
-        };
         // Rows: golden in-sample, adapted in-sample, then golden and adapted on each held-out.
-        accuracy[s].push(fits(&fixed_sc, &golden)?);
-        accuracy[s].push(fits(&learn_sc, &adapted)?);
+        accuracy[s].push(fixed_sc.fits(&golden, scoring)?);
+        accuracy[s].push(learn_sc.fits(&adapted, scoring)?);
         for sc in &held_scored {
-            accuracy[s].push(fits(sc, &golden)?);
-            accuracy[s].push(fits(sc, &adapted)?);
+            accuracy[s].push(sc.fits(&golden, scoring)?);
+            accuracy[s].push(sc.fits(&adapted, scoring)?);
         }
     }
     let mut bad_data = Vec::new();
@@ -245,11 +238,7 @@ fn evaluate_one(
         let mut accuracy: [Vec<[Fit; N_CYLINDERS]>; 2] = [Vec::new(), Vec::new()];
         for (s, scoring) in [Scoring::Smoothed, Scoring::Truth].into_iter().enumerate() {
             for models in [&golden, &adapted, &published] {
-                accuracy[s].push([
-                    clean_sc.fit(0, &models[0], scoring)?,
-                    clean_sc.fit(1, &models[1], scoring)?,
-                    clean_sc.fit(2, &models[2], scoring)?,
-                ]);
+                accuracy[s].push(clean_sc.fits(models, scoring)?);
             }
         }
         bad_data.push(BadDataResult {

@@ -97,6 +97,19 @@ impl Scored {
     }
 
     /// How well `model` (cylinder `c`) predicts the commands of the tracking phase.
+    /// [`Scored::fit`] of every cylinder's model.
+    pub fn fits(
+        &self,
+        models: &[Lmn; N_CYLINDERS],
+        scoring: Scoring,
+    ) -> Result<[Fit; N_CYLINDERS]> {
+        Ok([
+            self.fit(0, &models[0], scoring)?,
+            self.fit(1, &models[1], scoring)?,
+            self.fit(2, &models[2], scoring)?,
+        ])
+    }
+
     pub fn fit(&self, c: usize, model: &Lmn, scoring: Scoring) -> Result<Fit> {
         let p = FeaturePipeline::from_metadata(model.metadata())
             .with_context(|| format!("the {} model", cylinder_name(c)))?;

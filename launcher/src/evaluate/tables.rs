@@ -30,6 +30,21 @@ pub const BAD_DATA_WEIGHTS: [&str; 3] = [
     "published after the fault",
 ];
 
+/// A table's header and rule: three leading columns, one per cylinder, perhaps one more.
+fn head(leading: &str, last: Option<&str>) -> String {
+    let mut header = leading.to_string();
+    let mut rule = String::from("| --- | --- | --- |");
+    for c in 0..N_CYLINDERS {
+        header.push_str(&format!(" {} |", cylinder_name(c)));
+        rule.push_str(" --- |");
+    }
+    if let Some(last) = last {
+        header.push_str(&format!(" {last} |"));
+        rule.push_str(" --- |");
+    }
+    format!("{header}\n{rule}")
+}
+
 /// Mean and worst of a set of values (NaN-free input expected; NaN shows as such).
 fn mean_max(x: &[f64]) -> (f64, f64) {
     let mean = x.iter().sum::<f64>() / x.len().max(1) as f64;
@@ -158,13 +173,7 @@ pub fn report(
     .enumerate()
     {
         writeln!(s, "## {title}\n\n{what}\n")?;
-        let mut header = String::from("| machine | weights | data |");
-        let mut rule = String::from("| --- | --- | --- |");
-        for c in 0..N_CYLINDERS {
-            write!(header, " {} |", cylinder_name(c))?;
-            rule.push_str(" --- |");
-        }
-        writeln!(s, "{header}\n{rule}")?;
+        writeln!(s, "{}", head("| machine | weights | data |", None))?;
         for m in machines {
             let es = of(evals, m);
             for (r, (weights, data)) in accuracy_rows(cfg).iter().enumerate() {
@@ -186,15 +195,14 @@ pub fn report(
          speed. Convergence: seconds from the first RLS update (during the approach) until the \
          trailing {CONVERGENCE_WINDOW_S:.0} s RMSE stays within {CONVERGENCE_FACTOR}× its final value.\n"
     )?;
-    let mut header = String::from("| machine | weights | run |");
-    let mut rule = String::from("| --- | --- | --- |");
-    for c in 0..N_CYLINDERS {
-        write!(header, " {} |", cylinder_name(c))?;
-        rule.push_str(" --- |");
-    }
-    header.push_str(" convergence boom / arm / bucket |");
-    rule.push_str(" --- |");
-    writeln!(s, "{header}\n{rule}")?;
+    writeln!(
+        s,
+        "{}",
+        head(
+            "| machine | weights | run |",
+            Some("convergence boom / arm / bucket")
+        )
+    )?;
     let tracking_row = |runs: &[&RunResult]| -> String {
         let mut line = String::new();
         for c in 0..N_CYLINDERS {
@@ -317,15 +325,14 @@ fn bad_data(
         writeln!(s, "- **{}**: {}", b.name, b.about)?;
     }
     writeln!(s)?;
-    let mut header = String::from("| machine | fault | weights |");
-    let mut rule = String::from("| --- | --- | --- |");
-    for c in 0..N_CYLINDERS {
-        write!(header, " {} |", cylinder_name(c))?;
-        rule.push_str(" --- |");
-    }
-    header.push_str(" tracking during the fault boom / arm / bucket |");
-    rule.push_str(" --- |");
-    writeln!(s, "{header}\n{rule}")?;
+    writeln!(
+        s,
+        "{}",
+        head(
+            "| machine | fault | weights |",
+            Some("tracking during the fault boom / arm / bucket")
+        )
+    )?;
     for m in machines {
         let es = of(evals, m);
         for (i, b) in cfg.bad_data.iter().enumerate() {
