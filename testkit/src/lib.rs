@@ -13,8 +13,13 @@
 //!
 //! Only the thread inside `count_allocations` is counted, so the test harness and tests running
 //! in parallel threads cannot disturb the result.
+//!
+//! [`fuzz`] holds what the crates' `tests/fuzz.rs` share: the case count, the mutations of real
+//! input files and the check that an error names its file.
 
 #![warn(missing_docs)]
+
+pub mod fuzz;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
