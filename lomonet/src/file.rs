@@ -322,13 +322,7 @@ impl Lmn {
     /// Loads and validates a model file.
     pub fn load(path: &Path) -> Result<Lmn, LmnError> {
         let s = read(path)?;
-        Self::from_json_named(&s, &path.display().to_string()).map_err(|e| match e {
-            LmnError::InvalidField { field, reason } => LmnError::InvalidField {
-                field,
-                reason: format!("{reason} (in {})", path.display()),
-            },
-            other => other,
-        })
+        Self::from_json_named(&s, &path.display().to_string()).map_err(|e| in_file(e, path))
     }
 
     /// Writes the model atomically (temporary file in the same folder, then rename).
@@ -401,7 +395,8 @@ impl WeightsFile {
                 supported: WEIGHTS_FORMAT_VERSION,
             });
         }
-        if self.weights.len() != self.n_models * self.n_params {
+        // Checked: a file's n_models × n_params can overflow (and wrap to its length).
+        if self.n_models.checked_mul(self.n_params) != Some(self.weights.len()) {
             return Err(LmnError::field(
                 "weights",
                 format!(
@@ -453,8 +448,26 @@ impl WeightsFile {
             what: path.display().to_string(),
             source,
         })?;
-        w.validate()?;
+        w.validate().map_err(|e| in_file(e, path))?;
         Ok(w)
+    }
+}
+
+/// Names `path` in a validation error of its content (the parse and I/O errors already do).
+fn in_file(e: LmnError, path: &Path) -> LmnError {
+    match e {
+        LmnError::InvalidField { field, reason } => LmnError::InvalidField {
+            field,
+            reason: format!("{reason} (in {})", path.display()),
+        },
+        LmnError::Version {
+            found, supported, ..
+        } => LmnError::Version {
+            what: path.display().to_string(),
+            found,
+            supported,
+        },
+        other => other,
     }
 }
 
@@ -536,5 +549,32 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("format_version 2"));
+    }
+
+    /// Fuzz finding (`weights_mutations`, a deleted line): a weights file whose content was
+    /// invalid gave an error without the file's name.
+    #[test]
+    fn weights_load_errors_name_the_file() {
+        let dir = std::env::temp_dir().join(format!("lomonet-wnames-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("boom.weights.json");
+        for text in [
+            r#"{"format_version":1,"fingerprint":1,"n_models":2,"n_params":2,"weights":[0.0],"updates":0}"#,
+            r#"{"format_version":2,"fingerprint":1,"n_models":1,"n_params":1,"weights":[0.0],"updates":0}"#,
+        ] {
+            std::fs::write(&p, text).unwrap();
+            let e = WeightsFile::load(&p).unwrap_err().to_string();
+            assert!(e.contains(&p.display().to_string()), "{e}");
+        }
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    /// n_models × n_params overflowing usize wrapped to the length of the weights in a release
+    /// build (2^63 × 2 = 0 took an empty list) and panicked in a debug build.
+    #[test]
+    fn weights_shape_overflow_is_refused() {
+        let text = r#"{"format_version":1,"fingerprint":1,"n_models":9223372036854775808,"n_params":2,"weights":[],"updates":0}"#;
+        let e = WeightsFile::from_json_str(text).unwrap_err().to_string();
+        assert!(e.contains("n_models × n_params"), "{e}");
     }
 }
