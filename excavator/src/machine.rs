@@ -322,6 +322,13 @@ pub struct MachineConfig {
     pub randomisation: Randomisation,
 }
 
+/// Largest magnitude of any value of a machine file: far beyond every physical value of the
+/// file (≤ 10⁴ in its units), small enough that the plant's products of them stay finite.
+const MAX_MAGNITUDE: f64 = 1e6;
+/// Smallest value of a quantity that must be > 0: the plant divides by areas, time constants
+/// and flows, and a subnormal or tiny one overflows to infinity.
+const MIN_POSITIVE: f64 = 1e-6;
+
 /// Collects the first validation failure with its key path.
 struct Checker<'a> {
     origin: &'a str,
@@ -336,18 +343,31 @@ impl Checker<'_> {
         }
     }
     fn finite(&self, key: &str, v: f64) -> Result<(), MachineError> {
-        if v.is_finite() {
-            Ok(())
-        } else {
+        if !v.is_finite() {
             Err(self.err(key, format!("must be a finite number, got {v}")))
+        } else if v.abs() > MAX_MAGNITUDE {
+            Err(self.err(
+                key,
+                format!("must be at most {MAX_MAGNITUDE:e} in magnitude, got {v}"),
+            ))
+        } else {
+            Ok(())
         }
     }
     fn positive(&self, key: &str, v: f64) -> Result<(), MachineError> {
         self.finite(key, v)?;
-        if v > 0.0 {
+        if v >= MIN_POSITIVE {
             Ok(())
         } else {
-            Err(self.err(key, format!("must be > 0, got {v}")))
+            Err(self.err(key, format!("must be ≥ {MIN_POSITIVE:e} (> 0), got {v}")))
+        }
+    }
+    /// 0 (none), or a value that [`Checker::positive`] accepts.
+    fn zero_or_positive(&self, key: &str, v: f64) -> Result<(), MachineError> {
+        if v == 0.0 {
+            Ok(())
+        } else {
+            self.positive(key, v)
         }
     }
     fn non_negative(&self, key: &str, v: f64) -> Result<(), MachineError> {
@@ -554,9 +574,9 @@ impl MachineConfig {
 
         let s = &self.sensors;
         c.non_negative("sensors.position_noise_m", s.position_noise_m)?;
-        c.non_negative("sensors.position_quantum_m", s.position_quantum_m)?;
+        c.zero_or_positive("sensors.position_quantum_m", s.position_quantum_m)?;
         c.non_negative("sensors.pressure_noise_bar", s.pressure_noise_bar)?;
-        c.non_negative("sensors.pressure_quantum_bar", s.pressure_quantum_bar)?;
+        c.zero_or_positive("sensors.pressure_quantum_bar", s.pressure_quantum_bar)?;
 
         let r = &self.randomisation;
         c.in_range("randomisation.gain_rel", r.gain_rel, 0.0, 0.5)?;
@@ -633,6 +653,20 @@ mod tests {
         assert_eq!(key_of(e), "hydraulics.relief_bar");
         let e = with("boom_kg = 900.0", "boom_kg = inf").unwrap_err();
         assert_eq!(key_of(e), "masses.boom_kg");
+    }
+
+    /// Fuzz finding (`machine_mutations`): finite extremes passed validation and made the
+    /// plant's pressures or measured lengths infinite within 50 ms.
+    #[test]
+    fn huge_and_tiny_values_are_refused() {
+        let e = with("boom_kg = 900.0", "boom_kg = 1e308").unwrap_err();
+        assert_eq!(key_of(e), "masses.boom_kg");
+        let e = with("area_a = 0.0104", "area_a = 1e-320").unwrap_err();
+        assert_eq!(key_of(e), "cylinders.arm.area_a");
+        let e = with("position_quantum_m = 0.0001", "position_quantum_m = 1e-320").unwrap_err();
+        assert_eq!(key_of(e), "sensors.position_quantum_m");
+        // 0 still means no quantisation.
+        with("position_quantum_m = 0.0001", "position_quantum_m = 0.0").unwrap();
     }
 
     #[test]
