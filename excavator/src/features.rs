@@ -70,6 +70,11 @@ const WINDOW: &str = "smoother_half_window";
 const DP_LOWPASS: &str = "dp_sys_lowpass_hz";
 
 impl FeaturePipeline {
+    /// Longest dead time a model file may declare [ticks]: 10 s at the 10 ms period, far
+    /// beyond any hydraulic dead time, and small enough that dead time + smoother lag (the
+    /// learner's alignment) cannot overflow.
+    pub const MAX_DELAY_TICKS: usize = 1000;
+
     /// The pipeline `xcav train` writes for cylinder `cylinder` (0 boom, 1 arm, 2 bucket), with
     /// the dead time it found; windows as measured (module docs).
     pub fn for_training(cylinder: usize, delay_ticks: usize, min_speed: f64) -> Self {
@@ -111,6 +116,13 @@ impl FeaturePipeline {
             value: value.to_string(),
             reason,
         };
+        if p.delay_ticks > Self::MAX_DELAY_TICKS {
+            return Err(FeatureError::Invalid {
+                key: DELAY,
+                value: p.delay_ticks.to_string(),
+                reason: "exceeds FeaturePipeline::MAX_DELAY_TICKS (1000)",
+            });
+        }
         if !(p.min_speed.is_finite() && p.min_speed >= 0.0) {
             return Err(bad(MIN_SPEED, p.min_speed, "must be ≥ 0 and finite"));
         }
@@ -190,5 +202,21 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("metadata.smoother_half_window"), "{e}");
+    }
+
+    /// Fuzz finding (`model_pipeline_metadata`): `delay_ticks = 18446744073709551615` was
+    /// accepted, and the learner's dead time + smoother lag wrapped around to a small number.
+    #[test]
+    fn huge_delay_is_refused() {
+        let mut m = BTreeMap::new();
+        FeaturePipeline::for_training(0, 17, 0.004).to_metadata(&mut m);
+        m.insert("delay_ticks".into(), usize::MAX.to_string());
+        let e = FeaturePipeline::from_metadata(&m).unwrap_err().to_string();
+        assert!(e.contains("metadata.delay_ticks"), "{e}");
+        m.insert(
+            "delay_ticks".into(),
+            FeaturePipeline::MAX_DELAY_TICKS.to_string(),
+        );
+        assert!(FeaturePipeline::from_metadata(&m).is_ok());
     }
 }
