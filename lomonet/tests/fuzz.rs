@@ -184,7 +184,9 @@ proptest! {
     #[test]
     fn model_mutations(case in fuzz::mutated(3)) {
         let seeds = golden_texts();
-        load_model(&TempFile::new("fuzz-model.json"), &case.apply(&seeds[case.seed]))?;
+        let seed = &seeds[case.seed];
+        let r = load_model(&TempFile::new("fuzz-model.json"), &case.apply(seed));
+        fuzz::explained(r, || case.describe(seed))?;
     }
 
     #[test]
@@ -197,7 +199,9 @@ proptest! {
     fn weights_mutations(case in fuzz::mutated(3)) {
         let file = TempFile::new("boom.weights.json");
         let seeds = golden_weights();
-        load_weights(file.write(&case.apply(&seeds[case.seed])), golden_models())?;
+        let seed = &seeds[case.seed];
+        let r = load_weights(file.write(&case.apply(seed)), golden_models());
+        fuzz::explained(r, || case.describe(seed))?;
     }
 
     #[test]
@@ -209,7 +213,9 @@ proptest! {
     #[test]
     fn csv_mutations(case in fuzz::mutated(1), with_output in any::<bool>()) {
         let file = TempFile::new("fuzz-data.csv");
-        load_csv(file.write(&case.apply(&csv_seed())), with_output)?;
+        let seed = csv_seed();
+        let r = load_csv(file.write(&case.apply(&seed)), with_output);
+        fuzz::explained(r, || case.describe(&seed))?;
     }
 }
 

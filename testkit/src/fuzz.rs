@@ -210,6 +210,58 @@ impl Mutated {
             .iter()
             .fold(seed.to_vec(), |text, m| apply(&text, m))
     }
+
+    /// What every mutation changed, for a failure message: the line and the bytes before and
+    /// after (the raw positions of `Debug` do not say which field was hit).
+    pub fn describe(&self, seed: &[u8]) -> String {
+        let mut text = seed.to_vec();
+        let mut out = Vec::new();
+        for m in &self.mutations {
+            let next = apply(&text, m);
+            out.push(format!("{m:?}: {}", diff(&text, &next)));
+            text = next;
+        }
+        out.join("; ")
+    }
+}
+
+/// Where `after` differs from `before`: the line and the changed bytes of each (shortened).
+pub fn diff(before: &[u8], after: &[u8]) -> String {
+    let p = before.iter().zip(after).take_while(|(a, b)| a == b).count();
+    let max_s = before.len().min(after.len()) - p;
+    let s = before
+        .iter()
+        .rev()
+        .zip(after.iter().rev())
+        .take(max_s)
+        .take_while(|(a, b)| a == b)
+        .count();
+    let line = before[..p].iter().filter(|&&c| c == b'\n').count() + 1;
+    let show = |t: &[u8]| {
+        let t = String::from_utf8_lossy(t);
+        let short: String = t.chars().take(80).collect();
+        if short.len() < t.len() {
+            format!("{short:?}… ({} bytes)", t.len())
+        } else {
+            format!("{short:?}")
+        }
+    };
+    format!(
+        "line {line}: {} -> {}",
+        show(&before[p..before.len() - s]),
+        show(&after[p..after.len() - s])
+    )
+}
+
+/// Adds `context` (e.g. [`Mutated::describe`]) to the message of a failed case.
+pub fn explained<T>(
+    r: Result<T, TestCaseError>,
+    context: impl FnOnce() -> String,
+) -> Result<T, TestCaseError> {
+    r.map_err(|e| match e {
+        TestCaseError::Fail(m) => TestCaseError::fail(format!("{m}\n  case: {}", context())),
+        other => other,
+    })
 }
 
 /// Structured cases over `n_seeds` seed files.
@@ -449,6 +501,16 @@ mod tests {
         assert_eq!(error_chain(&e), "reading: /tmp/x.toml: gone");
         assert!(check_names_file(&e, Path::new("/tmp/x.toml")).is_ok());
         assert!(check_names_file(&e, Path::new("/tmp/y.toml")).is_err());
+    }
+
+    #[test]
+    fn diff_names_the_changed_line() {
+        assert_eq!(
+            diff(b"a = 1\nb = 2\n", b"a = 1\nb = nan\n"),
+            "line 2: \"2\" -> \"nan\""
+        );
+        assert_eq!(diff(b"ab", b"ab"), "line 1: \"\" -> \"\"");
+        assert_eq!(diff(b"abc", b"a"), "line 1: \"bc\" -> \"\"");
     }
 
     #[test]
