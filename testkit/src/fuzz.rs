@@ -227,15 +227,26 @@ impl Mutated {
 
 /// Where `after` differs from `before`: the line and the changed bytes of each (shortened).
 pub fn diff(before: &[u8], after: &[u8]) -> String {
-    let p = before.iter().zip(after).take_while(|(a, b)| a == b).count();
+    if before == after {
+        return "no change".into();
+    }
+    let mut p = before.iter().zip(after).take_while(|(a, b)| a == b).count();
     let max_s = before.len().min(after.len()) - p;
-    let s = before
+    let mut s = before
         .iter()
         .rev()
         .zip(after.iter().rev())
         .take(max_s)
         .take_while(|(a, b)| a == b)
         .count();
+    // Widen to whole tokens: `0.2 -> 0x10`, not `.2 -> x10`.
+    let token = |c: u8| c.is_ascii_alphanumeric() || matches!(c, b'.' | b'_' | b'+' | b'-');
+    while p > 0 && token(before[p - 1]) {
+        p -= 1;
+    }
+    while s > 0 && token(before[before.len() - s]) && token(after[after.len() - s]) {
+        s -= 1;
+    }
     let line = before[..p].iter().filter(|&&c| c == b'\n').count() + 1;
     let show = |t: &[u8]| {
         let t = String::from_utf8_lossy(t);
@@ -509,8 +520,12 @@ mod tests {
             diff(b"a = 1\nb = 2\n", b"a = 1\nb = nan\n"),
             "line 2: \"2\" -> \"nan\""
         );
-        assert_eq!(diff(b"ab", b"ab"), "line 1: \"\" -> \"\"");
-        assert_eq!(diff(b"abc", b"a"), "line 1: \"bc\" -> \"\"");
+        assert_eq!(diff(b"ab", b"ab"), "no change");
+        assert_eq!(
+            diff(b"x = 0.2,", b"x = 0x10,"),
+            "line 1: \"0.2\" -> \"0x10\""
+        );
+        assert_eq!(diff(b"[abc]", b"[a]"), "line 1: \"abc\" -> \"a\"");
     }
 
     #[test]
