@@ -61,6 +61,116 @@ pub enum ExcitationConfig {
     },
 }
 
+/// Longest multisine period [s]: the crest factor is scanned over one period.
+pub const MAX_MULTISINE_PERIOD_S: f64 = 600.0;
+/// Most harmonics of one multisine (all cylinders together).
+pub const MAX_HARMONICS: usize = 1000;
+
+/// The harmonics `k_lo..=k_hi` of a multisine band (frequencies k / period).
+fn harmonics(f_min: f64, f_max: f64, period: f64) -> (usize, usize) {
+    (
+        (f_min * period).ceil().max(1.0) as usize,
+        (f_max * period).floor() as usize,
+    )
+}
+
+impl ExcitationConfig {
+    /// Checks the settings for sample period `dt` without building the signal (what
+    /// [`Excitation::new`] refuses, this refuses).
+    pub fn validate(&self, dt: f64) -> Result<(), ExcitationError> {
+        check_pos("dt", dt)?;
+        match self {
+            ExcitationConfig::Aprbs {
+                hold_min,
+                hold_max,
+                amplitude,
+                cylinders,
+                zero_probability,
+            } => {
+                check_pos("hold_min", *hold_min)?;
+                check_pos("hold_max", *hold_max)?;
+                if hold_max < hold_min {
+                    return Err(bad("hold_max", "must be >= hold_min"));
+                }
+                check_pos("amplitude", *amplitude)?;
+                if *amplitude > 100.0 {
+                    return Err(bad("amplitude", "must be <= 100 %"));
+                }
+                if !(0.0..1.0).contains(zero_probability) {
+                    return Err(bad("zero_probability", "must be in [0, 1)"));
+                }
+                check_cylinders(cylinders)?;
+            }
+            ExcitationConfig::Multisine {
+                f_min,
+                f_max,
+                period,
+                amplitude,
+                cylinders,
+            } => {
+                check_pos("f_min", *f_min)?;
+                check_pos("f_max", *f_max)?;
+                check_pos("period", *period)?;
+                if f_min > f_max {
+                    return Err(bad("f_min", "must not exceed f_max"));
+                }
+                // Building the signal scans one period for its peak, over every harmonic.
+                if *period > MAX_MULTISINE_PERIOD_S {
+                    return Err(bad(
+                        "period",
+                        format!("must be at most {MAX_MULTISINE_PERIOD_S} s"),
+                    ));
+                }
+                check_pos("amplitude", *amplitude)?;
+                if *amplitude > 100.0 {
+                    return Err(bad("amplitude", "must be <= 100 %"));
+                }
+                if *f_max * dt >= 0.5 {
+                    return Err(bad("f_max", "must be below the Nyquist frequency 1/(2 dt)"));
+                }
+                let on = check_cylinders(cylinders)?;
+                let (k_lo, k_hi) = harmonics(*f_min, *f_max, *period);
+                let n_on = on.iter().filter(|x| **x).count();
+                if k_hi < k_lo + n_on - 1 {
+                    return Err(bad(
+                        "period",
+                        "too short for the band: fewer harmonics than cylinders",
+                    ));
+                }
+                if k_hi - k_lo + 1 > MAX_HARMONICS {
+                    return Err(bad(
+                        "period",
+                        format!(
+                            "(f_max − f_min) · period gives more than {MAX_HARMONICS} harmonics"
+                        ),
+                    ));
+                }
+            }
+            ExcitationConfig::Staircase {
+                from,
+                amplitude,
+                levels,
+                ramp_s,
+                hold_s,
+                cylinders,
+            } => {
+                check_pos("from", *from)?;
+                check_pos("amplitude", *amplitude)?;
+                check_pos("ramp_s", *ramp_s)?;
+                check_pos("hold_s", *hold_s)?;
+                if *amplitude > 100.0 || amplitude < from {
+                    return Err(bad("amplitude", "must be in [from, 100] %"));
+                }
+                if !(2..=100).contains(levels) {
+                    return Err(bad("levels", "must be in [2, 100]"));
+                }
+                check_cylinders(cylinders)?;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Invalid excitation settings.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[error("excitation: invalid `{key}`: {reason}")]
@@ -143,7 +253,7 @@ pub struct Excitation {
 impl Excitation {
     /// Build from its config; `dt` is the sample period (for the multisine crest factor).
     pub fn new(cfg: &ExcitationConfig, seed: u64, dt: f64) -> Result<Excitation, ExcitationError> {
-        check_pos("dt", dt)?;
+        cfg.validate(dt)?;
         match cfg {
             ExcitationConfig::Aprbs {
                 hold_min,
@@ -152,18 +262,6 @@ impl Excitation {
                 cylinders,
                 zero_probability,
             } => {
-                check_pos("hold_min", *hold_min)?;
-                check_pos("hold_max", *hold_max)?;
-                if hold_max < hold_min {
-                    return Err(bad("hold_max", "must be >= hold_min"));
-                }
-                check_pos("amplitude", *amplitude)?;
-                if *amplitude > 100.0 {
-                    return Err(bad("amplitude", "must be <= 100 %"));
-                }
-                if !(0.0..1.0).contains(zero_probability) {
-                    return Err(bad("zero_probability", "must be in [0, 1)"));
-                }
                 let on = check_cylinders(cylinders)?;
                 Ok(Excitation {
                     on,
@@ -183,26 +281,9 @@ impl Excitation {
                 amplitude,
                 cylinders,
             } => {
-                check_pos("f_min", *f_min)?;
-                check_pos("f_max", *f_max)?;
-                check_pos("period", *period)?;
-                check_pos("amplitude", *amplitude)?;
-                if *amplitude > 100.0 {
-                    return Err(bad("amplitude", "must be <= 100 %"));
-                }
-                if *f_max * dt >= 0.5 {
-                    return Err(bad("f_max", "must be below the Nyquist frequency 1/(2 dt)"));
-                }
                 let on = check_cylinders(cylinders)?;
-                let k_lo = (f_min * period).ceil().max(1.0) as usize;
-                let k_hi = (f_max * period).floor() as usize;
+                let (k_lo, k_hi) = harmonics(*f_min, *f_max, *period);
                 let n_on = on.iter().filter(|x| **x).count();
-                if k_hi < k_lo + n_on - 1 {
-                    return Err(bad(
-                        "period",
-                        "too short for the band: fewer harmonics than cylinders",
-                    ));
-                }
                 let mut terms: [Vec<(f64, f64)>; 3] = Default::default();
                 let mut slot = 0;
                 for (c, t) in terms.iter_mut().enumerate() {
@@ -249,16 +330,6 @@ impl Excitation {
                 hold_s,
                 cylinders,
             } => {
-                check_pos("from", *from)?;
-                check_pos("amplitude", *amplitude)?;
-                check_pos("ramp_s", *ramp_s)?;
-                check_pos("hold_s", *hold_s)?;
-                if *amplitude > 100.0 || amplitude < from {
-                    return Err(bad("amplitude", "must be in [from, 100] %"));
-                }
-                if !(2..=100).contains(levels) {
-                    return Err(bad("levels", "must be in [2, 100]"));
-                }
                 let on = check_cylinders(cylinders)?;
                 let level = |j: usize| from + (amplitude - from) * j as f64 / (*levels - 1) as f64;
                 let mut targets = Vec::with_capacity(4 * levels);
@@ -594,5 +665,25 @@ mod tests {
         assert_eq!(g.filter(s, [-30.0, 0.0, 0.0])[0], -30.0);
         assert_eq!(g.filter(s, [30.0, 0.0, 0.0])[0], -50.0);
         assert_eq!(g.interventions(), 2);
+    }
+
+    /// Fuzz finding (`stack_mutations` with the exciter's construction): `period = 1e308`
+    /// passed the checks and building the signal collected ~usize::MAX harmonics (the test
+    /// process was killed for its memory).
+    #[test]
+    fn multisine_period_and_band_are_bounded() {
+        let ms = |f_min, f_max, period| ExcitationConfig::Multisine {
+            f_min,
+            f_max,
+            period,
+            amplitude: 80.0,
+            cylinders: vec![0, 1, 2],
+        };
+        let key = |c: ExcitationConfig| c.validate(0.01).unwrap_err().key;
+        assert_eq!(key(ms(0.05, 2.0, 1e308)), "period");
+        assert_eq!(key(ms(0.05, 40.0, 600.0)), "period", "too many harmonics");
+        assert_eq!(key(ms(1e308, 2.0, 40.0)), "f_min");
+        assert!(Excitation::new(&ms(0.05, 2.0, 1e308), 0, 0.01).is_err());
+        assert!(Excitation::new(&ms(0.05, 2.0, 40.0), 0, 0.01).is_ok());
     }
 }

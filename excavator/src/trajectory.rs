@@ -167,6 +167,52 @@ impl TaskConfig {
         }
     }
 
+    /// Checks the task's own values (finite, in range, a stroke of at least 1 mm); whether the
+    /// path is reachable needs the machine ([`Trajectory::plan`]).
+    pub fn validate(&self) -> Result<(), TrajectoryError> {
+        let (pa, pb, speed, accel, strokes, pause, app_v, app_a) = self.parts();
+        for (k, v) in [
+            ("x_start", pa.x),
+            ("x_end", pb.x),
+            ("z", pa.z),
+            ("z_end", pb.z),
+            ("bucket_angle", pa.phi),
+        ] {
+            if !v.is_finite() {
+                return Err(TrajectoryError::Invalid {
+                    key: k,
+                    reason: format!("must be finite, got {v}"),
+                });
+            }
+        }
+        finite_pos("speed", speed)?;
+        finite_pos("accel", accel)?;
+        finite_pos("approach_speed", app_v)?;
+        finite_pos("approach_accel", app_a)?;
+        if !(1..=MAX_STROKES).contains(&strokes) {
+            return Err(TrajectoryError::Invalid {
+                key: "strokes",
+                reason: format!("must be in 1..={MAX_STROKES}, got {strokes}"),
+            });
+        }
+        if !(pause.is_finite() && (0.0..=MAX_PAUSE_S).contains(&pause)) {
+            return Err(TrajectoryError::Invalid {
+                key: "pause",
+                reason: format!("must be a finite number in [0, {MAX_PAUSE_S}] s, got {pause}"),
+            });
+        }
+        let dx = pb.x - pa.x;
+        let dz = pb.z - pa.z;
+        let d = (dx * dx + dz * dz).sqrt();
+        if d < 1e-3 {
+            return Err(TrajectoryError::Invalid {
+                key: "x_end",
+                reason: "stroke shorter than 1 mm".into(),
+            });
+        }
+        Ok(())
+    }
+
     /// Height of the design surface at reach `x` (the line extended).
     pub fn surface_z(&self, x: f64) -> f64 {
         match *self {
@@ -367,46 +413,11 @@ impl Trajectory {
         kin: &Kinematics,
         start: [f64; 3],
     ) -> Result<Trajectory, TrajectoryError> {
+        task.validate()?;
         let (pa, pb, speed, accel, strokes, pause, app_v, app_a) = task.parts();
-        for (k, v) in [
-            ("x_start", pa.x),
-            ("x_end", pb.x),
-            ("z", pa.z),
-            ("z_end", pb.z),
-            ("bucket_angle", pa.phi),
-        ] {
-            if !v.is_finite() {
-                return Err(TrajectoryError::Invalid {
-                    key: k,
-                    reason: format!("must be finite, got {v}"),
-                });
-            }
-        }
-        finite_pos("speed", speed)?;
-        finite_pos("accel", accel)?;
-        finite_pos("approach_speed", app_v)?;
-        finite_pos("approach_accel", app_a)?;
-        if !(1..=MAX_STROKES).contains(&strokes) {
-            return Err(TrajectoryError::Invalid {
-                key: "strokes",
-                reason: format!("must be in 1..={MAX_STROKES}, got {strokes}"),
-            });
-        }
-        if !(pause.is_finite() && (0.0..=MAX_PAUSE_S).contains(&pause)) {
-            return Err(TrajectoryError::Invalid {
-                key: "pause",
-                reason: format!("must be a finite number in [0, {MAX_PAUSE_S}] s, got {pause}"),
-            });
-        }
         let dx = pb.x - pa.x;
         let dz = pb.z - pa.z;
         let d = (dx * dx + dz * dz).sqrt();
-        if d < 1e-3 {
-            return Err(TrajectoryError::Invalid {
-                key: "x_end",
-                reason: "stroke shorter than 1 mm".into(),
-            });
-        }
         kin.check_strokes(start).map_err(TrajectoryError::Start)?;
 
         // Every centimetre of the line must be inside the strokes.
