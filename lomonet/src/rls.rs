@@ -47,7 +47,8 @@ impl Default for RlsConfig {
 }
 
 impl RlsConfig {
-    fn validate(&self) -> Result<(), LmnError> {
+    /// Checks the ranges (what [`LocalRls::new`] refuses, this refuses), naming the setting.
+    pub fn validate(&self) -> Result<(), LmnError> {
         if !(self.forgetting > 0.0 && self.forgetting <= 1.0) {
             return Err(LmnError::config(
                 "forgetting",
