@@ -486,6 +486,14 @@ impl Stack {
                 format!("`{name}` is not a cylinder (boom, arm, bucket)"),
             ));
         }
+        if let Some(s) = self.plant.initial {
+            if s.iter().any(|x| !x.is_finite()) {
+                return Err(bad(
+                    "plant.initial",
+                    format!("must be finite lengths [m], got {s:?}"),
+                ));
+            }
+        }
         excavator::load::validate(&self.plant.loads).map_err(|e| {
             bad(
                 &format!("plant.load[{}].{}", e.index, e.field),
@@ -500,6 +508,34 @@ impl Stack {
                 ));
             }
         }
+        if let Some(p) = &self.planner {
+            // The task's own values; whether the machine reaches the path, the planner checks.
+            p.task.validate().map_err(|e| match e {
+                excavator::TrajectoryError::Invalid { key, reason } => {
+                    bad(&format!("planner.task.{key}"), reason)
+                }
+                other => bad("planner.task", other.to_string()),
+            })?;
+        }
+        if let Some(x) = &self.exciter {
+            if !(x.guard_margin_m.is_finite() && x.guard_margin_m >= 0.0) {
+                return Err(bad(
+                    "exciter.guard_margin_m",
+                    format!("must be finite and ≥ 0, got {}", x.guard_margin_m),
+                ));
+            }
+            for (i, seg) in x.segments.iter().enumerate() {
+                if !(seg.duration_s.is_finite() && seg.duration_s > 0.0) {
+                    return Err(bad(
+                        &format!("exciter.segments[{i}].duration_s"),
+                        format!("must be > 0, got {}", seg.duration_s),
+                    ));
+                }
+                seg.signal.validate(self.period_s()).map_err(|e| {
+                    bad(&format!("exciter.segments[{i}].signal.{}", e.key), e.reason)
+                })?;
+            }
+        }
         if let Some(c) = &self.controller {
             if c.feedback_gain.iter().any(|g| !g.is_finite() || *g < 0.0) {
                 return Err(bad(
@@ -509,6 +545,12 @@ impl Stack {
             }
         }
         let l = &self.learner;
+        l.rls.validate().map_err(|e| match e {
+            lomonet::LmnError::Config { field, reason } => {
+                bad(&format!("learner.rls.{field}"), reason)
+            }
+            other => bad("learner.rls", other.to_string()),
+        })?;
         if l.checkpoint_every_ticks == 0 {
             return Err(bad("learner.checkpoint_every_ticks", "must be ≥ 1".into()));
         }
@@ -666,5 +708,50 @@ mod tests {
             .expect_err("negative force refused")
             .to_string();
         assert!(e.contains("plant.load[0].resist_kn"), "{e}");
+    }
+
+    /// Fuzz findings (`stack_mutations`): NaN, or a value the process refuses at start, was
+    /// accepted in these fields; each is now refused by the stack, naming the field.
+    #[test]
+    fn every_section_is_checked_before_start() {
+        let field = |text: String| match Stack::from_toml(&text, "x.toml", Path::new(".")) {
+            Err(StackError::Invalid { field, .. }) => field,
+            other => panic!("expected Invalid, got {other:?}"),
+        };
+        let lev = |a: &str, b: &str| {
+            let t = DEFAULT_STACK.replacen(a, b, 1);
+            assert_ne!(t, DEFAULT_STACK, "`{a}` not found");
+            t
+        };
+        let col = |a: &str, b: &str| {
+            let t = COLLECT_STACK.replacen(a, b, 1);
+            assert_ne!(t, COLLECT_STACK, "`{a}` not found");
+            t
+        };
+        let initial = "mode = \"power\"\ninitial = [2.0, nan, 1.7]";
+        assert_eq!(field(lev("mode = \"power\"", initial)), "plant.initial");
+        assert_eq!(field(lev("z = -1.6", "z = nan")), "planner.task.z");
+        assert_eq!(
+            field(lev("speed = 0.3", "speed = -0.3")),
+            "planner.task.speed"
+        );
+        let rls = "[learner]\nrls = { forgetting = nan }";
+        assert_eq!(field(lev("[learner]", rls)), "learner.rls.forgetting");
+        assert_eq!(
+            field(col("guard_margin_m = 0.06", "guard_margin_m = nan")),
+            "exciter.guard_margin_m"
+        );
+        assert_eq!(
+            field(col("duration_s = 120.0", "duration_s = nan")),
+            "exciter.segments[0].duration_s"
+        );
+        assert_eq!(
+            field(col("hold_min = 0.2", "hold_min = 2.0")),
+            "exciter.segments[0].signal.hold_max"
+        );
+        assert_eq!(
+            field(col("period = 40.0", "period = 1e308")),
+            "exciter.segments[6].signal.period"
+        );
     }
 }
