@@ -1,5 +1,7 @@
 //! Bounded fuzzing of the recording reader that `xcav train` (and the evaluation) reads its
-//! golden-sample data with: [`Recording::open`] on MCAP files; see docs/fuzzing.md.
+//! golden-sample data with, [`Recording::open`] on MCAP files, and of the learner's resume
+//! from a checkpoint (`WeightsFile::load`, then `CylinderLearner::restore`); see
+//! docs/fuzzing.md.
 //!
 //! No recording is shipped (`runs/` is not in the repository), so the seeds are written here
 //! the way the recorder writes them: one channel per contract topic with its JSON schema, JSON
@@ -116,8 +118,84 @@ fn open(path: &Path) -> Result<(), TestCaseError> {
     }
 }
 
+/// The shipped models, loaded once.
+fn models() -> &'static [lomonet::Lmn] {
+    static MODELS: OnceLock<Vec<lomonet::Lmn>> = OnceLock::new();
+    MODELS.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/golden");
+        (0..N_CYLINDERS)
+            .map(|c| {
+                let path = dir.join(format!("{}.json", cylinder_name(c)));
+                lomonet::Lmn::load(&path).unwrap_or_else(|e| panic!("{e}"))
+            })
+            .collect()
+    })
+}
+
+/// A fresh learner on each shipped model, as `xcav learner` builds them before resuming.
+fn learners() -> Vec<(&'static lomonet::Lmn, xcav_learner::CylinderLearner)> {
+    models()
+        .iter()
+        .enumerate()
+        .map(|(c, model)| {
+            let rls = lomonet::RlsConfig::default();
+            let l = xcav_learner::CylinderLearner::new(c, model.clone(), rls, 0.01, true, true)
+                .unwrap_or_else(|e| panic!("{e}"));
+            (model, l)
+        })
+        .collect()
+}
+
+/// The checkpoints `xcav learner` writes for the shipped models (the checkpoint seeds).
+fn checkpoints() -> &'static [Vec<u8>] {
+    static SEEDS: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
+    SEEDS.get_or_init(|| {
+        learners()
+            .iter()
+            .map(|(_, l)| {
+                let w = l.rls().export_weights();
+                w.to_json_string()
+                    .unwrap_or_else(|e| panic!("{e}"))
+                    .into_bytes()
+            })
+            .collect()
+    })
+}
+
+/// Resumes every cylinder's learner from `path` as `xcav learner` does; a checkpoint that is
+/// taken becomes the published weights unchanged, one of another partition is refused.
+fn resume(path: &Path) -> Result<(), TestCaseError> {
+    for (model, mut l) in learners() {
+        match lomonet::WeightsFile::load(path) {
+            Err(e) => fuzz::check_names_file(&e, path)?,
+            Ok(w) => {
+                let fits = w.fingerprint == model.fingerprint()
+                    && w.n_models == model.n_models()
+                    && w.n_params == model.n_params();
+                match l.restore(&w) {
+                    Ok(()) => {
+                        prop_assert!(fits, "weights of another partition were taken");
+                        prop_assert_eq!(l.published_weights(), &w.weights[..]);
+                    }
+                    Err(e) => prop_assert!(!fits, "a fitting checkpoint was refused: {}", e),
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(fuzz::config())]
+
+    /// Learner checkpoints (`<cylinder>.weights.json`), read back on resume.
+    #[test]
+    fn checkpoint_mutations(case in fuzz::mutated(checkpoints().len())) {
+        let seed = &checkpoints()[case.seed];
+        let file = TempFile::new("boom.weights.json");
+        let r = resume(file.write(&case.apply(seed)));
+        fuzz::explained(r, || case.describe(seed))?;
+    }
 
     #[test]
     fn recording_arbitrary_bytes(bytes in fuzz::arbitrary_bytes()) {
@@ -146,6 +224,18 @@ fn seeds_are_valid() {
         assert_eq!(r.states.len(), 3);
         assert_eq!(r.commands[2].len(), 3);
         assert_eq!(r.total_drops(), Some(0));
+    }
+    let file = TempFile::new("boom.weights.json");
+    for (c, seed) in checkpoints().iter().enumerate() {
+        resume(file.write(seed)).unwrap();
+        let taken = learners()
+            .into_iter()
+            .filter_map(|(_, mut l)| {
+                let w = lomonet::WeightsFile::load(file.path()).unwrap();
+                l.restore(&w).is_ok().then_some(l.cylinder())
+            })
+            .collect::<Vec<_>>();
+        assert_eq!(taken, [c], "only its own learner takes a checkpoint");
     }
 }
 
