@@ -159,7 +159,7 @@ fn check_dataset(d: &Dataset, cols: &[&str], output: Option<&str>) -> Result<(),
     prop_assert_eq!(&d.feature_names, &cols);
     prop_assert_eq!(d.features.len(), d.len() * cols.len());
     prop_assert_eq!(d.y.len(), if output.is_some() { d.len() } else { 0 });
-    prop_assert!(d.len() > 0);
+    prop_assert!(!d.is_empty());
     prop_assert!(d.features.iter().chain(&d.y).all(|v| v.is_finite()));
     Ok(())
 }
