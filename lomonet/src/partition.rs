@@ -75,10 +75,11 @@ impl Partition {
             }
         }
         for (k, s) in sigma.iter().enumerate() {
-            if *s <= 0.0 {
+            // Not just > 0: a σ whose square underflows makes 1/σ² infinite and Φ NaN.
+            if !(*s > 0.0 && (1.0 / (s * s)).is_finite()) {
                 return Err(LmnError::field(
                     format!("partition.leaves[{}].sigma[{}]", k / nz, k % nz),
-                    format!("must be > 0, got {s}"),
+                    format!("must be > 0 with a finite 1/σ², got {s}"),
                 ));
             }
         }
@@ -326,6 +327,17 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("centre") && e.contains("finite"), "{e}");
+    }
+
+    /// Fuzz finding (`model_mutations`): σ = 1e-320 in a model file was accepted (> 0), its
+    /// 1/σ² is infinite and the model predicted NaN.
+    #[test]
+    fn sigma_with_infinite_inverse_variance_is_refused() {
+        let e = Partition::new(1, vec![0.0], vec![1.0], vec![0.5], vec![1e-320])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("partition.leaves[0].sigma[0]"), "{e}");
+        assert!(Partition::new(1, vec![0.0], vec![1.0], vec![0.5], vec![1e-150]).is_ok());
     }
 
     #[test]
