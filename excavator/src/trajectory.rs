@@ -171,11 +171,16 @@ impl TaskConfig {
     /// path is reachable needs the machine ([`Trajectory::plan`]).
     pub fn validate(&self) -> Result<(), TrajectoryError> {
         let (pa, pb, speed, accel, strokes, pause, app_v, app_a) = self.parts();
+        // The keys of the file: a sloping line's end height comes from its slope.
+        let z = match self {
+            TaskConfig::Leveling { .. } => "z",
+            TaskConfig::Sloping { .. } => "z_start",
+        };
         for (k, v) in [
             ("x_start", pa.x),
             ("x_end", pb.x),
-            ("z", pa.z),
-            ("z_end", pb.z),
+            (z, pa.z),
+            ("slope_percent", pb.z),
             ("bucket_angle", pa.phi),
         ] {
             if !v.is_finite() {
@@ -727,5 +732,32 @@ mod tests {
             Trajectory::plan(&t, &kin, start),
             Err(TrajectoryError::Unreachable { .. })
         ));
+    }
+
+    /// `validate` (what a stack checks at load) names the key of the file.
+    #[test]
+    fn validate_names_the_keys_of_the_file() {
+        let key = |t: TaskConfig| match t.validate() {
+            Err(TrajectoryError::Invalid { key, .. }) => key,
+            other => panic!("expected Invalid, got {other:?}"),
+        };
+        let sloping = |f: fn(&mut TaskConfig)| {
+            let mut t = TaskConfig::default_sloping();
+            f(&mut t);
+            t
+        };
+        let nan_start = sloping(|t| {
+            if let TaskConfig::Sloping { z_start, .. } = t {
+                *z_start = f64::NAN;
+            }
+        });
+        assert_eq!(key(nan_start), "z_start");
+        let nan_slope = sloping(|t| {
+            if let TaskConfig::Sloping { slope_percent, .. } = t {
+                *slope_percent = f64::NAN;
+            }
+        });
+        assert_eq!(key(nan_slope), "slope_percent");
+        assert!(TaskConfig::default_leveling().validate().is_ok());
     }
 }
