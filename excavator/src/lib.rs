@@ -34,4 +34,6 @@ pub mod trajectory;
 pub use trajectory::{Phase, Reference, TaskConfig, Trajectory, TrajectoryError};
 pub mod excitation;
 pub mod metrics;
+pub mod plausibility;
 pub use excitation::{Excitation, ExcitationConfig, ExcitationError, WorkspaceGuard};
+pub use plausibility::{Implausible, SensorRanges};

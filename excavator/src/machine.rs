@@ -281,6 +281,13 @@ pub struct SensorParams {
     pub pressure_noise_bar: f64,
     /// Pressure quantisation step [bar] (0 = none).
     pub pressure_quantum_bar: f64,
+    /// How far beyond its stroke ends a length reading is still plausible (sensor offset and
+    /// mounting tolerance) [m].
+    pub position_margin_m: f64,
+    /// Measuring range of the pressure transducers [bar]; readings outside are faults.
+    pub pressure_range_bar: [f64; 2],
+    /// Fastest a cylinder can move [m/s]; a larger step between readings is a fault.
+    pub max_speed_m_s: f64,
 }
 
 /// Per-run randomisation ranges (production tolerances), drawn once per plant from its seed.
@@ -557,6 +564,25 @@ impl MachineConfig {
         c.non_negative("sensors.position_quantum_m", s.position_quantum_m)?;
         c.non_negative("sensors.pressure_noise_bar", s.pressure_noise_bar)?;
         c.non_negative("sensors.pressure_quantum_bar", s.pressure_quantum_bar)?;
+        c.non_negative("sensors.position_margin_m", s.position_margin_m)?;
+        c.positive("sensors.max_speed_m_s", s.max_speed_m_s)?;
+        c.finite("sensors.pressure_range_bar[0]", s.pressure_range_bar[0])?;
+        c.finite("sensors.pressure_range_bar[1]", s.pressure_range_bar[1])?;
+        if s.pressure_range_bar[1] <= s.pressure_range_bar[0] {
+            return Err(c.err(
+                "sensors.pressure_range_bar",
+                "the upper end must exceed the lower one",
+            ));
+        }
+        if s.pressure_range_bar[1] <= self.hydraulics.relief_bar {
+            return Err(c.err(
+                "sensors.pressure_range_bar",
+                format!(
+                    "must reach above hydraulics.relief_bar ({}), or readings at relief are faults",
+                    self.hydraulics.relief_bar
+                ),
+            ));
+        }
 
         let r = &self.randomisation;
         c.in_range("randomisation.gain_rel", r.gain_rel, 0.0, 0.5)?;

@@ -145,6 +145,7 @@ mod tests {
             position_quantum_m: 1e-4,
             pressure_noise_bar: 1.0,
             pressure_quantum_bar: 0.1,
+            ..crate::MachineConfig::default_machine().sensors
         };
         let mut m = SensorModel::new(&p, 3);
         let n = 50_000;

@@ -17,6 +17,7 @@ pub trait Message:
     + Serialize
     + for<'de> Deserialize<'de>
     + JsonSchema
+    + crate::describe::Described
     + 'static
 {
     /// Stable cross-language type name; equal to the `#[type_name]` given to iceoryx2.
@@ -78,18 +79,32 @@ wire_struct! { message PlantState {
         /// Common header; `t_origin_ns` is the sampling instant.
         header: Header,
         /// Measured cylinder lengths [m].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         s: [f64; N_CYLINDERS],
         /// Measured piston-side pressures [bar].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         p_a: [f64; N_CYLINDERS],
         /// Measured rod-side pressures [bar].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         p_b: [f64; N_CYLINDERS],
         /// Pump pressure [bar].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float")]
         p_pump: f64,
         /// Load-sensing pressure [bar].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float")]
         p_ls: f64,
         /// System pressure Δp_sys = p_pump − p_ls [bar].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float")]
         dp_sys: f64,
         /// Plant time of the sample since the start of the run [s].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float")]
         time_s: f64,
         /// Tick of the command applied to each cylinder during the last period (`TICK_NONE` = none).
         #[serde(with = "crate::json::exact")]
@@ -130,16 +145,28 @@ wire_struct! { message PlantTruth {
         /// Common header, same tick as the matching [`PlantState`].
         header: Header,
         /// True cylinder lengths [m].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         s: [f64; N_CYLINDERS],
         /// True cylinder velocities [m/s].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         v: [f64; N_CYLINDERS],
         /// True cylinder accelerations [m/s²].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         a: [f64; N_CYLINDERS],
         /// TCP pose: x [m], z [m], bucket angle φ [rad], boom-foot frame.
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         tcp: [f64; 3],
         /// True system pressure [bar].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float")]
         dp_sys: f64,
         /// Pump flow [l/min].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float")]
         pump_flow_lpm: f64,
         /// 1 when the pump was flow- or power-saturated during the last period.
         saturated: u32,
@@ -169,18 +196,32 @@ wire_struct! { message Setpoint {
         /// Common header; `tick` is the tick these references are for.
         header: Header,
         /// Reference cylinder lengths s_R at the tick [m].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         s: [f64; N_CYLINDERS],
         /// Reference cylinder velocities v_R at the tick [m/s].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         v: [f64; N_CYLINDERS],
         /// Reference cylinder accelerations a_R at the tick [m/s²].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         a: [f64; N_CYLINDERS],
         /// v_R at tick time + `preview_s`, for the feed-forward to lead the plant's dead time [m/s].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         v_preview: [f64; N_CYLINDERS],
         /// a_R at tick time + `preview_s` [m/s²].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         a_preview: [f64; N_CYLINDERS],
         /// TCP reference: x [m], z [m], bucket angle φ [rad].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float3")]
         tcp: [f64; 3],
         /// Preview horizon [s].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float")]
         preview_s: f64,
         /// One of the `PHASE_*` values.
         phase: u32,
@@ -197,12 +238,20 @@ wire_struct! { message Command {
         /// Common header; `t_origin_ns` is copied from the plant state that caused it.
         header: Header,
         /// Command to apply [% of full deflection], saturated to ±100.
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float")]
         u: f64,
         /// Feed-forward part (LMN output) [%].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float")]
         u_ff: f64,
         /// Feedback part [%].
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "crate::json::Float")]
         u_fb: f64,
         /// Model features used (in the model's feature order; unused entries 0).
+        #[serde(with = "crate::json::float")]
+        #[schemars(with = "[crate::json::Float; MAX_FEATURES]")]
         features: [f64; MAX_FEATURES],
         /// Number of valid entries in `features`.
         n_features: u32,
@@ -283,6 +332,8 @@ struct WeightsJson<'a> {
     cylinder: u32,
     n_models: u32,
     n_params: u32,
+    #[serde(with = "crate::json::float")]
+    #[schemars(with = "Vec<crate::json::Float>")]
     w: &'a [f64],
 }
 
@@ -319,6 +370,7 @@ struct WeightsJsonOwned {
     cylinder: u32,
     n_models: u32,
     n_params: u32,
+    #[serde(with = "crate::json::float")]
     w: Vec<f64>,
 }
 
