@@ -65,7 +65,7 @@ fn a_websocket_client_receives_the_plant_state_live() {
                 if ch["topic"] == shm_types::PLANT_STATE {
                     assert_eq!(ch["encoding"], "json");
                     assert_eq!(ch["schemaEncoding"], "jsonschema");
-                    assert_eq!(ch["schemaName"], "xcav.v2.PlantState");
+                    assert_eq!(ch["schemaName"], "xcav.v3.PlantState");
                     state_channel = ch["id"].as_u64();
                 }
             }

@@ -55,7 +55,7 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
         }
     }
     let state = topics.iter().find(|t| t["topic"] == PLANT_STATE).unwrap();
-    assert_eq!(state["type"], "xcav.v2.PlantState");
+    assert_eq!(state["type"], "xcav.v3.PlantState");
     assert_eq!(state["payload_size"], std::mem::size_of::<PlantState>());
     // Planner, three controllers, learner and recorder subscribe to the state.
     assert!(state["subscribers"].as_u64().unwrap() >= 6, "{state}");

@@ -1,4 +1,4 @@
-/* The xcav wire contract, version 2, for C and C++ iceoryx2 clients.
+/* The xcav wire contract, version 3, for C and C++ iceoryx2 clients.
  * Generated from the Rust definitions (shm-types); do not edit: run
  * `UPDATE_CONTRACT=1 cargo test -p shm-types --test generated`. CONTRACT.md explains
  * every field and duty. */
@@ -9,7 +9,7 @@
 #include <stdint.h>
 
 /* Limits and markers */
-#define XCAV_CONTRACT_VERSION 2u
+#define XCAV_CONTRACT_VERSION 3u
 #define XCAV_N_CYLINDERS 3u
 #define XCAV_MAX_WEIGHT_MODELS 128u
 #define XCAV_MAX_WEIGHT_PARAMS 4u
@@ -20,6 +20,7 @@
 #define XCAV_FAULT_STALE_COMMANDS 1u
 #define XCAV_FAULT_PARTICIPANT_LOST 2u
 #define XCAV_FAULT_END_STOP 4u
+#define XCAV_FAULT_BAD_COMMAND 8u
 
 /* PlantState::mode */
 #define XCAV_MODE_NORMAL 0u
@@ -32,6 +33,13 @@
 #define XCAV_PHASE_PAUSE 2u
 #define XCAV_PHASE_DONE 3u
 #define XCAV_PHASE_IDLE 4u
+
+/* Command::input_faults bits */
+#define XCAV_INPUT_STATE_HELD 1u
+#define XCAV_INPUT_STATE_LOST 2u
+#define XCAV_INPUT_SETPOINT_REFUSED 4u
+#define XCAV_INPUT_TICK_BACKWARDS 8u
+#define XCAV_INPUT_TICK_GAP 16u
 
 /* Status::state */
 #define XCAV_STATE_STARTING 1u
@@ -92,7 +100,7 @@ _Static_assert(offsetof(xcav_Header, t_recv_ns) == 24, "xcav_Header.t_recv_ns of
 _Static_assert(offsetof(xcav_Header, t_pub_ns) == 32, "xcav_Header.t_pub_ns offset");
 
 /* `xcav/plant/state`: what the machine's sensors measured at tick `header.tick`. */
-#define XCAV_PLANT_STATE_TYPE_NAME "xcav.v2.PlantState"
+#define XCAV_PLANT_STATE_TYPE_NAME "xcav.v3.PlantState"
 typedef struct xcav_PlantState {
     xcav_Header header; /* Common header; `t_origin_ns` is the sampling instant. */
     double s[3]; /* Measured cylinder lengths [m]. */
@@ -131,7 +139,7 @@ _Static_assert(offsetof(xcav_PlantState, mode) == 224, "xcav_PlantState.mode off
 _Static_assert(offsetof(xcav_PlantState, faults) == 228, "xcav_PlantState.faults offset");
 
 /* `xcav/plant/truth`: true simulator state, for evaluation only, never for control. */
-#define XCAV_PLANT_TRUTH_TYPE_NAME "xcav.v2.PlantTruth"
+#define XCAV_PLANT_TRUTH_TYPE_NAME "xcav.v3.PlantTruth"
 typedef struct xcav_PlantTruth {
     xcav_Header header; /* Common header, same tick as the matching [`PlantState`]. */
     double s[3]; /* True cylinder lengths [m]. */
@@ -156,7 +164,7 @@ _Static_assert(offsetof(xcav_PlantTruth, saturated) == 152, "xcav_PlantTruth.sat
 _Static_assert(offsetof(xcav_PlantTruth, reserved) == 156, "xcav_PlantTruth.reserved offset");
 
 /* `xcav/plan/setpoint`: cylinder references for tick `header.tick`. */
-#define XCAV_SETPOINT_TYPE_NAME "xcav.v2.Setpoint"
+#define XCAV_SETPOINT_TYPE_NAME "xcav.v3.Setpoint"
 typedef struct xcav_Setpoint {
     xcav_Header header; /* Common header; `tick` is the tick these references are for. */
     double s[3]; /* Reference cylinder lengths s_R at the tick [m]. */
@@ -183,7 +191,7 @@ _Static_assert(offsetof(xcav_Setpoint, phase) == 192, "xcav_Setpoint.phase offse
 _Static_assert(offsetof(xcav_Setpoint, reserved) == 196, "xcav_Setpoint.reserved offset");
 
 /* `xcav/ctrl/<cylinder>/command`: the joystick command for one cylinder at tick `header.tick`. */
-#define XCAV_COMMAND_TYPE_NAME "xcav.v2.Command"
+#define XCAV_COMMAND_TYPE_NAME "xcav.v3.Command"
 typedef struct xcav_Command {
     xcav_Header header; /* Common header; `t_origin_ns` is copied from the plant state that caused it. */
     double u; /* Command to apply [% of full deflection], saturated to ±100. */
@@ -195,7 +203,7 @@ typedef struct xcav_Command {
     uint64_t weights_version; /* Version of the weights the LMN evaluated with (0 = the model file's weights). */
     uint64_t setpoint_tick; /* Tick of the setpoint the command was computed from (`TICK_NONE` = none). */
     uint32_t saturated; /* 1 when `u` was saturated. */
-    uint32_t reserved; /* Padding, always 0. */
+    uint32_t input_faults; /* Bit set of `INPUT_*` flags: what was wrong with this tick's inputs and what the controller did about it (0 = inputs plausible). */
 } xcav_Command;
 _Static_assert(sizeof(xcav_Command) == 128, "xcav_Command size");
 _Static_assert(_Alignof(xcav_Command) == 8, "xcav_Command alignment");
@@ -209,10 +217,10 @@ _Static_assert(offsetof(xcav_Command, cylinder) == 100, "xcav_Command.cylinder o
 _Static_assert(offsetof(xcav_Command, weights_version) == 104, "xcav_Command.weights_version offset");
 _Static_assert(offsetof(xcav_Command, setpoint_tick) == 112, "xcav_Command.setpoint_tick offset");
 _Static_assert(offsetof(xcav_Command, saturated) == 120, "xcav_Command.saturated offset");
-_Static_assert(offsetof(xcav_Command, reserved) == 124, "xcav_Command.reserved offset");
+_Static_assert(offsetof(xcav_Command, input_faults) == 124, "xcav_Command.input_faults offset");
 
 /* `xcav/learn/<cylinder>/weights`: adapted local-model weights for one cylinder. */
-#define XCAV_WEIGHTS_TYPE_NAME "xcav.v2.Weights"
+#define XCAV_WEIGHTS_TYPE_NAME "xcav.v3.Weights"
 typedef struct xcav_Weights {
     xcav_Header header; /* Common header. */
     uint64_t version; /* Monotonic weights version, starting at 1 for the first adapted set. */
@@ -237,7 +245,7 @@ _Static_assert(offsetof(xcav_Weights, reserved) == 76, "xcav_Weights.reserved of
 _Static_assert(offsetof(xcav_Weights, w) == 80, "xcav_Weights.w offset");
 
 /* `xcav/sys/done`: a participant finished its work for tick `header.tick`. */
-#define XCAV_TICK_DONE_TYPE_NAME "xcav.v2.TickDone"
+#define XCAV_TICK_DONE_TYPE_NAME "xcav.v3.TickDone"
 typedef struct xcav_TickDone {
     xcav_Header header; /* Common header. */
     uint8_t participant[32]; /* Participant id, e.g. `planner`, `ctrl-boom`. */
@@ -250,7 +258,7 @@ _Static_assert(offsetof(xcav_TickDone, participant) == 40, "xcav_TickDone.partic
 _Static_assert(offsetof(xcav_TickDone, t_done_ns) == 72, "xcav_TickDone.t_done_ns offset");
 
 /* `xcav/sys/status`: life-cycle reports of every process. */
-#define XCAV_STATUS_TYPE_NAME "xcav.v2.Status"
+#define XCAV_STATUS_TYPE_NAME "xcav.v3.Status"
 typedef struct xcav_Status {
     xcav_Header header; /* Common header. */
     uint8_t role[32]; /* Process role id, e.g. `plant`, `ctrl-arm`. */
@@ -279,7 +287,7 @@ _Static_assert(offsetof(xcav_Status, rt_refused) == 100, "xcav_Status.rt_refused
 _Static_assert(offsetof(xcav_Status, cpu_mask) == 104, "xcav_Status.cpu_mask offset");
 
 /* `xcav/sys/control`: published by the launcher once every process is ready. */
-#define XCAV_RUN_CONTROL_TYPE_NAME "xcav.v2.RunControl"
+#define XCAV_RUN_CONTROL_TYPE_NAME "xcav.v3.RunControl"
 typedef struct xcav_RunControl {
     xcav_Header header; /* Common header. */
     uint32_t command; /* `RUN_START`. */

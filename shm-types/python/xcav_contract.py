@@ -1,4 +1,4 @@
-"""The xcav wire contract, version 2, for Python iceoryx2 clients.
+"""The xcav wire contract, version 3, for Python iceoryx2 clients.
 
 Generated from the Rust definitions (shm-types); do not edit: run
 `UPDATE_CONTRACT=1 cargo test -p shm-types --test generated`. CONTRACT.md explains every
@@ -8,7 +8,7 @@ field and duty.
 import ctypes
 
 # Limits and markers
-CONTRACT_VERSION = 2
+CONTRACT_VERSION = 3
 N_CYLINDERS = 3
 MAX_WEIGHT_MODELS = 128
 MAX_WEIGHT_PARAMS = 4
@@ -19,6 +19,7 @@ TICK_NONE = 18446744073709551615
 FAULT_STALE_COMMANDS = 1
 FAULT_PARTICIPANT_LOST = 2
 FAULT_END_STOP = 4
+FAULT_BAD_COMMAND = 8
 
 # PlantState::mode
 MODE_NORMAL = 0
@@ -31,6 +32,13 @@ PHASE_TRACKING = 1
 PHASE_PAUSE = 2
 PHASE_DONE = 3
 PHASE_IDLE = 4
+
+# Command::input_faults bits
+INPUT_STATE_HELD = 1
+INPUT_STATE_LOST = 2
+INPUT_SETPOINT_REFUSED = 4
+INPUT_TICK_BACKWARDS = 8
+INPUT_TICK_GAP = 16
 
 # Status::state
 STATE_STARTING = 1
@@ -64,18 +72,18 @@ EVENT_SUFFIX = "/event"
 
 # Every service: name -> (payload type name, max_publishers, history_size)
 SERVICES = {
-    "xcav/plant/state": ("xcav.v2.PlantState", 1, 1),
-    "xcav/plant/truth": ("xcav.v2.PlantTruth", 1, 1),
-    "xcav/plan/setpoint": ("xcav.v2.Setpoint", 1, 1),
-    "xcav/ctrl/boom/command": ("xcav.v2.Command", 1, 1),
-    "xcav/ctrl/arm/command": ("xcav.v2.Command", 1, 1),
-    "xcav/ctrl/bucket/command": ("xcav.v2.Command", 1, 1),
-    "xcav/learn/boom/weights": ("xcav.v2.Weights", 1, 1),
-    "xcav/learn/arm/weights": ("xcav.v2.Weights", 1, 1),
-    "xcav/learn/bucket/weights": ("xcav.v2.Weights", 1, 1),
-    "xcav/sys/done": ("xcav.v2.TickDone", 16, 1),
-    "xcav/sys/status": ("xcav.v2.Status", 16, 4),
-    "xcav/sys/control": ("xcav.v2.RunControl", 1, 1),
+    "xcav/plant/state": ("xcav.v3.PlantState", 1, 1),
+    "xcav/plant/truth": ("xcav.v3.PlantTruth", 1, 1),
+    "xcav/plan/setpoint": ("xcav.v3.Setpoint", 1, 1),
+    "xcav/ctrl/boom/command": ("xcav.v3.Command", 1, 1),
+    "xcav/ctrl/arm/command": ("xcav.v3.Command", 1, 1),
+    "xcav/ctrl/bucket/command": ("xcav.v3.Command", 1, 1),
+    "xcav/learn/boom/weights": ("xcav.v3.Weights", 1, 1),
+    "xcav/learn/arm/weights": ("xcav.v3.Weights", 1, 1),
+    "xcav/learn/bucket/weights": ("xcav.v3.Weights", 1, 1),
+    "xcav/sys/done": ("xcav.v3.TickDone", 16, 1),
+    "xcav/sys/status": ("xcav.v3.Status", 16, 4),
+    "xcav/sys/control": ("xcav.v3.RunControl", 1, 1),
 }
 
 # Settings of every publish-subscribe service (max_publishers and history_size: per service)
@@ -135,7 +143,7 @@ class PlantState(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v2.PlantState"
+        return "xcav.v3.PlantState"
 
 
 assert ctypes.sizeof(PlantState) == 232, "PlantState size"
@@ -174,7 +182,7 @@ class PlantTruth(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v2.PlantTruth"
+        return "xcav.v3.PlantTruth"
 
 
 assert ctypes.sizeof(PlantTruth) == 160, "PlantTruth size"
@@ -207,7 +215,7 @@ class Setpoint(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v2.Setpoint"
+        return "xcav.v3.Setpoint"
 
 
 assert ctypes.sizeof(Setpoint) == 200, "Setpoint size"
@@ -237,12 +245,12 @@ class Command(ctypes.Structure):
         ("weights_version", ctypes.c_uint64),
         ("setpoint_tick", ctypes.c_uint64),
         ("saturated", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("input_faults", ctypes.c_uint32),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v2.Command"
+        return "xcav.v3.Command"
 
 
 assert ctypes.sizeof(Command) == 128, "Command size"
@@ -257,7 +265,7 @@ assert Command.cylinder.offset == 100, "Command.cylinder offset"
 assert Command.weights_version.offset == 104, "Command.weights_version offset"
 assert Command.setpoint_tick.offset == 112, "Command.setpoint_tick offset"
 assert Command.saturated.offset == 120, "Command.saturated offset"
-assert Command.reserved.offset == 124, "Command.reserved offset"
+assert Command.input_faults.offset == 124, "Command.input_faults offset"
 
 class Weights(ctypes.Structure):
     """`xcav/learn/<cylinder>/weights`: adapted local-model weights for one cylinder."""
@@ -276,7 +284,7 @@ class Weights(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v2.Weights"
+        return "xcav.v3.Weights"
 
 
 assert ctypes.sizeof(Weights) == 4176, "Weights size"
@@ -302,7 +310,7 @@ class TickDone(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v2.TickDone"
+        return "xcav.v3.TickDone"
 
 
 assert ctypes.sizeof(TickDone) == 80, "TickDone size"
@@ -330,7 +338,7 @@ class Status(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v2.Status"
+        return "xcav.v3.Status"
 
 
 assert ctypes.sizeof(Status) == 112, "Status size"
@@ -358,7 +366,7 @@ class RunControl(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v2.RunControl"
+        return "xcav.v3.RunControl"
 
 
 assert ctypes.sizeof(RunControl) == 48, "RunControl size"

@@ -25,12 +25,13 @@ pub fn layouts() -> [Layout; 9] {
 }
 
 /// Every group of constants: a title and its table.
-pub fn constant_groups() -> [(&'static str, &'static [Constant]); 9] {
+pub fn constant_groups() -> [(&'static str, &'static [Constant]); 10] {
     [
         ("Limits and markers", LIMITS),
         ("`PlantState::faults` bits", FAULT_BITS),
         ("`PlantState::mode`", MODES),
         ("`Setpoint::phase`", PHASES),
+        ("`Command::input_faults` bits", INPUT_BITS),
         ("`Status::state`", STATES),
         ("`Status::wait`", WAITS),
         ("`Status::sched_policy`", SCHED_POLICIES),

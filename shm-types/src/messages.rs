@@ -60,6 +60,9 @@ wire_consts! { FAULT_BITS:
     pub const FAULT_PARTICIPANT_LOST: u32 = 2;
     /// Plant fault bit: a cylinder is at an end stop.
     pub const FAULT_END_STOP: u32 = 4;
+    /// Plant fault bit: a command was non-finite or outside ±100 %; the plant applied 0 to that
+    /// cylinder instead.
+    pub const FAULT_BAD_COMMAND: u32 = 8;
 }
 
 wire_consts! { MODES:
@@ -265,10 +268,26 @@ wire_struct! { message Command {
         setpoint_tick: u64,
         /// 1 when `u` was saturated.
         saturated: u32,
-        /// Padding, always 0.
-        reserved: u32,
+        /// Bit set of `INPUT_*` flags: what was wrong with this tick's inputs and what the
+        /// controller did about it (0 = inputs plausible).
+        input_faults: u32,
     }
 } }
+
+wire_consts! { INPUT_BITS:
+    /// Command input bit: the plant state was implausible (non-finite, outside the machine's sensor
+    /// ranges, or a jump faster than a cylinder moves); the command uses the last plausible state.
+    pub const INPUT_STATE_HELD: u32 = 1;
+    /// Command input bit: no plausible state for more than `plant.stale_ticks` ticks; command 0.
+    pub const INPUT_STATE_LOST: u32 = 2;
+    /// Command input bit: the setpoint was non-finite or outside the strokes; command 0.
+    pub const INPUT_SETPOINT_REFUSED: u32 = 4;
+    /// Command input bit: the state's tick did not follow the last one (it went backwards, or the
+    /// plant restarted its count); held values were dropped.
+    pub const INPUT_TICK_BACKWARDS: u32 = 8;
+    /// Command input bit: states were skipped (the tick jumped forward by more than 1).
+    pub const INPUT_TICK_GAP: u32 = 16;
+}
 
 wire_struct! { message Weights {
     /// `xcav/learn/<cylinder>/weights`: adapted local-model weights for one cylinder.

@@ -125,6 +125,10 @@ fn the_python_module_matches_and_imports() {
     );
     assert_eq!(
         String::from_utf8_lossy(&out.stdout).trim(),
-        "2 xcav.v2.PlantState"
+        format!(
+            "{} xcav.v{}.PlantState",
+            shm_types::CONTRACT_VERSION,
+            shm_types::CONTRACT_VERSION
+        )
     );
 }

@@ -1,11 +1,48 @@
 //! The allocation-free controller tick.
 
-use excavator::{FeatureError, FeaturePipeline, LowPass};
+use excavator::{FeatureError, FeaturePipeline, Implausible, LowPass, SensorRanges};
 use lomonet::Lmn;
 use shm_types::{
-    Command, Header, PlantState, Setpoint, Weights, MAX_FEATURES, MAX_WEIGHT_PARAMS, PHASE_IDLE,
-    TICK_NONE,
+    Command, Header, PlantState, Setpoint, Weights, INPUT_SETPOINT_REFUSED, INPUT_STATE_HELD,
+    INPUT_STATE_LOST, INPUT_TICK_BACKWARDS, INPUT_TICK_GAP, MAX_FEATURES, MAX_WEIGHT_PARAMS,
+    PHASE_IDLE, TICK_NONE,
 };
+
+/// What the controller accepts as input: the machine's sensor ranges, and how long it holds the
+/// last plausible state before it commands zero.
+#[derive(Debug, Clone, Copy)]
+pub struct InputLimits {
+    /// The machine file's sensor ranges.
+    pub ranges: SensorRanges,
+    /// Ticks the last plausible state is held (the stack's `plant.stale_ticks`: as long as the
+    /// plant itself holds a command).
+    pub hold_ticks: u64,
+}
+
+/// Counts of implausible inputs since the start, by kind.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct InputFaultCounts {
+    /// States with an implausible reading this controller uses (its cylinder's length, Δp_sys).
+    pub states: u64,
+    /// Ticks commanded 0 because no plausible state was left within the hold time.
+    pub lost: u64,
+    /// Setpoints refused (non-finite or outside the strokes).
+    pub setpoints: u64,
+    /// States whose tick did not follow the last one.
+    pub tick_backwards: u64,
+    /// States after skipped ticks.
+    pub tick_gaps: u64,
+}
+
+/// The last plausible reading: its tick and this cylinder's length.
+#[derive(Debug, Clone, Copy)]
+struct Plausible {
+    tick: u64,
+    s: f64,
+}
+
+/// Weights larger than this many times the model file's largest weight are refused.
+pub const WEIGHT_LIMIT_FACTOR: f64 = 10.0;
 
 /// Where a model feature comes from on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -69,8 +106,18 @@ pub struct CylinderController {
     n_features: usize,
     kp: f64,
     dp_filter: LowPass,
+    /// Δp_sys low-passed over plausible readings.
+    dp_sys: f64,
     weights_version: u64,
     rejected_weights: u64,
+    /// Largest |weight| of the model file, the scale of [`WEIGHT_LIMIT_FACTOR`].
+    file_weight_max: f64,
+    limits: InputLimits,
+    period_s: f64,
+    last_good: Option<Plausible>,
+    last_tick: Option<u64>,
+    faults: InputFaultCounts,
+    first_fault: Option<Implausible>,
 }
 
 impl CylinderController {
@@ -81,6 +128,7 @@ impl CylinderController {
         model: Lmn,
         kp: f64,
         period_s: f64,
+        limits: InputLimits,
     ) -> Result<Self, ModelCheckError> {
         let expected = shm_types::cylinder_name(cylinder).to_string();
         let found = model
@@ -112,26 +160,110 @@ impl CylinderController {
             *slot = Feature::from_name(name)
                 .ok_or_else(|| ModelCheckError::UnknownFeature(name.clone()))?;
         }
+        let file_weight_max = model.weights().iter().fold(0.0f64, |m, w| m.max(w.abs()));
         Ok(Self {
             cylinder,
+            file_weight_max,
             n_features: names.len(),
             model,
             features,
             kp,
             dp_filter: LowPass::new(period_s, pipeline.dp_sys_lowpass_hz),
+            dp_sys: 0.0,
             weights_version: 0,
             rejected_weights: 0,
+            limits,
+            period_s,
+            last_good: None,
+            last_tick: None,
+            faults: InputFaultCounts::default(),
+            first_fault: None,
         })
     }
 
-    /// Offers weights from the learner; applied only if they belong to this model's partition.
+    /// Checks the readings of `state` this controller uses against the machine's sensor
+    /// ranges, the last plausible reading and the tick sequence; returns the `INPUT_*` bits and
+    /// this cylinder's length to use (`None`: nothing plausible within the hold time).
+    fn check_state(&mut self, state: &PlantState) -> (u32, Option<f64>) {
+        let c = self.cylinder;
+        let k = state.header.tick;
+        let mut bits = 0;
+        match self.last_tick {
+            Some(last) if k <= last => {
+                // The plant restarted or the wire is confused: what was held belongs to
+                // another sequence.
+                bits |= INPUT_TICK_BACKWARDS;
+                self.faults.tick_backwards += 1;
+                self.last_good = None;
+            }
+            Some(last) if k > last.saturating_add(1) => {
+                bits |= INPUT_TICK_GAP;
+                self.faults.tick_gaps += 1;
+            }
+            _ => {}
+        }
+        self.last_tick = Some(k);
+        let last = self
+            .last_good
+            .map(|g| (g.s, k.saturating_sub(g.tick) as f64 * self.period_s));
+        let r = &self.limits.ranges;
+        let check = r.check_length(c, state.s[c], last).and_then(|()| {
+            if self.features[..self.n_features].contains(&Feature::DpSys) {
+                r.check_pressure_difference("dp_sys", state.dp_sys)
+            } else {
+                Ok(())
+            }
+        });
+        match check {
+            Ok(()) => {
+                self.last_good = Some(Plausible {
+                    tick: k,
+                    s: state.s[c],
+                });
+                // Filtered every tick, so the filter is settled when tracking starts.
+                self.dp_sys = self.dp_filter.update(state.dp_sys);
+                (bits, Some(state.s[c]))
+            }
+            Err(e) => {
+                self.faults.states += 1;
+                self.first_fault.get_or_insert(e);
+                match self.last_good {
+                    Some(g) if k.saturating_sub(g.tick) <= self.limits.hold_ticks => {
+                        (bits | INPUT_STATE_HELD, Some(g.s))
+                    }
+                    _ => {
+                        self.faults.lost += 1;
+                        (bits | INPUT_STATE_HELD | INPUT_STATE_LOST, None)
+                    }
+                }
+            }
+        }
+    }
+
+    /// A setpoint is usable when this cylinder's references are finite and its length lies
+    /// within the plausible range.
+    fn setpoint_usable(&self, sp: &Setpoint) -> bool {
+        let c = self.cylinder;
+        let (lo, hi) = self.limits.ranges.length_m[c];
+        [sp.v_preview[c], sp.a_preview[c], sp.v[c]]
+            .iter()
+            .all(|v| v.is_finite())
+            && sp.s[c] >= lo
+            && sp.s[c] <= hi
+    }
+
+    /// Offers weights from the learner; applied only if they belong to this model's partition,
+    /// are finite, and none exceeds [`WEIGHT_LIMIT_FACTOR`] times the model file's largest
+    /// (adaptation on a similar machine moves weights by tens of percent, not tenfold).
     /// Returns true when applied. Allocation free.
     pub fn offer_weights(&mut self, w: &Weights) -> bool {
+        let limit = WEIGHT_LIMIT_FACTOR * self.file_weight_max;
         let ok = w.cylinder as usize == self.cylinder
             && w.fingerprint == self.model.fingerprint()
             && w.n_models as usize == self.model.n_models()
             && w.n_params as usize == self.model.n_params()
             && w.version > self.weights_version
+            && w.used().iter().all(|v| v.is_finite() && v.abs() <= limit)
             && self.model.set_weights(w.used()).is_ok();
         if ok {
             self.weights_version = w.version;
@@ -142,14 +274,25 @@ impl CylinderController {
     }
 
     /// The command for the tick of `state`, given the newest setpoint (if any). Allocation free.
+    ///
+    /// Implausible inputs never reach the model: an implausible state is replaced by the last
+    /// plausible one for up to `hold_ticks`, then the command is 0; a setpoint that is not
+    /// usable gives 0. The command's `input_faults` says which happened.
     pub fn step(&mut self, state: &PlantState, sp: Option<&Setpoint>) -> Command {
         let c = self.cylinder;
-        // Filtered every tick, so the filter is settled when tracking starts; a non-finite
-        // reading is skipped (the filter holds).
-        let dp_sys = self.dp_filter.update(state.dp_sys);
+        let (mut input_faults, s_meas) = self.check_state(state);
+        let dp_sys = self.dp_sys;
+        let sp = match sp {
+            Some(sp) if !self.setpoint_usable(sp) => {
+                input_faults |= INPUT_SETPOINT_REFUSED;
+                self.faults.setpoints += 1;
+                None
+            }
+            sp => sp,
+        };
         let mut x = [0.0; MAX_FEATURES];
-        let (u_ff, u_fb) = match sp {
-            Some(sp) if sp.phase != PHASE_IDLE => {
+        let (u_ff, u_fb) = match (sp, s_meas) {
+            (Some(sp), Some(s_meas)) if sp.phase != PHASE_IDLE => {
                 for (xi, f) in x.iter_mut().zip(&self.features[..self.n_features]) {
                     *xi = match f {
                         Feature::Speed => sp.v_preview[c],
@@ -164,15 +307,17 @@ impl CylinderController {
                 } else {
                     self.model.predict(&x[..self.n_features])
                 };
-                (ff, self.kp * (sp.s[c] - state.s[c]))
+                (ff, self.kp * (sp.s[c] - s_meas))
             }
             _ => (0.0, 0.0),
         };
         let raw = u_ff + u_fb;
-        let u = if raw.is_finite() {
-            raw.clamp(-100.0, 100.0)
+        // Checked inputs keep this finite; should a model still produce a non-finite value,
+        // nothing non-finite leaves the controller.
+        let (u, u_ff, u_fb) = if raw.is_finite() {
+            (raw.clamp(-100.0, 100.0), u_ff, u_fb)
         } else {
-            0.0
+            (0.0, 0.0, 0.0)
         };
         Command {
             header: Header {
@@ -189,8 +334,23 @@ impl CylinderController {
             weights_version: self.weights_version,
             setpoint_tick: sp.map_or(TICK_NONE, |sp| sp.header.tick),
             saturated: u32::from(raw.abs() > 100.0 || !raw.is_finite()),
-            reserved: 0,
+            input_faults,
         }
+    }
+
+    /// What it accepts as input.
+    pub fn limits(&self) -> InputLimits {
+        self.limits
+    }
+
+    /// Implausible inputs so far, by kind.
+    pub fn input_faults(&self) -> InputFaultCounts {
+        self.faults
+    }
+
+    /// The first implausible reading seen, naming its field.
+    pub fn first_input_fault(&self) -> Option<Implausible> {
+        self.first_fault
     }
 
     /// Version of the weights in use (0 = the model file's).

@@ -3,12 +3,17 @@
 //! [`CylinderController`] is the pure, allocation-free tick computation (tested with a counting
 //! allocator); [`run`] wires it to the ports: it evaluates on each plant state, swaps in learner
 //! weights between ticks after a fingerprint check, and stamps every command with the weights
-//! version it used.
+//! version it used. Inputs are checked against the machine file's sensor ranges first
+//! ([`InputLimits`]): an implausible state is held for `plant.stale_ticks`, then the command is 0;
+//! an unusable setpoint gives 0; every command says which in `input_faults`.
 
 #![warn(missing_docs)]
 
 mod core;
 mod service;
 
-pub use crate::core::{CylinderController, Feature, ModelCheckError};
+pub use crate::core::{
+    CylinderController, Feature, InputFaultCounts, InputLimits, ModelCheckError,
+    WEIGHT_LIMIT_FACTOR,
+};
 pub use service::{load_model, run, ControllerArgs};

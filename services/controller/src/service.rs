@@ -8,7 +8,7 @@ use xcav_runtime::{
 };
 use xcav_stack::Stack;
 
-use crate::CylinderController;
+use crate::{CylinderController, InputLimits};
 
 /// Command line of `xcav controller`.
 #[derive(Debug, Clone, clap::Args)]
@@ -38,6 +38,12 @@ pub fn load_model(
         .get(cylinder)
         .context("cylinder index out of range")?;
     let name = cylinder_name(cylinder);
+    let machine = excavator::MachineConfig::load(&stack.plant.machine)
+        .with_context(|| format!("{}: field `plant.machine`", stack_file.display()))?;
+    let limits = InputLimits {
+        ranges: excavator::SensorRanges::of(&machine),
+        hold_ticks: stack.plant.stale_ticks,
+    };
     let model = Lmn::load(path)
         .with_context(|| format!("{}: field `controller.models.{name}`", stack_file.display()))?;
     CylinderController::new(
@@ -45,6 +51,7 @@ pub fn load_model(
         model,
         section.feedback_gain[cylinder],
         stack.period_s(),
+        limits,
     )
     .with_context(|| {
         format!(
@@ -62,6 +69,7 @@ struct ControllerTask {
     weights: Subscriber<Weights>,
     out: Publisher<Command>,
     setpoint: Option<Setpoint>,
+    warned: bool,
 }
 
 impl ControllerTask {
@@ -95,6 +103,16 @@ impl Task for ControllerTask {
     fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
         self.take_inputs(st.header.tick)?;
         let mut cmd = self.ctrl.step(st, self.setpoint.as_ref());
+        if cmd.input_faults != 0 && !self.warned {
+            // Once: the counts are in every command's flags and in the stop message.
+            self.warned = true;
+            tracing::warn!(
+                tick = st.header.tick,
+                flags = cmd.input_faults,
+                first = %self.ctrl.first_input_fault().map_or("tick sequence or setpoint".into(), |e| e.to_string()),
+                "implausible input; holding the last plausible state or commanding 0"
+            );
+        }
         cmd.header = at.header();
         self.out.publish(cmd)?;
         Ok(())
@@ -128,11 +146,18 @@ pub fn run(args: ControllerArgs) -> Result<()> {
             })?,
         ctrl,
         setpoint: None,
+        warned: false,
     };
     exec.run(states, &mut task)?;
+    let f = task.ctrl.input_faults();
     tracing::info!(
         weights_version = task.ctrl.weights_version(),
         rejected = task.ctrl.rejected_weights(),
+        implausible_states = f.states,
+        zeroed_ticks = f.lost,
+        refused_setpoints = f.setpoints,
+        ticks_backwards = f.tick_backwards,
+        tick_gaps = f.tick_gaps,
         "controller stopped"
     );
     Ok(())

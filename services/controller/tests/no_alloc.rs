@@ -2,7 +2,7 @@
 
 use lomonet::{Dataset, TrainConfig};
 use shm_types::{Header, PlantState, Setpoint, Weights, PHASE_TRACKING};
-use xcav_controller::CylinderController;
+use xcav_controller::{CylinderController, InputLimits};
 
 #[global_allocator]
 static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
@@ -36,6 +36,13 @@ fn model() -> lomonet::Lmn {
 
 const PERIOD: f64 = 0.01;
 
+fn limits() -> InputLimits {
+    InputLimits {
+        ranges: excavator::SensorRanges::of(&excavator::MachineConfig::default_machine()),
+        hold_ticks: 5,
+    }
+}
+
 #[test]
 fn controller_tick_and_weight_swap_do_not_allocate() {
     let m = model();
@@ -48,9 +55,9 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
         ..Weights::default()
     };
     w.w[..m.weights().len()].copy_from_slice(m.weights());
-    let mut ctrl =
-        CylinderController::new(0, m, 50.0, PERIOD).expect("boom model fits the boom controller");
-    let state = PlantState {
+    let mut ctrl = CylinderController::new(0, m, 50.0, PERIOD, limits())
+        .expect("boom model fits the boom controller");
+    let mut state = PlantState {
         header: Header {
             tick: 5,
             ..Header::default()
@@ -75,7 +82,10 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
                 w.version += 1;
                 assert!(ctrl.offer_weights(&w));
             }
-            sum += ctrl.step(&state, Some(&sp)).u;
+            state.header.tick = k;
+            let cmd = ctrl.step(&state, Some(&sp));
+            assert_eq!(cmd.input_faults, 0, "plausible inputs flagged");
+            sum += cmd.u;
         }
         sum
     });
@@ -86,7 +96,7 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
 #[test]
 fn a_model_of_another_cylinder_is_refused() {
     let m = model();
-    let err = CylinderController::new(1, m, 0.0, PERIOD)
+    let err = CylinderController::new(1, m, 0.0, PERIOD, limits())
         .err()
         .expect("boom model refused for the arm")
         .to_string();
@@ -99,7 +109,8 @@ fn a_model_of_another_cylinder_is_refused() {
 #[test]
 fn weights_of_another_partition_are_refused() {
     let m = model();
-    let mut ctrl = CylinderController::new(0, m.clone(), 0.0, PERIOD).expect("controller");
+    let mut ctrl =
+        CylinderController::new(0, m.clone(), 0.0, PERIOD, limits()).expect("controller");
     let w = Weights {
         version: 1,
         fingerprint: m.fingerprint() ^ 1,
@@ -114,7 +125,7 @@ fn weights_of_another_partition_are_refused() {
 
 #[test]
 fn a_model_trained_at_another_period_is_refused() {
-    let err = CylinderController::new(0, model(), 0.0, 0.02)
+    let err = CylinderController::new(0, model(), 0.0, 0.02, limits())
         .err()
         .expect("10 ms model refused at 20 ms")
         .to_string();
@@ -127,8 +138,10 @@ fn a_model_trained_at_another_period_is_refused() {
 #[test]
 fn pressure_noise_is_filtered_before_the_model() {
     let m = model();
-    let mut ctrl = CylinderController::new(0, m.clone(), 0.0, PERIOD).expect("controller");
+    let mut ctrl =
+        CylinderController::new(0, m.clone(), 0.0, PERIOD, limits()).expect("controller");
     let sp = Setpoint {
+        s: [2.0, 2.3, 1.7],
         v: [0.05; 3],
         v_preview: [0.05; 3],
         phase: PHASE_TRACKING,
@@ -150,6 +163,7 @@ fn pressure_noise_is_filtered_before_the_model() {
                 tick: k,
                 ..Header::default()
             },
+            s: [2.0, 2.3, 1.7],
             dp_sys: dp,
             ..PlantState::default()
         };

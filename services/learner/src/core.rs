@@ -1,6 +1,6 @@
 //! The per-cylinder learning step (allocation free after construction).
 
-use excavator::{FeaturePipeline, FixedLagSmoother};
+use excavator::{FeaturePipeline, FixedLagSmoother, SensorRanges};
 use lomonet::{Lmn, LmnError, LocalRls, RlsConfig, WeightsFile};
 use shm_types::{Command, MAX_FEATURES};
 use xcav_controller::Feature;
@@ -9,10 +9,6 @@ use crate::guard::{RollbackGuard, Verdict};
 
 /// Length of the command history ring (ticks); must exceed dead time + smoother lag.
 const HISTORY: usize = 512;
-
-/// Position steps faster than this are sensor outliers, not motion [m/s] (hydraulic cylinders
-/// move at most a few tenths of a metre per second).
-pub const MAX_PLAUSIBLE_SPEED: f64 = 1.0;
 
 /// Why a sample was or was not learned from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -33,7 +29,8 @@ pub enum Gate {
     Disabled,
     /// Kept out of the update for the rollback guard's scoring.
     HeldOut,
-    /// The position jumped faster than [`MAX_PLAUSIBLE_SPEED`]: a sensor outlier.
+    /// A reading outside the machine's sensor ranges, a position that jumped faster than a
+    /// cylinder moves (`sensors.max_speed_m_s`), or a tick that went backwards.
     Implausible,
 }
 
@@ -64,9 +61,10 @@ pub struct CylinderLearner {
     min_speed: f64,
     enabled: bool,
     guard: Option<RollbackGuard>,
-    /// The previous position reading and the largest plausible step between two.
-    last_s: f64,
-    max_step: f64,
+    /// The machine's sensor ranges, and the last plausible position reading with its tick.
+    ranges: SensorRanges,
+    period_s: f64,
+    last: Option<(u64, f64)>,
     counts: GateCounts,
 }
 
@@ -74,12 +72,13 @@ impl CylinderLearner {
     /// A learner for `model`, sampled every `period_s`; the feature pipeline (dead time,
     /// smoother window, speed gate) comes from the model's metadata.
     /// With `guard`, weights are published only when the rollback guard accepts them
-    /// ([`crate::guard`]).
+    /// ([`crate::guard`]). Readings outside `ranges` are never learned from.
     pub fn new(
         cylinder: usize,
         model: Lmn,
         rls: RlsConfig,
         period_s: f64,
+        ranges: SensorRanges,
         enabled: bool,
         guard: bool,
     ) -> Result<Self, LmnError> {
@@ -109,8 +108,9 @@ impl CylinderLearner {
             cylinder,
             rls: LocalRls::new(&model, rls)?,
             guard: guard.then(|| RollbackGuard::new(&model)),
-            last_s: f64::NAN,
-            max_step: MAX_PLAUSIBLE_SPEED * period_s,
+            ranges,
+            period_s,
+            last: None,
             smoother,
             dp_smoother,
             features,
@@ -124,8 +124,12 @@ impl CylinderLearner {
         })
     }
 
-    /// Records the command this cylinder received for its tick.
+    /// Records the command this cylinder received for its tick; a non-finite or
+    /// out-of-range one is not a command any plant applies, and is left out.
     pub fn record_command(&mut self, cmd: &Command) {
+        if !(cmd.u.is_finite() && cmd.u.abs() <= 100.0) {
+            return;
+        }
         let i = (cmd.header.tick % HISTORY as u64) as usize;
         self.u_ring[i] = cmd.u;
         self.tick_ring[i] = cmd.header.tick;
@@ -136,21 +140,29 @@ impl CylinderLearner {
     pub fn step(&mut self, tick: u64, s: f64, dp_sys: f64) -> Gate {
         let broken = if !(s.is_finite() && dp_sys.is_finite()) {
             Some(Gate::NonFinite)
-        } else if (s - self.last_s).abs() > self.max_step {
-            Some(Gate::Implausible)
         } else {
-            None
+            let last = match self.last {
+                Some((k, _)) if tick <= k => None,
+                Some((k, s_last)) => Some((s_last, (tick - k) as f64 * self.period_s)),
+                None => None,
+            };
+            let backwards = matches!(self.last, Some((k, _)) if tick <= k);
+            let check = self
+                .ranges
+                .check_length(self.cylinder, s, last)
+                .and_then(|()| self.ranges.check_pressure_difference("dp_sys", dp_sys));
+            (backwards || check.is_err()).then_some(Gate::Implausible)
         };
         if let Some(gate) = broken {
             // A broken reading must not reach the smoother windows; both restart, and the next
-            // reading starts a new baseline.
+            // plausible reading starts a new baseline.
             self.smoother.reset();
             self.dp_smoother.reset();
-            self.last_s = f64::NAN;
+            self.last = None;
             self.counts.refused += 1;
             return gate;
         }
-        self.last_s = s;
+        self.last = Some((tick, s));
         let est = self.smoother.update(s);
         let dp = self.dp_smoother.update(dp_sys);
         let gate = match (est, dp) {

@@ -46,6 +46,7 @@ pub fn run(args: LearnerArgs) -> Result<()> {
                 model,
                 section.rls,
                 stack.period_s(),
+                ctrl.limits().ranges,
                 section.enabled,
                 section.rollback_guard,
             )
@@ -184,22 +185,26 @@ impl Task for LearnerTask {
     fn stop(&mut self, _: &TaskReport) -> Result<(), TaskError> {
         for l in &self.learners {
             let counts = l.counts();
-            let g = l
-                .guard()
-                .map(|g| (g.counts(), g.scores()))
-                .unwrap_or_default();
             tracing::info!(
                 cylinder = cylinder_name(l.cylinder()),
                 learned = counts.learned,
                 refused = counts.refused,
                 updates = l.updates(),
-                published = g.0.published,
-                kept = g.0.kept,
-                fallbacks = g.0.fallbacks,
-                held_out_rms_candidate = g.1.candidate,
-                held_out_rms_golden = g.1.golden,
                 "learner stopped"
             );
+            // Only a guard has these: without one, no zeros that read like measurements.
+            if let Some(g) = l.guard() {
+                let (n, scores) = (g.counts(), g.scores());
+                tracing::info!(
+                    cylinder = cylinder_name(l.cylinder()),
+                    published = n.published,
+                    kept = n.kept,
+                    fallbacks = n.fallbacks,
+                    held_out_rms_candidate = scores.candidate,
+                    held_out_rms_golden = scores.golden,
+                    "rollback guard"
+                );
+            }
             if let Some(dir) = &self.section.checkpoint_dir {
                 checkpoint(dir, l)?;
             }

@@ -90,8 +90,8 @@ fn run(guard: bool, fault: impl Fn(u64) -> (f64, f64)) -> (f64, f64) {
 fn run_scored(guard: bool, load_after: f64, fault: impl Fn(u64) -> (f64, f64)) -> (f64, f64) {
     let m = model();
     let golden = rms_at(load_after, |x| m.predict(x));
-    let mut l =
-        CylinderLearner::new(1, m, RlsConfig::default(), 0.01, true, guard).expect("learner");
+    let mut l = CylinderLearner::new(1, m, RlsConfig::default(), 0.01, ranges(), true, guard)
+        .expect("learner");
     let mut s = 2.0;
     let mut worst_after = 0.0f64;
     for k in 0..9000u64 {
@@ -187,4 +187,8 @@ fn after_a_payload_change_the_published_model_beats_golden_on_the_new_machine() 
         guarded < golden,
         "published {guarded:.2} % vs golden {golden:.2} %"
     );
+}
+
+fn ranges() -> excavator::SensorRanges {
+    excavator::SensorRanges::of(&excavator::MachineConfig::default_machine())
 }

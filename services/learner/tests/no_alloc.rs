@@ -21,8 +21,8 @@ fn model() -> lomonet::Lmn {
 #[test]
 fn learner_step_does_not_allocate_and_gates_bad_samples() {
     // With the rollback guard: holding out, judging and publishing are allocation free too.
-    let mut l =
-        CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, true, true).expect("learner");
+    let mut l = CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, ranges(), true, true)
+        .expect("learner");
     // Warm up (first-sample paths), then count.
     let mut s = 2.0;
     let mut gates = Vec::with_capacity(4000);
@@ -66,8 +66,16 @@ fn learner_step_does_not_allocate_and_gates_bad_samples() {
 
 #[test]
 fn non_finite_measurements_are_refused_not_learned() {
-    let mut l =
-        CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, true, false).expect("learner");
+    let mut l = CylinderLearner::new(
+        1,
+        model(),
+        RlsConfig::default(),
+        0.01,
+        ranges(),
+        true,
+        false,
+    )
+    .expect("learner");
     for k in 0..50u64 {
         l.record_command(&command(k, 50.0));
         l.step(k, 2.0 + 0.001 * k as f64, 20.0);
@@ -97,9 +105,13 @@ fn a_model_without_its_feature_pipeline_is_refused_naming_the_key() {
     let mut m = model();
     // The learner must not assume a dead time of 0.
     m.remove_metadata("delay_ticks");
-    let e = CylinderLearner::new(1, m, RlsConfig::default(), 0.01, true, false)
+    let e = CylinderLearner::new(1, m, RlsConfig::default(), 0.01, ranges(), true, false)
         .err()
         .expect("refused")
         .to_string();
     assert!(e.contains("metadata.delay_ticks"), "{e}");
+}
+
+fn ranges() -> excavator::SensorRanges {
+    excavator::SensorRanges::of(&excavator::MachineConfig::default_machine())
 }

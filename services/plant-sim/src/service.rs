@@ -9,7 +9,7 @@ use xcav_runtime::{
     CommonArgs, Domain, PlantRunner, PlantSettings, PlantTask, PlantTick, Publisher, ServiceQos,
     TaskError,
 };
-use xcav_stack::{Clock, Stack};
+use xcav_stack::{Clock, SensorFault, Stack};
 
 /// Command line of `xcav plant-sim`.
 #[derive(Debug, Clone, clap::Args)]
@@ -28,6 +28,7 @@ struct SimPlant {
     mode: u32,
     period_s: f64,
     loads: Vec<LoadSegment>,
+    sensor_faults: Vec<SensorFault>,
     state_pub: Publisher<PlantState>,
     truth_pub: Publisher<PlantTruth>,
 }
@@ -48,6 +49,9 @@ impl PlantTask for SimPlant {
             ..PlantState::default()
         };
         tick.stamp(&mut state);
+        for f in self.sensor_faults.iter().filter(|f| f.active(tick.tick)) {
+            inject(&mut state, f);
+        }
         self.state_pub.publish(state)?;
         let truth = self.plant.truth();
         self.truth_pub.publish(PlantTruth {
@@ -70,6 +74,22 @@ impl PlantTask for SimPlant {
             .set_load(excavator::load::load_at(&self.loads, self.plant.time()));
         self.plant.advance(self.period_s);
         Ok(())
+    }
+}
+
+/// Overwrites the faulty reading (field names checked when the stack was loaded).
+fn inject(state: &mut PlantState, f: &SensorFault) {
+    let slot = match f.field.as_bytes() {
+        [b's', b'[', i, b']'] => state.s.get_mut(i.wrapping_sub(b'0') as usize),
+        [b'p', b'_', b'a', b'[', i, b']'] => state.p_a.get_mut(i.wrapping_sub(b'0') as usize),
+        [b'p', b'_', b'b', b'[', i, b']'] => state.p_b.get_mut(i.wrapping_sub(b'0') as usize),
+        b"p_pump" => Some(&mut state.p_pump),
+        b"p_ls" => Some(&mut state.p_ls),
+        b"dp_sys" => Some(&mut state.dp_sys),
+        _ => None,
+    };
+    if let Some(v) = slot {
+        *v = f.value;
     }
 }
 
@@ -116,6 +136,7 @@ pub fn run(args: PlantArgs) -> Result<()> {
         mode,
         period_s: stack.period_s(),
         loads: stack.plant.loads.clone(),
+        sensor_faults: stack.plant.sensor_faults.clone(),
         state_pub: rt.publisher::<PlantState>(PLANT_STATE, ServiceQos::SINGLE)?,
         truth_pub: rt.publisher::<PlantTruth>(PLANT_TRUTH, ServiceQos::SINGLE)?,
     };
@@ -128,4 +149,29 @@ pub fn run(args: PlantArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_sensor_fault_field_reaches_its_reading() {
+        for (i, name) in xcav_stack::SENSOR_FAULT_FIELDS.iter().enumerate() {
+            let mut st = PlantState::default();
+            let f = SensorFault {
+                field: name.to_string(),
+                from_tick: 0,
+                ticks: 1,
+                value: 1.0 + i as f64,
+            };
+            inject(&mut st, &f);
+            let mut readings = st.s.to_vec();
+            readings.extend(st.p_a);
+            readings.extend(st.p_b);
+            readings.extend([st.p_pump, st.p_ls, st.dp_sys]);
+            assert_eq!(readings[i], 1.0 + i as f64, "{name}");
+            assert_eq!(readings.iter().filter(|v| **v != 0.0).count(), 1, "{name}");
+        }
+    }
 }

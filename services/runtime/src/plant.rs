@@ -6,8 +6,9 @@
 use std::time::Duration;
 
 use shm_types::{
-    command_service, Command, PlantState, RunControl, TickDone, FAULT_PARTICIPANT_LOST,
-    FAULT_STALE_COMMANDS, N_CYLINDERS, RUN_CONTROL, RUN_START, TICK_DONE, TICK_NONE,
+    command_service, Command, PlantState, RunControl, TickDone, FAULT_BAD_COMMAND,
+    FAULT_PARTICIPANT_LOST, FAULT_STALE_COMMANDS, N_CYLINDERS, RUN_CONTROL, RUN_START, TICK_DONE,
+    TICK_NONE,
 };
 
 use crate::task::TaskError;
@@ -22,12 +23,15 @@ pub struct CommandGate {
     newest: [Option<(Command, u64)>; N_CYLINDERS],
     stale_ticks: u64,
     late: u64,
+    /// Commands refused since the last selection (for a tick not published yet).
+    refused: u32,
+    bad: u64,
 }
 
 /// The commands chosen for one period.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Selection {
-    /// Command per cylinder [%], 0 (safe) where stale or non-finite, clamped to ±100.
+    /// Command per cylinder [%], 0 (safe) where stale, non-finite or beyond ±100.
     pub u: [f64; N_CYLINDERS],
     /// Tick of each command used (`TICK_NONE` = none).
     pub tick: [u64; N_CYLINDERS],
@@ -44,11 +48,20 @@ impl CommandGate {
             newest: [None; N_CYLINDERS],
             stale_ticks,
             late: 0,
+            refused: 0,
+            bad: 0,
         }
     }
 
-    /// Offers a command for cylinder `c` received at `t_recv_ns` (the newest tick wins).
-    pub fn offer(&mut self, c: usize, cmd: Command, t_recv_ns: u64) {
+    /// Offers a command for cylinder `c` received at `t_recv_ns` while `now` is the newest
+    /// tick published (the newest tick wins). A command for a later tick cannot answer a
+    /// state: it is refused, or it would hide the real commands until its tick came.
+    pub fn offer(&mut self, c: usize, cmd: Command, t_recv_ns: u64, now: u64) {
+        if cmd.header.tick > now {
+            self.refused += 1;
+            self.bad += 1;
+            return;
+        }
         if let Some(slot) = self.newest.get_mut(c) {
             if slot.is_none_or(|(old, _)| cmd.header.tick >= old.header.tick) {
                 *slot = Some((cmd, t_recv_ns));
@@ -73,18 +86,26 @@ impl CommandGate {
             u: [0.0; N_CYLINDERS],
             tick: [TICK_NONE; N_CYLINDERS],
             recv_ns: [0; N_CYLINDERS],
-            faults: 0,
+            faults: if self.refused > 0 {
+                FAULT_BAD_COMMAND
+            } else {
+                0
+            },
         };
+        self.refused = 0;
         for c in 0..N_CYLINDERS {
             match self.newest[c] {
-                Some((cmd, t_recv))
-                    if cmd.header.tick.saturating_add(self.stale_ticks) >= tick
-                        && cmd.u.is_finite() =>
-                {
+                Some((cmd, t_recv)) if cmd.header.tick.saturating_add(self.stale_ticks) >= tick => {
                     if cmd.header.tick < tick {
                         self.late += 1;
                     }
-                    s.u[c] = cmd.u.clamp(-100.0, 100.0);
+                    if cmd.u.is_finite() && cmd.u.abs() <= 100.0 {
+                        s.u[c] = cmd.u;
+                    } else {
+                        // No plant can apply it: the safe state, flagged.
+                        s.faults |= FAULT_BAD_COMMAND;
+                        self.bad += 1;
+                    }
                     s.tick[c] = cmd.header.tick;
                     s.recv_ns[c] = t_recv;
                 }
@@ -102,6 +123,12 @@ impl CommandGate {
     /// Commands that missed their tick so far.
     pub fn late(&self) -> u64 {
         self.late
+    }
+
+    /// Selections of a bad command (non-finite, beyond ±100 %) plus commands refused for a
+    /// tick not yet published, so far.
+    pub fn bad(&self) -> u64 {
+        self.bad
     }
 }
 
@@ -333,7 +360,7 @@ impl PlantRunner {
                 faults |= wait_barrier(&self.rt, acks, &mut barrier, tick, s.barrier_timeout)?;
                 for (c, sub) in self.commands.iter_mut().enumerate() {
                     while let Some(cmd) = sub.try_recv()? {
-                        gate.offer(c, cmd, clock::now_ns());
+                        gate.offer(c, cmd, clock::now_ns(), tick);
                     }
                 }
             } else {
@@ -341,11 +368,11 @@ impl PlantRunner {
                 for (c, sub) in self.commands.iter_mut().enumerate() {
                     // Take whatever is queued, then wait for this tick's command if missing.
                     while let Some(cmd) = sub.try_recv()? {
-                        gate.offer(c, cmd, clock::now_ns());
+                        gate.offer(c, cmd, clock::now_ns(), tick);
                     }
                     while !gate.has(c, tick) && !self.rt.shutdown().requested() {
                         match waiter.next_until(sub, Some(clock::now_ns()), until)? {
-                            Some(cmd) => gate.offer(c, cmd, clock::now_ns()),
+                            Some(cmd) => gate.offer(c, cmd, clock::now_ns(), tick),
                             None => break,
                         }
                     }
@@ -442,7 +469,7 @@ mod tests {
         let mut g = CommandGate::new(3);
         assert!(!g.complete(10));
         for c in 0..3 {
-            g.offer(c, cmd(10, 40.0), 100 + c as u64);
+            g.offer(c, cmd(10, 40.0), 100 + c as u64, 10);
         }
         assert!(g.complete(10) && !g.complete(11));
         let s = g.select(10);
@@ -452,7 +479,7 @@ mod tests {
         );
         assert_eq!(g.late(), 0);
         // Older commands never replace newer ones.
-        g.offer(0, cmd(9, -10.0), 5);
+        g.offer(0, cmd(9, -10.0), 5, 10);
         assert_eq!(g.select(11).u[0], 40.0);
         assert_eq!(g.late(), 3);
         let s = g.select(14);
@@ -463,17 +490,30 @@ mod tests {
     #[test]
     fn non_finite_and_out_of_range_commands_are_made_safe() {
         let mut g = CommandGate::new(3);
-        g.offer(0, cmd(0, f64::NAN), 1);
-        g.offer(1, cmd(0, 250.0), 1);
+        g.offer(0, cmd(0, f64::NAN), 1, 0);
+        g.offer(1, cmd(0, 250.0), 1, 0);
+        g.offer(2, cmd(0, -100.0), 1, 0);
         let s = g.select(0);
-        assert_eq!(s.u[0], 0.0);
-        assert_eq!(s.u[1], 100.0);
+        assert_eq!(s.u, [0.0, 0.0, -100.0]);
+        assert_eq!(s.faults, FAULT_BAD_COMMAND);
+        assert_eq!(g.bad(), 2);
+    }
+
+    #[test]
+    fn a_command_from_the_future_is_refused_and_cannot_hide_real_ones() {
+        let mut g = CommandGate::new(3);
+        g.offer(0, cmd(1_000_000, 10.0), 1, 5);
+        g.offer(0, cmd(5, 20.0), 2, 5);
+        let s = g.select(5);
+        assert_eq!((s.u[0], s.tick[0]), (20.0, 5));
+        assert_eq!(s.faults & FAULT_BAD_COMMAND, FAULT_BAD_COMMAND);
+        assert_eq!(g.select(6).faults & FAULT_BAD_COMMAND, 0, "flagged once");
     }
 
     #[test]
     fn a_huge_tick_does_not_overflow() {
         let mut g = CommandGate::new(u64::MAX);
-        g.offer(0, cmd(u64::MAX - 1, 1.0), 1);
+        g.offer(0, cmd(u64::MAX - 1, 1.0), 1, u64::MAX - 1);
         assert_eq!(g.select(u64::MAX).u[0], 1.0);
     }
 }

@@ -126,6 +126,15 @@ pub struct PlantSection {
     /// stall, a payload change); none by default. A hardware plant ignores them.
     #[serde(default, rename = "load", skip_serializing_if = "Vec::is_empty")]
     pub loads: Vec<excavator::LoadSegment>,
+    /// Sensor faults the simulator injects into its published states (`[[plant.sensor_fault]]`),
+    /// to test what the stack does with bad readings; none by default. A hardware plant
+    /// ignores them.
+    #[serde(
+        default,
+        rename = "sensor_fault",
+        skip_serializing_if = "Vec::is_empty"
+    )]
+    pub sensor_faults: Vec<SensorFault>,
     /// Cylinders no process of the stack commands, on purpose (they stay in the safe state).
     /// Without this, the launcher refuses a stack that leaves a cylinder without a commander.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -134,6 +143,34 @@ pub struct PlantSection {
 
 fn default_stale_ticks() -> u64 {
     5
+}
+
+/// The `PlantState` fields a [`SensorFault`] can overwrite.
+pub const SENSOR_FAULT_FIELDS: [&str; 12] = [
+    "s[0]", "s[1]", "s[2]", "p_a[0]", "p_a[1]", "p_a[2]", "p_b[0]", "p_b[1]", "p_b[2]", "p_pump",
+    "p_ls", "dp_sys",
+];
+
+/// `[[plant.sensor_fault]]`: from tick `from_tick`, for `ticks` ticks, the published reading of
+/// `field` is `value` (TOML writes NaN and infinity as `nan` and `inf`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorFault {
+    /// One of [`SENSOR_FAULT_FIELDS`].
+    pub field: String,
+    /// First faulty tick.
+    pub from_tick: u64,
+    /// Number of faulty ticks (≥ 1).
+    pub ticks: u64,
+    /// The value published instead of the reading.
+    pub value: f64,
+}
+
+impl SensorFault {
+    /// True while the fault is active at `tick`.
+    pub fn active(&self, tick: u64) -> bool {
+        tick >= self.from_tick && tick - self.from_tick < self.ticks
+    }
 }
 
 /// `[planner]`.
@@ -485,6 +522,24 @@ impl Stack {
                 "plant.uncommanded",
                 format!("`{name}` is not a cylinder (boom, arm, bucket)"),
             ));
+        }
+        for (i, f) in self.plant.sensor_faults.iter().enumerate() {
+            if !SENSOR_FAULT_FIELDS.contains(&f.field.as_str()) {
+                return Err(bad(
+                    &format!("plant.sensor_fault[{i}].field"),
+                    format!(
+                        "`{}` is not a sensor reading (one of {})",
+                        f.field,
+                        SENSOR_FAULT_FIELDS.join(", ")
+                    ),
+                ));
+            }
+            if f.ticks == 0 {
+                return Err(bad(
+                    &format!("plant.sensor_fault[{i}].ticks"),
+                    "must be ≥ 1".into(),
+                ));
+            }
         }
         excavator::load::validate(&self.plant.loads).map_err(|e| {
             bad(

@@ -1,0 +1,115 @@
+//! Readings outside the machine's sensor ranges, ticks that go backwards and commands no
+//! plant applies are never learned from; whatever arrives, the weights stay finite.
+
+mod common;
+
+use common::command;
+use lomonet::RlsConfig;
+use proptest::prelude::*;
+use xcav_learner::{CylinderLearner, Gate};
+
+fn model() -> lomonet::Lmn {
+    let samples = (0..2000).map(|i| {
+        let v = (i as f64 * 0.37).sin() * 0.2;
+        let a = (i as f64 * 0.11).cos();
+        ([v, a], 400.0 * v + a)
+    });
+    common::arm_model(samples, 4, 4)
+}
+
+fn learner() -> CylinderLearner {
+    let ranges = excavator::SensorRanges::of(&excavator::MachineConfig::default_machine());
+    CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, ranges, true, false)
+        .expect("learner")
+}
+
+/// Learns for 50 ticks from a steadily moving arm; returns the next tick.
+fn warm(l: &mut CylinderLearner) -> u64 {
+    for k in 0..50u64 {
+        l.record_command(&command(k, 50.0));
+        l.step(k, 2.0 + 0.001 * k as f64, 20.0);
+    }
+    assert!(l.updates() > 0);
+    50
+}
+
+#[test]
+fn implausible_readings_and_backward_ticks_are_refused() {
+    let mut l = learner();
+    let k = warm(&mut l);
+    let before = l.updates();
+    let s = 2.0 + 0.001 * k as f64;
+    l.record_command(&command(k, 50.0));
+    assert_eq!(l.step(k, s, 1e12), Gate::Implausible, "1e12 bar Δp_sys");
+    assert_eq!(
+        l.step(k + 1, 9.0, 20.0),
+        Gate::Implausible,
+        "a length off the stroke"
+    );
+    assert_eq!(
+        l.step(k + 2, s, 20.0),
+        Gate::NoCommand,
+        "the smoother restarts"
+    );
+    assert_eq!(
+        l.step(k + 3, s + 0.05, 20.0),
+        Gate::Implausible,
+        "5 cm in 10 ms"
+    );
+    assert_eq!(l.step(k + 4, s, 20.0), Gate::NoCommand, "a new baseline");
+    assert_eq!(
+        l.step(k, s, 20.0),
+        Gate::Implausible,
+        "a tick from the past"
+    );
+    assert_eq!(l.updates(), before, "nothing learned");
+}
+
+#[test]
+fn commands_no_plant_applies_are_not_recorded() {
+    let mut l = learner();
+    let mut k = warm(&mut l);
+    // From here on the only commands are NaN or beyond 100 %: nothing is aligned with them.
+    let before = l.updates();
+    for i in 0..100u64 {
+        let u = if i % 2 == 0 { f64::NAN } else { 1e9 };
+        l.record_command(&command(k, u));
+        l.step(k, 2.0 + 0.001 * k as f64, 20.0);
+        k += 1;
+    }
+    // Commands of ticks before the stretch are still aligned for `align_ticks` ticks.
+    assert!(
+        l.updates() - before <= l.align_ticks(),
+        "learned from refused commands"
+    );
+}
+
+fn any_f64() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        any::<u64>().prop_map(f64::from_bits),
+        1.7..3.0f64,
+        Just(f64::NAN),
+        Just(1e12),
+    ]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(
+        std::env::var("XCAV_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(256)
+    ))]
+
+    #[test]
+    fn any_wire_input_keeps_the_weights_finite(
+        steps in prop::collection::vec((any::<u64>(), any_f64(), any_f64(), any_f64()), 1..200),
+    ) {
+        let mut l = learner();
+        warm(&mut l);
+        for (tick, u, s, dp) in steps {
+            let tick = tick % 400;
+            l.record_command(&command(tick, u));
+            l.step(tick, s, dp);
+            let _ = l.publishable();
+        }
+        prop_assert!(l.weights().iter().all(|w| w.is_finite()));
+    }
+}
