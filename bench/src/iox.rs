@@ -40,6 +40,8 @@ pub fn node(domain: &Domain, name: &str) -> Result<Node<Svc>, BenchError> {
 pub struct Leftovers {
     /// Dead nodes whose resources iceoryx2 removed.
     pub stale_nodes: usize,
+    /// Dead nodes whose resources iceoryx2 could not remove (their files go with `paths`).
+    pub failed_nodes: usize,
     /// Files or directories with the domain's prefix removed afterwards.
     pub paths: Vec<std::path::PathBuf>,
 }
@@ -47,7 +49,11 @@ pub struct Leftovers {
 /// Removes what a killed peer left in `domain`: stale nodes (and their services) through
 /// iceoryx2, then any file still carrying the domain's prefix (it is unique to this run).
 pub fn clean_up(domain: &Domain) -> Leftovers {
-    let (stale_nodes, _failed) = domain.remove_stale_resources();
+    // Should iceoryx2 fail to list the nodes, the prefix sweep below still removes the files.
+    let nodes = domain.remove_stale_resources().unwrap_or_else(|e| {
+        eprintln!("xcav bench: {e}; removing the domain's files directly");
+        xcav_runtime::Cleanup::default()
+    });
     let config = domain.config();
     let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
     let root = String::from_utf8_lossy(config.global.root_path().as_bytes()).into_owned();
@@ -55,7 +61,11 @@ pub fn clean_up(domain: &Domain) -> Leftovers {
     for dir in ["/dev/shm", root.as_str()] {
         remove_prefixed(std::path::Path::new(dir), &prefix, 3, &mut paths);
     }
-    Leftovers { stale_nodes, paths }
+    Leftovers {
+        stale_nodes: nodes.removed,
+        failed_nodes: nodes.failed,
+        paths,
+    }
 }
 
 /// Cleans up after earlier benchmark runs whose side A was killed (SIGKILL leaves its node and
@@ -92,8 +102,10 @@ pub fn clean_dead_runs() -> Vec<String> {
         let Ok(domain) = Domain::new(&format!("bench{pid}")) else {
             continue;
         };
-        domain.remove_stale_resources();
-        if domain.live_nodes() == 0 {
+        if let Err(e) = domain.remove_stale_resources() {
+            eprintln!("xcav bench: {e}");
+        }
+        if domain.live_nodes() == Some(0) {
             clean_up(&domain);
             // The run's socket directory (see `TempDir`), if it is still there.
             let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("xcav-bench-{pid}")));

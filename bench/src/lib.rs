@@ -491,10 +491,11 @@ pub fn run_ipc(args: IpcArgs) -> anyhow::Result<()> {
         .iter()
         .filter(|p| !p.to_string_lossy().ends_with(".global_mgmt"))
         .count();
-    if leftovers.stale_nodes > 0 || unexpected > 0 {
+    if leftovers.stale_nodes > 0 || leftovers.failed_nodes > 0 || unexpected > 0 {
         eprintln!(
-            "bench: removed the resources of {} dead node(s) and {} leftover file(s) of domain {}: {:?}",
+            "bench: removed the resources of {} dead node(s) ({} could not be removed by iceoryx2) and {} leftover file(s) of domain {}: {:?}",
             leftovers.stale_nodes,
+            leftovers.failed_nodes,
             leftovers.paths.len(),
             domain.name(),
             leftovers.paths

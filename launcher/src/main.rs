@@ -15,6 +15,7 @@ mod report;
 mod supervisor;
 mod tools;
 mod train;
+mod watchdog;
 
 use std::path::PathBuf;
 use std::process::ExitCode;

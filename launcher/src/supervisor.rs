@@ -7,13 +7,14 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use shm_types::{
-    command_service, cylinder_name, Header, RunControl, Status, N_CYLINDERS, RUN_CONTROL,
-    RUN_START, STATE_READY, STATUS,
+    command_service, cylinder_name, Header, PlantState, RunControl, Status, TickDone, N_CYLINDERS,
+    PLANT_STATE, RUN_CONTROL, RUN_START, STATE_DONE, STATE_READY, STATUS, TICK_DONE,
 };
 use xcav_runtime::{Domain, Runtime, ServiceQos};
 use xcav_stack::{Clock, ProcessSpec, Role, Stack};
 
 use crate::embedded::EmbeddedStack;
+use crate::watchdog::{self, Hang, Watchdog};
 
 /// `xcav run`.
 #[derive(Debug, clap::Args)]
@@ -276,6 +277,8 @@ fn stop_all(procs: &mut [Running]) {
             .filter(|p| is_recorder(p) == pass && p.exit.is_none())
         {
             signal(&p.child, libc::SIGTERM);
+            // A stopped (SIGSTOP) process handles its SIGTERM only once it runs again.
+            signal(&p.child, libc::SIGCONT);
         }
         for p in procs.iter_mut().filter(|p| is_recorder(p) == pass) {
             while p.exit.is_none() {
@@ -309,9 +312,22 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
         .clone()
         .unwrap_or_else(|| format!("run{}", std::process::id()));
     let domain = Domain::new(&domain_name)?;
-    let (removed, _) = domain.remove_stale_resources();
-    if removed > 0 {
-        tracing::info!(removed, "removed stale resources of dead nodes");
+    let cleanup = domain
+        .remove_stale_resources()
+        .context("cleaning up the domain before the run")?;
+    if cleanup.removed > 0 {
+        tracing::info!(
+            removed = cleanup.removed,
+            "removed stale resources of dead nodes"
+        );
+    }
+    if cleanup.failed > 0 {
+        // Their services may refuse the stack's settings below, which then names them.
+        tracing::warn!(
+            failed = cleanup.failed,
+            "could not remove the stale resources of some dead nodes of domain `{}`",
+            domain.name()
+        );
     }
     let run_dir = std::env::temp_dir().join(format!("xcav-{domain_name}"));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
@@ -489,7 +505,12 @@ fn supervise(
         domain = rt.domain().name(),
         "stack running"
     );
-    // 2. Supervision until the plant finishes, a critical process dies, or a signal arrives.
+    // 2. Supervision until the plant finishes, a critical process dies or hangs, or a signal
+    //    arrives.
+    let mut states = rt.polled_subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 64)?;
+    let mut acks = rt.polled_subscriber::<TickDone>(TICK_DONE, ServiceQos::SHARED, 256)?;
+    let mut watchdog = Watchdog::new(Duration::from_secs_f64(stack.run.hang_timeout_s));
+    let mut reported: Vec<String> = Vec::new();
     loop {
         if rt.shutdown().requested() {
             return Ok(Outcome::Interrupted);
@@ -497,7 +518,67 @@ fn supervise(
         if check_children(procs, false)? {
             return Ok(Outcome::Finished);
         }
-        while statuses.try_recv()?.is_some() {}
+        let now = Instant::now();
+        while let Some(st) = statuses.try_recv()? {
+            let is_plant = procs
+                .iter()
+                .any(|p| p.spec.role == Role::Plant && p.child.id() == st.pid);
+            if is_plant && st.state == STATE_DONE {
+                watchdog.finish();
+            }
+        }
+        while let Some(st) = states.try_recv()? {
+            watchdog.state(st.header.tick, now);
+        }
+        while let Some(a) = acks.try_recv()? {
+            watchdog.ack(a.participant.as_str(), a.header.tick, now);
+        }
+        for hang in watchdog.check(now) {
+            let (name, what) = match &hang {
+                Hang::Participant {
+                    name,
+                    last_tick,
+                    plant_tick,
+                    silent,
+                } => (
+                    name.clone(),
+                    format!(
+                        "no tick acknowledged for {:.1} s (last: tick {last_tick}; the plant is at \
+                         tick {plant_tick})",
+                        silent.as_secs_f64()
+                    ),
+                ),
+                Hang::Plant { last_tick, silent } => {
+                    let name = procs
+                        .iter()
+                        .find(|p| p.spec.role == Role::Plant)
+                        .map_or("plant".to_string(), |p| p.spec.name.clone());
+                    (
+                        name,
+                        format!(
+                            "no state published for {:.1} s (last: tick {last_tick}) although \
+                             every participant acknowledged it",
+                            silent.as_secs_f64()
+                        ),
+                    )
+                }
+            };
+            if reported.contains(&name) {
+                continue;
+            }
+            reported.push(name.clone());
+            let p = procs.iter().find(|p| p.spec.name == name);
+            let os = p
+                .and_then(|p| watchdog::os_state(p.child.id()))
+                .map_or(String::new(), |s| format!("; {s}"));
+            let pid = p.map_or(String::new(), |p| format!(" (pid {})", p.child.id()));
+            if p.is_none_or(|p| p.spec.critical) {
+                bail!("process `{name}`{pid} stopped responding: {what}{os}");
+            }
+            tracing::warn!(
+                "non-critical process `{name}`{pid} stopped responding: {what}{os}; the stack continues"
+            );
+        }
         std::thread::sleep(Duration::from_millis(20));
     }
 }

@@ -70,7 +70,7 @@ impl DomainArg {
             None => {
                 let live: Vec<String> = introspect::domains()
                     .into_iter()
-                    .filter(|d| d.live_nodes > 0)
+                    .filter(|d| d.live_nodes != Some(0))
                     .map(|d| d.name)
                     .collect();
                 match live.as_slice() {
@@ -103,7 +103,8 @@ pub fn domains(a: DomainsArgs) -> Result<()> {
     }
     println!("{:<34} {:>8} {:>10}", "domain", "services", "live nodes");
     for d in &all {
-        println!("{:<34} {:>8} {:>10}", d.name, d.services, d.live_nodes);
+        let live = d.live_nodes.map_or("unknown".into(), |n| n.to_string());
+        println!("{:<34} {:>8} {:>10}", d.name, d.services, live);
     }
     Ok(())
 }

@@ -13,6 +13,25 @@ pub struct DomainError {
     pub reason: &'static str,
 }
 
+/// iceoryx2 could not list the nodes of a domain.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot list the iceoryx2 nodes of domain `{domain}`: {reason}")]
+pub struct NodeListError {
+    /// The domain.
+    pub domain: String,
+    /// iceoryx2's error.
+    pub reason: String,
+}
+
+/// What [`Domain::remove_stale_resources`] did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Cleanup {
+    /// Dead nodes whose resources were removed.
+    pub removed: usize,
+    /// Dead nodes whose resources could not be removed (another process may hold them).
+    pub failed: usize,
+}
+
 /// One stack's iceoryx2 domain. All its shared-memory files carry the prefix `xcav_<name>_`, so
 /// stacks in different domains (e.g. parallel tests) never see each other's services.
 #[derive(Debug, Clone)]
@@ -61,20 +80,27 @@ impl Domain {
     }
 
     /// Removes the resources of nodes in this domain whose process died without cleaning up
-    /// (e.g. killed with SIGKILL). Returns (removed, failed).
-    pub fn remove_stale_resources(&self) -> (usize, usize) {
-        let mut removed = 0;
-        let mut failed = 0;
-        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+    /// (e.g. killed with SIGKILL).
+    pub fn remove_stale_resources(&self) -> Result<Cleanup, NodeListError> {
+        let mut done = Cleanup::default();
+        Node::<ipc::Service>::list(&self.config, |state| {
             if let NodeState::Dead(dead) = state {
                 match dead.try_remove_stale_resources() {
-                    Ok(()) => removed += 1,
-                    Err(_) => failed += 1,
+                    Ok(()) => done.removed += 1,
+                    Err(_) => done.failed += 1,
                 }
             }
             CallbackProgression::Continue
-        });
-        (removed, failed)
+        })
+        .map_err(|e| self.list_error(e))?;
+        Ok(done)
+    }
+
+    fn list_error(&self, e: impl std::fmt::Debug) -> NodeListError {
+        NodeListError {
+            domain: self.name.clone(),
+            reason: format!("{e:?}"),
+        }
     }
 
     /// Removes the management segment iceoryx2 keeps in `/dev/shm` for this domain's prefix (it
@@ -84,7 +110,8 @@ impl Domain {
     /// Only files named `<prefix><40 hex digits>_…global_mgmt` match, so a domain whose name
     /// extends this one's (`a` and `a_b`) is never touched.
     pub fn remove_management_segment(&self) -> usize {
-        if self.live_nodes() > 0 {
+        // Unknown counts as alive: the segment is never removed from under a live node.
+        if self.live_nodes().is_none_or(|n| n > 0) {
             return 0;
         }
         let prefix = format!("xcav_{}_", self.name);
@@ -110,16 +137,18 @@ impl Domain {
         removed
     }
 
-    /// Number of live nodes in this domain (used to check that a stack has fully stopped).
-    pub fn live_nodes(&self) -> usize {
+    /// Number of live nodes in this domain (used to check that a stack has fully stopped);
+    /// `None` when iceoryx2 cannot list them.
+    pub fn live_nodes(&self) -> Option<usize> {
         let mut alive = 0;
-        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+        Node::<ipc::Service>::list(&self.config, |state| {
             if let NodeState::Alive(_) = state {
                 alive += 1;
             }
             CallbackProgression::Continue
-        });
-        alive
+        })
+        .ok()?;
+        Some(alive)
     }
 }
 

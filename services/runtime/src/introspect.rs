@@ -14,8 +14,8 @@ pub struct DomainInfo {
     pub name: String,
     /// Services it holds.
     pub services: usize,
-    /// Nodes alive in it (0: leftovers of a stopped stack).
-    pub live_nodes: usize,
+    /// Nodes alive in it (0: leftovers of a stopped stack; `None`: iceoryx2 could not list them).
+    pub live_nodes: Option<usize>,
 }
 
 /// One service of a domain.
@@ -59,7 +59,7 @@ pub fn domains() -> Vec<DomainInfo> {
     counts
         .into_iter()
         .map(|(name, services)| {
-            let live_nodes = Domain::new(&name).map_or(0, |d| d.live_nodes());
+            let live_nodes = Domain::new(&name).ok().and_then(|d| d.live_nodes());
             DomainInfo {
                 name,
                 services,

@@ -89,6 +89,17 @@ pub struct RunSection {
     /// Lockstep: how long the plant waits for a participant's ack before dropping it [s].
     #[serde(default = "default_barrier_timeout")]
     pub barrier_timeout_s: f64,
+    /// How long a process may go without acknowledging a tick the plant published (or the
+    /// plant without publishing one) before the launcher reports it hung [s]; a hung critical
+    /// process stops the run, naming it.
+    #[serde(default = "default_hang_timeout")]
+    pub hang_timeout_s: f64,
+}
+
+fn default_hang_timeout() -> f64 {
+    // 200 periods at 100 Hz: far beyond any scheduling hiccup of a loaded machine, well
+    // before anyone watching would wonder.
+    2.0
 }
 
 fn default_period_ms() -> f64 {
@@ -507,6 +518,7 @@ impl Stack {
         for (f, v) in [
             ("run.ready_timeout_s", r.ready_timeout_s),
             ("run.barrier_timeout_s", r.barrier_timeout_s),
+            ("run.hang_timeout_s", r.hang_timeout_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(f, format!("must be > 0, got {v}")));
