@@ -267,34 +267,6 @@ fn two_stacks_in_different_domains_do_not_interfere() {
     }
 }
 
-/// The pid of the stack process playing `role` (`learner` or `ctrl-boom`), found by its
-/// command line among the processes of `domain`.
-fn pid_of(domain: &str, role: &str) -> Option<u32> {
-    processes_in_domain(domain).into_iter().find(|pid| {
-        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-        let has = |arg: &str| cmdline.split(|b| *b == 0).any(|a| a == arg.as_bytes());
-        match role {
-            "learner" => has("learner"),
-            "ctrl-boom" => has("controller") && has("boom"),
-            _ => false,
-        }
-    })
-}
-
-fn wait_for_pid(domain: &str, role: &str) -> u32 {
-    let start = std::time::Instant::now();
-    loop {
-        if let Some(p) = pid_of(domain, role) {
-            return p;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "{role} never started"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 /// What a test signals while its stack runs.
 enum Target {
     /// The stack process playing this role.
@@ -319,9 +291,9 @@ fn signal_during_run(
     let d = domain(tag);
     let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
     let pid = match target {
-        Target::Process(role) => wait_for_pid(&d, role),
+        Target::Process(name) => wait_for_process(&d, name),
         Target::Launcher => {
-            wait_for_pid(&d, "learner");
+            wait_for_process(&d, "learner");
             run.pid()
         }
     };

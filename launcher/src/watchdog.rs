@@ -165,7 +165,10 @@ mod tests {
         let hung = w.check(t0 + Duration::from_millis(600));
         assert!(matches!(&hung[..], [Hang::Participant { name, .. }] if name == "ctrl-arm"));
         w.finish();
-        assert!(w.check(t0 + Duration::from_secs(9)).is_empty(), "after the run");
+        assert!(
+            w.check(t0 + Duration::from_secs(9)).is_empty(),
+            "after the run"
+        );
     }
 
     #[test]

@@ -178,6 +178,31 @@ pub fn processes_in_domain(domain: &str) -> Vec<u32> {
     })
 }
 
+/// The pid of the stack process named `name` (its `[[process]]` name: the launcher gives each
+/// child `XCAV_PROCESS=<name>`) in `domain`.
+pub fn process_pid(domain: &str, name: &str) -> Option<u32> {
+    let needle = format!("XCAV_PROCESS={name}");
+    processes_in_domain(domain).into_iter().find(|pid| {
+        std::fs::read(format!("/proc/{pid}/environ"))
+            .is_ok_and(|env| env.split(|b| *b == 0).any(|kv| kv == needle.as_bytes()))
+    })
+}
+
+/// Waits (up to 30 s) for the stack process named `name` to start; returns its pid.
+pub fn wait_for_process(domain: &str, name: &str) -> u32 {
+    let start = Instant::now();
+    loop {
+        if let Some(p) = process_pid(domain, name) {
+            return p;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "process `{name}` never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// Waits until no process of `domain` is left (children exit asynchronously after the launcher).
 pub fn assert_no_processes_left(domain: &str) {
     let start = Instant::now();

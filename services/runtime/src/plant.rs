@@ -79,6 +79,20 @@ impl CommandGate {
         (0..N_CYLINDERS).all(|c| self.has(c, tick))
     }
 
+    /// True while the plant should wait for cylinder `c`'s command of `tick`: it has not come
+    /// yet, and its commander is not silent beyond `stale_ticks` (after the start-up grace).
+    /// Waiting for a hung or dead controller would cost every tick the whole fallback time.
+    pub fn awaits(&self, c: usize, tick: u64) -> bool {
+        if self.has(c, tick) {
+            return false;
+        }
+        let silent = match self.newest.get(c) {
+            Some(Some((cmd, _))) => cmd.header.tick.saturating_add(self.stale_ticks) < tick,
+            _ => true,
+        };
+        !(silent && tick >= self.stale_ticks)
+    }
+
     /// The commands to apply during the period after tick `tick`. Counts commands that are
     /// not for `tick` as late (after the first `stale_ticks` ticks of a run).
     pub fn select(&mut self, tick: u64) -> Selection {
@@ -370,7 +384,7 @@ impl PlantRunner {
                     while let Some(cmd) = sub.try_recv()? {
                         gate.offer(c, cmd, clock::now_ns(), tick);
                     }
-                    while !gate.has(c, tick) && !self.rt.shutdown().requested() {
+                    while gate.awaits(c, tick) && !self.rt.shutdown().requested() {
                         match waiter.next_until(sub, Some(clock::now_ns()), until)? {
                             Some(cmd) => gate.offer(c, cmd, clock::now_ns(), tick),
                             None => break,
@@ -508,6 +522,25 @@ mod tests {
         assert_eq!((s.u[0], s.tick[0]), (20.0, 5));
         assert_eq!(s.faults & FAULT_BAD_COMMAND, FAULT_BAD_COMMAND);
         assert_eq!(g.select(6).faults & FAULT_BAD_COMMAND, 0, "flagged once");
+    }
+
+    #[test]
+    fn a_silent_commander_is_not_waited_for() {
+        let mut g = CommandGate::new(3);
+        assert!(g.awaits(0, 0), "the start-up grace waits for everyone");
+        g.offer(0, cmd(10, 1.0), 1, 10);
+        assert!(!g.awaits(0, 10), "it has its command");
+        assert!(
+            g.awaits(0, 13),
+            "a command 3 ticks old: still a live commander"
+        );
+        assert!(
+            !g.awaits(0, 14),
+            "silent beyond stale_ticks: not waited for"
+        );
+        assert!(!g.awaits(1, 14), "never heard of after the grace");
+        g.offer(0, cmd(14, 1.0), 2, 14);
+        assert!(g.awaits(0, 15), "back: waited for again");
     }
 
     #[test]

@@ -358,6 +358,12 @@ pub struct Subscriber<T: Message> {
 const WAIT_SLICE: Duration = Duration::from_millis(50);
 /// How often a subscriber without a listener polls while waiting.
 const POLL_SLICE: Duration = Duration::from_millis(1);
+/// How late an iceoryx2 listener's timed wait may return: it is a socket receive timeout
+/// (`SO_RCVTIMEO`), which Linux counts in jiffies — 4 ms at CONFIG_HZ=250, 10 ms at 100. A
+/// 9 ms wait measured 12 ms here. Within this much of the deadline, the wait polls instead.
+const LISTENER_TIMEOUT_SLACK: Duration = Duration::from_millis(10);
+/// Poll step of that last stretch (a precise sleep where the timer slack was removed).
+const DEADLINE_POLL: Duration = Duration::from_micros(100);
 
 impl<T: Message> Subscriber<T> {
     /// The next buffered message, if any (oldest first).
@@ -416,11 +422,18 @@ impl<T: Message> Subscriber<T> {
             if self.shutdown.requested() || now >= until_ns {
                 return Ok(None);
             }
-            let slice = Duration::from_nanos(until_ns - now).min(WAIT_SLICE);
+            let left = Duration::from_nanos(until_ns - now);
+            let slice = left.min(WAIT_SLICE);
             let Some(listener) = &self.listener else {
                 std::thread::sleep(slice.min(POLL_SLICE));
                 continue;
             };
+            if left <= LISTENER_TIMEOUT_SLACK {
+                // The listener's timeout would overshoot the deadline by up to a jiffy.
+                std::thread::sleep(left.min(DEADLINE_POLL));
+                continue;
+            }
+            let slice = slice.min(left - LISTENER_TIMEOUT_SLACK);
             match listener.timed_wait(|_| {}, slice) {
                 Ok(_) => {}
                 // A signal woke us: loop, and the shutdown flag decides.

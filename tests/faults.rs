@@ -1,0 +1,256 @@
+//! Faults during realtime runs: a hung process (SIGSTOP) is found and named while the plant
+//! holds the safe state, SIGKILL of each process kind stops the stack naming it, and a stack
+//! killed all at once leaves nothing a new stack in the same domain trips over.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+use shm_types::{FAULT_STALE_COMMANDS, TICK_NONE};
+use xcav_recorder::Recording;
+
+const LONG: Duration = Duration::from_secs(240);
+
+/// A realtime leveling stack of `duration_s` in its own domain, started, with every process
+/// up; `signal` goes to process `name` `after` the learner (the last process) started.
+fn realtime_run_with(
+    tag: &str,
+    duration_s: f64,
+    name: &str,
+    after: Duration,
+    signal: i32,
+) -> (TempDir, String, Launcher) {
+    let dir = TempDir::new(tag);
+    let stack = leveling_stack(&dir, "realtime", duration_s);
+    let d = domain(tag);
+    let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
+    wait_for_process(&d, "learner");
+    let pid = wait_for_process(&d, name);
+    std::thread::sleep(after);
+    // SAFETY: signalling a process this test started.
+    unsafe { libc::kill(pid as i32, signal) };
+    (dir, d, run)
+}
+
+#[test]
+fn a_stopped_controller_is_named_while_the_plant_holds_its_cylinder_safe() {
+    let (dir, d, run) = realtime_run_with(
+        "sigstop_ctrl",
+        60.0,
+        "ctrl-boom",
+        Duration::from_secs(3),
+        libc::SIGSTOP,
+    );
+    let stopped = Instant::now();
+    let out = run.finish(LONG);
+    let log = text(&out);
+    assert!(
+        !out.status.success(),
+        "a hung critical process fails the run:\n{log}"
+    );
+    assert!(
+        log.contains("process `ctrl-boom`") && log.contains("stopped responding"),
+        "the launcher names the hung process:\n{log}"
+    );
+    assert!(
+        log.contains("SIGSTOP"),
+        "and says what the OS reports:\n{log}"
+    );
+    // Found within the hang timeout (2 s) plus shutdown, long before the 60 s run ends.
+    assert!(
+        stopped.elapsed() < Duration::from_secs(30),
+        "{:?}",
+        stopped.elapsed()
+    );
+    assert_no_processes_left(&d);
+
+    let rec = Recording::open(&dir.path("run.mcap")).expect("the recording is finalised");
+    // The boom's commands stop at the SIGSTOP; the one after the gap came when the launcher
+    // resumed it to stop it.
+    let boom = &rec.commands[0];
+    let gap = boom
+        .windows(2)
+        .position(|w| w[1].header.tick > w[0].header.tick + 1)
+        .expect("a gap in the boom's commands");
+    let (last, resumed) = (boom[gap].header.tick, boom[gap + 1].header.tick);
+    let stale = 5; // plant.stale_ticks of the default stack
+    let safe = rec
+        .states
+        .iter()
+        .find(|s| s.header.tick > last && s.faults & FAULT_STALE_COMMANDS != 0)
+        .expect("the plant flags the stale boom command");
+    // The command of tick j may serve until tick j + stale; the state after that reports it.
+    assert!(
+        safe.header.tick <= last + stale + 2,
+        "safe state at tick {} after the last boom command at {last}",
+        safe.header.tick
+    );
+    for s in rec
+        .states
+        .iter()
+        .filter(|s| (safe.header.tick..=resumed).contains(&s.header.tick))
+    {
+        assert_eq!(s.cmd_tick_applied[0], TICK_NONE, "tick {}", s.header.tick);
+        assert_ne!(s.faults & FAULT_STALE_COMMANDS, 0);
+    }
+    // The other cylinders are still commanded on time: the plant does not wait for the hung
+    // one (a late command now and then is normal on a loaded machine).
+    let window = rec
+        .states
+        .iter()
+        .filter(|s| (safe.header.tick..=resumed).contains(&s.header.tick));
+    let (n, on_time) = window.fold((0, 0), |(n, ok), s| {
+        (
+            n + 1,
+            ok + usize::from(s.cmd_tick_applied[1] + 1 == s.header.tick),
+        )
+    });
+    assert!(
+        on_time * 100 >= n * 95,
+        "arm on time in {on_time} of {n} ticks"
+    );
+    // Detected after the hang timeout (2 s = 200 ticks), not at once and not never.
+    assert!(
+        (150..400).contains(&(resumed - last)),
+        "the boom was silent for {} ticks",
+        resumed - last
+    );
+}
+
+#[test]
+fn a_stopped_learner_is_reported_and_the_run_goes_on() {
+    let (_dir, d, run) = realtime_run_with(
+        "sigstop_learner",
+        8.0,
+        "learner",
+        Duration::from_secs(1),
+        libc::SIGSTOP,
+    );
+    let out = run.finish(LONG);
+    let log = text(&out);
+    assert!(
+        out.status.success(),
+        "a non-critical hang must not stop the stack:\n{log}"
+    );
+    assert!(
+        log.contains("non-critical process `learner`") && log.contains("stopped responding"),
+        "{log}"
+    );
+    assert_no_processes_left(&d);
+}
+
+#[test]
+fn a_stopped_plant_is_named() {
+    let (_dir, d, run) = realtime_run_with(
+        "sigstop_plant",
+        60.0,
+        "plant",
+        Duration::from_secs(3),
+        libc::SIGSTOP,
+    );
+    let out = run.finish(LONG);
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains("process `plant`") && log.contains("no state published"),
+        "{log}"
+    );
+    assert_no_processes_left(&d);
+}
+
+#[test]
+fn sigkill_of_the_plant_planner_or_recorder_stops_the_stack_naming_it() {
+    // The controllers and the learner: tests/stack.rs.
+    for name in ["plant", "planner", "recorder"] {
+        let (dir, d, run) = realtime_run_with(
+            &format!("kill_{name}"),
+            60.0,
+            name,
+            Duration::from_secs(2),
+            libc::SIGKILL,
+        );
+        let out = run.finish(LONG);
+        let log = text(&out);
+        assert!(!out.status.success(), "{name}:\n{log}");
+        assert!(
+            log.contains(&format!("critical process `{name}` exited")),
+            "{name}: the launcher names it:\n{log}"
+        );
+        assert_no_processes_left(&d);
+        if name != "recorder" {
+            let rec = Recording::open(&dir.path("run.mcap")).expect("the recorder finalised");
+            assert!(rec.states.len() > 50, "{name}: {} states", rec.states.len());
+        }
+    }
+}
+
+/// Files of `domain` in the shared-memory and iceoryx2 directories.
+fn domain_files(domain: &str) -> Vec<String> {
+    let prefix = format!("xcav_{domain}_");
+    let mut found = Vec::new();
+    let mut stack = vec![
+        std::path::PathBuf::from("/dev/shm"),
+        std::path::PathBuf::from("/tmp/iceoryx2"),
+    ];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with(&prefix) {
+                found.push(e.path().display().to_string());
+            } else if e.path().is_dir() {
+                stack.push(e.path());
+            }
+        }
+    }
+    found
+}
+
+#[test]
+fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
+    let dir = TempDir::new("kill_all");
+    let stack = leveling_stack(&dir, "realtime", 60.0);
+    let d = domain("kill_all");
+    let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
+    wait_for_process(&d, "learner");
+    std::thread::sleep(Duration::from_secs(3));
+    let mut pids = processes_in_domain(&d);
+    pids.push(run.pid());
+    assert!(pids.len() >= 8, "launcher and 7 processes: {pids:?}");
+    for pid in &pids {
+        // SAFETY: signalling processes this test started.
+        unsafe { libc::kill(*pid as i32, libc::SIGKILL) };
+    }
+    let _ = run.finish(LONG);
+    assert_no_processes_left(&d);
+    let left = domain_files(&d);
+    assert!(
+        !left.is_empty(),
+        "SIGKILL leaves the dead nodes' resources behind"
+    );
+
+    // Same domain: the launcher removes the dead nodes' resources and the stack runs.
+    let stack = leveling_stack(&dir, "realtime", 2.0);
+    let out = run_xcav(
+        &["run", stack.to_str().expect("utf8"), "--domain", &d],
+        LONG,
+    );
+    let log = text(&out);
+    assert!(
+        out.status.success(),
+        "a new stack in the same domain failed:\n{log}"
+    );
+    assert!(
+        log.contains("removed stale resources of dead nodes"),
+        "{log}"
+    );
+    assert_no_processes_left(&d);
+    let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
+    assert_eq!(rec.states.len(), 200);
+    assert_eq!(rec.total_drops(), Some(0));
+    let after = domain_files(&d);
+    assert!(
+        after.is_empty(),
+        "left behind after a clean run: {after:?}\n{log}"
+    );
+}
