@@ -254,3 +254,52 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
         "left behind after a clean run: {after:?}\n{log}"
     );
 }
+
+#[test]
+fn at_its_size_limit_the_recorder_stops_recording_and_the_stack_runs_on() {
+    let dir = TempDir::new("rec_limit");
+    let stack = leveling_stack(&dir, "realtime", 20.0);
+    let limit = xcav_stack::MIN_RECORD_BYTES;
+    let toml = std::fs::read_to_string(&stack).unwrap().replacen(
+        "[record]\n",
+        &format!("[record]\nmax_bytes = {limit}\n"),
+        1,
+    );
+    assert!(toml.contains("max_bytes"));
+    std::fs::write(&stack, toml).unwrap();
+    let d = domain("rec_limit");
+    let out = run_xcav(&["run", stack.to_str().unwrap(), "--domain", &d], LONG);
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(
+        log.contains("recording truncated at record.max_bytes"),
+        "{log}"
+    );
+    assert!(
+        log.contains("plant finished its run"),
+        "the plant ran all its ticks:\n{log}"
+    );
+    assert_no_processes_left(&d);
+    let path = dir.path("run.mcap");
+    let size = std::fs::metadata(&path).unwrap().len();
+    assert!(size <= limit, "{size} bytes");
+    let rec = Recording::open(&path).expect("a finished, readable MCAP");
+    let cut = rec.truncated.expect("truncation recorded");
+    assert!(cut.left_out > 0);
+    assert_eq!(
+        rec.total_drops(),
+        Some(0),
+        "drop counts still written at the end"
+    );
+    // The file holds the run's beginning: every tick from 0 up to the cut.
+    assert!(
+        rec.states.len() > 100 && rec.states.len() < 2000,
+        "{}",
+        rec.states.len()
+    );
+    assert!(rec
+        .states
+        .iter()
+        .enumerate()
+        .all(|(i, s)| s.header.tick == i as u64));
+}

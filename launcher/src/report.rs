@@ -5,7 +5,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use excavator::metrics::{self, HeightErrorStats};
-use shm_types::{cylinder_name, N_CYLINDERS, PHASE_TRACKING};
+use shm_types::{cylinder_name, FAULT_BAD_COMMAND, N_CYLINDERS, PHASE_TRACKING};
 use xcav_latency::LatencyReport;
 use xcav_recorder::Recording;
 
@@ -28,6 +28,8 @@ pub struct CylinderSummary {
     pub newest_version: u64,
     /// Newest weights version a command was computed with.
     pub applied_version: u64,
+    /// Commands whose inputs were implausible (`input_faults` ≠ 0).
+    pub flagged_inputs: usize,
     /// Speed tracking over the tracking phase: RMSE(v_R − v) / max|v_R| [%] and R²
     /// (`None` without a tracking phase).
     pub speed: Option<(f64, f64)>,
@@ -46,6 +48,10 @@ pub struct Summary {
     pub overruns: u64,
     /// Samples the recorder lost.
     pub drops: Option<u64>,
+    /// Set when the recorder stopped at `record.max_bytes`.
+    pub truncated: Option<xcav_recorder::Truncation>,
+    /// States that report a bad command applied as 0 (`FAULT_BAD_COMMAND`).
+    pub bad_commands: usize,
     /// Boom, arm, bucket.
     pub cylinders: [CylinderSummary; N_CYLINDERS],
     /// Height error over the tracking phase.
@@ -74,6 +80,12 @@ impl Summary {
             late_commands: last.map_or(0, |s| s.late_commands),
             overruns: last.map_or(0, |s| s.overruns),
             drops: rec.total_drops(),
+            truncated: rec.truncated,
+            bad_commands: rec
+                .states
+                .iter()
+                .filter(|s| s.faults & FAULT_BAD_COMMAND != 0)
+                .count(),
             cylinders: Default::default(),
             height: None,
             height_thirds: None,
@@ -81,6 +93,10 @@ impl Summary {
         };
         for (c, cs) in s.cylinders.iter_mut().enumerate() {
             cs.commands = rec.commands[c].len();
+            cs.flagged_inputs = rec.commands[c]
+                .iter()
+                .filter(|m| m.input_faults != 0)
+                .count();
             cs.weights_published = rec.weights[c].len();
             cs.newest_version = rec.weights[c].iter().map(|w| w.version).max().unwrap_or(0);
             cs.applied_version = rec.commands[c]
@@ -147,15 +163,35 @@ impl fmt::Display for Summary {
                 |d| d.to_string()
             )
         )?;
+        if let Some(t) = &self.truncated {
+            writeln!(
+                f,
+                "recording truncated at record.max_bytes = {} bytes: {} later messages not \
+                 recorded; the figures below cover the recorded part only",
+                t.max_bytes, t.left_out
+            )?;
+        }
+        if self.bad_commands > 0 {
+            writeln!(
+                f,
+                "bad commands (non-finite or beyond ±100 %) applied as 0 in {} states",
+                self.bad_commands
+            )?;
+        }
         for (c, cs) in self.cylinders.iter().enumerate() {
             writeln!(
                 f,
-                "{:<6} commands {:>6}   weights published {:>4} (newest v{})   applied v{}",
+                "{:<6} commands {:>6}   weights published {:>4} (newest v{})   applied v{}{}",
                 cylinder_name(c),
                 cs.commands,
                 cs.weights_published,
                 cs.newest_version,
                 cs.applied_version,
+                if cs.flagged_inputs > 0 {
+                    format!("   implausible inputs in {} commands", cs.flagged_inputs)
+                } else {
+                    String::new()
+                },
             )?;
         }
         writeln!(

@@ -12,7 +12,7 @@
 mod recording;
 mod writer;
 
-pub use recording::{Recording, RecordingError};
+pub use recording::{Recording, RecordingError, Truncation};
 pub use writer::{run, RecorderArgs};
 
 /// Every topic of the contract, in recording order.

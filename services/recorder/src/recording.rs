@@ -60,6 +60,20 @@ pub struct Recording {
     /// Samples the recorder lost per topic (from the `xcav.drops` metadata); `None` when the
     /// file has none (a recorder that did not finish, or another writer).
     pub drops: Option<BTreeMap<String, u64>>,
+    /// Set when the recorder stopped recording at `record.max_bytes` (the `xcav.truncated`
+    /// metadata): the stack ran on, the file holds its beginning.
+    pub truncated: Option<Truncation>,
+}
+
+/// Where a recording was cut short.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Truncation {
+    /// The size limit [bytes].
+    pub max_bytes: u64,
+    /// Messages not recorded.
+    pub left_out: u64,
+    /// Log time of the first message left out [ns].
+    pub at_log_time_ns: u64,
 }
 
 impl Recording {
@@ -112,11 +126,25 @@ impl Recording {
                 }
             }
         }
-        if let Ok(Some(summary)) = mcap::Summary::read(&bytes) {
+        if let Some(summary) = mcap::Summary::read(&bytes).map_err(mcap_err)? {
             for idx in &summary.metadata_indexes {
-                let Ok(meta) = mcap::read::metadata(&bytes, idx) else {
-                    continue;
+                let meta = mcap::read::metadata(&bytes, idx).map_err(mcap_err)?;
+                let count = |k: &str| -> Result<u64, RecordingError> {
+                    let v = meta.metadata.get(k).map_or("", String::as_str);
+                    v.parse().map_err(|_| RecordingError::Message {
+                        path: path.into(),
+                        topic: format!("metadata {}", meta.name),
+                        index: 0,
+                        reason: format!("`{k}` = `{v}` is not a count"),
+                    })
                 };
+                if meta.name == "xcav.truncated" {
+                    rec.truncated = Some(Truncation {
+                        max_bytes: count("max_bytes")?,
+                        left_out: count("left_out")?,
+                        at_log_time_ns: count("at_log_time_ns")?,
+                    });
+                }
                 if meta.name == "xcav.drops" {
                     let mut drops = BTreeMap::new();
                     for (k, v) in meta.metadata {

@@ -373,7 +373,15 @@ pub struct RecordSection {
     /// MCAP file to record to (relative to the stack file); none = no recording.
     #[serde(default)]
     pub path: Option<PathBuf>,
+    /// Largest file the recorder writes [bytes] (≥ 1 MiB); none = unlimited. At the limit it
+    /// stops recording messages (the stack runs on), and finishes the file at the end with
+    /// an `xcav.truncated` metadata record saying when and how much it left out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_bytes: Option<u64>,
 }
+
+/// The smallest `record.max_bytes` (room for a few chunks and the summary).
+pub const MIN_RECORD_BYTES: u64 = 1 << 20;
 
 /// A whole stack file.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -581,6 +589,14 @@ impl Stack {
         }
         if l.publish_every_ticks == 0 {
             return Err(bad("learner.publish_every_ticks", "must be ≥ 1".into()));
+        }
+        if let Some(n) = self.record.max_bytes {
+            if n < MIN_RECORD_BYTES {
+                return Err(bad(
+                    "record.max_bytes",
+                    format!("must be ≥ {MIN_RECORD_BYTES} (1 MiB), got {n}"),
+                ));
+            }
         }
         if self.processes.is_empty() {
             return Err(bad("process", "the stack names no processes".into()));
