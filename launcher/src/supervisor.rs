@@ -509,7 +509,18 @@ fn supervise(
     //    arrives.
     let mut states = rt.polled_subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 64)?;
     let mut acks = rt.polled_subscriber::<TickDone>(TICK_DONE, ServiceQos::SHARED, 256)?;
-    let mut watchdog = Watchdog::new(Duration::from_secs_f64(stack.run.hang_timeout_s));
+    // In lockstep the plant drops a silent participant after the barrier timeout and runs on
+    // (the contract); the watchdog looks only after that.
+    let lockstep_grace = if stack.run.clock == Clock::Lockstep {
+        stack.run.barrier_timeout_s
+    } else {
+        0.0
+    };
+    let mut watchdog = Watchdog::new(Duration::from_secs_f64(
+        stack.run.hang_timeout_s + lockstep_grace,
+    ));
+    // Participants are named by their role (`TickDone::participant`, `Status::role`).
+    let role_of = |p: &Running| p.ready.map(|r| r.role.as_str().to_string());
     let mut reported: Vec<String> = Vec::new();
     loop {
         if rt.shutdown().requested() {
@@ -517,6 +528,11 @@ fn supervise(
         }
         if check_children(procs, false)? {
             return Ok(Outcome::Finished);
+        }
+        for p in procs.iter().filter(|p| p.exit.is_some()) {
+            if let Some(role) = role_of(p) {
+                watchdog.forget(&role);
+            }
         }
         let now = Instant::now();
         while let Some(st) = statuses.try_recv()? {
@@ -567,11 +583,15 @@ fn supervise(
                 continue;
             }
             reported.push(name.clone());
-            let p = procs.iter().find(|p| p.spec.name == name);
+            let p = procs
+                .iter()
+                .find(|p| p.spec.name == name || role_of(p).as_deref() == Some(name.as_str()));
             let os = p
                 .and_then(|p| watchdog::os_state(p.child.id()))
                 .map_or(String::new(), |s| format!("; {s}"));
             let pid = p.map_or(String::new(), |p| format!(" (pid {})", p.child.id()));
+            // The process's name in the stack file (its role may differ).
+            let name = p.map_or(name, |p| p.spec.name.clone());
             if p.is_none_or(|p| p.spec.critical) {
                 bail!("process `{name}`{pid} stopped responding: {what}{os}");
             }

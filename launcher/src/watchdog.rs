@@ -68,6 +68,11 @@ impl Watchdog {
         }
     }
 
+    /// Participant `name` exited (the launcher saw it): nothing to wait for.
+    pub(crate) fn forget(&mut self, name: &str) {
+        self.acks.remove(name);
+    }
+
     /// The plant finished its run: silence from now on is expected.
     pub(crate) fn finish(&mut self) {
         self.finished = true;

@@ -163,6 +163,29 @@ impl Recording {
         Ok(rec)
     }
 
+    /// The part of the recording whose messages belong to the plant ticks in `ticks` (header
+    /// tick); counts, drops and truncation are the whole file's.
+    pub fn window(&self, ticks: std::ops::Range<u64>) -> Recording {
+        fn keep<T: Message>(v: &[T], ticks: &std::ops::Range<u64>) -> Vec<T> {
+            v.iter()
+                .filter(|m| ticks.contains(&m.header().tick))
+                .copied()
+                .collect()
+        }
+        Recording {
+            states: keep(&self.states, &ticks),
+            truths: keep(&self.truths, &ticks),
+            setpoints: keep(&self.setpoints, &ticks),
+            commands: std::array::from_fn(|c| keep(&self.commands[c], &ticks)),
+            weights: std::array::from_fn(|c| keep(&self.weights[c], &ticks)),
+            acks: keep(&self.acks, &ticks),
+            statuses: self.statuses.clone(),
+            counts: self.counts.clone(),
+            drops: self.drops.clone(),
+            truncated: self.truncated,
+        }
+    }
+
     /// Total samples the recorder lost; `None` when the recording does not say.
     pub fn total_drops(&self) -> Option<u64> {
         self.drops.as_ref().map(|d| d.values().sum())
