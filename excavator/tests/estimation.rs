@@ -108,7 +108,8 @@ fn zero_phase_estimator_on_aprbs() {
         let (v, _a) = zero_phase_derivatives(&s, 0.01, 5.0);
         let e = err_pct(&v, &vt, 0);
         line += &format!(" {} {e:.2}%", CYLINDERS[i]);
-        assert!(e < 4.0, "{e}");
+        // Measured 1.45 / 0.93 / 0.97 %.
+        assert!(e < 3.0, "{e}");
     }
     println!("{line}");
 }

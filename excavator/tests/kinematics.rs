@@ -40,8 +40,9 @@ fn fk_ik_round_trip_over_workspace() {
         }
     }
     println!("FK(IK(p)) worst pose error {worst_pose:e}, lengths {worst_len:e}");
-    assert!(worst_pose < 1e-9, "{worst_pose}");
-    assert!(worst_len < 1e-9, "{worst_len}");
+    // Measured 6.2e-15 (pose) and 8.9e-16 (lengths): rounding only.
+    assert!(worst_pose < 3e-14, "{worst_pose}");
+    assert!(worst_len < 5e-15, "{worst_len}");
 }
 
 #[test]
@@ -92,8 +93,9 @@ fn jacobians_match_finite_differences() {
         }
     }
     println!("joint Jacobian worst |J − FD| {worst_j:e}, cylinder Jacobian worst rel {worst_c:e}");
-    assert!(worst_j < 1e-7);
-    assert!(worst_c < 1e-6);
+    // Measured 9.5e-10 and 7.7e-10: the finite differences' own error at h = 1e-6.
+    assert!(worst_j < 3e-9, "{worst_j}");
+    assert!(worst_c < 3e-9, "{worst_c}");
 }
 
 fn check_task(task: &TaskConfig) -> Trajectory {
@@ -117,7 +119,9 @@ fn check_task(task: &TaskConfig) -> Trajectory {
         t += 0.01;
     }
     assert!(n > 500);
-    assert!(max_dev < 1e-9, "{max_dev}");
+    println!("reference TCP off the design line by at most {max_dev:e} m");
+    // Measured 5.6e-15 m.
+    assert!(max_dev < 3e-14, "{max_dev}");
     traj
 }
 
@@ -129,7 +133,8 @@ fn default_leveling_is_inside_strokes() {
         "leveling duration {:.1} s, peak cylinder speeds {v:.3?} m/s",
         traj.duration()
     );
-    // Notes §1: boom ≤ 0.10, arm 0.08–0.12, bucket 0.03–0.11 m/s at 0.3 m/s.
+    // Typical of an 11 t machine levelling at 0.3 m/s: boom ≤ 0.10, arm 0.08–0.12, bucket
+    // 0.03–0.11 m/s.
     assert!(
         v[0] < 0.15 && v[1] > 0.06 && v[1] < 0.16 && v[2] < 0.16,
         "{v:?}"
@@ -165,7 +170,8 @@ fn trajectory_velocity_and_acceleration_are_derivatives() {
         t += 0.037;
     }
     println!("reference consistency: |ds/dt − v| ≤ {worst_v:e}, |dv/dt − a| ≤ {worst_a:e}");
-    assert!(worst_v < 1e-5 && worst_a < 1e-3);
+    // Measured 4.8e-8 and 2.1e-5: the central differences' truncation error at h = 1 ms.
+    assert!(worst_v < 2e-7 && worst_a < 1e-4, "{worst_v} {worst_a}");
     let end = traj.sample(traj.duration() + 5.0);
     assert_eq!(end.phase, Phase::Done);
     assert_eq!(end.v, [0.0; 3]);

@@ -282,6 +282,8 @@ pub fn train(
         w.extend_from_slice(&l.w[..p]);
     }
     let partition = Partition::from_boxes(nz, plo, pup, geo.k_sigma)?;
+    // Units are labels for people and plots; the model file writes "" where none was given
+    // (`TrainConfig::units`), never a guessed one.
     let unit = |n: &str| cfg.units.get(n).cloned().unwrap_or_default();
     let layout = InputLayout {
         feature_units: names.iter().map(|n| unit(n)).collect(),

@@ -205,7 +205,9 @@ fn checked_run(a: &ConformanceArgs, dir: &Path, lockstep: bool) -> Result<Vec<Ch
     let timeout = Duration::from_secs_f64(stack.run.duration_s * 3.0 + 60.0);
     let mut child = start(&stack, dir, mode, &domain_name(mode))?;
     let status = wait(&mut child, timeout)?;
-    let log = std::fs::read_to_string(dir.join(format!("{mode}.log"))).unwrap_or_default();
+    let log_path = dir.join(format!("{mode}.log"));
+    let log = std::fs::read_to_string(&log_path)
+        .unwrap_or_else(|e| format!("(cannot read {}: {e})", log_path.display()));
     let tail: String = log.lines().rev().take(4).collect::<Vec<_>>().join(" | ");
     let ran = match status {
         None => Err(format!(
@@ -283,7 +285,9 @@ fn sigterm(a: &ConformanceArgs, dir: &Path) -> Result<Check> {
         }
     };
     let _ = wait(&mut child, Duration::from_secs(20))?;
-    let log = std::fs::read_to_string(dir.join("sigterm.log")).unwrap_or_default();
+    let log_path = dir.join("sigterm.log");
+    let log = std::fs::read_to_string(&log_path)
+        .unwrap_or_else(|e| format!("(cannot read {}: {e})", log_path.display()));
     let result = result.and_then(|()| {
         // The launcher reports the plant's exit status.
         match log.lines().find(|l| l.contains("exit statuses:")) {
