@@ -207,7 +207,7 @@ fn lockstep_runs_are_deterministic_learner_included() {
 }
 
 #[test]
-fn realtime_run_reports_missed_ticks_and_late_commands() {
+fn realtime_run_keeps_its_deadline_grid_and_reports_what_the_recording_says() {
     let dir = TempDir::new("realtime");
     let stack = leveling_stack(&dir, "realtime", 3.0);
     let d = domain("realtime");
@@ -219,16 +219,43 @@ fn realtime_run_reports_missed_ticks_and_late_commands() {
     assert!(out.status.success(), "realtime run failed:\n{log}");
     let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
     assert_eq!(rec.states.len(), 300, "3 s at 100 Hz");
+    // The deadlines are computed, not measured: exactly one period apart, and no tick starts
+    // before its deadline. How late ticks start is timing, reported but not asserted.
+    for w in rec.states.windows(2) {
+        assert_eq!(
+            w[1].t_deadline_ns - w[0].t_deadline_ns,
+            10_000_000,
+            "tick {}",
+            w[1].header.tick
+        );
+        assert!(w[1].late_commands >= w[0].late_commands && w[1].overruns >= w[0].overruns);
+    }
+    for s in &rec.states {
+        assert!(
+            s.header.t_origin_ns >= s.t_deadline_ns,
+            "tick {}",
+            s.header.tick
+        );
+        assert!(s
+            .cmd_tick_applied
+            .iter()
+            .all(|t| *t == shm_types::TICK_NONE || *t < s.header.tick));
+    }
     let last = rec.states.last().expect("states");
-    // Reported, not asserted: timing on a shared 2-core machine is noisy.
     println!(
         "realtime 100 Hz, 300 ticks: late commands {}, missed deadlines {}",
         last.late_commands, last.overruns
     );
-    assert!(
-        log.contains("late commands") && log.contains("missed deadlines"),
-        "{log}"
+    // The summary prints the recording's own counters.
+    let line = log
+        .lines()
+        .find(|l| l.starts_with("ticks 300   late commands"))
+        .unwrap_or_else(|| panic!("no summary line:\n{log}"));
+    let expected = format!(
+        "ticks 300   late commands {}   missed deadlines {}   recorder drops 0",
+        last.late_commands, last.overruns
     );
+    assert_eq!(line.trim(), expected);
     assert_no_processes_left(&d);
 }
 

@@ -652,9 +652,9 @@ mod tests {
     }
 
     #[test]
-    fn triangle_lengths_match_notes() {
+    fn triangle_lengths_match_the_design_ranges() {
         let k = kin();
-        // Notes §1: boom 1.53–2.57 m over θ1 −40…55°; arm 1.78–2.96 m over θ2 −150…−40°.
+        // The design ranges: boom 1.53–2.57 m over θ1 −40…55°; arm 1.78–2.96 m over θ2 −150…−40°.
         assert!((k.tri[0].length((-40f64).to_radians()) - 1.534).abs() < 2e-3);
         assert!((k.tri[0].length(55f64.to_radians()) - 2.566).abs() < 2e-3);
         assert!((k.tri[1].length((-150f64).to_radians()) - 2.960).abs() < 2e-3);
