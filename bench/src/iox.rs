@@ -54,13 +54,7 @@ pub fn clean_up(domain: &Domain) -> Leftovers {
         eprintln!("xcav bench: {e}; removing the domain's files directly");
         xcav_runtime::Cleanup::default()
     });
-    let config = domain.config();
-    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
-    let root = String::from_utf8_lossy(config.global.root_path().as_bytes()).into_owned();
-    let mut paths = Vec::new();
-    for dir in ["/dev/shm", root.as_str()] {
-        remove_prefixed(std::path::Path::new(dir), &prefix, 3, &mut paths);
-    }
+    let paths = domain.remove_leftover_files();
     Leftovers {
         stale_nodes: nodes.removed,
         failed_nodes: nodes.failed,
@@ -113,36 +107,6 @@ pub fn clean_dead_runs() -> Vec<String> {
         }
     }
     cleaned
-}
-
-fn remove_prefixed(
-    dir: &std::path::Path,
-    prefix: &str,
-    depth: usize,
-    removed: &mut Vec<std::path::PathBuf>,
-) {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for e in entries.flatten() {
-        let path = e.path();
-        let ours = e.file_name().to_string_lossy().starts_with(prefix);
-        let is_dir = e.file_type().is_ok_and(|t| t.is_dir());
-        if !ours {
-            if is_dir && depth > 0 {
-                remove_prefixed(&path, prefix, depth - 1, removed);
-            }
-            continue;
-        }
-        let gone = if is_dir {
-            std::fs::remove_dir_all(&path)
-        } else {
-            std::fs::remove_file(&path)
-        };
-        if gone.is_ok() {
-            removed.push(path);
-        }
-    }
 }
 
 /// One side's ports of a cell.

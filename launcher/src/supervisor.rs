@@ -321,6 +321,14 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
             "removed stale resources of dead nodes"
         );
     }
+    let files = domain.remove_leftover_files();
+    if !files.is_empty() {
+        tracing::info!(
+            files = files.len(),
+            "removed files of domain `{}` that dead nodes left",
+            domain.name()
+        );
+    }
     if cleanup.failed > 0 {
         // Their services may refuse the stack's settings below, which then names them.
         tracing::warn!(

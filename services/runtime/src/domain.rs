@@ -137,6 +137,23 @@ impl Domain {
         removed
     }
 
+    /// Removes every file that carries this domain's prefix, in `/dev/shm` and under the
+    /// iceoryx2 root (services, nodes, …), once no node of the domain is alive: what dead nodes
+    /// left that iceoryx2 cannot remove itself (a node killed while being created has details
+    /// but no monitor). Returns the paths removed; with live nodes (or unknown), none.
+    pub fn remove_leftover_files(&self) -> Vec<std::path::PathBuf> {
+        let mut removed = Vec::new();
+        if self.live_nodes() != Some(0) {
+            return removed;
+        }
+        let prefix = String::from_utf8_lossy(self.config.global.prefix.as_bytes()).into_owned();
+        let root = String::from_utf8_lossy(self.config.global.root_path().as_bytes()).into_owned();
+        for dir in ["/dev/shm", root.as_str()] {
+            remove_prefixed(std::path::Path::new(dir), &prefix, 3, &mut removed);
+        }
+        removed
+    }
+
     /// Number of live nodes in this domain (used to check that a stack has fully stopped);
     /// `None` when iceoryx2 cannot list them.
     pub fn live_nodes(&self) -> Option<usize> {
@@ -149,6 +166,43 @@ impl Domain {
         })
         .ok()?;
         Some(alive)
+    }
+}
+
+/// Removes the entries of `dir` (and of its subdirectories, `depth` levels down) whose name
+/// starts with `prefix`; a directory left empty by that goes too (iceoryx2 keeps one per node).
+fn remove_prefixed(
+    dir: &std::path::Path,
+    prefix: &str,
+    depth: usize,
+    removed: &mut Vec<std::path::PathBuf>,
+) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        let ours = e.file_name().to_string_lossy().starts_with(prefix);
+        let is_dir = e.file_type().is_ok_and(|t| t.is_dir());
+        if !ours {
+            if is_dir && depth > 0 {
+                let before = removed.len();
+                remove_prefixed(&path, prefix, depth - 1, removed);
+                if removed.len() > before {
+                    // Only succeeds when nothing else is in it.
+                    let _ = std::fs::remove_dir(&path);
+                }
+            }
+            continue;
+        }
+        let gone = if is_dir {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        if gone.is_ok() {
+            removed.push(path);
+        }
     }
 }
 
