@@ -168,8 +168,7 @@ fn check(s: &Soak, max_growth_kib: u64) {
     let summary = s
         .log
         .lines()
-        .skip_while(|l| !l.contains("whole stack"))
-        .next()
+        .find(|l| l.contains("whole stack"))
         .unwrap_or("");
     println!("{summary}");
 }
@@ -177,7 +176,7 @@ fn check(s: &Soak, max_growth_kib: u64) {
 #[test]
 fn a_minute_of_realtime_running_keeps_memory_flat_and_loses_nothing() {
     let s = soak("soak60", 60.0);
-    // Measured: growth 0–8 KiB per process over such a minute.
+    // Measured over such a minute: 0–8 KiB, the recorder 108 KiB (chunk buffer and indexes).
     check(&s, 256);
 }
 
