@@ -216,6 +216,8 @@ pub struct PlantReport {
     pub late_commands: u64,
     /// Ticks that started more than half a period late.
     pub overruns: u64,
+    /// Bad commands applied as 0, and commands for ticks not yet published.
+    pub bad_commands: u64,
     /// Sampling instant − scheduled instant (realtime).
     pub period_error: LatencySummary,
     /// Sampling instant → the tick's commands applied.
@@ -279,6 +281,7 @@ impl PlantRunner {
                     ticks = r.ticks,
                     late = r.late_commands,
                     overruns = r.overruns,
+                    bad_commands = r.bad_commands,
                     "plant {}; period error {} | sensor→actuator {}",
                     if r.interrupted {
                         "stopped by signal"
@@ -410,6 +413,7 @@ impl PlantRunner {
             ticks: ran,
             late_commands: gate.late(),
             overruns,
+            bad_commands: gate.bad(),
             period_error: period_error.summary(),
             sensor_to_actuator: sensor_to_actuator.summary(),
             interrupted: self.rt.shutdown().requested(),
