@@ -89,6 +89,17 @@ pub struct RunSection {
     /// Lockstep: how long the plant waits for a participant's ack before dropping it [s].
     #[serde(default = "default_barrier_timeout")]
     pub barrier_timeout_s: f64,
+    /// How long a process may go without acknowledging a tick the plant published (or the
+    /// plant without publishing one) before the launcher reports it hung [s]; a hung critical
+    /// process stops the run, naming it.
+    #[serde(default = "default_hang_timeout")]
+    pub hang_timeout_s: f64,
+}
+
+fn default_hang_timeout() -> f64 {
+    // 200 periods at 100 Hz: far beyond any scheduling hiccup of a loaded machine, well
+    // before anyone watching would wonder.
+    2.0
 }
 
 fn default_period_ms() -> f64 {
@@ -126,6 +137,15 @@ pub struct PlantSection {
     /// stall, a payload change); none by default. A hardware plant ignores them.
     #[serde(default, rename = "load", skip_serializing_if = "Vec::is_empty")]
     pub loads: Vec<excavator::LoadSegment>,
+    /// Sensor faults the simulator injects into its published states (`[[plant.sensor_fault]]`),
+    /// to test what the stack does with bad readings; none by default. A hardware plant
+    /// ignores them.
+    #[serde(
+        default,
+        rename = "sensor_fault",
+        skip_serializing_if = "Vec::is_empty"
+    )]
+    pub sensor_faults: Vec<SensorFault>,
     /// Cylinders no process of the stack commands, on purpose (they stay in the safe state).
     /// Without this, the launcher refuses a stack that leaves a cylinder without a commander.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -134,6 +154,34 @@ pub struct PlantSection {
 
 fn default_stale_ticks() -> u64 {
     5
+}
+
+/// The `PlantState` fields a [`SensorFault`] can overwrite.
+pub const SENSOR_FAULT_FIELDS: [&str; 12] = [
+    "s[0]", "s[1]", "s[2]", "p_a[0]", "p_a[1]", "p_a[2]", "p_b[0]", "p_b[1]", "p_b[2]", "p_pump",
+    "p_ls", "dp_sys",
+];
+
+/// `[[plant.sensor_fault]]`: from tick `from_tick`, for `ticks` ticks, the published reading of
+/// `field` is `value` (TOML writes NaN and infinity as `nan` and `inf`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorFault {
+    /// One of [`SENSOR_FAULT_FIELDS`].
+    pub field: String,
+    /// First faulty tick.
+    pub from_tick: u64,
+    /// Number of faulty ticks (≥ 1).
+    pub ticks: u64,
+    /// The value published instead of the reading.
+    pub value: f64,
+}
+
+impl SensorFault {
+    /// True while the fault is active at `tick`.
+    pub fn active(&self, tick: u64) -> bool {
+        tick >= self.from_tick && tick - self.from_tick < self.ticks
+    }
 }
 
 /// `[planner]`.
@@ -325,7 +373,15 @@ pub struct RecordSection {
     /// MCAP file to record to (relative to the stack file); none = no recording.
     #[serde(default)]
     pub path: Option<PathBuf>,
+    /// Largest file the recorder writes [bytes] (≥ 1 MiB); none = unlimited. At the limit it
+    /// stops recording messages (the stack runs on), and finishes the file at the end with
+    /// an `xcav.truncated` metadata record saying when and how much it left out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_bytes: Option<u64>,
 }
+
+/// The smallest `record.max_bytes` (room for a few chunks and the summary).
+pub const MIN_RECORD_BYTES: u64 = 1 << 20;
 
 /// A whole stack file.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -470,6 +526,7 @@ impl Stack {
         for (f, v) in [
             ("run.ready_timeout_s", r.ready_timeout_s),
             ("run.barrier_timeout_s", r.barrier_timeout_s),
+            ("run.hang_timeout_s", r.hang_timeout_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(f, format!("must be > 0, got {v}")));
@@ -485,6 +542,24 @@ impl Stack {
                 "plant.uncommanded",
                 format!("`{name}` is not a cylinder (boom, arm, bucket)"),
             ));
+        }
+        for (i, f) in self.plant.sensor_faults.iter().enumerate() {
+            if !SENSOR_FAULT_FIELDS.contains(&f.field.as_str()) {
+                return Err(bad(
+                    &format!("plant.sensor_fault[{i}].field"),
+                    format!(
+                        "`{}` is not a sensor reading (one of {})",
+                        f.field,
+                        SENSOR_FAULT_FIELDS.join(", ")
+                    ),
+                ));
+            }
+            if f.ticks == 0 {
+                return Err(bad(
+                    &format!("plant.sensor_fault[{i}].ticks"),
+                    "must be ≥ 1".into(),
+                ));
+            }
         }
         if let Some(s) = self.plant.initial {
             if s.iter().any(|x| !x.is_finite()) {
@@ -556,6 +631,14 @@ impl Stack {
         }
         if l.publish_every_ticks == 0 {
             return Err(bad("learner.publish_every_ticks", "must be ≥ 1".into()));
+        }
+        if let Some(n) = self.record.max_bytes {
+            if n < MIN_RECORD_BYTES {
+                return Err(bad(
+                    "record.max_bytes",
+                    format!("must be ≥ {MIN_RECORD_BYTES} (1 MiB), got {n}"),
+                ));
+            }
         }
         if self.processes.is_empty() {
             return Err(bad("process", "the stack names no processes".into()));

@@ -2,8 +2,9 @@
 //! docs/fuzzing.md.
 //!
 //! Every property writes a file, calls the real `Stack::load(path)` and asserts: no panic; an
-//! error names the file; a stack that loads has no NaN or infinite number (the RLS trace cap
-//! alone may be +inf, "no cap"), reads back from the TOML it writes for the launcher's
+//! error names the file; a stack that loads has no NaN or infinite number (but for the RLS
+//! trace cap, where +inf means "no cap", and the value an injected sensor fault publishes),
+//! reads back from the TOML it writes for the launcher's
 //! children, and the exciter's signals and the learner's RLS build from it. Cases per
 //! property: `XCAV_FUZZ_CASES` (default 256).
 
@@ -32,7 +33,7 @@ const STACK_FILES: [&str; 3] = [
 ];
 
 /// The leveling stack with every optional section and key set: initial lengths, a load
-/// segment and the collection stack's exciter.
+/// segment, a sensor fault and the collection stack's exciter.
 fn full_stack_text() -> String {
     let leveling = read("configs/leveling.toml");
     let collect = read("configs/collect.toml");
@@ -47,11 +48,12 @@ fn full_stack_text() -> String {
             "[planner]\n",
             &format!(
                 "[[plant.load]]\nstart_s = 30.0\nduration_s = 3.0\nresist_kn = [600.0, 0.0, 0.0]\n\
-                 payload_kg = 400.0\n\n{exciter}[planner]\n"
+                 payload_kg = 400.0\n\n[[plant.sensor_fault]]\nfield = \"s[1]\"\nfrom_tick = 100\n\
+                 ticks = 5\nvalue = nan\n\n{exciter}[planner]\n"
             ),
             1,
         );
-    assert!(text.contains("initial =") && text.contains("[[plant.load]]"));
+    assert!(text.contains("initial =") && text.contains("[[plant.sensor_fault]]"));
     text
 }
 
@@ -106,7 +108,14 @@ fn check_stack(s: &Stack) -> Result<(), TestCaseError> {
     floats(&value, "", &mut all);
     for (key, f) in &all {
         let no_cap = key == ".learner.rls.trace_cap" && *f == f64::INFINITY;
-        prop_assert!(f.is_finite() || no_cap, "`{}` = {} was accepted", key, f);
+        // An injected sensor fault publishes whatever it says, NaN and infinity on purpose.
+        let fault = key.starts_with(".plant.sensor_fault[") && key.ends_with("].value");
+        prop_assert!(
+            f.is_finite() || no_cap || fault,
+            "`{}` = {} was accepted",
+            key,
+            f
+        );
     }
     let back =
         Stack::from_toml(&text, "round trip", Path::new(".")).map_err(|e| fail("reading", e))?;
