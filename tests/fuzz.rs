@@ -132,6 +132,12 @@ fn models() -> &'static [lomonet::Lmn] {
     })
 }
 
+/// The shipped machine (the learner's sensor ranges come from it).
+fn machine() -> &'static excavator::MachineConfig {
+    static MACHINE: OnceLock<excavator::MachineConfig> = OnceLock::new();
+    MACHINE.get_or_init(excavator::MachineConfig::default_machine)
+}
+
 /// A fresh learner on each shipped model, as `xcav learner` builds them before resuming.
 fn learners() -> Vec<(&'static lomonet::Lmn, xcav_learner::CylinderLearner)> {
     models()
@@ -139,8 +145,10 @@ fn learners() -> Vec<(&'static lomonet::Lmn, xcav_learner::CylinderLearner)> {
         .enumerate()
         .map(|(c, model)| {
             let rls = lomonet::RlsConfig::default();
-            let l = xcav_learner::CylinderLearner::new(c, model.clone(), rls, 0.01, true, true)
-                .unwrap_or_else(|e| panic!("{e}"));
+            let ranges = excavator::plausibility::SensorRanges::of(machine());
+            let l =
+                xcav_learner::CylinderLearner::new(c, model.clone(), rls, 0.01, ranges, true, true)
+                    .unwrap_or_else(|e| panic!("{e}"));
             (model, l)
         })
         .collect()
