@@ -6,7 +6,7 @@
 //! No recording is shipped (`runs/` is not in the repository), so the seeds are written here
 //! the way the recorder writes them: one channel per contract topic with its JSON schema, JSON
 //! messages, the `xcav.drops` metadata; once uncompressed (the mutations' seed: they reach the
-//! messages) and once zstd-compressed as the recorder does (checked, not mutated: see
+//! messages) and once zstd-compressed as the recorder does (mutations reach its chunks: see
 //! `corrupt_compressed_chunk_is_an_error`). Every property writes a file, calls the
 //! real `Recording::open(path)` and asserts: no panic; an error names the file; a recording
 //! that opens has as many decoded messages per topic as it counts. Cases per property:
@@ -211,10 +211,10 @@ proptest! {
         open(file.write(&bytes))?;
     }
 
-    /// The uncompressed seed only: mutations of the zstd one abort the process in the MCAP
-    /// reader (`corrupt_compressed_chunk_is_an_error`), which a property cannot report.
+    /// Both seeds: the uncompressed one (mutations reach the messages) and the zstd one
+    /// (they reach the chunk structure: `corrupt_compressed_chunk_is_an_error`).
     #[test]
-    fn recording_mutations(case in fuzz::mutated(1)) {
+    fn recording_mutations(case in fuzz::mutated(2)) {
         let seed = &seeds()[case.seed];
         let file = TempFile::new("fuzz-recording.mcap");
         let r = open(file.write(&case.apply(seed)));
@@ -247,12 +247,10 @@ fn seeds_are_valid() {
     }
 }
 
-/// Fuzz finding, not fixed here (services/recorder is another developer's): one changed byte
-/// in a zstd chunk of a recording makes the MCAP reader under [`Recording::open`] allocate the
-/// garbage length it decodes, and the process aborts ("memory allocation of … bytes failed")
-/// instead of getting an error that names the file. Run it with `-- --ignored` once fixed.
+/// Fuzz finding: one changed byte in a zstd chunk of a recording made the MCAP reader under
+/// [`Recording::open`] allocate the garbage length it decoded, and the process aborted
+/// ("memory allocation of … bytes failed"); the reader now checks every chunk first.
 #[test]
-#[ignore = "aborts the test process until Recording::open bounds chunk record lengths"]
 fn corrupt_compressed_chunk_is_an_error() {
     let case = fuzz::Mutated {
         seed: 1,

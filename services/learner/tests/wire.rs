@@ -68,14 +68,13 @@ fn implausible_readings_and_backward_ticks_are_refused() {
 #[test]
 fn commands_no_plant_applies_are_not_recorded() {
     let mut l = learner();
-    let mut k = warm(&mut l);
+    let k0 = warm(&mut l);
     // From here on the only commands are NaN or beyond 100 %: nothing is aligned with them.
     let before = l.updates();
-    for i in 0..100u64 {
-        let u = if i % 2 == 0 { f64::NAN } else { 1e9 };
+    for k in k0..k0 + 100 {
+        let u = if k % 2 == 0 { f64::NAN } else { 1e9 };
         l.record_command(&command(k, u));
         l.step(k, 2.0 + 0.001 * k as f64, 20.0);
-        k += 1;
     }
     // Commands of ticks before the stretch are still aligned for `align_ticks` ticks.
     assert!(

@@ -88,6 +88,10 @@ impl Recording {
             reason: e.to_string(),
         };
         let mut rec = Recording::default();
+        check_chunks(&bytes).map_err(|reason| RecordingError::Mcap {
+            path: path.into(),
+            reason,
+        })?;
         let stream = mcap::MessageStream::new(&bytes).map_err(mcap_err)?;
         for msg in stream {
             let msg = msg.map_err(mcap_err)?;
@@ -233,4 +237,58 @@ mod tests {
         assert!(e.contains("xcav.drops") && e.contains("many"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+/// Largest uncompressed chunk accepted (the recorder writes at most 768 KiB).
+const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// Checks every chunk before `mcap` reads it: mcap 0.26 allocates whatever length a record
+/// inside a compressed chunk claims, so one corrupt byte aborted the process ("memory
+/// allocation of … bytes failed") instead of giving an error. Each chunk's uncompressed size
+/// must be plausible, its data must decompress to exactly that size, and every record inside
+/// must fit in it.
+fn check_chunks(bytes: &[u8]) -> Result<(), String> {
+    for record in mcap::read::LinearReader::new(bytes).map_err(|e| e.to_string())? {
+        let record = record.map_err(|e| e.to_string())?;
+        let mcap::records::Record::Chunk { header, data } = record else {
+            continue;
+        };
+        let claimed = header.uncompressed_size;
+        let plausible = (data.len() as u64).saturating_mul(1000).max(1 << 20);
+        if claimed > MAX_CHUNK_BYTES.min(plausible) {
+            return Err(format!(
+                "a chunk claims {claimed} uncompressed bytes from {} compressed",
+                data.len()
+            ));
+        }
+        let content = match header.compression.as_str() {
+            "" => data.to_vec(),
+            "zstd" => zstd::bulk::decompress(&data, claimed as usize)
+                .map_err(|e| format!("a zstd chunk does not decompress: {e}"))?,
+            other => return Err(format!("chunk compression `{other}` is not supported")),
+        };
+        if content.len() as u64 != claimed {
+            return Err(format!(
+                "a chunk decompresses to {} bytes, its header says {claimed}",
+                content.len()
+            ));
+        }
+        // Records: opcode (1 byte), length (8 bytes, little endian), body.
+        let mut at = 0usize;
+        while at < content.len() {
+            let head = content
+                .get(at..at + 9)
+                .ok_or("a chunk ends inside a record header")?;
+            let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+            let end = (at as u64 + 9).saturating_add(len);
+            if end > content.len() as u64 {
+                return Err(format!(
+                    "a record in a chunk claims {len} bytes, {} are left",
+                    content.len() - at - 9
+                ));
+            }
+            at = end as usize;
+        }
+    }
+    Ok(())
 }
