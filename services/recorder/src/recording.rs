@@ -196,49 +196,6 @@ impl Recording {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn write(path: &Path, drops: Option<&[(&str, &str)]>) {
-        let mut w = mcap::Writer::new(std::io::BufWriter::new(
-            std::fs::File::create(path).unwrap(),
-        ))
-        .unwrap();
-        if let Some(d) = drops {
-            w.write_metadata(&mcap::records::Metadata {
-                name: "xcav.drops".into(),
-                metadata: d
-                    .iter()
-                    .map(|(k, v)| (k.to_string(), v.to_string()))
-                    .collect(),
-            })
-            .unwrap();
-        }
-        w.finish().unwrap();
-    }
-
-    #[test]
-    fn drops_are_unknown_without_their_metadata_and_bad_counts_are_errors() {
-        let dir = std::env::temp_dir().join(format!("xcav-rec-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let none = dir.join("none.mcap");
-        write(&none, None);
-        assert_eq!(Recording::open(&none).unwrap().total_drops(), None);
-        let some = dir.join("some.mcap");
-        write(
-            &some,
-            Some(&[("xcav/plant/state", "0"), ("xcav/sys/done", "3")]),
-        );
-        assert_eq!(Recording::open(&some).unwrap().total_drops(), Some(3));
-        let bad = dir.join("bad.mcap");
-        write(&bad, Some(&[("xcav/plant/state", "many")]));
-        let e = Recording::open(&bad).unwrap_err().to_string();
-        assert!(e.contains("xcav.drops") && e.contains("many"), "{e}");
-        let _ = std::fs::remove_dir_all(&dir);
-    }
-}
-
 /// Largest uncompressed chunk accepted (the recorder writes at most 768 KiB).
 const MAX_CHUNK_BYTES: u64 = 1 << 30;
 
@@ -291,4 +248,47 @@ fn check_chunks(bytes: &[u8]) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(path: &Path, drops: Option<&[(&str, &str)]>) {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(path).unwrap(),
+        ))
+        .unwrap();
+        if let Some(d) = drops {
+            w.write_metadata(&mcap::records::Metadata {
+                name: "xcav.drops".into(),
+                metadata: d
+                    .iter()
+                    .map(|(k, v)| (k.to_string(), v.to_string()))
+                    .collect(),
+            })
+            .unwrap();
+        }
+        w.finish().unwrap();
+    }
+
+    #[test]
+    fn drops_are_unknown_without_their_metadata_and_bad_counts_are_errors() {
+        let dir = std::env::temp_dir().join(format!("xcav-rec-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let none = dir.join("none.mcap");
+        write(&none, None);
+        assert_eq!(Recording::open(&none).unwrap().total_drops(), None);
+        let some = dir.join("some.mcap");
+        write(
+            &some,
+            Some(&[("xcav/plant/state", "0"), ("xcav/sys/done", "3")]),
+        );
+        assert_eq!(Recording::open(&some).unwrap().total_drops(), Some(3));
+        let bad = dir.join("bad.mcap");
+        write(&bad, Some(&[("xcav/plant/state", "many")]));
+        let e = Recording::open(&bad).unwrap_err().to_string();
+        assert!(e.contains("xcav.drops") && e.contains("many"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
