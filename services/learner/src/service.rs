@@ -50,7 +50,17 @@ pub fn run(args: LearnerArgs) -> Result<()> {
                 section.enabled,
                 section.rollback_guard,
             )
-            .with_context(|| format!("{file}: [learner] for `{}`", cylinder_name(c)))?,
+            .with_context(|| {
+                let model = stack
+                    .controller
+                    .as_ref()
+                    .and_then(|s| s.models.get(c))
+                    .map_or("?".into(), |p| p.display().to_string());
+                format!(
+                    "{file}: [learner] for `{}` (model file {model})",
+                    cylinder_name(c)
+                )
+            })?,
         );
     }
 
