@@ -54,6 +54,20 @@ pub fn setpoint(traj: &Trajectory, tick: u64, t: f64, preview_s: f64) -> Setpoin
     }
 }
 
+/// The setpoint tick and trajectory time for the state of tick `k`, the plan having started
+/// at tick `k0`. A plant that restarted its tick count (`k < k0`) holds the plan's start
+/// instead of underflowing.
+pub fn next_reference(k: u64, k0: u64, period_s: f64) -> (u64, f64) {
+    let next = k.saturating_add(1);
+    (next, next.saturating_sub(k0) as f64 * period_s)
+}
+
+/// The pose to plan from: the measured lengths, when every one is finite and inside its
+/// stroke (a plan from a bad reading would be wrong for the whole run).
+pub fn plannable(kin: &Kinematics, s: [f64; N_CYLINDERS]) -> bool {
+    kin.check_strokes(s).is_ok()
+}
+
 /// The planner's tick: plan on the first state, then the setpoint of the next tick.
 struct PlannerTask {
     section: PlannerSection,
@@ -62,6 +76,7 @@ struct PlannerTask {
     stack_file: std::path::PathBuf,
     out: Publisher<Setpoint>,
     plan: Option<(Trajectory, u64)>,
+    warned: bool,
 }
 
 impl Task for PlannerTask {
@@ -69,6 +84,17 @@ impl Task for PlannerTask {
 
     fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
         let k = st.header.tick;
+        if self.plan.is_none() && !plannable(&self.kin, st.s) {
+            if !self.warned {
+                self.warned = true;
+                tracing::warn!(
+                    tick = k,
+                    s = ?st.s,
+                    "the measured lengths are not a pose (non-finite or off the strokes): waiting for one to plan from"
+                );
+            }
+            return Ok(());
+        }
         if self.plan.is_none() {
             let traj =
                 Trajectory::plan(&self.section.task, &self.kin, st.s).with_context(|| {
@@ -81,9 +107,7 @@ impl Task for PlannerTask {
             self.plan = Some((traj, k));
         }
         if let Some((traj, k0)) = &self.plan {
-            // A plant that restarts its tick count is a new run: hold at the plan's start.
-            let next = k.saturating_add(1);
-            let t = next.saturating_sub(*k0) as f64 * self.period_s;
+            let (next, t) = next_reference(k, *k0, self.period_s);
             let mut sp = setpoint(traj, next, t, self.section.preview_s);
             sp.header = Header {
                 tick: next,
@@ -119,7 +143,61 @@ pub fn run(args: PlannerArgs) -> Result<()> {
         out: rt.publisher::<Setpoint>(SETPOINT, ServiceQos::SINGLE)?,
         section,
         plan: None,
+        warned: false,
     };
     exec.run(states, &mut task)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_plant_restarting_its_count_holds_the_plan_start() {
+        assert_eq!(next_reference(9, 5, 0.01), (10, 5.0 * 0.01));
+        assert_eq!(
+            next_reference(2, 100, 0.01),
+            (3, 0.0),
+            "k < k0 must not underflow"
+        );
+        assert_eq!(next_reference(u64::MAX, 0, 0.01).0, u64::MAX);
+    }
+
+    #[test]
+    fn only_a_pose_inside_the_strokes_is_planned_from() {
+        let m = MachineConfig::default_machine();
+        let kin = Kinematics::new(&m);
+        let mid: [f64; 3] = std::array::from_fn(|i| {
+            let (lo, hi) = kin.stroke(i);
+            0.5 * (lo + hi)
+        });
+        assert!(plannable(&kin, mid));
+        assert!(!plannable(&kin, [f64::NAN, mid[1], mid[2]]));
+        assert!(!plannable(&kin, [mid[0], 99.0, mid[2]]));
+    }
+
+    #[test]
+    fn setpoints_stay_finite_at_any_time() {
+        let m = MachineConfig::default_machine();
+        let kin = Kinematics::new(&m);
+        let start = kin.inverse(excavator::Pose::new(5.5, -0.5, -0.6)).unwrap();
+        let traj = Trajectory::plan(&excavator::TaskConfig::default_leveling(), &kin, start)
+            .expect("plan");
+        for t in [
+            -1e9,
+            -1.0,
+            0.0,
+            1e-9,
+            33.3,
+            traj.duration(),
+            1e9,
+            f64::MAX,
+            f64::NAN,
+        ] {
+            let sp = setpoint(&traj, 1, t, 0.17);
+            let all = sp.s.iter().chain(&sp.v).chain(&sp.a).chain(&sp.v_preview);
+            assert!(all.copied().all(f64::is_finite), "t = {t}: {sp:?}");
+        }
+    }
 }
