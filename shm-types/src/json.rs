@@ -122,14 +122,19 @@ impl schemars::JsonSchema for Exact {
             })),
             ..Default::default()
         };
-        Schema::Object(SchemaObject {
-            subschemas: Some(Box::new(schemars::schema::SubschemaValidation {
-                any_of: Some(vec![number.into(), text.into()]),
-                ..Default::default()
-            })),
-            ..Default::default()
-        })
+        number_or_text(number, text)
     }
+}
+
+/// The schema of a value JSON writes as a number or, where a number cannot say it, a string.
+fn number_or_text(number: SchemaObject, text: SchemaObject) -> Schema {
+    Schema::Object(SchemaObject {
+        subschemas: Some(Box::new(schemars::schema::SubschemaValidation {
+            any_of: Some(vec![number.into(), text.into()]),
+            ..Default::default()
+        })),
+        ..Default::default()
+    })
 }
 
 /// A value written with [`float`].
@@ -254,13 +259,7 @@ impl schemars::JsonSchema for Float {
             enum_values: Some(vec!["NaN".into(), "Infinity".into(), "-Infinity".into()]),
             ..Default::default()
         };
-        Schema::Object(SchemaObject {
-            subschemas: Some(Box::new(schemars::schema::SubschemaValidation {
-                any_of: Some(vec![number.into(), text.into()]),
-                ..Default::default()
-            })),
-            ..Default::default()
-        })
+        number_or_text(number, text)
     }
 }
 

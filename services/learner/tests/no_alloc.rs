@@ -9,20 +9,19 @@ use xcav_learner::{CylinderLearner, Gate};
 #[global_allocator]
 static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
 
-fn model() -> lomonet::Lmn {
-    let samples = (0..2000).map(|i| {
-        let v = (i as f64 * 0.37).sin() * 0.2;
-        let a = (i as f64 * 0.11).cos();
-        ([v, a], 400.0 * v + a)
-    });
-    common::arm_model(samples, 4, 4)
-}
-
 #[test]
 fn learner_step_does_not_allocate_and_gates_bad_samples() {
     // With the rollback guard: holding out, judging and publishing are allocation free too.
-    let mut l = CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, ranges(), true, true)
-        .expect("learner");
+    let mut l = CylinderLearner::new(
+        1,
+        common::sweep_model(),
+        RlsConfig::default(),
+        0.01,
+        ranges(),
+        true,
+        true,
+    )
+    .expect("learner");
     // Warm up (first-sample paths), then count.
     let mut s = 2.0;
     let mut gates = Vec::with_capacity(4000);
@@ -68,7 +67,7 @@ fn learner_step_does_not_allocate_and_gates_bad_samples() {
 fn non_finite_measurements_are_refused_not_learned() {
     let mut l = CylinderLearner::new(
         1,
-        model(),
+        common::sweep_model(),
         RlsConfig::default(),
         0.01,
         ranges(),
@@ -102,7 +101,7 @@ fn non_finite_measurements_are_refused_not_learned() {
 
 #[test]
 fn a_model_without_its_feature_pipeline_is_refused_naming_the_key() {
-    let mut m = model();
+    let mut m = common::sweep_model();
     // The learner must not assume a dead time of 0.
     m.remove_metadata("delay_ticks");
     let e = CylinderLearner::new(1, m, RlsConfig::default(), 0.01, ranges(), true, false)

@@ -8,19 +8,18 @@ use lomonet::RlsConfig;
 use proptest::prelude::*;
 use xcav_learner::{CylinderLearner, Gate};
 
-fn model() -> lomonet::Lmn {
-    let samples = (0..2000).map(|i| {
-        let v = (i as f64 * 0.37).sin() * 0.2;
-        let a = (i as f64 * 0.11).cos();
-        ([v, a], 400.0 * v + a)
-    });
-    common::arm_model(samples, 4, 4)
-}
-
 fn learner() -> CylinderLearner {
     let ranges = excavator::SensorRanges::of(&excavator::MachineConfig::default_machine());
-    CylinderLearner::new(1, model(), RlsConfig::default(), 0.01, ranges, true, false)
-        .expect("learner")
+    CylinderLearner::new(
+        1,
+        common::sweep_model(),
+        RlsConfig::default(),
+        0.01,
+        ranges,
+        true,
+        false,
+    )
+    .expect("learner")
 }
 
 /// Learns for 50 ticks from a steadily moving arm; returns the next tick.

@@ -46,3 +46,16 @@ pub fn command(tick: u64, u: f64) -> Command {
         ..Command::default()
     }
 }
+
+/// The arm model the step tests learn with: u = 400 v + a over a sine sweep, 4 local models,
+/// dead time 4 ticks.
+// Not every test binary that includes this module uses it.
+#[allow(dead_code)]
+pub fn sweep_model() -> lomonet::Lmn {
+    let samples = (0..2000).map(|i| {
+        let v = (i as f64 * 0.37).sin() * 0.2;
+        let a = (i as f64 * 0.11).cos();
+        ([v, a], 400.0 * v + a)
+    });
+    arm_model(samples, 4, 4)
+}
