@@ -1,6 +1,6 @@
-//! The examples of `examples/`, end to end. The Python ones need a `python3` with iceoryx2's
-//! Python bindings on `PATH` (`examples/requirements.txt`); CI provides it and runs them with
-//! `cargo test --release --test examples -- --ignored`.
+//! The examples of `examples/`, end to end. The C one needs a C compiler (`cc`). The Python ones
+//! need a `python3` with iceoryx2's Python bindings on `PATH` (`examples/requirements.txt`); CI
+//! provides it and runs them with `cargo test --release --test examples -- --ignored`.
 
 mod common;
 
@@ -79,6 +79,104 @@ fn the_rust_subscriber_prints_states_of_a_running_stack() {
     assert_eq!(ticks.len(), 20);
     assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "{ticks:?}");
     assert!(stack.finish(Duration::from_secs(60)).status.success());
+    common::assert_no_processes_left(&domain);
+}
+
+/// The system libraries a Rust static library needs on Linux, as
+/// `cargo rustc -p xcav-c --crate-type staticlib -- --print native-static-libs` lists them;
+/// `examples/c-subscriber/README.md` gives the same command line.
+const C_LINK_LIBS: &str = "-lgcc_s -lutil -lrt -lpthread -lm -ldl -lc";
+
+/// Builds `libxcav_c.a` (cargo builds a static library only when asked for it) and compiles
+/// the C example against it, as its README does; returns the program.
+fn c_subscriber(dir: &TempDir) -> PathBuf {
+    let mut cargo = Command::new(env!("CARGO"));
+    cargo.args(["build", "-p", "xcav-c", "--message-format=json"]);
+    if !cfg!(debug_assertions) {
+        cargo.arg("--release");
+    }
+    let out = cargo
+        .current_dir(common::root())
+        .stderr(Stdio::inherit())
+        .output()
+        .expect("run cargo");
+    assert!(out.status.success(), "cargo build -p xcav-c failed");
+    let lib = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|m| m["reason"] == "compiler-artifact" && m["target"]["name"] == "xcav_c")
+        .flat_map(|m| m["filenames"].as_array().cloned().unwrap_or_default())
+        .filter_map(|f| f.as_str().map(PathBuf::from))
+        .find(|f| f.extension().is_some_and(|e| e == "a"))
+        .expect("cargo reports libxcav_c.a");
+    let exe = dir.path("c-subscriber");
+    let out = Command::new("cc")
+        .args(["-std=c11", "-Wall", "-Wextra", "-Werror", "-O2"])
+        .args(["-I", "shm-types/include", "-I", "c-client/include"])
+        .arg("examples/c-subscriber/subscriber.c")
+        .arg(&lib)
+        .args(C_LINK_LIBS.split(' '))
+        .arg("-o")
+        .arg(&exe)
+        .current_dir(common::root())
+        .output()
+        .expect("a C compiler (cc)");
+    assert!(out.status.success(), "{}", text(&out));
+    exe
+}
+
+#[test]
+fn the_c_subscriber_works_started_before_or_after_the_stack() {
+    let dir = TempDir::new("ex-c");
+    let exe = c_subscriber(&dir);
+    let readme = std::fs::read_to_string(common::root().join("examples/c-subscriber/README.md"))
+        .expect("the example's README");
+    assert!(
+        readme.contains(C_LINK_LIBS),
+        "the README's link line differs from the test's"
+    );
+
+    // After: it joins a running realtime stack.
+    let domain = common::domain("ex_c_after");
+    let stack = running_stack(&dir, &domain, 6.0);
+    let mut cmd = Command::new(&exe);
+    cmd.args([domain.as_str(), "20"]);
+    let out = finish(cmd, Duration::from_secs(30));
+    assert!(out.status.success(), "{}", text(&out));
+    let ticks = json_ticks(&out.stdout);
+    assert_eq!(ticks.len(), 20);
+    assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "{ticks:?}");
+    assert!(stack.finish(Duration::from_secs(60)).status.success());
+    common::assert_no_processes_left(&domain);
+
+    // Before: it creates the service with the contract's settings, then the stack starts (3 s
+    // at 100 Hz: 300 states).
+    let domain = common::domain("ex_c_before");
+    let mut cmd = Command::new(&exe);
+    cmd.args([domain.as_str(), "250", "30"])
+        .current_dir(common::root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let subscriber = Launcher {
+        child: Some(cmd.spawn().unwrap()),
+    };
+    std::thread::sleep(Duration::from_secs(2));
+    let stack = common::leveling_stack(&dir, "realtime", 3.0);
+    let run = run_xcav(
+        &[
+            "run",
+            stack.to_str().unwrap(),
+            "--domain",
+            &domain,
+            "--quiet",
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(run.status.success(), "{}", text(&run));
+    let out = subscriber.finish(Duration::from_secs(60));
+    assert!(out.status.success(), "{}", text(&out));
+    let ticks = json_ticks(&out.stdout);
+    assert_eq!(ticks, (0..250).collect::<Vec<u64>>());
     common::assert_no_processes_left(&domain);
 }
 
