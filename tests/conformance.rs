@@ -1,6 +1,6 @@
 //! `xcav conformance` end to end: the simulator passes every point in both clock modes, and the
 //! kit rejects deliberately broken plants naming the point each breaks (`tests/bin/
-//! contract_plant.rs`: no staleness handling, a tick gap, no READY).
+//! contract_plant.rs`: no staleness or bad-command handling, a tick gap, no READY).
 
 mod common;
 
@@ -30,12 +30,24 @@ fn the_simulator_passes_every_point_in_both_clock_modes() {
     let (ok, log) = conformance(&["{xcav}", "plant-sim"]);
     assert!(ok, "{log}");
     assert!(!log.contains('✗'), "{log}");
-    // Both modes, the lockstep-only barrier points and the SIGTERM run.
+    // Both modes, the lockstep-only barrier points and the SIGTERM runs.
+    for mode in ["lockstep", "realtime"] {
+        for point in [
+            "3. a cylinder without commands goes safe and is flagged",
+            "3. a non-finite or out-of-range command is applied as 0 and flagged",
+            "3. a command for a tick not yet published is ignored and flagged",
+            "4. status life cycle: STARTING, READY, DONE in order, pid, lockstep = 0",
+            "4. ticks start after RUN_START",
+            "4. stops cleanly (exit 0 within 5 s) on SIGTERM",
+        ] {
+            let line = format!("✓ {mode:<8} {point}");
+            assert!(log.contains(&line), "missing `{line}`:\n{log}");
+        }
+    }
+    assert!(log.contains("all 24 checks passed"), "{log}");
     for line in [
-        "✓ lockstep 3. a cylinder without commands goes safe and is flagged",
-        "✓ realtime 3. a cylinder without commands goes safe and is flagged",
         "✓ lockstep 5. lockstep: a participant that leaves is dropped and flagged",
-        "✓ realtime 4. stops cleanly (exit 0 within 5 s) on SIGTERM",
+        "✓ lockstep 5. lockstep: tick k+1 only after every ack of tick k",
     ] {
         assert!(log.contains(line), "missing `{line}`:\n{log}");
     }
@@ -50,6 +62,16 @@ fn a_plant_without_staleness_handling_is_rejected_at_point_3() {
         "{log}"
     );
     assert!(log.contains("FAULT_STALE_COMMANDS not set"), "{log}");
+    // It applies whatever comes, bad or from the future, and flags nothing.
+    for mode in ["lockstep", "realtime"] {
+        for point in [
+            "3. a non-finite or out-of-range command is applied as 0 and flagged",
+            "3. a command for a tick not yet published is ignored and flagged",
+        ] {
+            let line = format!("✗ {mode:<8} {point}");
+            assert!(log.contains(&line), "missing `{line}`:\n{log}");
+        }
+    }
     // It also never reports which command it applied, nor a lost participant.
     assert!(
         log.contains("✗ lockstep 2.") && log.contains("✗ lockstep 5."),

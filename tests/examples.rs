@@ -262,7 +262,7 @@ fn the_python_plant_passes_the_conformance_kit_and_runs_its_stack() {
     );
     let log = text(&out);
     assert!(out.status.success(), "{log}");
-    assert!(log.contains("all 17 checks passed"), "{log}");
+    assert!(log.contains("all 24 checks passed"), "{log}");
     // The example's own stack, as its README runs it.
     let domain = common::domain("ex_py_plant");
     let dir = TempDir::new("ex-py-plant");

@@ -229,6 +229,8 @@ class Plant:
         # Per cylinder: the newest command (tick, u, received ns), and the last actuated tick.
         self.newest = [None, None, None]
         self.actuated_tick = -1  # the tick whose commands went to the actuators last
+        self.published_tick = -1  # the newest state published
+        self.refused = False  # a command for a tick not published yet came since the last actuation
         self.late_commands = 0
         self.overruns = 0
         # What the next state reports about the period before it.
@@ -322,13 +324,19 @@ class Plant:
         for c, port in enumerate(self.commands):
             for command, received in port.drain():
                 tick = command.header.tick
-                if command.cylinder != c or not math.isfinite(command.u):
+                if command.cylinder != c:
+                    continue
+                if tick > self.published_tick:
+                    # It cannot answer a state: ignored (and flagged), or it would hide the
+                    # real commands until its tick came.
+                    self.refused = True
                     continue
                 if tick <= self.actuated_tick:
                     self.late_commands += 1  # its tick's commands already went out
                 newest = self.newest[c]
                 if newest is None or tick > newest[0]:
-                    self.newest[c] = (tick, max(-100.0, min(100.0, command.u)), received)
+                    # Kept as sent: a non-finite or out-of-range u is refused when actuating.
+                    self.newest[c] = (tick, command.u, received)
 
     def take_acks(self, k: int) -> None:
         for done, _ in self.done.drain():
@@ -351,7 +359,11 @@ class Plant:
         self.participant_lost = True
 
     def all_in(self, k: int) -> bool:
-        return all(n is not None and n[0] == k for n in self.newest)
+        """Every cylinder has its command of tick k, or is stale (after the first stale_ticks
+        ticks): a hung controller must not cost every tick the whole fallback time."""
+        return all(
+            (n is not None and n[0] == k) or (k >= self.stale_ticks and self.is_stale(c, k))
+            for c, n in enumerate(self.newest))
 
     def actuate(self, k: int) -> None:
         """Hand the newest command of each cylinder to the actuators (stale ones: 0)."""
@@ -360,23 +372,35 @@ class Plant:
             self.machine.advance((now - self.t_last) / 1e9)  # old commands up to now
             self.t_last = now
         stale = False
+        bad = self.refused
+        self.refused = False
         for c in range(3):
-            newest = self.newest[c]
-            # Age of the newest command in ticks (none yet: as if one came for tick -1).
-            age = k - newest[0] if newest is not None else k + 1
-            if age > self.stale_ticks:
+            if self.is_stale(c, k):
                 stale = True
-            if newest is None or age > self.stale_ticks:
+            if self.newest[c] is None or self.is_stale(c, k):
                 self.machine.u[c] = 0.0  # the safe state
                 self.applied[c] = xc.TICK_NONE
                 self.applied_recv[c] = 0
             else:
-                self.machine.u[c] = newest[1]
-                self.applied[c] = newest[0]
-                self.applied_recv[c] = newest[2]
+                tick, u, received = self.newest[c]
+                if math.isfinite(u) and abs(u) <= 100.0:
+                    self.machine.u[c] = u
+                else:
+                    self.machine.u[c] = 0.0  # no valve can do that: the safe state, flagged
+                    bad = True
+                self.applied[c] = tick
+                self.applied_recv[c] = received
         self.t_actuated = now
         self.actuated_tick = k
-        self.faults = xc.FAULT_STALE_COMMANDS if stale else 0
+        self.faults = (xc.FAULT_STALE_COMMANDS if stale else 0) | (
+            xc.FAULT_BAD_COMMAND if bad else 0)
+
+    def is_stale(self, c: int, k: int) -> bool:
+        """Whether cylinder c's newest command is too old to apply after tick k."""
+        newest = self.newest[c]
+        # Age of the newest command in ticks (none yet: as if one came for tick -1).
+        age = k - newest[0] if newest is not None else k + 1
+        return age > self.stale_ticks
 
     # ---- the tick
 
@@ -412,6 +436,7 @@ class Plant:
             faults |= xc.FAULT_END_STOP
         state.faults = faults
         self.state_out.send(state)
+        self.published_tick = k
 
     def run(self) -> None:
         self.report(xc.STATE_READY)

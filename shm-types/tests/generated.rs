@@ -41,6 +41,19 @@ fn check_section(doc: &mut String, name: &str, content: &str) -> bool {
 }
 
 #[test]
+fn contract_md_states_the_version_of_the_code() {
+    let doc = std::fs::read_to_string(crate_dir().join("CONTRACT.md")).expect("CONTRACT.md");
+    let title = doc.lines().next().unwrap_or_default();
+    assert_eq!(
+        title,
+        format!(
+            "# The xcav wire contract (version {})",
+            shm_types::CONTRACT_VERSION
+        )
+    );
+}
+
+#[test]
 fn contract_md_sections_match_the_code() {
     let path = crate_dir().join("CONTRACT.md");
     let mut doc = std::fs::read_to_string(&path).expect("CONTRACT.md");

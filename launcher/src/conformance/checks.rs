@@ -3,6 +3,8 @@
 use shm_types::*;
 use xcav_recorder::Recording;
 
+use super::probe::{bad_at, Bad, BAD_TICKS};
+
 /// One checked point: the contract duty it belongs to, what was checked, and what was found.
 #[derive(Debug, Clone)]
 pub struct Check {
@@ -29,6 +31,8 @@ pub struct Plan {
     pub withhold: (u64, u64),
     /// Tick at which the probe left (lockstep).
     pub exit_at: Option<u64>,
+    /// First tick of the probe's bad commands.
+    pub bad_from: u64,
 }
 
 fn check(point: u32, what: &'static str, result: Result<(), String>) -> Check {
@@ -92,28 +96,26 @@ pub fn run_checks(rec: &Recording, p: &Plan) -> Vec<Check> {
         "a cylinder without commands goes safe and is flagged",
         staleness(rec, p),
     ));
-    out.push(check(4, "status life cycle (STARTING, READY, DONE)", {
-        let plant: Vec<u32> = rec
-            .statuses
-            .iter()
-            .filter(|s| s.role.as_str() == "plant")
-            .map(|s| s.state)
-            .collect();
-        let missing: Vec<&str> = [
-            (STATE_STARTING, "STARTING"),
-            (STATE_READY, "READY"),
-            (STATE_DONE, "DONE"),
-        ]
-        .iter()
-        .filter(|(st, _)| !plant.contains(st))
-        .map(|(_, n)| *n)
-        .collect();
-        if missing.is_empty() {
-            Ok(())
-        } else {
-            Err(format!("no {} from role \"plant\"", missing.join(", ")))
-        }
-    }));
+    out.push(check(
+        3,
+        "a non-finite or out-of-range command is applied as 0 and flagged",
+        bad_values(rec, p),
+    ));
+    out.push(check(
+        3,
+        "a command for a tick not yet published is ignored and flagged",
+        from_the_future(rec, p),
+    ));
+    out.push(check(
+        4,
+        "status life cycle: STARTING, READY, DONE in order, pid, lockstep = 0",
+        life_cycle(rec),
+    ));
+    out.push(check(
+        4,
+        "ticks start after RUN_START",
+        run_started_first(rec),
+    ));
     if p.lockstep {
         out.push(check(
             5,
@@ -264,6 +266,126 @@ fn staleness(rec: &Recording, p: &Plan) -> Result<(), String> {
         )),
         _ => Ok(()),
     }
+}
+
+/// The plant sampled tick 0 after the launcher's RUN_START.
+fn run_started_first(rec: &Recording) -> Result<(), String> {
+    let start = rec.controls.iter().find(|c| c.command == RUN_START);
+    match (start.map(|c| c.header.t_pub_ns), rec.states.first()) {
+        (None, _) => Err("no RUN_START recorded".into()),
+        (Some(_), None) => Err("no state recorded".into()),
+        (Some(start), Some(s)) if s.header.t_origin_ns < start => Err(format!(
+            "tick 0 sampled at {} ns, before RUN_START at {start} ns",
+            s.header.t_origin_ns
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// The probe's commands with u = NaN and u = 250 % (ticks b … b + 2·BAD_TICKS − 1): a state
+/// that reports one of them applied must carry `FAULT_BAD_COMMAND`, and from the second bad tick
+/// on the plant may not fall back to an older, valid command (it must apply 0, not drop them).
+fn bad_values(rec: &Recording, p: &Plan) -> Result<(), String> {
+    let (b, c) = (p.bad_from, p.probe);
+    let is_bad_value = |t: u64| matches!(bad_at(b, t), Some(Bad::NotFinite | Bad::OutOfRange));
+    let mut seen = 0;
+    for s in &rec.states {
+        let k = s.header.tick;
+        if !(b + 1..=b + 2 * BAD_TICKS).contains(&k) {
+            continue;
+        }
+        let applied = s.cmd_tick_applied[c];
+        if is_bad_value(applied) {
+            seen += 1;
+            if s.faults & FAULT_BAD_COMMAND == 0 {
+                let what = match bad_at(b, applied) {
+                    Some(Bad::NotFinite) => "u = NaN",
+                    _ => "u = 250 %",
+                };
+                return Err(format!(
+                    "tick {k}: applied command {applied} ({what}) without FAULT_BAD_COMMAND"
+                ));
+            }
+        } else if applied != TICK_NONE && k >= b + 2 {
+            return Err(format!(
+                "tick {k}: applied command {} instead of the bad ones (ticks {b}…{}): they \
+                 must be applied as 0, not dropped",
+                shown(applied),
+                b + 2 * BAD_TICKS - 1
+            ));
+        }
+    }
+    if seen == 0 {
+        return Err(format!(
+            "no state reports a bad command (ticks {b}…) applied"
+        ));
+    }
+    Ok(())
+}
+
+/// While the probe sends a command 50 ticks ahead after each real one, the plant flags
+/// `FAULT_BAD_COMMAND` (it may see each one before or after it actuated that tick); that it
+/// never applies them is the check of point 2.
+fn from_the_future(rec: &Recording, p: &Plan) -> Result<(), String> {
+    let first = p.bad_from + 2 * BAD_TICKS;
+    let window = first + 1..first + BAD_TICKS + 2;
+    let flagged = rec
+        .states
+        .iter()
+        .filter(|s| window.contains(&s.header.tick) && s.faults & FAULT_BAD_COMMAND != 0)
+        .count() as u64;
+    if flagged + 1 < BAD_TICKS {
+        return Err(format!(
+            "FAULT_BAD_COMMAND in {flagged} of the states {}…{} (commands from the future at \
+             ticks {first}…{})",
+            window.start,
+            window.end - 1,
+            first + BAD_TICKS - 1
+        ));
+    }
+    Ok(())
+}
+
+/// The plant's statuses: STARTING, READY and DONE, in this order, with its pid and lockstep 0.
+fn life_cycle(rec: &Recording) -> Result<(), String> {
+    let plant: Vec<&Status> = rec
+        .statuses
+        .iter()
+        .filter(|s| s.role.as_str() == "plant")
+        .collect();
+    let position = |state| plant.iter().position(|s| s.state == state);
+    let order = [
+        (STATE_STARTING, "STARTING"),
+        (STATE_READY, "READY"),
+        (STATE_DONE, "DONE"),
+    ];
+    let missing: Vec<&str> = order
+        .iter()
+        .filter(|(st, _)| position(*st).is_none())
+        .map(|(_, n)| *n)
+        .collect();
+    if !missing.is_empty() {
+        return Err(format!("no {} from role \"plant\"", missing.join(", ")));
+    }
+    if !(position(STATE_STARTING) < position(STATE_READY)
+        && position(STATE_READY) < position(STATE_DONE))
+    {
+        let seen: Vec<u32> = plant.iter().map(|s| s.state).collect();
+        return Err(format!(
+            "states in the order {seen:?} (STARTING = {STATE_STARTING}, READY = \
+             {STATE_READY}, DONE = {STATE_DONE})"
+        ));
+    }
+    if let Some(s) = plant.iter().find(|s| s.pid == 0 || s.pid != plant[0].pid) {
+        return Err(format!(
+            "a status with pid {} (first: {})",
+            s.pid, plant[0].pid
+        ));
+    }
+    if let Some(s) = plant.iter().find(|s| s.lockstep != 0) {
+        return Err(format!("a status with lockstep = {}", s.lockstep));
+    }
+    Ok(())
 }
 
 /// Every recorded ack of tick k was done before the plant sampled tick k + 1.

@@ -4,8 +4,8 @@
 //! change: the bucket's controller is replaced by a probe that withholds its commands for a
 //! while (the plant must go safe and flag it) and, in lockstep, leaves the run near the end (the
 //! plant must drop it from its barrier). The recording of each run is checked against the
-//! plant's duties in CONTRACT.md; a last realtime run sends SIGTERM to the plant, which must stop
-//! cleanly. It prints a checklist and exits non-zero naming every point that failed.
+//! plant's duties in CONTRACT.md; a last run in each mode sends SIGTERM to the plant, which must
+//! stop cleanly. It prints a checklist and exits non-zero naming every point that failed.
 
 mod checks;
 mod probe;
@@ -69,8 +69,8 @@ pub fn run(a: ConformanceArgs) -> Result<ExitCode> {
         for c in checked_run(&a, &dir, lockstep)? {
             all.push((mode.to_string(), c));
         }
+        all.push((mode.to_string(), sigterm(&a, &dir, lockstep)?));
     }
-    all.push(("realtime".into(), sigterm(&a, &dir)?));
 
     println!("xcav conformance: {}", a.plant.join(" "));
     let mut failed = Vec::new();
@@ -115,6 +115,7 @@ fn stack_for(
     let w = ticks / 3;
     let silent = 3 * stack.plant.stale_ticks + 20;
     let exit_at = lockstep.then_some(ticks * 3 / 4);
+    let bad_from = ticks / 6;
     let plant = stack
         .processes
         .iter_mut()
@@ -136,6 +137,8 @@ fn stack_for(
         w.to_string(),
         "--withhold-ticks".into(),
         silent.to_string(),
+        "--bad-from".into(),
+        bad_from.to_string(),
     ];
     if let Some(x) = exit_at {
         probe.command.extend(["--exit-at".into(), x.to_string()]);
@@ -148,6 +151,7 @@ fn stack_for(
         probe: PROBE_CYLINDER,
         withhold: (w, w + silent),
         exit_at,
+        bad_from,
     };
     Ok((stack, plan))
 }
@@ -233,20 +237,24 @@ fn checked_run(a: &ConformanceArgs, dir: &Path, lockstep: bool) -> Result<Vec<Ch
     Ok(out)
 }
 
-/// A realtime run in which the plant gets SIGTERM a second after it is ready: it must exit 0
-/// within 5 s.
-fn sigterm(a: &ConformanceArgs, dir: &Path) -> Result<Check> {
+/// A run in which the plant gets SIGTERM a second after it is ready: it must exit 0 within
+/// 5 s (in lockstep, from wherever it waits for the barrier).
+fn sigterm(a: &ConformanceArgs, dir: &Path, lockstep: bool) -> Result<Check> {
     let what = "stops cleanly (exit 0 within 5 s) on SIGTERM";
-    let record = dir.join("sigterm.mcap");
-    let (mut stack, _) = stack_for(a, false, 6000, &record)?;
+    let mode = if lockstep { "lockstep" } else { "realtime" };
+    let record = dir.join(format!("sigterm-{mode}.mcap"));
+    // Long enough that the run is still going when the signal comes (lockstep runs fast).
+    let ticks = if lockstep { 1_000_000 } else { 6000 };
+    let (mut stack, _) = stack_for(a, lockstep, ticks, &record)?;
     stack.record.path = None;
     stack.processes.retain(|p| p.name != "recorder");
-    let name = domain_name("term");
+    let name = domain_name(&format!("term_{mode}"));
     let domain = Domain::new(&name)?;
     // Subscribed before the stack exists, to see the plant's READY live.
     let rt = Runtime::new(&domain, "conformance")?;
     let mut statuses = rt.subscriber::<Status>(STATUS, ServiceQos::LIFECYCLE, 64)?;
-    let mut child = start(&stack, dir, "sigterm", &name)?;
+    let log_name = format!("sigterm-{mode}");
+    let mut child = start(&stack, dir, &log_name, &name)?;
     let t0 = Instant::now();
     let mut plant_pid = None;
     while plant_pid.is_none() && t0.elapsed() < Duration::from_secs(30) {
@@ -285,7 +293,7 @@ fn sigterm(a: &ConformanceArgs, dir: &Path) -> Result<Check> {
         }
     };
     let _ = wait(&mut child, Duration::from_secs(20))?;
-    let log_path = dir.join("sigterm.log");
+    let log_path = dir.join(format!("{log_name}.log"));
     let log = std::fs::read_to_string(&log_path)
         .unwrap_or_else(|e| format!("(cannot read {}: {e})", log_path.display()));
     let result = result.and_then(|()| {

@@ -1,7 +1,7 @@
 //! The conformance kit's probe: stands in for one cylinder's controller, publishes a command
 //! (0 %, the safe value) every tick except in a window where it withholds them (the plant must
-//! go safe and flag it), and in lockstep runs may leave the run at a tick (the plant must drop
-//! it from its barrier).
+//! go safe and flag it) and in a window of bad commands (the plant must refuse and flag them),
+//! and in lockstep runs may leave the run at a tick (the plant must drop it from its barrier).
 
 use anyhow::{Context, Result};
 use shm_types::*;
@@ -28,6 +28,36 @@ pub struct ProbeArgs {
     /// Tick at which it leaves the run without a word (lockstep: the barrier must drop it).
     #[arg(long)]
     pub exit_at: Option<u64>,
+    /// First tick of the bad commands: `BAD_TICKS` ticks each of u = NaN, of u = 250 % and of
+    /// a command for a tick 50 ticks ahead after the real one.
+    #[arg(long)]
+    pub bad_from: Option<u64>,
+}
+
+/// Ticks of each kind of bad command.
+pub const BAD_TICKS: u64 = 4;
+/// How far ahead the probe's commands from the future are.
+pub const FUTURE_TICKS: u64 = 50;
+
+/// What the probe sends at a tick of its bad window.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Bad {
+    /// u = NaN.
+    NotFinite,
+    /// u = 250 %.
+    OutOfRange,
+    /// The real command, then one for tick k + `FUTURE_TICKS`.
+    FromTheFuture,
+}
+
+/// The bad command the probe sends at tick `k` when its bad window starts at `from`.
+pub fn bad_at(from: u64, k: u64) -> Option<Bad> {
+    match k.checked_sub(from)? / BAD_TICKS {
+        0 => Some(Bad::NotFinite),
+        1 => Some(Bad::OutOfRange),
+        2 => Some(Bad::FromTheFuture),
+        _ => None,
+    }
 }
 
 struct Probe {
@@ -35,6 +65,7 @@ struct Probe {
     out: Publisher<Command>,
     withhold: std::ops::Range<u64>,
     exit_at: Option<u64>,
+    bad_from: Option<u64>,
 }
 
 impl Task for Probe {
@@ -46,14 +77,27 @@ impl Task for Probe {
             // A participant that dies: no ack, no status, no goodbye.
             std::process::exit(0);
         }
-        if !self.withhold.contains(&k) {
-            self.out.publish(Command {
-                header: at.header(),
-                u: 0.0,
-                cylinder: self.cylinder,
-                setpoint_tick: TICK_NONE,
-                ..Command::default()
-            })?;
+        if self.withhold.contains(&k) {
+            return Ok(());
+        }
+        let command = Command {
+            header: at.header(),
+            u: 0.0,
+            cylinder: self.cylinder,
+            setpoint_tick: TICK_NONE,
+            ..Command::default()
+        };
+        let bad = self.bad_from.and_then(|from| bad_at(from, k));
+        let u = match bad {
+            Some(Bad::NotFinite) => f64::NAN,
+            Some(Bad::OutOfRange) => 250.0,
+            _ => 0.0,
+        };
+        self.out.publish(Command { u, ..command })?;
+        if bad == Some(Bad::FromTheFuture) {
+            let mut future = command;
+            future.header.tick = k + FUTURE_TICKS;
+            self.out.publish(future)?;
         }
         Ok(())
     }
@@ -74,6 +118,7 @@ pub fn run(a: ProbeArgs) -> Result<()> {
         out: rt.publisher::<Command>(&command_service(c), ServiceQos::SINGLE)?,
         withhold: a.withhold_from..a.withhold_from.saturating_add(a.withhold_ticks),
         exit_at: a.exit_at,
+        bad_from: a.bad_from,
     };
     exec.run(states, &mut task)?;
     Ok(())

@@ -55,6 +55,8 @@ pub struct Recording {
     pub acks: Vec<TickDone>,
     /// `xcav/sys/status`.
     pub statuses: Vec<Status>,
+    /// `xcav/sys/control`: the launcher's run start and stop.
+    pub controls: Vec<RunControl>,
     /// Number of messages per topic.
     pub counts: BTreeMap<String, usize>,
     /// Samples the recorder lost per topic (from the `xcav.drops` metadata); `None` when the
@@ -118,6 +120,9 @@ impl Recording {
                 TICK_DONE => rec.acks.push(serde_json::from_slice(data).map_err(de_err)?),
                 STATUS => rec
                     .statuses
+                    .push(serde_json::from_slice(data).map_err(de_err)?),
+                RUN_CONTROL => rec
+                    .controls
                     .push(serde_json::from_slice(data).map_err(de_err)?),
                 t => {
                     for c in 0..N_CYLINDERS {
@@ -184,6 +189,7 @@ impl Recording {
             weights: std::array::from_fn(|c| keep(&self.weights[c], &ticks)),
             acks: keep(&self.acks, &ticks),
             statuses: self.statuses.clone(),
+            controls: self.controls.clone(),
             counts: self.counts.clone(),
             drops: self.drops.clone(),
             truncated: self.truncated,
