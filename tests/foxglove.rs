@@ -65,7 +65,10 @@ fn a_websocket_client_receives_the_plant_state_live() {
                 if ch["topic"] == shm_types::PLANT_STATE {
                     assert_eq!(ch["encoding"], "json");
                     assert_eq!(ch["schemaEncoding"], "jsonschema");
-                    assert_eq!(ch["schemaName"], "xcav.v3.PlantState");
+                    assert_eq!(
+                        ch["schemaName"],
+                        <shm_types::PlantState as shm_types::Message>::TYPE_NAME
+                    );
                     state_channel = ch["id"].as_u64();
                 }
             }

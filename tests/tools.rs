@@ -6,7 +6,7 @@ mod common;
 use std::time::{Duration, Instant};
 
 use common::{run_xcav, text, Launcher, TempDir};
-use shm_types::{PlantState, PLANT_STATE};
+use shm_types::{Message, PlantState, PLANT_STATE};
 
 fn json_lines(out: &std::process::Output) -> Vec<serde_json::Value> {
     String::from_utf8_lossy(&out.stdout)
@@ -55,7 +55,7 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
         }
     }
     let state = topics.iter().find(|t| t["topic"] == PLANT_STATE).unwrap();
-    assert_eq!(state["type"], "xcav.v3.PlantState");
+    assert_eq!(state["type"], PlantState::TYPE_NAME);
     assert_eq!(state["payload_size"], std::mem::size_of::<PlantState>());
     // Planner, three controllers, learner and recorder subscribe to the state.
     assert!(state["subscribers"].as_u64().unwrap() >= 6, "{state}");

@@ -36,6 +36,7 @@ mod tests {
     use super::*;
     use shm_types::describe::Scalar;
     use shm_types::generate::layouts;
+    use shm_types::{Message, PlantState};
 
     #[test]
     fn topics_are_found_by_name_and_unknown_ones_listed() {
@@ -43,10 +44,11 @@ mod tests {
         assert_eq!(spec.payload_size, 232);
         assert!(check_size(&spec, 232, "buffer").is_ok());
         let e = check_size(&spec, 100, "buffer").err().unwrap();
-        assert_eq!(
-            e.message,
-            "`xcav/plant/state` carries xcav.v3.PlantState of 232 bytes; the buffer has 100"
+        let expected = format!(
+            "`xcav/plant/state` carries {} of 232 bytes; the buffer has 100",
+            PlantState::TYPE_NAME
         );
+        assert_eq!(e.message, expected);
         let e = lookup("xcav/plant/stat").err().unwrap();
         assert!(
             e.message.contains("topics: xcav/plant/state, "),

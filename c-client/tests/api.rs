@@ -4,7 +4,7 @@
 use std::ffi::{c_void, CStr, CString};
 use std::ptr::{null, null_mut};
 
-use shm_types::{Command, PlantState, PLANT_STATE};
+use shm_types::{Command, Message, PlantState, PLANT_STATE};
 use xcav_c::*;
 use xcav_runtime::Domain;
 
@@ -128,10 +128,11 @@ fn misuse_gets_a_status_and_a_message_naming_it() {
         let mut small = [0u8; 100];
         let rc = xcav_subscriber_receive(sub, small.as_mut_ptr().cast::<c_void>(), small.len());
         assert_eq!(rc, XCAV_ERR_ARGUMENT);
-        assert_eq!(
-            last_error(),
-            "`xcav/plant/state` carries xcav.v3.PlantState of 232 bytes; the buffer has 100"
+        let expected = format!(
+            "`xcav/plant/state` carries {} of 232 bytes; the buffer has 100",
+            PlantState::TYPE_NAME
         );
+        assert_eq!(last_error(), expected);
         let rc = xcav_subscriber_receive(sub, null_mut(), 232);
         assert_eq!(
             (rc, last_error().as_str()),

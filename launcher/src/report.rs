@@ -200,7 +200,10 @@ impl fmt::Display for Summary {
         )?;
         writeln!(f, "{}", self.latency)?;
         let Some(h) = &self.height else {
-            return writeln!(f, "no tracking phase recorded");
+            return writeln!(
+                f,
+                "no height error: the recording has no true TCP (`xcav/plant/truth`, simulator only) or no tracking phase"
+            );
         };
         for (c, cs) in self.cylinders.iter().enumerate() {
             if let Some((rmse, r2)) = cs.speed {

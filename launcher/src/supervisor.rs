@@ -208,6 +208,10 @@ impl Running {
     }
 }
 
+/// The placeholders of a `[[process]]` command, replaced by the xcav executable, the resolved
+/// stack file, the domain and the recording path (CONTRACT.md, "Inputs").
+const PLACEHOLDERS: [&str; 4] = ["{xcav}", "{stack}", "{domain}", "{record}"];
+
 fn spawn(spec: &ProcessSpec, stack: &Stack, stack_file: &Path, domain: &Domain) -> Result<Child> {
     let me = std::env::current_exe().context("locating the xcav executable")?;
     let record = stack
@@ -215,20 +219,29 @@ fn spawn(spec: &ProcessSpec, stack: &Stack, stack_file: &Path, domain: &Domain) 
         .path
         .clone()
         .unwrap_or_else(|| PathBuf::from("run.mcap"));
+    let values = [
+        me.display().to_string(),
+        stack_file.display().to_string(),
+        domain.name().to_string(),
+        record.display().to_string(),
+    ];
     let expand = |s: &str| {
-        s.replace("{xcav}", &me.display().to_string())
-            .replace("{record}", &record.display().to_string())
-            .replace("{stack}", &stack_file.display().to_string())
-            .replace("{domain}", domain.name())
+        PLACEHOLDERS
+            .iter()
+            .zip(&values)
+            .fold(s.to_string(), |s, (p, v)| s.replace(p, v))
     };
     let argv: Vec<String> = spec.command.iter().map(|s| expand(s)).collect();
     let lockstep = stack.run.clock == Clock::Lockstep && spec.lockstep && spec.role != Role::Plant;
     let mut cmd = Command::new(&argv[0]);
     cmd.args(&argv[1..])
-        .env("XCAV_DOMAIN", domain.name())
-        .env("XCAV_STACK", stack_file)
-        .env("XCAV_LOCKSTEP", if lockstep { "true" } else { "false" })
-        .env("XCAV_PROCESS", &spec.name)
+        .env(shm_types::ENV_DOMAIN, domain.name())
+        .env(shm_types::ENV_STACK, stack_file)
+        .env(
+            shm_types::ENV_LOCKSTEP,
+            if lockstep { "true" } else { "false" },
+        )
+        .env(shm_types::ENV_PROCESS, &spec.name)
         .envs(&spec.env)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -750,5 +763,23 @@ impl std::fmt::Display for ProcessTable {
             )?;
         }
         write!(f, "  whole stack: {:.1} % of one core", self.total_percent)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::PLACEHOLDERS;
+
+    /// The contract's "Inputs" names every placeholder the launcher replaces.
+    #[test]
+    fn the_contract_names_every_placeholder() {
+        let doc = include_str!("../../shm-types/CONTRACT.md");
+        let inputs = &doc[doc.find("### Inputs").unwrap()..doc.find("### Duties").unwrap()];
+        for p in PLACEHOLDERS {
+            assert!(
+                inputs.contains(&format!("`{p}`")),
+                "CONTRACT.md does not name {p}"
+            );
+        }
     }
 }

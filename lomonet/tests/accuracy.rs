@@ -1,4 +1,4 @@
-//! Accuracy on the LMN-Tool demo processes (notes §4). Thresholds sit just above the
+//! Accuracy on the LMN-Tool demo processes (`lomonet/README.md`). Thresholds sit just above the
 //! measured values (see README); the printed numbers are the measurements.
 mod common;
 use common::*;

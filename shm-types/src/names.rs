@@ -20,6 +20,17 @@ pub const STATUS: &str = "xcav/sys/status";
 /// `xcav/sys/control`: [`RunControl`](crate::RunControl), published by the launcher.
 pub const RUN_CONTROL: &str = "xcav/sys/control";
 
+/// Environment of every stack process (CONTRACT.md, "Inputs"): the resolved stack file.
+pub const ENV_STACK: &str = "XCAV_STACK";
+/// Environment: the iceoryx2 domain.
+pub const ENV_DOMAIN: &str = "XCAV_DOMAIN";
+/// Environment: `true` when the process acknowledges ticks (a lockstep participant).
+pub const ENV_LOCKSTEP: &str = "XCAV_LOCKSTEP";
+/// Environment: the process's `[[process]]` name.
+pub const ENV_PROCESS: &str = "XCAV_PROCESS";
+/// Every variable the launcher sets for the processes it starts.
+pub const PROCESS_ENV: [&str; 4] = [ENV_STACK, ENV_DOMAIN, ENV_LOCKSTEP, ENV_PROCESS];
+
 /// Suffix of the event service that accompanies every data service: after each send the
 /// publisher notifies `<service>/event` so that subscribers can sleep instead of polling.
 pub const EVENT_SUFFIX: &str = "/event";

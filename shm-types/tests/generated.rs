@@ -53,6 +53,27 @@ fn contract_md_states_the_version_of_the_code() {
     );
 }
 
+/// The hand-written "Inputs" table names exactly the variables the launcher sets.
+#[test]
+fn contract_md_lists_the_process_environment() {
+    let doc = std::fs::read_to_string(crate_dir().join("CONTRACT.md")).expect("CONTRACT.md");
+    let inputs = &doc[doc.find("### Inputs").expect("an Inputs section")..];
+    let inputs = &inputs[..inputs.find("### Duties").expect("a Duties section")];
+    let rows: Vec<&str> = inputs
+        .lines()
+        .filter_map(|l| l.strip_prefix("| `XCAV_"))
+        .filter_map(|l| l.split('`').next())
+        .collect();
+    let mut listed: Vec<String> = rows.iter().map(|r| format!("XCAV_{r}")).collect();
+    let mut code: Vec<String> = shm_types::PROCESS_ENV
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    listed.sort();
+    code.sort();
+    assert_eq!(listed, code);
+}
+
 #[test]
 fn contract_md_sections_match_the_code() {
     let path = crate_dir().join("CONTRACT.md");

@@ -38,7 +38,7 @@ fn type_names_carry_the_contract_version_and_reach_iceoryx2() {
     );
     assert_eq!(
         unsafe { <Weights as ZeroCopySend>::type_name() },
-        "xcav.v3.Weights"
+        format!("xcav.v{CONTRACT_VERSION}.Weights")
     );
 }
 

@@ -108,16 +108,16 @@ pub fn init_logging(role: &str) {
 #[derive(Debug, Clone, clap::Args)]
 pub struct CommonArgs {
     /// The (resolved) stack file.
-    #[arg(long, env = "XCAV_STACK")]
+    #[arg(long, env = shm_types::ENV_STACK)]
     pub stack: std::path::PathBuf,
     /// iceoryx2 domain of the stack.
-    #[arg(long, env = "XCAV_DOMAIN")]
+    #[arg(long, env = shm_types::ENV_DOMAIN)]
     pub domain: String,
     /// Acknowledge every tick on `xcav/sys/done` (lockstep mode).
-    #[arg(long, env = "XCAV_LOCKSTEP", default_value_t = false)]
+    #[arg(long, env = shm_types::ENV_LOCKSTEP, default_value_t = false)]
     pub lockstep: bool,
     /// This process's `[[process]]` name in the stack (its wait strategy and realtime
     /// settings); without it the process blocks and asks for no realtime settings.
-    #[arg(long, env = "XCAV_PROCESS")]
+    #[arg(long, env = shm_types::ENV_PROCESS)]
     pub process: Option<String>,
 }
