@@ -141,8 +141,8 @@ impl Summary {
         let n = e.len();
         if n >= 30 {
             let third = n / 3;
-            let rms =
-                |x: &[f64]| (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt() * 100.0;
+            // RMS of the error in cm: its RMSE against zero.
+            let rms = |x: &[f64]| lomonet::metrics::rmse(x, &vec![0.0; x.len()]) * 100.0;
             s.height_thirds = Some((rms(&e[..third]), rms(&e[n - third..])));
         }
         s

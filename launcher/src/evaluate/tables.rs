@@ -46,6 +46,22 @@ fn head(leading: &str, last: Option<&str>) -> String {
 }
 
 /// Mean and worst of a set of values (NaN-free input expected; NaN shows as such).
+/// The evaluation smoother of each cylinder, as training writes it into the models: its half
+/// window and its −3 dB bandwidth at `period_s`.
+fn smoother_caption(period_s: f64) -> Result<String> {
+    let mut parts = Vec::new();
+    for c in 0..N_CYLINDERS {
+        let p = excavator::features::FeaturePipeline::for_training(c, 0, 0.0);
+        let bw = p.smoother(period_s)?.bandwidth_hz();
+        parts.push(format!(
+            "{} ±{} ticks, −3 dB at {bw:.2} Hz",
+            cylinder_name(c),
+            p.half_window
+        ));
+    }
+    Ok(parts.join("; "))
+}
+
 fn mean_max(x: &[f64]) -> (f64, f64) {
     let mean = x.iter().sum::<f64>() / x.len().max(1) as f64;
     let max = x.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -113,14 +129,17 @@ pub fn report(
         .map(u64::to_string)
         .collect::<Vec<_>>()
         .join(", ");
+    let period_s = xcav_stack::Stack::load(&cfg.stack)?.period_s();
     writeln!(s, "# xcav evaluate\n")?;
     writeln!(
         s,
         "Evaluation file `{cfg_name}`, base stack `{}`; noise seeds {seeds_text}. Every run is \
-         lockstep, 100 Hz, over the whole plan. Where a cell has a number in brackets, the first is \
+         lockstep, {:.0} Hz, over the whole plan. Where a cell has a number in brackets, the first is \
          the mean over the seeds and the bracket the worst seed.\n",
-        cfg.stack.file_name().map_or_else(|| cfg.stack.display().to_string(), |f| f.to_string_lossy().into_owned())
+        cfg.stack.file_name().map_or_else(|| cfg.stack.display().to_string(), |f| f.to_string_lossy().into_owned()),
+        1.0 / period_s
     )?;
+    let smoothers = smoother_caption(period_s)?;
 
     writeln!(s, "## Machines\n")?;
     writeln!(s, "| machine | file | tolerance seed | mode | dead band boom / arm / bucket | payload | what |")?;
@@ -155,13 +174,16 @@ pub fn report(
         writeln!(s)?;
     }
 
+    let smoothed = format!(
+        "Each cylinder's inverse model predicts the recorded command u(k − d) from the speed, \
+         acceleration and Δp_sys of tick k, estimated from the sensors with the model's own \
+         centred smoother ({smoothers}; `excavator::features`); tracking phase, |v| ≥ 4 mm/s. \
+         RMSE in % of full deflection / R²."
+    );
     for (i, (title, what)) in [
         (
             "Model accuracy, smoothed features (paper Tables 2 and 3)",
-            "Each cylinder's inverse model predicts the recorded command u(k − d) from the speed, \
-             acceleration and Δp_sys of tick k, estimated from the sensors with the model's own \
-             centred smoother (boom ±50, arm ±45, bucket ±40 ticks; `excavator::features`); tracking \
-             phase, |v| ≥ 4 mm/s. RMSE in % of full deflection / R².",
+            smoothed.as_str(),
         ),
         (
             "Model accuracy, true features (simulator only)",

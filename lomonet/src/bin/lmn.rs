@@ -204,15 +204,10 @@ fn run(cli: Cli) -> Result<()> {
             }
             out.flush()?;
             if has_y {
-                let n = pred.len() as f64;
-                let mean = data.y.iter().sum::<f64>() / n;
-                let sse: f64 = pred.iter().zip(&data.y).map(|(p, y)| (y - p).powi(2)).sum();
-                let sst: f64 = data.y.iter().map(|y| (y - mean).powi(2)).sum();
-                let r2 = if sst > 0.0 { 1.0 - sse / sst } else { f64::NAN };
                 eprintln!(
                     "RMSE {:.6}  R² {:.6}  (n = {})",
-                    (sse / n).sqrt(),
-                    r2,
+                    lomonet::metrics::rmse(&data.y, &pred),
+                    lomonet::metrics::r2(&data.y, &pred),
                     pred.len()
                 );
             }

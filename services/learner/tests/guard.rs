@@ -189,6 +189,21 @@ fn after_a_payload_change_the_published_model_beats_golden_on_the_new_machine() 
     );
 }
 
+#[test]
+fn after_a_stroke_end_stall_the_published_model_is_no_worse_than_golden() {
+    // For 20 s the cylinder sits against its end stop while the commands keep asking it to
+    // move: the speed reads 0 whatever the command.
+    let at_the_stop = |k: u64| (if (3000..5000).contains(&k) { 0.0 } else { 1.0 }, 0.0);
+    let (golden, guarded) = run(true, at_the_stop);
+    // The speed gate alone keeps the standing samples out, without the guard too (measured:
+    // 2.30 % published, 2.31 % unguarded, golden 2.47 %).
+    let (_, unguarded) = run(false, at_the_stop);
+    assert!(
+        guarded <= golden && unguarded <= golden,
+        "published {guarded:.2} % (unguarded {unguarded:.2} %) vs golden {golden:.2} %"
+    );
+}
+
 fn ranges() -> excavator::SensorRanges {
     excavator::SensorRanges::of(&excavator::MachineConfig::default_machine())
 }
