@@ -1,4 +1,5 @@
-//! The executor's loop with every wait strategy: each tick is delivered once, in order, stamped,
+//! The executor's loop with every wait strategy (lockstep runs turn `deadline` and `after` into
+//! `block`, so these run on a periodic publisher): each tick is delivered once, in order, stamped,
 //! and the steady-state loop (wait, receive, tick, done report, statistics) allocates nothing of
 //! its own. iceoryx2 0.10 allocates one small reference-counted block per loaned sample (its
 //! `ChunkMutSharedState`, freed at send), so the count is pinned at exactly one per send.
@@ -182,4 +183,10 @@ fn deadline_delivers_every_tick_allocating_only_in_iceoryx2_loans() {
         },
         "deadline",
     );
+}
+
+#[test]
+fn after_delivers_every_tick_allocating_only_in_iceoryx2_loans() {
+    // Wakes 0.3 ms after each state is due (the non-critical processes' strategy).
+    run_with(WaitStrategy::After { delay_us: 300 }, "after");
 }
