@@ -27,6 +27,7 @@ mod peer;
 mod report;
 mod stack;
 mod stream;
+mod timer;
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -37,6 +38,7 @@ use xcav_runtime::{Domain, Shutdown, WaitStrategy};
 pub use error::BenchError;
 pub use frame::Payload;
 pub use report::{Report, Row};
+pub use timer::{run_timer, Stall, TimerArgs, TimerReport};
 
 /// `xcav bench …`.
 #[derive(Debug, clap::Subcommand)]
@@ -47,6 +49,9 @@ pub enum BenchCmd {
     /// The echo side of `xcav bench ipc` (spawned by it).
     #[command(hide = true)]
     IpcPeer(PeerArgs),
+    /// How late a lone SCHED_FIFO thread wakes from an absolute-deadline sleep on this machine,
+    /// without the stack (like `cyclictest`): the floor under the stack's timing.
+    Timer(TimerArgs),
 }
 
 impl BenchCmd {
@@ -55,6 +60,10 @@ impl BenchCmd {
         match self {
             BenchCmd::Ipc(a) => run_ipc(a),
             BenchCmd::IpcPeer(a) => run_peer(a),
+            BenchCmd::Timer(a) => {
+                println!("{}", run_timer(&a)?);
+                Ok(())
+            }
         }
     }
 }

@@ -15,7 +15,9 @@ pub struct LatencyArgs {
     /// Print JSON instead of the table (`-`) or also write it to this file.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Draw the cumulative distribution of every µs hop into this PNG.
+    /// Draw the cumulative distribution of the critical-path hops (plant publish, state →
+    /// controller, sensor → command, command → plant, sensor → actuator, period error, learner
+    /// step) into this PNG; the table and JSON have every hop.
     #[arg(long)]
     pub png: Option<PathBuf>,
 }
