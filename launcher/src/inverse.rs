@@ -163,3 +163,111 @@ where
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shm_types::{Command, PlantState, PlantTruth};
+
+    const N: usize = 300;
+    const DT: f64 = 0.01;
+
+    /// A recording with known truth: cylinder 0 moves at v(k) = 0.02·sin(k/20) m/s (so it stands
+    /// still twice), its position is the exact integral, Δp_sys = 20 + k/100 bar, and the
+    /// command of tick k is u = k / 10 %.
+    fn recording() -> Recording {
+        let v = |k: usize| 0.02 * (k as f64 / 20.0).sin();
+        let mut rec = Recording::default();
+        // ∫ 0.02·sin(t / (20·DT)) dt = 0.4·DT·(1 − cos(t / (20·DT))).
+        let s = |k: usize| 2.0 + 0.4 * DT * (1.0 - (k as f64 / 20.0).cos());
+        for k in 0..N {
+            let mut st = PlantState::default();
+            st.header.tick = k as u64;
+            st.time_s = k as f64 * DT;
+            st.s = [s(k), 2.0, 2.0];
+            st.dp_sys = 20.0 + k as f64 / 100.0;
+            rec.states.push(st);
+            let mut tr = PlantTruth::default();
+            tr.header.tick = k as u64;
+            tr.v = [v(k), 0.0, 0.0];
+            tr.a = [0.02 / (20.0 * DT) * (k as f64 / 20.0).cos(), 0.0, 0.0];
+            tr.dp_sys = st.dp_sys;
+            rec.truths.push(tr);
+            let mut cmd = Command::default();
+            cmd.header.tick = k as u64;
+            cmd.u = k as f64 / 10.0;
+            rec.commands[0].push(cmd);
+        }
+        rec
+    }
+
+    fn inputs() -> Vec<String> {
+        ["speed", "acceleration", "dp_sys"]
+            .map(String::from)
+            .to_vec()
+    }
+
+    #[test]
+    fn true_features_pair_tick_k_with_the_command_of_k_minus_d() {
+        let rec = recording();
+        let (sig, dt) = signals(&rec, "synthetic", Features::Truth).unwrap();
+        assert!((dt - DT).abs() < 1e-12);
+        let (delay, min_speed) = (3, 0.01);
+        let mut seen = Vec::new();
+        for_each_sample(&sig, 0, &inputs(), delay, min_speed, |k, x, u| {
+            let t = &rec.truths[k];
+            assert_eq!(x, &[t.v[0], t.a[0], t.dp_sys][..], "tick {k}");
+            assert_eq!(
+                u,
+                (k - delay) as f64 / 10.0,
+                "tick {k}: the command of k − d"
+            );
+            seen.push(k);
+            Ok::<(), anyhow::Error>(())
+        })
+        .unwrap();
+        // Exactly the ticks from d on where |v| ≥ min_speed.
+        let expected: Vec<usize> = (delay..N)
+            .filter(|&k| rec.truths[k].v[0].abs() >= min_speed)
+            .collect();
+        assert_eq!(seen, expected);
+        assert!(seen.len() > 100 && seen.len() < N - delay, "{}", seen.len());
+    }
+
+    #[test]
+    fn smoothed_features_recover_a_known_motion() {
+        let rec = recording();
+        let window = 10;
+        let (sig, _) = signals(&rec, "synthetic", Features::Smoothed([window; 3])).unwrap();
+        // Away from the ends the centred cubic smoother follows the slow sine up to its fifth
+        // derivative, Δp_sys (linear) exactly.
+        let mut worst = 0.0f64;
+        for k in 2 * window..N - 2 * window {
+            let t = &rec.truths[k];
+            worst = worst.max((sig.v[0][k] - t.v[0]).abs());
+            assert!((sig.dp[0][k] - t.dp_sys).abs() < 1e-9, "tick {k}");
+        }
+        // Measured 1.4e-6 m/s against an amplitude of 0.02 m/s.
+        assert!(worst < 4e-6, "worst speed error {worst} m/s");
+    }
+
+    #[test]
+    fn a_recording_with_a_gap_or_no_truth_is_refused_naming_it() {
+        let mut rec = recording();
+        rec.truths.pop();
+        let e = signals(&rec, "f.mcap", Features::Truth)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("f.mcap") && e.contains("xcav/plant/truth"),
+            "{e}"
+        );
+        rec.states.remove(100);
+        let e = signals(&rec, "f.mcap", Features::Smoothed([10; 3]))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("has gaps"), "{e}");
+    }
+}
