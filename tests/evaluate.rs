@@ -75,7 +75,7 @@ task = {{ kind = "sloping", z_start = -1.8, x_start = 6.7, x_end = 4.0, slope_pe
             .collect()
     };
     for scoring in ["smoothed", "truth"] {
-        let golden = rmse(scoring, "golden sample", "fixed run (in-sample)");
+        let golden = rmse(scoring, "golden sample", "fixed run");
         let adapted = rmse(scoring, "adapted", "learning run (in-sample)");
         let golden_held = rmse(scoring, "golden sample", "held out: sloping");
         let adapted_held = rmse(scoring, "adapted, frozen", "held out: sloping");

@@ -1,6 +1,6 @@
 //! The examples of `examples/`, end to end. The C one needs a C compiler (`cc`). The Python ones
 //! need a `python3` with iceoryx2's Python bindings on `PATH` (`examples/requirements.txt`); CI
-//! provides it and runs them with `cargo test --release --test examples -- --ignored`.
+//! provides it and runs them with `cargo test --workspace --release --test examples -- --ignored`.
 
 mod common;
 

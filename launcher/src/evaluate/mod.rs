@@ -203,7 +203,8 @@ fn evaluate_one(
         held_scored.push(scored);
     }
     for (s, scoring) in [Scoring::Smoothed, Scoring::Truth].into_iter().enumerate() {
-        // Rows: golden in-sample, adapted in-sample, then golden and adapted on each held-out.
+        // Rows: golden on the fixed run, adapted in-sample, then golden and adapted on each
+        // held-out run.
         accuracy[s].push(fixed_sc.fits(&golden, scoring)?);
         accuracy[s].push(learn_sc.fits(&adapted, scoring)?);
         for sc in &held_scored {

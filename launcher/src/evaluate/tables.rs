@@ -94,10 +94,7 @@ fn opt_cell(x: &[Option<f64>], unit: &str) -> String {
 /// Rows of the accuracy tables: (weights, data).
 fn accuracy_rows(cfg: &EvaluateConfig) -> Vec<(String, String)> {
     let mut rows = vec![
-        (
-            "golden sample".to_string(),
-            "fixed run (in-sample)".to_string(),
-        ),
+        ("golden sample".to_string(), "fixed run".to_string()),
         (
             "adapted".to_string(),
             "learning run (in-sample)".to_string(),
