@@ -11,6 +11,7 @@
 //! [`xcav_last_error`] says what failed, naming the topic, the setting or the argument.
 
 mod error;
+mod handle;
 mod node;
 mod publisher;
 mod subscriber;

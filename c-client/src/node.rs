@@ -42,9 +42,7 @@ pub unsafe extern "C" fn xcav_node_create(
 /// `node` is null or came from [`xcav_node_create`] and is not used afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn xcav_node_drop(node: *mut XcavNode) {
-    if !node.is_null() {
-        drop(Box::from_raw(node));
-    }
+    crate::handle::drop_handle(node)
 }
 
 /// Nanoseconds on CLOCK_MONOTONIC: the clock of every header stamp (`t_origin_ns`, …).

@@ -6,9 +6,9 @@ use shm_types::qos::ServiceSpec;
 use shm_types::{for_message, ForMessage, Message};
 use xcav_runtime::{Publisher, Runtime, RuntimeError};
 
-use crate::error::{status, text, Failure, XCAV_OK};
+use crate::error::{status, Failure, XCAV_OK};
+use crate::handle::{check_payload, create, drop_handle, handle, opened};
 use crate::node::XcavNode;
-use crate::topic::{check_size, lookup};
 
 /// A publisher on one topic; each send also wakes the topic's sleeping subscribers.
 pub struct XcavPublisher {
@@ -45,27 +45,17 @@ pub unsafe extern "C" fn xcav_publisher_create(
     topic: *const c_char,
     out: *mut *mut XcavPublisher,
 ) -> c_int {
-    status((|| {
-        let node = node
-            .as_ref()
-            .ok_or_else(|| Failure::argument("node is a null pointer"))?;
-        if out.is_null() {
-            return Err(Failure::argument("out is a null pointer"));
+    struct Open<'a>(&'a Runtime, &'a ServiceSpec);
+    impl ForMessage for Open<'_> {
+        type Output = Result<Box<dyn SendBytes>, RuntimeError>;
+        fn run<T: Message>(self) -> Self::Output {
+            Ok(Box::new(self.0.publisher::<T>(&self.1.name, self.1.qos)?))
         }
-        let spec = lookup(text(topic, "topic")?)?;
-        struct Open<'a>(&'a Runtime, &'a ServiceSpec);
-        impl ForMessage for Open<'_> {
-            type Output = Result<Box<dyn SendBytes>, RuntimeError>;
-            fn run<T: Message>(self) -> Self::Output {
-                Ok(Box::new(self.0.publisher::<T>(&self.1.name, self.1.qos)?))
-            }
-        }
-        let port = for_message(spec.payload, Open(&node.runtime, &spec))
-            .ok_or_else(|| Failure::argument(format!("no message type {}", spec.payload)))?
-            .map_err(Failure::ipc)?;
-        *out = Box::into_raw(Box::new(XcavPublisher { spec, port }));
-        Ok(XCAV_OK)
-    })())
+    }
+    create(node, topic, out, |rt, spec| {
+        let port = opened(&spec, for_message(spec.payload, Open(rt, &spec)))?;
+        Ok(XcavPublisher { spec, port })
+    })
 }
 
 /// Publishes the message in `msg` (`size` bytes: the topic's struct of `xcav.h`). The library
@@ -81,13 +71,8 @@ pub unsafe extern "C" fn xcav_publisher_publish(
     size: usize,
 ) -> c_int {
     status((|| {
-        let publisher = publisher
-            .as_mut()
-            .ok_or_else(|| Failure::argument("publisher is a null pointer"))?;
-        if msg.is_null() {
-            return Err(Failure::argument("msg is a null pointer"));
-        }
-        check_size(&publisher.spec, size, "message")?;
+        let publisher = handle(publisher, "publisher")?;
+        check_payload(&publisher.spec, msg, size, "message")?;
         let bytes = std::slice::from_raw_parts(msg.cast::<u8>(), size);
         publisher.port.send(bytes).map_err(Failure::ipc)?;
         Ok(XCAV_OK)
@@ -100,7 +85,5 @@ pub unsafe extern "C" fn xcav_publisher_publish(
 /// `publisher` is null or came from [`xcav_publisher_create`] and is not used afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn xcav_publisher_drop(publisher: *mut XcavPublisher) {
-    if !publisher.is_null() {
-        drop(Box::from_raw(publisher));
-    }
+    drop_handle(publisher)
 }

@@ -7,9 +7,9 @@ use shm_types::qos::ServiceSpec;
 use shm_types::{for_message, ForMessage, Message};
 use xcav_runtime::{Runtime, RuntimeError, Subscriber};
 
-use crate::error::{status, text, Failure, XCAV_NO_MESSAGE, XCAV_OK};
+use crate::error::{status, Failure, XCAV_NO_MESSAGE, XCAV_OK};
+use crate::handle::{check_payload, create, drop_handle, handle, opened};
 use crate::node::XcavNode;
-use crate::topic::{check_size, lookup};
 
 /// Samples a subscriber buffers before the oldest is overwritten (header `seq` gaps and
 /// [`xcav_subscriber_lost`] show it), as the stack's own subscribers do.
@@ -62,28 +62,18 @@ pub unsafe extern "C" fn xcav_subscriber_create(
     topic: *const c_char,
     out: *mut *mut XcavSubscriber,
 ) -> c_int {
-    status((|| {
-        let node = node
-            .as_ref()
-            .ok_or_else(|| Failure::argument("node is a null pointer"))?;
-        if out.is_null() {
-            return Err(Failure::argument("out is a null pointer"));
+    struct Open<'a>(&'a Runtime, &'a ServiceSpec);
+    impl ForMessage for Open<'_> {
+        type Output = Result<Box<dyn ReceiveBytes>, RuntimeError>;
+        fn run<T: Message>(self) -> Self::Output {
+            let sub = self.0.subscriber::<T>(&self.1.name, self.1.qos, BUFFER)?;
+            Ok(Box::new(sub))
         }
-        let spec = lookup(text(topic, "topic")?)?;
-        struct Open<'a>(&'a Runtime, &'a ServiceSpec);
-        impl ForMessage for Open<'_> {
-            type Output = Result<Box<dyn ReceiveBytes>, RuntimeError>;
-            fn run<T: Message>(self) -> Self::Output {
-                let sub = self.0.subscriber::<T>(&self.1.name, self.1.qos, BUFFER)?;
-                Ok(Box::new(sub))
-            }
-        }
-        let port = for_message(spec.payload, Open(&node.runtime, &spec))
-            .ok_or_else(|| Failure::argument(format!("no message type {}", spec.payload)))?
-            .map_err(Failure::ipc)?;
-        *out = Box::into_raw(Box::new(XcavSubscriber { spec, port }));
-        Ok(XCAV_OK)
-    })())
+    }
+    create(node, topic, out, |rt, spec| {
+        let port = opened(&spec, for_message(spec.payload, Open(rt, &spec)))?;
+        Ok(XcavSubscriber { spec, port })
+    })
 }
 
 /// # Safety
@@ -95,13 +85,8 @@ unsafe fn receive(
     wait: Option<Duration>,
 ) -> c_int {
     status((|| {
-        let sub = sub
-            .as_mut()
-            .ok_or_else(|| Failure::argument("subscriber is a null pointer"))?;
-        if msg.is_null() {
-            return Err(Failure::argument("msg is a null pointer"));
-        }
-        check_size(&sub.spec, size, "buffer")?;
+        let sub = handle(sub, "subscriber")?;
+        check_payload(&sub.spec, msg, size, "buffer")?;
         let out = std::slice::from_raw_parts_mut(msg.cast::<u8>(), size);
         match sub.port.receive(out, wait).map_err(Failure::ipc)? {
             true => Ok(XCAV_OK),
@@ -166,7 +151,5 @@ pub unsafe extern "C" fn xcav_subscriber_lost(sub: *const XcavSubscriber) -> u64
 /// `sub` is null or came from [`xcav_subscriber_create`] and is not used afterwards.
 #[no_mangle]
 pub unsafe extern "C" fn xcav_subscriber_drop(sub: *mut XcavSubscriber) {
-    if !sub.is_null() {
-        drop(Box::from_raw(sub));
-    }
+    drop_handle(sub)
 }
