@@ -66,20 +66,62 @@ fn rust_subscriber() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_xcav-example-subscriber"))
 }
 
-#[test]
-fn the_rust_subscriber_prints_states_of_a_running_stack() {
-    let dir = TempDir::new("ex-rust");
-    let domain = common::domain("ex_rust");
+/// The ticks `subscriber` (made for a domain) prints when it joins a running realtime stack.
+fn ticks_joining_a_running_stack(tag: &str, subscriber: impl FnOnce(&str) -> Command) -> Vec<u64> {
+    let dir = TempDir::new(&format!("ex-{tag}-after"));
+    let domain = common::domain(&format!("ex_{tag}_after"));
     let stack = running_stack(&dir, &domain, 6.0);
-    let mut cmd = Command::new(rust_subscriber());
-    cmd.args([domain.as_str(), "20"]);
-    let out = finish(cmd, Duration::from_secs(30));
+    let out = finish(subscriber(&domain), Duration::from_secs(30));
     assert!(out.status.success(), "{}", text(&out));
-    let ticks = json_ticks(&out.stdout);
-    assert_eq!(ticks.len(), 20);
-    assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "{ticks:?}");
     assert!(stack.finish(Duration::from_secs(60)).status.success());
     common::assert_no_processes_left(&domain);
+    json_ticks(&out.stdout)
+}
+
+/// The ticks `subscriber` (made for a domain) prints when it starts 2 s before a 3 s stack in
+/// `clock` mode: it creates the service with the contract's settings, the stack opens it.
+fn ticks_started_before_the_stack(
+    tag: &str,
+    clock: &str,
+    subscriber: impl FnOnce(&str) -> Command,
+) -> Vec<u64> {
+    let dir = TempDir::new(&format!("ex-{tag}-before"));
+    let domain = common::domain(&format!("ex_{tag}_before"));
+    let mut cmd = subscriber(&domain);
+    cmd.current_dir(common::root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let subscriber = Launcher {
+        child: Some(cmd.spawn().unwrap()),
+    };
+    std::thread::sleep(Duration::from_secs(2));
+    let stack = common::leveling_stack(&dir, clock, 3.0);
+    let run = run_xcav(
+        &[
+            "run",
+            stack.to_str().unwrap(),
+            "--domain",
+            &domain,
+            "--quiet",
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(run.status.success(), "{}", text(&run));
+    let out = subscriber.finish(Duration::from_secs(60));
+    assert!(out.status.success(), "{}", text(&out));
+    common::assert_no_processes_left(&domain);
+    json_ticks(&out.stdout)
+}
+
+#[test]
+fn the_rust_subscriber_prints_states_of_a_running_stack() {
+    let ticks = ticks_joining_a_running_stack("rust", |domain| {
+        let mut cmd = Command::new(rust_subscriber());
+        cmd.args([domain, "20"]);
+        cmd
+    });
+    assert_eq!(ticks.len(), 20);
+    assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "{ticks:?}");
 }
 
 /// The system libraries a Rust static library needs on Linux, as
@@ -136,106 +178,41 @@ fn the_c_subscriber_works_started_before_or_after_the_stack() {
         "the README's link line differs from the test's"
     );
 
+    let subscriber = |args: [&str; 3]| {
+        let mut cmd = Command::new(&exe);
+        cmd.args(args);
+        cmd
+    };
     // After: it joins a running realtime stack.
-    let domain = common::domain("ex_c_after");
-    let stack = running_stack(&dir, &domain, 6.0);
-    let mut cmd = Command::new(&exe);
-    cmd.args([domain.as_str(), "20"]);
-    let out = finish(cmd, Duration::from_secs(30));
-    assert!(out.status.success(), "{}", text(&out));
-    let ticks = json_ticks(&out.stdout);
+    let ticks = ticks_joining_a_running_stack("c", |domain| subscriber([domain, "20", "10"]));
     assert_eq!(ticks.len(), 20);
     assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "{ticks:?}");
-    assert!(stack.finish(Duration::from_secs(60)).status.success());
-    common::assert_no_processes_left(&domain);
-
-    // Before: it creates the service with the contract's settings, then the stack starts (3 s
-    // at 100 Hz: 300 states).
-    let domain = common::domain("ex_c_before");
-    let mut cmd = Command::new(&exe);
-    cmd.args([domain.as_str(), "250", "30"])
-        .current_dir(common::root())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped());
-    let subscriber = Launcher {
-        child: Some(cmd.spawn().unwrap()),
-    };
-    std::thread::sleep(Duration::from_secs(2));
-    let stack = common::leveling_stack(&dir, "realtime", 3.0);
-    let run = run_xcav(
-        &[
-            "run",
-            stack.to_str().unwrap(),
-            "--domain",
-            &domain,
-            "--quiet",
-        ],
-        Duration::from_secs(120),
-    );
-    assert!(run.status.success(), "{}", text(&run));
-    let out = subscriber.finish(Duration::from_secs(60));
-    assert!(out.status.success(), "{}", text(&out));
-    let ticks = json_ticks(&out.stdout);
+    // Before (3 s at 100 Hz: 300 states).
+    let ticks =
+        ticks_started_before_the_stack("c", "realtime", |domain| subscriber([domain, "250", "30"]));
     assert_eq!(ticks, (0..250).collect::<Vec<u64>>());
-    common::assert_no_processes_left(&domain);
 }
 
 #[test]
 #[ignore = "needs python3 with iceoryx2 0.10 (examples/requirements.txt); CI runs it"]
 fn the_python_subscriber_works_started_before_or_after_the_stack() {
+    let subscriber = |domain: &str, args: [&str; 2]| {
+        let mut cmd = Command::new("python3");
+        cmd.args([
+            "examples/python-subscriber/subscriber.py",
+            "--domain",
+            domain,
+        ])
+        .args(args);
+        cmd
+    };
     // After: it joins a running realtime stack.
-    let dir = TempDir::new("ex-py-after");
-    let domain = common::domain("ex_py_after");
-    let stack = running_stack(&dir, &domain, 6.0);
-    let mut cmd = Command::new("python3");
-    cmd.args([
-        "examples/python-subscriber/subscriber.py",
-        "--domain",
-        &domain,
-        "--count",
-        "10",
-    ]);
-    let out = finish(cmd, Duration::from_secs(30));
-    assert!(out.status.success(), "{}", text(&out));
-    let ticks = json_ticks(&out.stdout);
+    let ticks = ticks_joining_a_running_stack("py", |d| subscriber(d, ["--count", "10"]));
     assert_eq!(ticks.len(), 10);
     assert!(ticks.windows(2).all(|w| w[1] == w[0] + 1), "{ticks:?}");
-    assert!(stack.finish(Duration::from_secs(60)).status.success());
-    common::assert_no_processes_left(&domain);
-
-    // Before: it creates the service with the contract's settings, then the stack starts.
-    let dir = TempDir::new("ex-py-before");
-    let domain = common::domain("ex_py_before");
-    let mut cmd = Command::new("python3");
-    cmd.args([
-        "examples/python-subscriber/subscriber.py",
-        "--domain",
-        &domain,
-        "--timeout",
-        "30",
-    ])
-    .current_dir(common::root())
-    .stdout(Stdio::piped())
-    .stderr(Stdio::piped());
-    let subscriber = Launcher {
-        child: Some(cmd.spawn().unwrap()),
-    };
-    std::thread::sleep(Duration::from_secs(2));
-    let stack = common::leveling_stack(&dir, "lockstep", 3.0);
-    let run = run_xcav(
-        &[
-            "run",
-            stack.to_str().unwrap(),
-            "--domain",
-            &domain,
-            "--quiet",
-        ],
-        Duration::from_secs(120),
-    );
-    assert!(run.status.success(), "{}", text(&run));
-    let out = subscriber.finish(Duration::from_secs(60));
-    assert!(out.status.success(), "{}", text(&out));
-    let ticks = json_ticks(&out.stdout);
+    // Before: it creates the service, then a lockstep stack runs.
+    let ticks =
+        ticks_started_before_the_stack("py", "lockstep", |d| subscriber(d, ["--timeout", "30"]));
     assert!(
         ticks.len() >= 100 && ticks[0] == 0,
         "{} states from {:?}",
@@ -243,7 +220,6 @@ fn the_python_subscriber_works_started_before_or_after_the_stack() {
         ticks.first()
     );
     assert!(ticks.windows(2).all(|w| w[1] > w[0]));
-    common::assert_no_processes_left(&domain);
 }
 
 #[test]
