@@ -12,7 +12,7 @@ use excavator::{FeaturePipeline, Kinematics, MachineConfig, Mode, Plant};
 use lomonet::Lmn;
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
-use testkit::fuzz::{self, TempFile};
+use testkit::fuzz::{self, fail, TempFile};
 
 fn repo(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
@@ -29,34 +29,12 @@ fn machine_texts() -> Vec<Vec<u8>> {
     .collect()
 }
 
-fn fail(what: &str, e: impl std::fmt::Display) -> TestCaseError {
-    TestCaseError::fail(format!("{what}: {e}"))
-}
-
-/// Every float of a serialised value, with its dotted path.
-fn floats(v: &toml::Value, path: &str, out: &mut Vec<(String, f64)>) {
-    match v {
-        toml::Value::Float(f) => out.push((path.to_string(), *f)),
-        toml::Value::Array(a) => {
-            for (i, x) in a.iter().enumerate() {
-                floats(x, &format!("{path}[{i}]"), out);
-            }
-        }
-        toml::Value::Table(t) => {
-            for (k, x) in t {
-                floats(x, &format!("{path}.{k}"), out);
-            }
-        }
-        _ => {}
-    }
-}
-
 /// A machine that loaded: every number finite, the file it writes reads back as the same
 /// machine, and both modes build a plant that steps to a finite state at full commands.
 fn check_machine(m: &MachineConfig) -> Result<(), TestCaseError> {
     let value = toml::Value::try_from(m).map_err(|e| fail("serialising", e))?;
     let mut all = Vec::new();
-    floats(&value, "", &mut all);
+    fuzz::toml_floats(&value, "", &mut all);
     for (key, f) in &all {
         prop_assert!(f.is_finite(), "`{}` = {} was accepted", key, f);
     }

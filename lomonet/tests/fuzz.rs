@@ -12,7 +12,7 @@ use std::sync::OnceLock;
 use lomonet::{Dataset, Lmn, LocalRls, RlsConfig, WeightsFile};
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
-use testkit::fuzz::{self, TempFile};
+use testkit::fuzz::{self, fail, TempFile};
 
 fn golden_paths() -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/golden");
@@ -69,10 +69,6 @@ fn csv_seed() -> Vec<u8> {
         ));
     }
     s.into_bytes()
-}
-
-fn fail(what: &str, e: impl std::fmt::Display) -> TestCaseError {
-    TestCaseError::fail(format!("{what}: {e}"))
 }
 
 /// A model that loaded: it writes and reads back as the same model, and evaluates without

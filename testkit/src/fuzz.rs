@@ -454,9 +454,47 @@ pub fn check_names_file(e: &(dyn Error + 'static), path: &Path) -> Result<(), Te
     }
 }
 
+/// A failed case: `what` went wrong, and the error.
+pub fn fail(what: &str, e: impl std::fmt::Display) -> TestCaseError {
+    TestCaseError::fail(format!("{what}: {e}"))
+}
+
+/// Every float of a TOML value with its dotted path (`.plant.initial[1]`), appended to `out`:
+/// what a loaded file's "every number finite" check walks.
+pub fn toml_floats(v: &toml::Value, path: &str, out: &mut Vec<(String, f64)>) {
+    match v {
+        toml::Value::Float(f) => out.push((path.to_string(), *f)),
+        toml::Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                toml_floats(x, &format!("{path}[{i}]"), out);
+            }
+        }
+        toml::Value::Table(t) => {
+            for (k, x) in t {
+                toml_floats(x, &format!("{path}.{k}"), out);
+            }
+        }
+        _ => {}
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn toml_floats_are_found_with_their_paths() {
+        let v: toml::Value = toml::from_str(
+            "a = 1.5
+[t]
+x = [2.0, 3]
+",
+        )
+        .unwrap();
+        let mut out = Vec::new();
+        toml_floats(&v, "", &mut out);
+        assert_eq!(out, [(".a".to_string(), 1.5), (".t.x[0]".to_string(), 2.0)]);
+    }
 
     #[test]
     fn spans_find_numbers_values_and_words() {

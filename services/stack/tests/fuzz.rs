@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
-use testkit::fuzz::{self, TempFile};
+use testkit::fuzz::{self, fail, TempFile};
 use xcav_stack::Stack;
 
 fn repo(rel: &str) -> PathBuf {
@@ -77,35 +77,13 @@ fn seeds() -> &'static [Vec<u8>] {
     })
 }
 
-fn fail(what: &str, e: impl std::fmt::Display) -> TestCaseError {
-    TestCaseError::fail(format!("{what}: {e}"))
-}
-
-/// Every float of a serialised value, with its dotted path.
-fn floats(v: &toml::Value, path: &str, out: &mut Vec<(String, f64)>) {
-    match v {
-        toml::Value::Float(f) => out.push((path.to_string(), *f)),
-        toml::Value::Array(a) => {
-            for (i, x) in a.iter().enumerate() {
-                floats(x, &format!("{path}[{i}]"), out);
-            }
-        }
-        toml::Value::Table(t) => {
-            for (k, x) in t {
-                floats(x, &format!("{path}.{k}"), out);
-            }
-        }
-        _ => {}
-    }
-}
-
 /// A stack that loaded: finite numbers, and the TOML it writes for the launcher's children
 /// loads again as the same stack.
 fn check_stack(s: &Stack) -> Result<(), TestCaseError> {
     let text = s.to_toml().map_err(|e| fail("writing", e))?;
     let value: toml::Value = toml::from_str(&text).map_err(|e| fail("re-reading", e))?;
     let mut all = Vec::new();
-    floats(&value, "", &mut all);
+    fuzz::toml_floats(&value, "", &mut all);
     for (key, f) in &all {
         let no_cap = key == ".learner.rls.trace_cap" && *f == f64::INFINITY;
         // An injected sensor fault publishes whatever it says, NaN and infinity on purpose.
