@@ -773,8 +773,7 @@ mod tests {
     /// The contract's "Inputs" names every placeholder the launcher replaces.
     #[test]
     fn the_contract_names_every_placeholder() {
-        let doc = include_str!("../../shm-types/CONTRACT.md");
-        let inputs = &doc[doc.find("### Inputs").unwrap()..doc.find("### Duties").unwrap()];
+        let inputs = testkit::contract_section("### Inputs");
         for p in PLACEHOLDERS {
             assert!(
                 inputs.contains(&format!("`{p}`")),

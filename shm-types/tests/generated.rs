@@ -56,9 +56,7 @@ fn contract_md_states_the_version_of_the_code() {
 /// The hand-written "Inputs" table names exactly the variables the launcher sets.
 #[test]
 fn contract_md_lists_the_process_environment() {
-    let doc = std::fs::read_to_string(crate_dir().join("CONTRACT.md")).expect("CONTRACT.md");
-    let inputs = &doc[doc.find("### Inputs").expect("an Inputs section")..];
-    let inputs = &inputs[..inputs.find("### Duties").expect("a Duties section")];
+    let inputs = testkit::contract_section("### Inputs");
     let rows: Vec<&str> = inputs
         .lines()
         .filter_map(|l| l.strip_prefix("| `XCAV_"))

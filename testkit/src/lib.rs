@@ -15,11 +15,15 @@
 //! in parallel threads cannot disturb the result.
 //!
 //! [`fuzz`] holds what the crates' `tests/fuzz.rs` share: the case count, the mutations of real
-//! input files and the check that an error names its file.
+//! input files and the check that an error names its file. [`contract_section`] reads a
+//! section of the wire contract for the tests that check it against the code.
 
 #![warn(missing_docs)]
 
+mod contract;
 pub mod fuzz;
+
+pub use contract::contract_section;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

@@ -9,8 +9,7 @@ fn root() -> PathBuf {
 
 /// The `run.*` and `plant.*` keys named in backticks in the Inputs section.
 fn contract_keys() -> Vec<String> {
-    let doc = std::fs::read_to_string(root().join("shm-types/CONTRACT.md")).expect("CONTRACT.md");
-    let inputs = &doc[doc.find("### Inputs").unwrap()..doc.find("### Duties").unwrap()];
+    let inputs = testkit::contract_section("### Inputs");
     let mut keys: Vec<String> = inputs
         .split('`')
         .skip(1)
