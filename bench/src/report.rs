@@ -213,9 +213,7 @@ impl Report {
 
     /// Writes the report as JSON.
     pub fn write_json(&self, path: &Path) -> anyhow::Result<()> {
-        let text = serde_json::to_string_pretty(self).context("encoding the report as JSON")?;
-        std::fs::write(path, text + "\n")
-            .with_context(|| format!("writing the JSON report {}", path.display()))
+        write_json(self, path)
     }
 
     /// The chart: one-way latency against payload size, log-log, per transport p50 (solid)
@@ -262,6 +260,17 @@ impl Report {
         xcav_plot::render_png(&self.chart(), path, 1400, 900)
             .with_context(|| format!("plotting to {}", path.display()))
     }
+}
+
+/// Writes `value` as pretty JSON to `path`, beside and renamed, so that a reader never sees
+/// half a file (the benchmarks' reports).
+pub(crate) fn write_json<T: Serialize>(value: &T, path: &Path) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(value).context("encoding the report as JSON")? + "\n";
+    let mut part = path.as_os_str().to_owned();
+    part.push(".part");
+    std::fs::write(&part, text)
+        .and_then(|()| std::fs::rename(&part, path))
+        .with_context(|| format!("writing the JSON report {}", path.display()))
 }
 
 #[cfg(test)]

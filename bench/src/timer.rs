@@ -6,7 +6,6 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::Context;
 use serde::Serialize;
 use xcav_runtime::{clock, LatencyHistogram, LatencySummary, RealtimeSettings, SchedPolicy};
 
@@ -198,12 +197,7 @@ pub fn run_timer(a: &TimerArgs) -> anyhow::Result<TimerReport> {
         steal_ms: steal,
     };
     if let Some(path) = &a.json {
-        let text = serde_json::to_string_pretty(&report)? + "\n";
-        // Written beside and renamed, so a reader never sees half a file.
-        let part = path.with_extension("json.part");
-        std::fs::write(&part, text)
-            .and_then(|()| std::fs::rename(&part, path))
-            .with_context(|| format!("writing the JSON report {}", path.display()))?;
+        crate::report::write_json(&report, path)?;
     }
     Ok(report)
 }
