@@ -30,16 +30,6 @@ struct Soak {
     log: String,
 }
 
-const NAMES: [&str; 7] = [
-    "plant",
-    "planner",
-    "ctrl-boom",
-    "ctrl-arm",
-    "ctrl-bucket",
-    "learner",
-    "recorder",
-];
-
 fn soak(tag: &str, duration_s: f64) -> Soak {
     let dir = TempDir::new(tag);
     let stack = leveling_stack(&dir, "realtime", duration_s);
@@ -52,7 +42,7 @@ fn soak(tag: &str, duration_s: f64) -> Soak {
     std::fs::write(&stack, toml).unwrap();
     let d = domain(tag);
     let run = Launcher::start(&["run", stack.to_str().unwrap(), "--domain", &d]);
-    let pids: Vec<(String, u32)> = NAMES
+    let pids: Vec<(String, u32)> = common::DEFAULT_PROCESSES
         .iter()
         .map(|n| (n.to_string(), wait_for_process(&d, n)))
         .collect();

@@ -116,15 +116,7 @@ fn lockstep_leveling_records_every_topic_and_delivers_new_weights() {
         "peak pump flow {flow_max} L/min"
     );
     // Every process's life cycle is recorded, STARTING included.
-    for role in [
-        "plant",
-        "planner",
-        "ctrl-boom",
-        "ctrl-arm",
-        "ctrl-bucket",
-        "learner",
-        "recorder",
-    ] {
+    for role in common::DEFAULT_PROCESSES {
         for state in [shm_types::STATE_STARTING, shm_types::STATE_READY] {
             assert!(
                 rec.statuses

@@ -6,6 +6,17 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+/// The processes of the default stack (`configs/leveling.toml`), by name (= role).
+pub const DEFAULT_PROCESSES: [&str; 7] = [
+    "plant",
+    "planner",
+    "ctrl-boom",
+    "ctrl-arm",
+    "ctrl-bucket",
+    "learner",
+    "recorder",
+];
+
 /// The xcav binary under test.
 pub fn xcav() -> &'static str {
     env!("CARGO_BIN_EXE_xcav")
