@@ -141,9 +141,10 @@ impl Summary {
         let n = e.len();
         if n >= 30 {
             let third = n / 3;
-            // RMS of the error in cm: its RMSE against zero.
-            let rms = |x: &[f64]| lomonet::metrics::rmse(x, &vec![0.0; x.len()]) * 100.0;
-            s.height_thirds = Some((rms(&e[..third]), rms(&e[n - third..])));
+            let rmse_cm = |r: std::ops::Range<usize>| {
+                metrics::height_error_stats(&t[r.clone()], &e[r]).rmse_cm
+            };
+            s.height_thirds = Some((rmse_cm(0..third), rmse_cm(n - third..n)));
         }
         s
     }
