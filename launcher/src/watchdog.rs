@@ -183,6 +183,20 @@ mod tests {
             .spawn()
             .expect("sleep");
         let pid = child.id();
+        // Right after the spawn the child may still be loading `sleep` (state D): wait until
+        // it sleeps.
+        let sleeping = || {
+            std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| {
+                s.rsplit_once(')')
+                    .is_some_and(|(_, r)| r.trim_start().starts_with('S'))
+            })
+        };
+        for _ in 0..400 {
+            if sleeping() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
         assert_eq!(os_state(pid), None, "sleeping is normal");
         // SAFETY: signalling our own child.
         unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
