@@ -15,6 +15,14 @@ fn default_approach_speed() -> f64 {
 fn default_approach_accel() -> f64 {
     0.2
 }
+fn default_calibration() -> f64 {
+    0.10
+}
+
+/// Longest calibration excursion a task may ask for [m of cylinder stroke].
+pub const MAX_CALIBRATION_M: f64 = 0.3;
+/// The calibration excursion keeps this far from each stroke end [m].
+pub const CALIBRATION_END_MARGIN_M: f64 = 0.05;
 
 /// Most one-way strokes a task may ask for: a plan holds two segments per stroke, so an
 /// unbounded count from a stack file would be an unbounded allocation.
@@ -50,6 +58,11 @@ pub enum TaskConfig {
         /// Peak cylinder acceleration of the approach [m/s²].
         #[serde(default = "default_approach_accel")]
         approach_accel: f64,
+        /// Calibration excursion before the approach [m of stroke per cylinder; 0 = none]: each
+        /// cylinder first moves this far *away* from the start pose, then approaches it, so the
+        /// learner has seen both directions of every cylinder before the first stroke.
+        #[serde(default = "default_calibration")]
+        calibration_m: f64,
     },
     /// Straight line rising `slope_percent` per 100 m of reach (z = z_start + slope·(x − x_start)).
     Sloping {
@@ -77,6 +90,11 @@ pub enum TaskConfig {
         /// Peak cylinder acceleration of the approach [m/s²].
         #[serde(default = "default_approach_accel")]
         approach_accel: f64,
+        /// Calibration excursion before the approach [m of stroke per cylinder; 0 = none]: each
+        /// cylinder first moves this far *away* from the start pose, then approaches it, so the
+        /// learner has seen both directions of every cylinder before the first stroke.
+        #[serde(default = "default_calibration")]
+        calibration_m: f64,
     },
 }
 
@@ -94,6 +112,7 @@ impl TaskConfig {
             pause: 1.0,
             approach_speed: default_approach_speed(),
             approach_accel: default_approach_accel(),
+            calibration_m: default_calibration(),
         }
     }
 
@@ -111,6 +130,7 @@ impl TaskConfig {
             pause: 1.0,
             approach_speed: default_approach_speed(),
             approach_accel: default_approach_accel(),
+            calibration_m: default_calibration(),
         }
     }
 
@@ -128,6 +148,7 @@ impl TaskConfig {
                 pause,
                 approach_speed,
                 approach_accel,
+                ..
             } => (
                 Pose::new(x_start, z, bucket_angle),
                 Pose::new(x_end, z, bucket_angle),
@@ -150,6 +171,7 @@ impl TaskConfig {
                 pause,
                 approach_speed,
                 approach_accel,
+                ..
             } => (
                 Pose::new(x_start, z_start, bucket_angle),
                 Pose::new(
@@ -164,6 +186,14 @@ impl TaskConfig {
                 approach_speed,
                 approach_accel,
             ),
+        }
+    }
+
+    /// The calibration excursion [m].
+    pub fn calibration_m(&self) -> f64 {
+        match *self {
+            TaskConfig::Leveling { calibration_m, .. }
+            | TaskConfig::Sloping { calibration_m, .. } => calibration_m,
         }
     }
 
@@ -194,6 +224,13 @@ impl TaskConfig {
         finite_pos("accel", accel)?;
         finite_pos("approach_speed", app_v)?;
         finite_pos("approach_accel", app_a)?;
+        let cal = self.calibration_m();
+        if !(0.0..=MAX_CALIBRATION_M).contains(&cal) {
+            return Err(TrajectoryError::Invalid {
+                key: "calibration_m",
+                reason: format!("must be in 0..={MAX_CALIBRATION_M} m, got {cal}"),
+            });
+        }
         if !(1..=MAX_STROKES).contains(&strokes) {
             return Err(TrajectoryError::Invalid {
                 key: "strokes",
@@ -453,15 +490,33 @@ impl Trajectory {
             })?;
 
         // Quintic: peak speed 1.875·Δ/T, peak acceleration 5.7735·Δ/T².
-        let mut t_app: f64 = 1.0;
-        for i in 0..3 {
-            let ds = (s_a[i] - start[i]).abs();
-            t_app = t_app
-                .max(1.875 * ds / app_v)
-                .max((5.7735 * ds / app_a).sqrt());
-        }
-        let mut segs = Vec::with_capacity(2 * strokes + 2);
+        let quintic_time = |from: [f64; 3], to: [f64; 3]| {
+            let mut t_app: f64 = 1.0;
+            for i in 0..3 {
+                let ds = (to[i] - from[i]).abs();
+                t_app = t_app
+                    .max(1.875 * ds / app_v)
+                    .max((5.7735 * ds / app_a).sqrt());
+            }
+            t_app
+        };
+        let mut segs = Vec::with_capacity(2 * strokes + 3);
         let mut t = 0.0;
+        let mut start = start;
+        let cal = task.calibration_m();
+        if cal > 0.0 {
+            let s_c = calibration_pose(kin, start, s_a, cal);
+            let t_cal = quintic_time(start, s_c);
+            segs.push(Segment {
+                t0: t,
+                t1: t + t_cal,
+                kind: Kind::Approach { s0: start, s1: s_c },
+                phase: Phase::Approach,
+            });
+            t += t_cal;
+            start = s_c;
+        }
+        let t_app = quintic_time(start, s_a);
         segs.push(Segment {
             t0: t,
             t1: t + t_app,
@@ -642,6 +697,24 @@ impl Trajectory {
             }
         }
     }
+}
+
+/// Where the calibration excursion of `cal` metres turns back, per cylinder: away from the
+/// approach's direction (from `start` toward `target`), or toward it where the stroke ends
+/// leave no room, always [`CALIBRATION_END_MARGIN_M`] inside the strokes.
+pub fn calibration_pose(kin: &Kinematics, start: [f64; 3], target: [f64; 3], cal: f64) -> [f64; 3] {
+    std::array::from_fn(|i| {
+        let (lo, hi) = kin.stroke(i);
+        let (lo, hi) = (lo + CALIBRATION_END_MARGIN_M, hi - CALIBRATION_END_MARGIN_M);
+        let away = if target[i] >= start[i] { -cal } else { cal };
+        let c = start[i] + away;
+        let c = if (lo..=hi).contains(&c) {
+            c
+        } else {
+            start[i] - away
+        };
+        c.clamp(lo, hi.max(lo))
+    })
 }
 
 #[cfg(test)]

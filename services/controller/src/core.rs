@@ -1,6 +1,8 @@
 //! The allocation-free controller tick.
 
-use excavator::{FeatureError, FeaturePipeline, Implausible, LowPass, SensorRanges};
+use crate::inverse::DeadBandGap;
+use crate::pressure::DpSysInput;
+use excavator::{FeatureError, FeaturePipeline, Implausible, SensorRanges};
 use lomonet::Lmn;
 use shm_types::{
     Command, Header, PlantState, Setpoint, Weights, INPUT_SETPOINT_REFUSED, INPUT_STATE_HELD,
@@ -43,6 +45,35 @@ struct Plausible {
 
 /// Weights larger than this many times the model file's largest weight are refused.
 pub const WEIGHT_LIMIT_FACTOR: f64 = 10.0;
+
+/// How the controller closes its position loop and filters Δp_sys (the stack's
+/// `[controller]` keys of the same names).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopSettings {
+    /// While the reference moves, the position error becomes a speed correction through the
+    /// inverse model (false: the proportional gain in % per m throughout).
+    pub speed_feedback: bool,
+    /// Phase margin of the speed loop [deg]: its gain is (90° − margin) / the model's dead time.
+    pub phase_margin_deg: f64,
+    /// How fast the Δp_sys input follows a fall [Hz] ([`crate::pressure`]).
+    pub dp_sys_fall_hz: f64,
+}
+
+impl Default for LoopSettings {
+    fn default() -> Self {
+        LoopSettings {
+            speed_feedback: true,
+            phase_margin_deg: 45.0,
+            dp_sys_fall_hz: 0.2,
+        }
+    }
+}
+
+/// Gain [1/s] of the speed loop for a dead time of `delay_s`: the crossover at which an
+/// integrator (a cylinder under speed control) behind that dead time keeps `phase_margin_deg`.
+pub fn speed_loop_gain(delay_s: f64, phase_margin_deg: f64) -> f64 {
+    (90.0 - phase_margin_deg).to_radians() / delay_s
+}
 
 /// Where a model feature comes from on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -105,8 +136,16 @@ pub struct CylinderController {
     features: [Feature; MAX_FEATURES],
     n_features: usize,
     kp: f64,
-    dp_filter: LowPass,
-    /// Δp_sys low-passed over plausible readings.
+    /// The speed loop's gain [1/s]; `None`: proportional feedback in % per m throughout.
+    speed_gain: Option<f64>,
+    /// The dead time of the model [s], the speed loop's design input.
+    delay_s: f64,
+    /// The inverse through the dead band's data-free gap.
+    gap: Option<DeadBandGap>,
+    /// The model's Δp_sys cut-off [Hz].
+    dp_lowpass_hz: f64,
+    dp_filter: DpSysInput,
+    /// Δp_sys as the inverse gets it, over plausible readings.
     dp_sys: f64,
     weights_version: u64,
     rejected_weights: u64,
@@ -161,14 +200,32 @@ impl CylinderController {
                 .ok_or_else(|| ModelCheckError::UnknownFeature(name.clone()))?;
         }
         let file_weight_max = model.weights().iter().fold(0.0f64, |m, w| m.max(w.abs()));
+        let gap = features[..names.len()]
+            .iter()
+            .position(|f| *f == Feature::Speed)
+            .map(|speed_index| DeadBandGap {
+                speed_index,
+                half_width: pipeline.min_speed,
+            });
+        let delay_s = pipeline.delay_ticks.max(1) as f64 * period_s;
+        let settings = LoopSettings::default();
         Ok(Self {
+            speed_gain: (settings.speed_feedback && kp > 0.0)
+                .then(|| speed_loop_gain(delay_s, settings.phase_margin_deg)),
+            delay_s,
+            gap,
+            dp_lowpass_hz: pipeline.dp_sys_lowpass_hz,
             cylinder,
             file_weight_max,
             n_features: names.len(),
             model,
             features,
             kp,
-            dp_filter: LowPass::new(period_s, pipeline.dp_sys_lowpass_hz),
+            dp_filter: DpSysInput::new(
+                period_s,
+                pipeline.dp_sys_lowpass_hz,
+                settings.dp_sys_fall_hz,
+            ),
             dp_sys: 0.0,
             weights_version: 0,
             rejected_weights: 0,
@@ -179,6 +236,29 @@ impl CylinderController {
             faults: InputFaultCounts::default(),
             first_fault: None,
         })
+    }
+
+    /// The same controller with `settings` for its position loop and Δp_sys input (`new` uses
+    /// [`LoopSettings::default`]).
+    pub fn with_loop(mut self, settings: LoopSettings) -> Self {
+        self.speed_gain = (settings.speed_feedback && self.kp > 0.0)
+            .then(|| speed_loop_gain(self.delay_s, settings.phase_margin_deg));
+        self.dp_filter =
+            DpSysInput::new(self.period_s, self.dp_lowpass_hz, settings.dp_sys_fall_hz);
+        self
+    }
+
+    /// The speed loop's gain [1/s], if the position error goes through the inverse.
+    pub fn speed_gain(&self) -> Option<f64> {
+        self.speed_gain
+    }
+
+    /// The inverse model at features `x`, bridged through the dead band's gap.
+    pub fn inverse(&self, x: &[f64]) -> f64 {
+        match &self.gap {
+            Some(g) => g.command(&self.model, x),
+            None => self.model.predict(x),
+        }
     }
 
     /// Checks the readings of `state` this controller uses against the machine's sensor
@@ -301,13 +381,24 @@ impl CylinderController {
                     };
                 }
                 let standing = sp.v_preview[c] == 0.0 && sp.a_preview[c] == 0.0 && sp.v[c] == 0.0;
-                // Holding still needs no flow: do not let a model offset creep the cylinder.
-                let ff = if standing {
-                    0.0
-                } else {
-                    self.model.predict(&x[..self.n_features])
-                };
-                (ff, self.kp * (sp.s[c] - s_meas))
+                let e = sp.s[c] - s_meas;
+                let n = self.n_features;
+                match self.speed_gain {
+                    // Holding still needs no flow: do not let a model offset creep the
+                    // cylinder; the proportional hold stays inside the dead band.
+                    _ if standing => (0.0, self.kp * e),
+                    Some(k) => {
+                        let ff = self.inverse(&x[..n]);
+                        let mut xc = x;
+                        for (xi, f) in xc.iter_mut().zip(&self.features[..n]) {
+                            if *f == Feature::Speed {
+                                *xi += k * e;
+                            }
+                        }
+                        (ff, self.inverse(&xc[..n]) - ff)
+                    }
+                    None => (self.inverse(&x[..n]), self.kp * e),
+                }
             }
             _ => (0.0, 0.0),
         };

@@ -1,4 +1,4 @@
-//! `xcav controller --cylinder boom|arm|bucket`: u = LMN(features) + P feedback, ±100 %.
+//! `xcav controller --cylinder boom|arm|bucket`: u = LMN(features) + position feedback, ±100 %.
 //!
 //! [`CylinderController`] is the pure, allocation-free tick computation (tested with a counting
 //! allocator); [`run`] wires it to the ports: it evaluates on each plant state, swaps in learner
@@ -10,10 +10,12 @@
 #![warn(missing_docs)]
 
 mod core;
+pub mod inverse;
+pub mod pressure;
 mod service;
 
 pub use crate::core::{
-    CylinderController, Feature, InputFaultCounts, InputLimits, ModelCheckError,
-    WEIGHT_LIMIT_FACTOR,
+    speed_loop_gain, CylinderController, Feature, InputFaultCounts, InputLimits, LoopSettings,
+    ModelCheckError, WEIGHT_LIMIT_FACTOR,
 };
 pub use service::{load_model, run, ControllerArgs};

@@ -53,6 +53,13 @@ pub fn load_model(
         stack.period_s(),
         limits,
     )
+    .map(|c| {
+        c.with_loop(crate::LoopSettings {
+            speed_feedback: section.speed_feedback,
+            phase_margin_deg: section.phase_margin_deg,
+            dp_sys_fall_hz: section.dp_sys_fall_hz,
+        })
+    })
     .with_context(|| {
         format!(
             "{}: model file {} (controller.models.{name})",

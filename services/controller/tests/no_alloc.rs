@@ -1,8 +1,8 @@
 //! The controller tick and the learner step allocate nothing (counting global allocator).
 
-use lomonet::{Dataset, TrainConfig};
+use lomonet::{Dataset, Lmn, TrainConfig};
 use shm_types::{Header, PlantState, Setpoint, Weights, PHASE_TRACKING};
-use xcav_controller::{CylinderController, InputLimits};
+use xcav_controller::{CylinderController, InputLimits, LoopSettings};
 
 #[global_allocator]
 static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
@@ -138,8 +138,37 @@ fn a_model_trained_at_another_period_is_refused() {
 #[test]
 fn pressure_noise_is_filtered_before_the_model() {
     let m = model();
-    let mut ctrl =
-        CylinderController::new(0, m.clone(), 0.0, PERIOD, limits()).expect("controller");
+    // A fall as fast as a rise: the plain low-pass, whose jitter has a known answer.
+    let lowpass_only = LoopSettings {
+        dp_sys_fall_hz: 1e6,
+        ..LoopSettings::default()
+    };
+    let ratio = command_jitter_ratio(&m, lowpass_only);
+    // A first-order low-pass at f_c passes sqrt(α/(2−α)) of white noise, α = 1 − exp(−2π f_c T)
+    // (3 Hz at 100 Hz: 0.31); the model is linear in Δp_sys here, so the command's jitter too.
+    let f_c = excavator::FeaturePipeline::from_metadata(m.metadata())
+        .expect("pipeline")
+        .dp_sys_lowpass_hz;
+    let alpha = 1.0 - (-2.0 * std::f64::consts::PI * f_c * PERIOD).exp();
+    let expected = (alpha / (2.0 - alpha)).sqrt();
+    assert!(
+        (0.8 * expected..1.25 * expected).contains(&ratio),
+        "command jitter ratio {ratio:.3} (filtered/raw), expected {expected:.3}"
+    );
+    // The shipped setting follows falls slowly: it jitters less still.
+    let shipped = command_jitter_ratio(&m, LoopSettings::default());
+    assert!(
+        shipped < 0.8 * ratio,
+        "slow fall {shipped:.3} vs low-pass {ratio:.3}"
+    );
+}
+
+/// Standard deviation of the command over that of the model fed the raw Δp_sys, with 20 bar
+/// ± 1.4 bar of uniform noise.
+fn command_jitter_ratio(m: &Lmn, settings: LoopSettings) -> f64 {
+    let mut ctrl = CylinderController::new(0, m.clone(), 0.0, PERIOD, limits())
+        .expect("controller")
+        .with_loop(settings);
     let sp = Setpoint {
         s: [2.0, 2.3, 1.7],
         v: [0.05; 3],
@@ -177,19 +206,6 @@ fn pressure_noise_is_filtered_before_the_model() {
         let mean = x.iter().sum::<f64>() / x.len() as f64;
         (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt()
     };
-    // A first-order low-pass at f_c passes sqrt(α/(2−α)) of white noise, α = 1 − exp(−2π f_c T)
-    // (3 Hz at 100 Hz: 0.31); the model is linear in Δp_sys here, so the command's jitter too.
-    let f_c = excavator::FeaturePipeline::from_metadata(m.metadata())
-        .expect("pipeline")
-        .dp_sys_lowpass_hz;
-    let alpha = 1.0 - (-2.0 * std::f64::consts::PI * f_c * PERIOD).exp();
-    let expected = (alpha / (2.0 - alpha)).sqrt();
-    let ratio = sd(&filtered) / sd(&raw);
     assert!(sd(&raw) > 0.0);
-    assert!(
-        (0.8 * expected..1.25 * expected).contains(&ratio),
-        "command jitter {} (filtered) vs {} (raw): ratio {ratio:.3}, expected {expected:.3}",
-        sd(&filtered),
-        sd(&raw)
-    );
+    sd(&filtered) / sd(&raw)
 }

@@ -239,9 +239,35 @@ impl<T> PerCylinder<T> {
 pub struct ControllerSection {
     /// Model file of each cylinder (relative to the stack file).
     pub models: PerCylinder<PathBuf>,
-    /// Proportional feedback gain on the position error [% per m]; 0 = pure feed-forward.
+    /// Position feedback per cylinder [% per m]; 0 = pure feed-forward. While the reference
+    /// stands still this is the proportional gain (inside the dead band it holds, it cannot
+    /// make the cylinder creep); while it moves, see `speed_feedback`.
     #[serde(default)]
     pub feedback_gain: [f64; 3],
+    /// While the reference moves, turn the position error into a speed correction
+    /// k·(s_R − s) that goes through the inverse model with the reference speed, so the
+    /// correction is scaled by the local valve gain and crosses the dead band; k comes from
+    /// each model's dead time and `phase_margin_deg`. False: `feedback_gain` in % per m.
+    #[serde(default = "yes")]
+    pub speed_feedback: bool,
+    /// Phase margin of the speed feedback's loop [deg]: k = (90° − margin) / dead time, the
+    /// crossover of an integrator behind a dead time (45° → k ≈ 4.5 /s at 0.17 s).
+    #[serde(default = "default_phase_margin")]
+    pub phase_margin_deg: f64,
+    /// How fast the Δp_sys input of the inverse follows a fall [Hz] (it follows a rise at the
+    /// model's `dp_sys_lowpass_hz`): a dip from the pump lagging a stroke start is over before
+    /// a command acts and no command can shorten it, so only lasting flow sharing may raise the
+    /// commands.
+    #[serde(default = "default_dp_sys_fall_hz")]
+    pub dp_sys_fall_hz: f64,
+}
+
+fn default_phase_margin() -> f64 {
+    45.0
+}
+
+fn default_dp_sys_fall_hz() -> f64 {
+    0.2
 }
 
 /// `[learner]`.
@@ -616,6 +642,21 @@ impl Stack {
                 return Err(bad(
                     "controller.feedback_gain",
                     "must be finite and ≥ 0".into(),
+                ));
+            }
+            if !(c.phase_margin_deg.is_finite()
+                && c.phase_margin_deg > 0.0
+                && c.phase_margin_deg < 90.0)
+            {
+                return Err(bad(
+                    "controller.phase_margin_deg",
+                    format!("must be in (0, 90) degrees, got {}", c.phase_margin_deg),
+                ));
+            }
+            if !(c.dp_sys_fall_hz.is_finite() && c.dp_sys_fall_hz > 0.0) {
+                return Err(bad(
+                    "controller.dp_sys_fall_hz",
+                    format!("must be finite and > 0, got {}", c.dp_sys_fall_hz),
                 ));
             }
         }
