@@ -29,6 +29,19 @@ pub fn shape_command(
     u.signum() * (spool_start + (k_max - spool_start) * r.powf(exponent))
 }
 
+/// Valve hysteresis as a play (backlash) operator of width `band`: the output follows the input
+/// only once it is more than `band / 2` away, so a reversal first crosses the band. `state` is
+/// the output, kept between calls.
+pub fn play(state: &mut f64, input: f64, band: f64) -> f64 {
+    let half = 0.5 * band;
+    if input > *state + half {
+        *state = input - half;
+    } else if input < *state - half {
+        *state = input + half;
+    }
+    *state
+}
+
 /// Metering-notch opening 0..1 for spool position `x` (−1..1): zero inside the overlap, then
 /// progressive with exponent κ.
 pub fn opening(x: f64, overlap: f64, kappa: f64) -> f64 {
@@ -118,6 +131,16 @@ mod tests {
             assert!(x > prev);
             prev = x;
         }
+    }
+
+    #[test]
+    fn play_lags_a_reversal_by_the_band() {
+        let mut y = 0.0;
+        assert_eq!(play(&mut y, 0.03, 0.1), 0.0);
+        assert!((play(&mut y, 0.5, 0.1) - 0.45).abs() < 1e-12);
+        // Back down: nothing moves until the input is a full band below the peak.
+        assert!((play(&mut y, 0.41, 0.1) - 0.45).abs() < 1e-12);
+        assert!((play(&mut y, 0.2, 0.1) - 0.25).abs() < 1e-12);
     }
 
     #[test]

@@ -616,7 +616,43 @@ impl Kinematics {
     /// Cylinder forces [N] needed to hold the links against gravity (positive = the cylinder
     /// pushes, so retracting it is an overrunning load), by virtual work F_i = τ_i / (dL_i/dθ_i).
     pub fn gravity_forces(&self, s: [f64; 3], payload_kg: f64) -> [f64; 3] {
+        let (th, d) = self.angles_and_rates(s);
+        self.gravity_at(th, d, payload_kg)
+    }
+
+    /// [`Kinematics::gravity_forces`] and [`Kinematics::effective_masses`] from one evaluation of
+    /// the joint angles and moment arms (the plant's step needs both).
+    pub fn gravity_and_masses(&self, s: [f64; 3], payload_kg: f64) -> ([f64; 3], [f64; 3]) {
+        let (th, d) = self.angles_and_rates(s);
+        (
+            self.gravity_at(th, d, payload_kg),
+            self.masses_at(th, d, payload_kg),
+        )
+    }
+
+    /// Effective mass [kg] each cylinder drives with the other two held: I_j / (dL_j/dθ_j)²,
+    /// where I_j is the moment of inertia about joint j of the links beyond it. Each link is a
+    /// slender rod of its length (m·L²/12 about its centre of mass) with its mass at its centre of
+    /// mass as in [`Kinematics::gravity_forces`]; the payload is a point mass at the bucket's.
+    /// The inertial coupling between the cylinders (off-diagonal mass terms) is left out.
+    pub fn effective_masses(&self, s: [f64; 3], payload_kg: f64) -> [f64; 3] {
+        let (th, d) = self.angles_and_rates(s);
+        self.masses_at(th, d, payload_kg)
+    }
+
+    /// Joint angles and cylinder moment arms at clamped lengths `s` (the bucket's moment arm
+    /// falls back to 1 where the four-bar cannot assemble).
+    fn angles_and_rates(&self, s: [f64; 3]) -> ([f64; 3], [f64; 3]) {
         let th = self.joint_angles_clamped(s);
+        let d = self.cylinder_rates(th).unwrap_or([
+            self.tri[0].rate(th[0]),
+            self.tri[1].rate(th[1]),
+            1.0,
+        ]);
+        (th, d)
+    }
+
+    fn gravity_at(&self, th: [f64; 3], d: [f64; 3], payload_kg: f64) -> [f64; 3] {
         let [l1, l2, l3] = self.l;
         let t12 = th[0] + th[1];
         let t123 = t12 + th[2];
@@ -630,16 +666,41 @@ impl Kinematics {
         let m = [self.mass.m[0], self.mass.m[1], self.mass.m[2] + payload_kg];
         let joint_x = [0.0, x1, x2];
         let mut f = [0.0; 3];
-        let d = self.cylinder_rates(th).unwrap_or([
-            self.tri[0].rate(th[0]),
-            self.tri[1].rate(th[1]),
-            1.0,
-        ]);
         for j in 0..3 {
             let tau: f64 = (j..3).map(|k| m[k] * GRAVITY * (com[k] - joint_x[j])).sum();
             f[j] = if d[j].abs() > 1e-9 { tau / d[j] } else { 0.0 };
         }
         f
+    }
+
+    fn masses_at(&self, th: [f64; 3], d: [f64; 3], payload_kg: f64) -> [f64; 3] {
+        let t12 = th[0] + th[1];
+        let dir = [th[0], t12, t12 + th[2]].map(|a| [a.cos(), a.sin()]);
+        let mut joint = [[0.0; 2]; 3];
+        for j in 1..3 {
+            joint[j] = [
+                joint[j - 1][0] + self.l[j - 1] * dir[j - 1][0],
+                joint[j - 1][1] + self.l[j - 1] * dir[j - 1][1],
+            ];
+        }
+        let com = [0, 1, 2].map(|k| {
+            let r = self.mass.com[k] * self.l[k];
+            [joint[k][0] + r * dir[k][0], joint[k][1] + r * dir[k][1]]
+        });
+        let m = [self.mass.m[0], self.mass.m[1], self.mass.m[2] + payload_kg];
+        let mut out = [0.0; 3];
+        for j in 0..3 {
+            let inertia: f64 = (j..3)
+                .map(|k| {
+                    let r2 = (com[k][0] - joint[j][0]).powi(2) + (com[k][1] - joint[j][1]).powi(2);
+                    m[k] * r2 + self.mass.m[k] * self.l[k] * self.l[k] / 12.0
+                })
+                .sum();
+            // A moment arm of zero (toggle) would make the mass infinite; validation keeps the
+            // linkage away from it, the floor keeps the division finite regardless.
+            out[j] = inertia / d[j].abs().max(1e-3).powi(2);
+        }
+        out
     }
 }
 

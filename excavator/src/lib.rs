@@ -16,13 +16,15 @@ pub mod machine;
 
 pub use kinematics::{Kinematics, KinematicsError, Pose};
 pub use machine::{MachineConfig, MachineError, Mode, CYLINDERS};
+pub mod dynamics;
 pub mod hydraulics;
 pub mod load;
 pub mod plant;
 pub mod sensors;
 
+pub use dynamics::Oscillation;
 pub use load::{ExternalLoad, LoadError, LoadSegment};
-pub use plant::{Plant, PlantParams, SectionFlow, Truth};
+pub use plant::{CylinderModel, Plant, PlantParams, SectionFlow, Truth};
 pub use sensors::Measurement;
 pub mod estimation;
 pub use estimation::{zero_phase_derivatives, CausalEstimator, LowPass};

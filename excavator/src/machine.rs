@@ -214,8 +214,10 @@ pub struct Hydraulics {
     pub delay_s: f64,
     /// Pump displacement-control time constant [s].
     pub pump_time_constant_s: f64,
-    /// Cylinder velocity lag (oil compressibility + inertia) [s].
-    pub cylinder_time_constant_s: f64,
+    /// Cylinder velocity lag (oil compressibility + inertia lumped into a first order) [s].
+    /// Required unless the file has a `[capacitance]` table, which replaces it (then absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cylinder_time_constant_s: Option<f64>,
     /// LS margin Δp_m [bar].
     pub dp_margin_bar: f64,
     /// Relief pressure [bar].
@@ -224,6 +226,40 @@ pub struct Hydraulics {
     pub back_pressure_bar: f64,
     /// Pressure band below relief over which a function stalls [bar].
     pub stall_band_bar: f64,
+    /// Width of the valve's hysteresis band (solenoid and spool friction) in spool travel: the
+    /// spool command only follows a reversal once it has moved this far. Absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub spool_hysteresis: Option<f64>,
+}
+
+/// Oil compressibility: chamber pressures become states, the cylinder a mass on two oil springs.
+/// Arrays are indexed boom, arm, bucket. Replaces `hydraulics.cylinder_time_constant_s`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Capacitance {
+    /// Effective bulk modulus of oil, hoses and entrained air [bar].
+    pub bulk_modulus_bar: f64,
+    /// Oil volume between valve and piston side that the stroke does not sweep: hoses, pipes,
+    /// the cylinder's dead volume [l].
+    pub hose_volume_a_l: [f64; 3],
+    /// The same on the rod side [l].
+    pub hose_volume_b_l: [f64; 3],
+}
+
+/// Cylinder friction (seals and pins) as a force on each cylinder, indexed boom, arm, bucket:
+/// F = sign(v)·(F_C + (F_S − F_C)·exp(−(v/v_S)²)) + b·v while sliding; a cylinder at rest
+/// sticks until the hydraulic force exceeds F_S. Needs `[capacitance]` (a force balance).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Friction {
+    /// Coulomb (sliding) force F_C [kN].
+    pub coulomb_kn: [f64; 3],
+    /// Break-away (static) force F_S ≥ F_C [kN].
+    pub stiction_kn: [f64; 3],
+    /// Viscous coefficient b [kN per m/s].
+    pub viscous_kn_s_per_m: [f64; 3],
+    /// Stribeck velocity v_S: friction falls from F_S to F_C over this speed [m/s].
+    pub stribeck_m_s: f64,
 }
 
 /// Parameters that differ between [`Mode::Normal`] and [`Mode::Power`].
@@ -238,8 +274,12 @@ pub struct ModeParams {
     pub volumetric_efficiency: f64,
     /// Hydraulic power limit [kW].
     pub power_limit_kw: f64,
-    /// Joystick dead band (fraction of full deflection, < 1).
+    /// Joystick dead band (fraction of full deflection, < 1); for both directions unless
+    /// `deadband_retract` is given, then for extending only.
     pub deadband: f64,
+    /// Joystick dead band when retracting (boom down, arm out, bucket dump). Absent: `deadband`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deadband_retract: Option<f64>,
     /// Spool command at the dead band edge.
     pub spool_start: f64,
     /// Exponent of the joystick-to-spool curve.
@@ -327,6 +367,12 @@ pub struct MachineConfig {
     pub sensors: SensorParams,
     /// Per-run randomisation.
     pub randomisation: Randomisation,
+    /// Oil compressibility; absent: the lumped velocity lag of `hydraulics`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capacitance: Option<Capacitance>,
+    /// Cylinder friction; absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<Friction>,
 }
 
 /// Largest magnitude of any value of a machine file: far beyond every physical value of the
@@ -534,10 +580,22 @@ impl MachineConfig {
         c.positive("hydraulics.spool_rate_limit", h.spool_rate_limit)?;
         c.in_range("hydraulics.delay_s", h.delay_s, 0.0, 2.0)?;
         c.positive("hydraulics.pump_time_constant_s", h.pump_time_constant_s)?;
-        c.positive(
-            "hydraulics.cylinder_time_constant_s",
-            h.cylinder_time_constant_s,
-        )?;
+        match (h.cylinder_time_constant_s, &self.capacitance) {
+            (Some(tau), None) => c.positive("hydraulics.cylinder_time_constant_s", tau)?,
+            (None, None) => {
+                return Err(c.err(
+                    "hydraulics.cylinder_time_constant_s",
+                    "missing: give it, or a [capacitance] table that models the cylinder dynamics",
+                ))
+            }
+            (Some(_), Some(_)) => {
+                return Err(c.err(
+                    "hydraulics.cylinder_time_constant_s",
+                    "the [capacitance] table replaces the lumped lag; remove one of them",
+                ))
+            }
+            (None, Some(_)) => {}
+        }
         c.positive("hydraulics.dp_margin_bar", h.dp_margin_bar)?;
         c.positive("hydraulics.relief_bar", h.relief_bar)?;
         c.non_negative("hydraulics.back_pressure_bar", h.back_pressure_bar)?;
@@ -548,6 +606,22 @@ impl MachineConfig {
                 "must exceed dp_margin_bar + stall_band_bar",
             ));
         }
+        if let Some(band) = h.spool_hysteresis {
+            c.non_negative("hydraulics.spool_hysteresis", band)?;
+            if band >= 2.0 * h.spool_overlap {
+                return Err(c.err(
+                    "hydraulics.spool_hysteresis",
+                    format!(
+                        "must stay below twice spool_overlap ({}), or a released joystick leaves the valve open",
+                        h.spool_overlap
+                    ),
+                ));
+            }
+        }
+        if h.back_pressure_bar >= h.relief_bar {
+            return Err(c.err("hydraulics.back_pressure_bar", "must be below relief_bar"));
+        }
+        self.validate_dynamics(&c)?;
 
         for (mname, mp) in [("normal", &self.modes.normal), ("power", &self.modes.power)] {
             let key = format!("modes.{mname}");
@@ -564,6 +638,15 @@ impl MachineConfig {
             )?;
             c.positive(&format!("{key}.power_limit_kw"), mp.power_limit_kw)?;
             c.in_range(&format!("{key}.deadband"), mp.deadband, 0.0, 1.0)?;
+            if let Some(d) = mp.deadband_retract {
+                c.in_range(&format!("{key}.deadband_retract"), d, 0.0, 1.0)?;
+                if d + self.randomisation.deadband_abs.abs() >= 1.0 {
+                    return Err(c.err(
+                        &format!("{key}.deadband_retract"),
+                        "dead band plus randomisation.deadband_abs must stay below 1",
+                    ));
+                }
+            }
             c.positive(&format!("{key}.curve_exponent"), mp.curve_exponent)?;
             c.in_range(&format!("{key}.k_max"), mp.k_max, 1e-6, 1.0 + 1e-12)?;
             c.in_range(&format!("{key}.spool_start"), mp.spool_start, 0.0, mp.k_max)?;
@@ -617,6 +700,51 @@ impl MachineConfig {
         c.non_negative("randomisation.payload_kg[1]", r.payload_kg[1])?;
         if r.payload_kg[1] < r.payload_kg[0] {
             return Err(c.err("randomisation.payload_kg", "upper bound below lower bound"));
+        }
+        Ok(())
+    }
+
+    /// The optional `[capacitance]` and `[friction]` tables.
+    fn validate_dynamics(&self, c: &Checker) -> Result<(), MachineError> {
+        if let Some(cap) = &self.capacitance {
+            c.positive("capacitance.bulk_modulus_bar", cap.bulk_modulus_bar)?;
+            for i in 0..3 {
+                // Hoses are never empty: a zero volume at the stroke end would be infinitely stiff.
+                c.positive(
+                    &format!("capacitance.hose_volume_a_l[{i}]"),
+                    cap.hose_volume_a_l[i],
+                )?;
+                c.positive(
+                    &format!("capacitance.hose_volume_b_l[{i}]"),
+                    cap.hose_volume_b_l[i],
+                )?;
+            }
+        }
+        if let Some(f) = &self.friction {
+            if self.capacitance.is_none() {
+                return Err(c.err(
+                    "friction",
+                    "needs a [capacitance] table: friction acts in the cylinder force balance",
+                ));
+            }
+            for i in 0..3 {
+                c.non_negative(&format!("friction.coulomb_kn[{i}]"), f.coulomb_kn[i])?;
+                c.non_negative(&format!("friction.stiction_kn[{i}]"), f.stiction_kn[i])?;
+                c.non_negative(
+                    &format!("friction.viscous_kn_s_per_m[{i}]"),
+                    f.viscous_kn_s_per_m[i],
+                )?;
+                if f.stiction_kn[i] < f.coulomb_kn[i] {
+                    return Err(c.err(
+                        &format!("friction.stiction_kn[{i}]"),
+                        format!(
+                            "break-away force must be at least the Coulomb force ({} kN)",
+                            f.coulomb_kn[i]
+                        ),
+                    ));
+                }
+            }
+            c.positive("friction.stribeck_m_s", f.stribeck_m_s)?;
         }
         Ok(())
     }

@@ -1,10 +1,13 @@
 //! The simulated machine: joystick → ECU shaping → transport delay → spool → flow sharing with an
 //! LS pump → cylinder velocity (meter-in, or meter-out for overrunning gravity loads) → lag →
 //! position with end stops, integrated at a fixed h = 1 ms. Sensors via [`crate::sensors`].
+//! A machine file with `[capacitance]` replaces the velocity lag by compressible chambers, a
+//! mass and friction per cylinder ([`crate::dynamics`]).
 //!
 //! `step`/`advance`/`measure`/`truth` never allocate: all buffers are sized in [`Plant::new`].
 
-use crate::hydraulics::{self, LPM};
+use crate::dynamics::{CylinderDynamics, CylinderState, Drive, FrictionParams, Oscillation};
+use crate::hydraulics::{self, BAR, LPM};
 use crate::kinematics::{Kinematics, Pose};
 use crate::load::ExternalLoad;
 use crate::machine::{MachineConfig, MachineError, Mode};
@@ -41,6 +44,8 @@ pub struct Truth {
     pub spool: [f64; 3],
     /// Holding forces of the cylinders [N] (positive = push): gravity and any external load.
     pub gravity_force: [f64; 3],
+    /// Compensated meter-in flow each section delivers to its inlet chamber [m³/s].
+    pub meter_in: [f64; 3],
     /// Piston-side pressures [bar].
     pub p_a: [f64; 3],
     /// Rod-side pressures [bar].
@@ -51,11 +56,27 @@ pub struct Truth {
     pub p_ls: f64,
 }
 
+/// How the cylinder velocity follows the static speed the valve sets.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+// One per plant, read every step: inline beats a box.
+#[allow(clippy::large_enum_variant)]
+pub enum CylinderModel {
+    /// First-order lag with time constant `tau_s` [s] (oil compressibility and inertia lumped).
+    Lag {
+        /// Time constant [s].
+        tau_s: f64,
+    },
+    /// Compressible chambers, a mass and friction per cylinder (boom, arm, bucket).
+    Compressible([CylinderDynamics; 3]),
+}
+
 /// Parameters of one section after mode selection and per-run randomisation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SectionParams {
-    /// Joystick dead band (fraction).
+    /// Joystick dead band (fraction), extending.
     pub deadband: f64,
+    /// Joystick dead band (fraction), retracting.
+    pub deadband_retract: f64,
     /// Flow at full opening, extending [m³/s].
     pub q_extend: f64,
     /// Flow at full opening, retracting [m³/s].
@@ -93,8 +114,10 @@ pub struct PlantParams {
     pub delay_steps: usize,
     /// Pump time constant [s].
     pub tau_pump: f64,
-    /// Cylinder velocity lag [s].
-    pub tau_cyl: f64,
+    /// How the cylinder velocity follows the valve.
+    pub cylinder: CylinderModel,
+    /// Width of the valve's hysteresis band in spool travel (0 = none).
+    pub spool_hysteresis: f64,
     /// Displacement flow limit [m³/s].
     pub pump_max: f64,
     /// Power limit [W].
@@ -129,6 +152,7 @@ impl PlantParams {
         };
         let mut sections = [SectionParams {
             deadband: 0.0,
+            deadband_retract: 0.0,
             q_extend: 0.0,
             q_retract: 0.0,
             area_a: 1.0,
@@ -139,8 +163,12 @@ impl PlantParams {
         for (i, sec) in sections.iter_mut().enumerate() {
             let c = cfg.cylinders.get(i);
             let gain = 1.0 + sym(r.gain_rel);
+            // One tolerance draw shifts both directions' dead bands alike.
+            let deadband_shift = sym(r.deadband_abs);
             *sec = SectionParams {
-                deadband: (mp.deadband + sym(r.deadband_abs)).clamp(0.0, 0.99),
+                deadband: (mp.deadband + deadband_shift).clamp(0.0, 0.99),
+                deadband_retract: (mp.deadband_retract.unwrap_or(mp.deadband) + deadband_shift)
+                    .clamp(0.0, 0.99),
                 q_extend: mp.extend_lpm[i] * LPM * gain,
                 q_retract: mp.retract_lpm[i] * LPM * gain,
                 area_a: c.area_a,
@@ -155,6 +183,47 @@ impl PlantParams {
         } else {
             r.payload_kg[0]
         };
+        let cylinder = match (&cfg.capacitance, h.cylinder_time_constant_s) {
+            (Some(cap), _) => CylinderModel::Compressible([0, 1, 2].map(|i| {
+                let c = cfg.cylinders.get(i);
+                let t = if i < 2 {
+                    let g = &cfg.geometry;
+                    let t = if i == 0 {
+                        &g.boom_cylinder
+                    } else {
+                        &g.arm_cylinder
+                    };
+                    (t.stroke_min_m, t.stroke_max_m)
+                } else {
+                    let b = &cfg.geometry.bucket_linkage;
+                    (b.stroke_min_m, b.stroke_max_m)
+                };
+                let friction = cfg
+                    .friction
+                    .as_ref()
+                    .map_or(FrictionParams::default(), |f| FrictionParams {
+                        coulomb: f.coulomb_kn[i] * 1e3,
+                        stiction: f.stiction_kn[i] * 1e3,
+                        viscous: f.viscous_kn_s_per_m[i] * 1e3,
+                        stribeck: f.stribeck_m_s,
+                    });
+                CylinderDynamics {
+                    bulk_modulus: cap.bulk_modulus_bar * BAR,
+                    area_a: c.area_a,
+                    area_b: c.area_b,
+                    hose_a: cap.hose_volume_a_l[i] * 1e-3,
+                    hose_b: cap.hose_volume_b_l[i] * 1e-3,
+                    stroke: t,
+                    p_tank: h.back_pressure_bar * BAR,
+                    p_relief: h.relief_bar * BAR,
+                    friction,
+                }
+            })),
+            // Validation guarantees one of the two; a missing lag means none.
+            (None, tau) => CylinderModel::Lag {
+                tau_s: tau.unwrap_or(STEP),
+            },
+        };
         PlantParams {
             mode,
             sections,
@@ -166,7 +235,8 @@ impl PlantParams {
             spool_rate: h.spool_rate_limit,
             delay_steps: (h.delay_s / STEP).round() as usize,
             tau_pump: h.pump_time_constant_s,
-            tau_cyl: h.cylinder_time_constant_s,
+            cylinder,
+            spool_hysteresis: h.spool_hysteresis.unwrap_or(0.0),
             pump_max: mp.pump_max_lpm() * LPM,
             power_limit: mp.power_limit_kw * 1000.0,
             dp_margin: h.dp_margin_bar,
@@ -181,6 +251,15 @@ impl PlantParams {
     /// meter-in through the opening, reduced near relief; a section dead-headed against its end
     /// stop (`at_stop`) has no flow path but raises the LS pressure to relief.
     pub fn section_flow(&self, i: usize, x: f64, at_stop: bool, force: f64) -> SectionFlow {
+        let sec = &self.sections[i.min(2)];
+        let (pa, pb) =
+            hydraulics::chamber_pressures(force, sec.area_a, sec.area_b, self.back_pressure);
+        self.section_flow_at(i, x, at_stop, if x > 0.0 { pa } else { pb })
+    }
+
+    /// [`PlantParams::section_flow`] with the inlet chamber at `p_in` [bar] (the pressure state
+    /// of a compressible cylinder instead of the static one).
+    pub fn section_flow_at(&self, i: usize, x: f64, at_stop: bool, p_in: f64) -> SectionFlow {
         let closed = SectionFlow {
             open: 0.0,
             demand: 0.0,
@@ -198,9 +277,6 @@ impl PlantParams {
                 load_pressure: self.relief - self.dp_margin,
             };
         }
-        let (pa, pb) =
-            hydraulics::chamber_pressures(force, sec.area_a, sec.area_b, self.back_pressure);
-        let p_in = if x > 0.0 { pa } else { pb };
         let q = if x > 0.0 { sec.q_extend } else { sec.q_retract };
         SectionFlow {
             open,
@@ -265,14 +341,26 @@ pub struct Plant {
     /// Transport delay ring buffer of spool commands.
     delay: Vec<[f64; 3]>,
     head: usize,
+    /// Output of the valve hysteresis (play) operator.
+    hysteresis: [f64; 3],
     spool: [f64; 3],
     pump_flow: f64,
     s: [f64; 3],
     v: [f64; 3],
     a: [f64; 3],
+    /// Chamber pressures (p_A, p_B) [Pa] of compressible cylinders (unused with the lag).
+    chambers: [(f64, f64); 3],
+    /// Drive of the last step of compressible cylinders (for the linearised modes).
+    drive: [Drive; 3],
+    /// Integration substeps per h of compressible cylinders.
+    substeps: u32,
     load: ExternalLoad,
     last: Truth,
 }
+
+/// Largest ω·dt of the oil-spring mode the semi-implicit integration is run at: its frequency
+/// is then off by (ω·dt)²/24 < 0.05 %.
+const MAX_OMEGA_DT: f64 = 0.1;
 
 impl Plant {
     /// Plant with per-run randomisation drawn from `seed` and sensor noise seeded from it.
@@ -296,6 +384,17 @@ impl Plant {
             let (lo, hi) = kin.stroke(i);
             0.5 * (lo + hi)
         });
+        let substeps = match &p.cylinder {
+            CylinderModel::Lag { .. } => 1,
+            CylinderModel::Compressible(c) => substeps_for(c, &kin),
+        };
+        let idle = Drive {
+            dir: 0.0,
+            q_in: 0.0,
+            g_out: 0.0,
+            force: 0.0,
+            mass: 1.0,
+        };
         let mut plant = Plant {
             delay: vec![[0.0; 3]; p.delay_steps.max(1)],
             p,
@@ -305,14 +404,19 @@ impl Plant {
             u: [0.0; 3],
             cmd: [0.0; 3],
             head: 0,
+            hysteresis: [0.0; 3],
             spool: [0.0; 3],
             pump_flow: 0.0,
             s: mid,
             v: [0.0; 3],
             a: [0.0; 3],
+            chambers: [(0.0, 0.0); 3],
+            drive: [idle; 3],
+            substeps,
             load: ExternalLoad::default(),
             last: Truth::default(),
         };
+        plant.settle_chambers();
         plant.evaluate();
         Ok(plant)
     }
@@ -327,6 +431,11 @@ impl Plant {
         &self.kin
     }
 
+    /// Integration substeps per h = 1 ms of compressible cylinders (1 with the lag model).
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
     /// Put the cylinders at rest at `s` (clamped into the strokes); clears spool, delay, pump.
     pub fn set_initial_lengths(&mut self, s: [f64; 3]) {
         let s = s.map(|x| if x.is_finite() { x } else { 0.0 });
@@ -336,9 +445,21 @@ impl Plant {
         self.spool = [0.0; 3];
         self.cmd = [0.0; 3];
         self.u = [0.0; 3];
+        self.hysteresis = [0.0; 3];
         self.pump_flow = 0.0;
         self.delay.iter_mut().for_each(|d| *d = [0.0; 3]);
+        self.settle_chambers();
         self.evaluate();
+    }
+
+    /// Compressible cylinders at rest: the chamber pressures that hold the current load.
+    fn settle_chambers(&mut self) {
+        if let CylinderModel::Compressible(c) = &self.p.cylinder {
+            let (forces, _) = self.forces_and_masses();
+            for i in 0..3 {
+                self.chambers[i] = c[i].rest_pressures(forces[i]);
+            }
+        }
     }
 
     /// Apply joystick commands [%] (clamped to ±100, NaN → 0), held until the next apply.
@@ -350,9 +471,14 @@ impl Plant {
                 0.0
             };
             self.u[i] = u;
+            let sec = &self.p.sections[i];
             self.cmd[i] = hydraulics::shape_command(
                 u,
-                self.p.sections[i].deadband,
+                if u < 0.0 {
+                    sec.deadband_retract
+                } else {
+                    sec.deadband
+                },
                 self.p.spool_start,
                 self.p.curve_exponent,
                 self.p.k_max,
@@ -375,6 +501,19 @@ impl Plant {
     fn forces(&self) -> [f64; 3] {
         let payload = self.load.payload_kg.unwrap_or(self.p.payload_kg);
         let mut f = self.kin.gravity_forces(self.s, payload);
+        self.resist(&mut f);
+        f
+    }
+
+    /// [`Plant::forces`] and the effective mass of each cylinder [kg].
+    fn forces_and_masses(&self) -> ([f64; 3], [f64; 3]) {
+        let payload = self.load.payload_kg.unwrap_or(self.p.payload_kg);
+        let (mut f, m) = self.kin.gravity_and_masses(self.s, payload);
+        self.resist(&mut f);
+        (f, m)
+    }
+
+    fn resist(&self, f: &mut [f64; 3]) {
         for i in 0..3 {
             let x = self.spool[i];
             if x > 0.0 {
@@ -383,7 +522,6 @@ impl Plant {
                 f[i] -= self.load.resist_n[i];
             }
         }
-        f
     }
 
     /// Commands currently applied [%].
@@ -412,7 +550,7 @@ impl Plant {
         let p = &self.p;
         let h = STEP;
         // Transport delay: the command pushed now reaches the spool `delay_steps` later.
-        let delayed = if p.delay_steps == 0 {
+        let mut delayed = if p.delay_steps == 0 {
             self.cmd
         } else {
             let out = self.delay[self.head];
@@ -420,12 +558,22 @@ impl Plant {
             self.head = (self.head + 1) % self.delay.len();
             out
         };
+        if p.spool_hysteresis > 0.0 {
+            for i in 0..3 {
+                delayed[i] =
+                    hydraulics::play(&mut self.hysteresis[i], delayed[i], p.spool_hysteresis);
+            }
+        }
         for (i, x) in self.spool.iter_mut().enumerate() {
             let dx = ((delayed[i] - *x) / p.sections[i].tau_spool * h)
                 .clamp(-p.spool_rate * h, p.spool_rate * h);
             *x += dx;
         }
-        let forces = self.forces();
+        let (forces, masses) = match p.cylinder {
+            CylinderModel::Lag { .. } => (self.forces(), [0.0; 3]),
+            CylinderModel::Compressible(_) => self.forces_and_masses(),
+        };
+        let p = &self.p;
 
         // Demand and load pressure of each section.
         let mut demand = [0.0; 3];
@@ -436,7 +584,14 @@ impl Plant {
             let x = self.spool[i];
             let (lo, hi) = self.kin.stroke(i);
             let at_stop = (x > 0.0 && self.s[i] >= hi) || (x < 0.0 && self.s[i] <= lo);
-            let flow = p.section_flow(i, x, at_stop, forces[i]);
+            let flow = match p.cylinder {
+                CylinderModel::Lag { .. } => p.section_flow(i, x, at_stop, forces[i]),
+                CylinderModel::Compressible(_) => {
+                    let (pa, pb) = self.chambers[i];
+                    let p_in = if x > 0.0 { pa } else { pb };
+                    p.section_flow_at(i, x, at_stop, p_in / BAR)
+                }
+            };
             open[i] = flow.open;
             demand[i] = flow.demand;
             p_ls = p_ls.max(flow.load_pressure);
@@ -448,50 +603,92 @@ impl Plant {
         let q_lim = hydraulics::pump_limit(p.pump_max, p.power_limit, p_pump_target);
         self.pump_flow += (total.min(q_lim) - self.pump_flow) * h / p.tau_pump;
         let sharing = hydraulics::flow_sharing(total, self.pump_flow, p.dp_margin);
+        let meter_in = [0, 1, 2].map(|i| sharing.share * demand[i]);
 
-        // Cylinder velocity targets and first-order lag; end stops absorb the motion.
-        for i in 0..3 {
-            let mut v_star = p.section_speed(
-                i,
-                self.spool[i],
-                sharing.share * demand[i],
-                forces[i],
-                open[i],
-            );
-            let (lo, hi) = self.kin.stroke(i);
-            if (self.s[i] >= hi && v_star > 0.0) || (self.s[i] <= lo && v_star < 0.0) {
-                v_star = 0.0;
-            }
-            let acc = (v_star - self.v[i]) / p.tau_cyl;
-            self.v[i] += acc * h;
-            self.a[i] = acc;
-            self.s[i] += self.v[i] * h;
-            if self.s[i] >= hi {
-                self.s[i] = hi;
-                if self.v[i] > 0.0 {
-                    self.v[i] = 0.0;
-                    self.a[i] = 0.0;
+        match &p.cylinder {
+            CylinderModel::Lag { tau_s } => {
+                // Cylinder velocity targets and first-order lag; end stops absorb the motion.
+                for i in 0..3 {
+                    let mut v_star =
+                        p.section_speed(i, self.spool[i], meter_in[i], forces[i], open[i]);
+                    let (lo, hi) = self.kin.stroke(i);
+                    if (self.s[i] >= hi && v_star > 0.0) || (self.s[i] <= lo && v_star < 0.0) {
+                        v_star = 0.0;
+                    }
+                    let acc = (v_star - self.v[i]) / tau_s;
+                    self.v[i] += acc * h;
+                    self.a[i] = acc;
+                    self.s[i] += self.v[i] * h;
+                    if self.s[i] >= hi {
+                        self.s[i] = hi;
+                        if self.v[i] > 0.0 {
+                            self.v[i] = 0.0;
+                            self.a[i] = 0.0;
+                        }
+                    } else if self.s[i] <= lo {
+                        self.s[i] = lo;
+                        if self.v[i] < 0.0 {
+                            self.v[i] = 0.0;
+                            self.a[i] = 0.0;
+                        }
+                    }
                 }
-            } else if self.s[i] <= lo {
-                self.s[i] = lo;
-                if self.v[i] < 0.0 {
-                    self.v[i] = 0.0;
-                    self.a[i] = 0.0;
+            }
+            CylinderModel::Compressible(cyl) => {
+                let dt = h / self.substeps as f64;
+                for i in 0..3 {
+                    let x = self.spool[i];
+                    let drive = Drive {
+                        dir: if open[i] > 0.0 { x.signum() } else { 0.0 },
+                        q_in: meter_in[i],
+                        g_out: Drive::orifice(p.sections[i].k_out, open[i]),
+                        force: forces[i],
+                        mass: masses[i],
+                    };
+                    let (p_a, p_b) = self.chambers[i];
+                    let mut st = CylinderState {
+                        s: self.s[i],
+                        v: self.v[i],
+                        a: self.a[i],
+                        p_a,
+                        p_b,
+                    };
+                    let v0 = st.v;
+                    for _ in 0..self.substeps {
+                        cyl[i].step(&mut st, &drive, dt);
+                    }
+                    self.s[i] = st.s;
+                    self.v[i] = st.v;
+                    // The mean acceleration over h (the substeps' last one would be noisier).
+                    self.a[i] = if self.substeps == 1 {
+                        st.a
+                    } else {
+                        (st.v - v0) / h
+                    };
+                    self.chambers[i] = (st.p_a, st.p_b);
+                    self.drive[i] = drive;
                 }
             }
         }
         self.steps += 1;
-        self.record(forces, sharing, total, p_ls);
+        self.record(forces, sharing, total, p_ls, meter_in);
     }
 
     /// Recompute the cached truth at the current state without stepping (after a reset).
     fn evaluate(&mut self) {
         let forces = self.forces();
         let sharing = hydraulics::flow_sharing(0.0, self.pump_flow, self.p.dp_margin);
-        self.record(forces, sharing, 0.0, self.p.back_pressure);
+        self.record(forces, sharing, 0.0, self.p.back_pressure, [0.0; 3]);
     }
 
-    fn record(&mut self, forces: [f64; 3], sharing: hydraulics::Sharing, total: f64, p_ls: f64) {
+    fn record(
+        &mut self,
+        forces: [f64; 3],
+        sharing: hydraulics::Sharing,
+        total: f64,
+        p_ls: f64,
+        meter_in: [f64; 3],
+    ) {
         let p = &self.p;
         let mut t = Truth {
             time: self.time(),
@@ -505,6 +702,7 @@ impl Plant {
             share: sharing.share,
             spool: self.spool,
             gravity_force: forces,
+            meter_in,
             p_a: [0.0; 3],
             p_b: [0.0; 3],
             p_pump: p_ls + sharing.dp_sys,
@@ -512,8 +710,17 @@ impl Plant {
         };
         for i in 0..3 {
             let sec = &p.sections[i];
-            let (mut pa, mut pb) =
-                hydraulics::chamber_pressures(forces[i], sec.area_a, sec.area_b, p.back_pressure);
+            let (mut pa, mut pb) = match p.cylinder {
+                CylinderModel::Lag { .. } => hydraulics::chamber_pressures(
+                    forces[i],
+                    sec.area_a,
+                    sec.area_b,
+                    p.back_pressure,
+                ),
+                CylinderModel::Compressible(_) => {
+                    (self.chambers[i].0 / BAR, self.chambers[i].1 / BAR)
+                }
+            };
             let (lo, hi) = self.kin.stroke(i);
             // Dead-headed against an end stop, the inlet chamber sees the LS relief.
             if self.spool[i] > p.overlap && self.s[i] >= hi {
@@ -539,10 +746,38 @@ impl Plant {
         self.last
     }
 
+    /// The oil-spring mode of each compressible cylinder, linearised at the current state and
+    /// the last step's valve opening, flow and load (evaluation only; `None` with the lag
+    /// model, before the first step, or where the mode is not oscillatory).
+    pub fn cylinder_modes(&self) -> [Option<Oscillation>; 3] {
+        match &self.p.cylinder {
+            CylinderModel::Lag { .. } => [None; 3],
+            CylinderModel::Compressible(c) => [0, 1, 2].map(|i| {
+                if self.steps == 0 {
+                    return None;
+                }
+                let st = CylinderState {
+                    s: self.s[i],
+                    v: self.v[i],
+                    a: self.a[i],
+                    p_a: self.chambers[i].0,
+                    p_b: self.chambers[i].1,
+                };
+                c[i].mode(&st, &self.drive[i])
+            }),
+        }
+    }
+
+    /// Effective mass [kg] each cylinder moves at the current pose and payload (evaluation only).
+    pub fn effective_masses(&self) -> [f64; 3] {
+        self.forces_and_masses().1
+    }
+
     /// The plant's static forward map (evaluation only): steady speed [m/s] of cylinder `i`
     /// moving alone at pose `s` under command `u_percent` once spool, pump and cylinder have
-    /// settled, with the unit's own payload and no external load. Inverting it along `u` gives the true inverse a model learns; inside the dead
-    /// band the speed is 0 for a range of commands.
+    /// settled, with the unit's own payload and no external load. Inverting it along `u` gives
+    /// the true inverse a model learns; inside the dead band the speed is 0 for a range of
+    /// commands. With valve hysteresis, the command is taken as approached from 0.
     pub fn steady_speed(&self, i: usize, u_percent: f64, s: [f64; 3]) -> f64 {
         let p = &self.p;
         let i = i.min(2);
@@ -551,25 +786,74 @@ impl Plant {
         } else {
             0.0
         };
-        let x = hydraulics::shape_command(
+        let sec = &p.sections[i];
+        let mut x = hydraulics::shape_command(
             u,
-            p.sections[i].deadband,
+            if u < 0.0 {
+                sec.deadband_retract
+            } else {
+                sec.deadband
+            },
             p.spool_start,
             p.curve_exponent,
             p.k_max,
         );
+        if p.spool_hysteresis > 0.0 {
+            let mut from_rest = 0.0;
+            x = hydraulics::play(&mut from_rest, x, p.spool_hysteresis);
+        }
         let force = self.kin.gravity_forces(s, p.payload_kg)[i];
-        let flow = p.section_flow(i, x, false, force);
-        let p_ls = p.back_pressure.max(flow.load_pressure);
-        let q_lim = hydraulics::pump_limit(
-            p.pump_max,
-            p.power_limit,
-            (p_ls + p.dp_margin).min(p.relief),
-        );
         // Settled pump: it delivers min(demand, limit), shared as in `step`.
-        let sharing = hydraulics::flow_sharing(flow.demand, flow.demand.min(q_lim), p.dp_margin);
-        p.section_speed(i, x, sharing.share * flow.demand, force, flow.open)
+        let settled = |flow: SectionFlow| {
+            let p_ls = p.back_pressure.max(flow.load_pressure);
+            let q_lim = hydraulics::pump_limit(
+                p.pump_max,
+                p.power_limit,
+                (p_ls + p.dp_margin).min(p.relief),
+            );
+            hydraulics::flow_sharing(flow.demand, flow.demand.min(q_lim), p.dp_margin).share
+                * flow.demand
+        };
+        match &p.cylinder {
+            CylinderModel::Lag { .. } => {
+                let flow = p.section_flow(i, x, false, force);
+                p.section_speed(i, x, settled(flow), force, flow.open)
+            }
+            CylinderModel::Compressible(c) => {
+                let open = hydraulics::opening(x, p.overlap, p.kappa);
+                let dir = if open > 0.0 { x.signum() } else { 0.0 };
+                c[i].steady_speed(
+                    dir,
+                    |p_in| settled(p.section_flow_at(i, x, false, p_in / BAR)),
+                    Drive::orifice(sec.k_out, open),
+                    force,
+                )
+            }
+        }
     }
+}
+
+/// Substeps per h that keep ω·dt ≤ [`MAX_OMEGA_DT`] for the stiffest oil-spring mode: the
+/// closed-chamber ω = √(k/m) over a grid of the stroke box (unladen, the lightest).
+fn substeps_for(c: &[CylinderDynamics; 3], kin: &Kinematics) -> u32 {
+    const N: usize = 5;
+    let grid = |i: usize, k: usize| {
+        let (lo, hi) = kin.stroke(i);
+        lo + (hi - lo) * k as f64 / (N - 1) as f64
+    };
+    let mut omega_max: f64 = 0.0;
+    for a in 0..N {
+        for b in 0..N {
+            for d in 0..N {
+                let s = [grid(0, a), grid(1, b), grid(2, d)];
+                let m = kin.effective_masses(s, 0.0);
+                for i in 0..3 {
+                    omega_max = omega_max.max((c[i].stiffness(s[i]) / m[i]).sqrt());
+                }
+            }
+        }
+    }
+    ((omega_max * STEP / MAX_OMEGA_DT).ceil() as u32).clamp(1, 100)
 }
 
 #[cfg(test)]
