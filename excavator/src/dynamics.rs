@@ -223,8 +223,9 @@ impl CylinderDynamics {
     }
 
     /// The oil-spring mode linearised at state `st` under drive `d` (compensated inlet flow as
-    /// an ideal source, outlet orifice conductance g/(2√(p − p_T)), viscous and Stribeck slope
-    /// of the friction; Coulomb friction is a constant there). `None` if it is not oscillatory.
+    /// an ideal source, outlet orifice conductance g/(2√(p − p_T)), a chamber at the tank
+    /// pressure held there by its make-up valve, viscous and Stribeck slope of the friction;
+    /// Coulomb friction is a constant there). `None` if it is not oscillatory.
     pub fn mode(&self, st: &CylinderState, d: &Drive) -> Option<Oscillation> {
         let (va, vb) = self.volumes(st.s);
         let (ra, rb) = (self.bulk_modulus / va, self.bulk_modulus / vb);
@@ -237,6 +238,17 @@ impl CylinderDynamics {
         } else {
             (0.0, 0.0)
         };
+        // A chamber held at the tank by its make-up valve (an overrunning load draws more than
+        // its inlet delivers) has no spring: pin its pressure (a pole far beyond the mode).
+        let (qa, qb) = if d.dir > 0.0 {
+            (d.q_in, 0.0)
+        } else if d.dir < 0.0 {
+            (0.0, d.q_in)
+        } else {
+            (0.0, 0.0)
+        };
+        let pinned_a = st.p_a <= self.p_tank && qa - self.area_a * st.v < 0.0;
+        let pinned_b = st.p_b <= self.p_tank && qb + self.area_b * st.v < 0.0;
         let fr = &self.friction;
         let h = 1e-6;
         let slope = if st.v != 0.0 {
@@ -248,13 +260,22 @@ impl CylinderDynamics {
         // Pressures in units of σ Pa balance the matrix (raw, its entries span 16 decades and
         // the eigenvalues lose digits).
         let sigma = (ra.max(rb) * m).sqrt();
+        let row = |pinned: bool, r: f64, c: f64, a: f64| {
+            if pinned {
+                (-1e9, 0.0)
+            } else {
+                (-r * c, r * a / sigma)
+            }
+        };
+        let (jaa, jav) = row(pinned_a, ra, ca, -self.area_a);
+        let (jbb, jbv) = row(pinned_b, rb, cb, self.area_b);
         let jac = Matrix3::new(
-            -ra * ca,
+            jaa,
             0.0,
-            -ra * self.area_a / sigma,
+            jav,
             0.0,
-            -rb * cb,
-            rb * self.area_b / sigma,
+            jbb,
+            jbv,
             self.area_a * sigma / m,
             -self.area_b * sigma / m,
             -slope / m,
