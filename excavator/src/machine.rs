@@ -837,6 +837,55 @@ mod tests {
         assert_eq!(key_of(e), "geometry.bucket_linkage");
     }
 
+    const XCAV14: &str = include_str!("../../configs/machines/xcav14.toml");
+
+    fn with14(replace: &str, by: &str) -> Result<MachineConfig, MachineError> {
+        let text = XCAV14.replacen(replace, by, 1);
+        assert_ne!(text, XCAV14, "replacement `{replace}` not found");
+        MachineConfig::from_toml_str(&text, "test.toml")
+    }
+
+    #[test]
+    fn optional_dynamics_are_validated_by_key() {
+        MachineConfig::from_toml_str(XCAV14, "xcav14.toml").unwrap();
+        let e = with14("bulk_modulus_bar = 8000.0", "bulk_modulus_bar = 0.0").unwrap_err();
+        assert_eq!(key_of(e), "capacitance.bulk_modulus_bar");
+        let e = with14("hose_volume_b_l = [2.5,", "hose_volume_b_l = [0.0,").unwrap_err();
+        assert_eq!(key_of(e), "capacitance.hose_volume_b_l[0]");
+        let e = with14("stiction_kn = [7.5,", "stiction_kn = [4.0,").unwrap_err();
+        assert_eq!(key_of(e), "friction.stiction_kn[0]");
+        let e = with14("stribeck_m_s = 0.01", "stribeck_m_s = nan").unwrap_err();
+        assert_eq!(key_of(e), "friction.stribeck_m_s");
+        let e = with14("viscous_kn_s_per_m = [30.0,", "viscous_kn_s_per_m = [-1.0,").unwrap_err();
+        assert_eq!(key_of(e), "friction.viscous_kn_s_per_m[0]");
+        let e = with14("spool_hysteresis = 0.04", "spool_hysteresis = 0.3").unwrap_err();
+        assert_eq!(key_of(e), "hydraulics.spool_hysteresis");
+        let e = with14("deadband_retract = 0.10", "deadband_retract = 0.99").unwrap_err();
+        assert_eq!(key_of(e), "modes.normal.deadband_retract");
+    }
+
+    #[test]
+    fn lag_and_capacitance_exclude_each_other() {
+        // Both: the lag would be silently ignored.
+        let e = with14(
+            "dp_margin_bar = 22.0",
+            "dp_margin_bar = 22.0\ncylinder_time_constant_s = 0.04",
+        )
+        .unwrap_err();
+        assert_eq!(key_of(e), "hydraulics.cylinder_time_constant_s");
+        // Neither: no cylinder model.
+        let e = with("cylinder_time_constant_s = 0.04", "").unwrap_err();
+        assert_eq!(key_of(e), "hydraulics.cylinder_time_constant_s");
+        // Friction needs the force balance of the capacitance model.
+        let e = with(
+            "[sensors]",
+            "[friction]\ncoulomb_kn = [1.0, 1.0, 1.0]\nstiction_kn = [1.0, 1.0, 1.0]\n\
+             viscous_kn_s_per_m = [0.0, 0.0, 0.0]\nstribeck_m_s = 0.01\n\n[sensors]",
+        )
+        .unwrap_err();
+        assert_eq!(key_of(e), "friction");
+    }
+
     #[test]
     fn mode_round_trips() {
         assert_eq!("power".parse::<Mode>(), Ok(Mode::Power));

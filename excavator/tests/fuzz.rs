@@ -23,6 +23,7 @@ fn machine_texts() -> Vec<Vec<u8>> {
     [
         "configs/machines/xcav11.toml",
         "configs/machines/xcav12.toml",
+        "configs/machines/xcav14.toml",
     ]
     .iter()
     .map(|p| std::fs::read(repo(p)).unwrap_or_else(|e| panic!("{p}: {e}")))

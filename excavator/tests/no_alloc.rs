@@ -1,4 +1,5 @@
-//! The per-tick paths must not allocate: plant step/advance/apply/measure/truth, the causal
+//! The per-tick paths must not allocate: plant step/advance/apply/measure/truth (the lag model
+//! and the compressible one of xcav14, with its linearised modes), the causal
 //! estimator, the Δp low-pass, trajectory sampling, excitation sampling and the workspace guard.
 #![allow(clippy::needless_range_loop)]
 use excavator::*;
@@ -12,6 +13,12 @@ use testkit::count_allocations as counted;
 fn tick_paths_do_not_allocate() {
     let cfg = MachineConfig::default_machine();
     let mut plant = Plant::new(&cfg, Mode::Normal, 1).unwrap();
+    // The held-out machine steps compressible cylinders with friction, hysteresis and substeps.
+    let held_out = MachineConfig::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/machines/xcav14.toml"),
+    )
+    .unwrap();
+    let mut plant14 = Plant::new(&held_out, Mode::Power, 1).unwrap();
     let kin = Kinematics::new(&cfg);
     let start = plant.truth().s;
     let traj = Trajectory::plan(&TaskConfig::default_leveling(), &kin, start).unwrap();
@@ -63,6 +70,11 @@ fn tick_paths_do_not_allocate() {
             plant.apply([u[0] + 0.0 * u2[0], u[1], u[2]]);
             plant.advance(0.01);
             plant.step();
+            let m14 = plant14.measure();
+            plant14.apply(guard.filter(m14.s, aprbs.sample(t)));
+            plant14.advance(0.01);
+            let modes = plant14.cylinder_modes();
+            acc += modes[0].map_or(0.0, |m| m.frequency_hz) + plant14.truth().p_a[0];
             let tr = plant.truth();
             for (i, e) in est.iter_mut().enumerate() {
                 let (v, a) = e.update(m.s[i]);
