@@ -42,7 +42,8 @@ impl FrictionParams {
     /// F_C + (F_S − F_C)·exp(−(v/v_S)²) + b·|v|.
     pub fn sliding(&self, v: f64) -> f64 {
         let m = v.abs();
-        let stribeck = if self.stiction > self.coulomb {
+        // Beyond 6 v_S the Stribeck term is below 2.4e-16 of its peak: skip the exp.
+        let stribeck = if self.stiction > self.coulomb && m < 6.0 * self.stribeck {
             (self.stiction - self.coulomb) * (-(m / self.stribeck).powi(2)).exp()
         } else {
             0.0

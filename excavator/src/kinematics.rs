@@ -624,10 +624,28 @@ impl Kinematics {
     /// the joint angles and moment arms (the plant's step needs both).
     pub fn gravity_and_masses(&self, s: [f64; 3], payload_kg: f64) -> ([f64; 3], [f64; 3]) {
         let (th, d) = self.angles_and_rates(s);
-        (
-            self.gravity_at(th, d, payload_kg),
-            self.masses_at(th, d, payload_kg),
-        )
+        let t12 = th[0] + th[1];
+        let dir = [th[0], t12, t12 + th[2]].map(|a| {
+            let (sin, cos) = a.sin_cos();
+            [cos, sin]
+        });
+        // Gravity as in `gravity_at`, from the same cosines.
+        let [l1, l2, l3] = self.l;
+        let x1 = l1 * dir[0][0];
+        let x2 = x1 + l2 * dir[1][0];
+        let com = [
+            self.mass.com[0] * x1,
+            x1 + self.mass.com[1] * l2 * dir[1][0],
+            x2 + self.mass.com[2] * l3 * dir[2][0],
+        ];
+        let m = [self.mass.m[0], self.mass.m[1], self.mass.m[2] + payload_kg];
+        let joint_x = [0.0, x1, x2];
+        let mut f = [0.0; 3];
+        for j in 0..3 {
+            let tau: f64 = (j..3).map(|k| m[k] * GRAVITY * (com[k] - joint_x[j])).sum();
+            f[j] = if d[j].abs() > 1e-9 { tau / d[j] } else { 0.0 };
+        }
+        (f, self.masses_from(dir, d, payload_kg))
     }
 
     /// Effective mass [kg] each cylinder drives with the other two held: I_j / (dL_j/dθ_j)²,
@@ -637,7 +655,9 @@ impl Kinematics {
     /// The inertial coupling between the cylinders (off-diagonal mass terms) is left out.
     pub fn effective_masses(&self, s: [f64; 3], payload_kg: f64) -> [f64; 3] {
         let (th, d) = self.angles_and_rates(s);
-        self.masses_at(th, d, payload_kg)
+        let t12 = th[0] + th[1];
+        let dir = [th[0], t12, t12 + th[2]].map(|a| [a.cos(), a.sin()]);
+        self.masses_from(dir, d, payload_kg)
     }
 
     /// Joint angles and cylinder moment arms at clamped lengths `s` (the bucket's moment arm
@@ -673,9 +693,9 @@ impl Kinematics {
         f
     }
 
-    fn masses_at(&self, th: [f64; 3], d: [f64; 3], payload_kg: f64) -> [f64; 3] {
-        let t12 = th[0] + th[1];
-        let dir = [th[0], t12, t12 + th[2]].map(|a| [a.cos(), a.sin()]);
+    /// Effective masses from the links' directions (cos, sin of their absolute angles) and
+    /// the cylinder moment arms `d`.
+    fn masses_from(&self, dir: [[f64; 2]; 3], d: [f64; 3], payload_kg: f64) -> [f64; 3] {
         let mut joint = [[0.0; 2]; 3];
         for j in 1..3 {
             joint[j] = [

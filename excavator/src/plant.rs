@@ -359,8 +359,8 @@ pub struct Plant {
 }
 
 /// Largest ω·dt of the oil-spring mode the semi-implicit integration is run at: its frequency
-/// is then off by (ω·dt)²/24 < 0.05 %.
-const MAX_OMEGA_DT: f64 = 0.1;
+/// is then off by (ω·dt)²/24 < 0.2 % (stable up to 2).
+const MAX_OMEGA_DT: f64 = 0.2;
 
 impl Plant {
     /// Plant with per-run randomisation drawn from `seed` and sensor noise seeded from it.
