@@ -308,6 +308,8 @@ fn steady_speed_is_where_the_simulation_settles() {
             CYLINDERS[i]
         );
         assert!(
+            // Measured 0.09–0.55 %: the oil compressed as the load changes along the motion
+            // (V/β·dp/dt) is not in the static map.
             (v - expected).abs() <= 1e-2 * expected.abs(),
             "{mode} cylinder {i}, u = {u}: simulated {v}, static {expected}"
         );
