@@ -792,6 +792,62 @@ mod tests {
         ));
     }
 
+    /// m_j = 2·KE / v_j² with KE from finite-difference motion of the link centres of mass and
+    /// the links' rotation when only cylinder j moves.
+    #[test]
+    fn effective_masses_match_kinetic_energy() {
+        let k = kin();
+        let payload = 120.0;
+        let com_and_angles = |s: [f64; 3]| {
+            let th = k.joint_angles_clamped(s);
+            let abs = [th[0], th[0] + th[1], th[0] + th[1] + th[2]];
+            let mut joint = [0.0f64; 2];
+            let mut out = [([0.0; 2], 0.0); 3];
+            for i in 0..3 {
+                let r = k.mass.com[i] * k.l[i];
+                out[i] = (
+                    [joint[0] + r * abs[i].cos(), joint[1] + r * abs[i].sin()],
+                    abs[i],
+                );
+                joint = [
+                    joint[0] + k.l[i] * abs[i].cos(),
+                    joint[1] + k.l[i] * abs[i].sin(),
+                ];
+            }
+            out
+        };
+        for s in [[2.0, 2.3, 1.7], [1.7, 2.8, 1.5], [2.4, 1.9, 2.0]] {
+            let m = k.effective_masses(s, payload);
+            let (g, m2) = k.gravity_and_masses(s, payload);
+            assert_eq!(m, m2);
+            let g0 = k.gravity_forces(s, payload);
+            for j in 0..3 {
+                assert!((g[j] - g0[j]).abs() <= 1e-9 * g0[j].abs().max(1.0));
+            }
+            for j in 0..3 {
+                let d = 1e-6;
+                let (mut a, mut b) = (s, s);
+                a[j] -= d;
+                b[j] += d;
+                let (ca, cb) = (com_and_angles(a), com_and_angles(b));
+                let mut e2 = 0.0;
+                for i in 0..3 {
+                    let mass = k.mass.m[i] + if i == 2 { payload } else { 0.0 };
+                    let dx = [cb[i].0[0] - ca[i].0[0], cb[i].0[1] - ca[i].0[1]];
+                    let rod = k.mass.m[i] * k.l[i] * k.l[i] / 12.0;
+                    e2 +=
+                        mass * (dx[0] * dx[0] + dx[1] * dx[1]) + rod * (cb[i].1 - ca[i].1).powi(2);
+                }
+                let expected = e2 / (2.0 * d).powi(2);
+                assert!(
+                    (m[j] - expected).abs() < 1e-5 * expected,
+                    "cylinder {j} at {s:?}: {} vs {expected}",
+                    m[j]
+                );
+            }
+        }
+    }
+
     #[test]
     fn gravity_loads_the_boom_in_push() {
         let k = kin();
