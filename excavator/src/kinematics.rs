@@ -616,7 +616,63 @@ impl Kinematics {
     /// Cylinder forces [N] needed to hold the links against gravity (positive = the cylinder
     /// pushes, so retracting it is an overrunning load), by virtual work F_i = τ_i / (dL_i/dθ_i).
     pub fn gravity_forces(&self, s: [f64; 3], payload_kg: f64) -> [f64; 3] {
+        let (th, d) = self.angles_and_rates(s);
+        self.gravity_at(th, d, payload_kg)
+    }
+
+    /// [`Kinematics::gravity_forces`] and [`Kinematics::effective_masses`] from one evaluation of
+    /// the joint angles and moment arms (the plant's step needs both).
+    pub fn gravity_and_masses(&self, s: [f64; 3], payload_kg: f64) -> ([f64; 3], [f64; 3]) {
+        let (th, d) = self.angles_and_rates(s);
+        let t12 = th[0] + th[1];
+        let dir = [th[0], t12, t12 + th[2]].map(|a| {
+            let (sin, cos) = a.sin_cos();
+            [cos, sin]
+        });
+        // Gravity as in `gravity_at`, from the same cosines.
+        let [l1, l2, l3] = self.l;
+        let x1 = l1 * dir[0][0];
+        let x2 = x1 + l2 * dir[1][0];
+        let com = [
+            self.mass.com[0] * x1,
+            x1 + self.mass.com[1] * l2 * dir[1][0],
+            x2 + self.mass.com[2] * l3 * dir[2][0],
+        ];
+        let m = [self.mass.m[0], self.mass.m[1], self.mass.m[2] + payload_kg];
+        let joint_x = [0.0, x1, x2];
+        let mut f = [0.0; 3];
+        for j in 0..3 {
+            let tau: f64 = (j..3).map(|k| m[k] * GRAVITY * (com[k] - joint_x[j])).sum();
+            f[j] = if d[j].abs() > 1e-9 { tau / d[j] } else { 0.0 };
+        }
+        (f, self.masses_from(dir, d, payload_kg))
+    }
+
+    /// Effective mass [kg] each cylinder drives with the other two held: I_j / (dL_j/dθ_j)²,
+    /// where I_j is the moment of inertia about joint j of the links beyond it. Each link is a
+    /// slender rod of its length (m·L²/12 about its centre of mass) with its mass at its centre of
+    /// mass as in [`Kinematics::gravity_forces`]; the payload is a point mass at the bucket's.
+    /// The inertial coupling between the cylinders (off-diagonal mass terms) is left out.
+    pub fn effective_masses(&self, s: [f64; 3], payload_kg: f64) -> [f64; 3] {
+        let (th, d) = self.angles_and_rates(s);
+        let t12 = th[0] + th[1];
+        let dir = [th[0], t12, t12 + th[2]].map(|a| [a.cos(), a.sin()]);
+        self.masses_from(dir, d, payload_kg)
+    }
+
+    /// Joint angles and cylinder moment arms at clamped lengths `s` (the bucket's moment arm
+    /// falls back to 1 where the four-bar cannot assemble).
+    fn angles_and_rates(&self, s: [f64; 3]) -> ([f64; 3], [f64; 3]) {
         let th = self.joint_angles_clamped(s);
+        let d = self.cylinder_rates(th).unwrap_or([
+            self.tri[0].rate(th[0]),
+            self.tri[1].rate(th[1]),
+            1.0,
+        ]);
+        (th, d)
+    }
+
+    fn gravity_at(&self, th: [f64; 3], d: [f64; 3], payload_kg: f64) -> [f64; 3] {
         let [l1, l2, l3] = self.l;
         let t12 = th[0] + th[1];
         let t123 = t12 + th[2];
@@ -630,16 +686,41 @@ impl Kinematics {
         let m = [self.mass.m[0], self.mass.m[1], self.mass.m[2] + payload_kg];
         let joint_x = [0.0, x1, x2];
         let mut f = [0.0; 3];
-        let d = self.cylinder_rates(th).unwrap_or([
-            self.tri[0].rate(th[0]),
-            self.tri[1].rate(th[1]),
-            1.0,
-        ]);
         for j in 0..3 {
             let tau: f64 = (j..3).map(|k| m[k] * GRAVITY * (com[k] - joint_x[j])).sum();
             f[j] = if d[j].abs() > 1e-9 { tau / d[j] } else { 0.0 };
         }
         f
+    }
+
+    /// Effective masses from the links' directions (cos, sin of their absolute angles) and
+    /// the cylinder moment arms `d`.
+    fn masses_from(&self, dir: [[f64; 2]; 3], d: [f64; 3], payload_kg: f64) -> [f64; 3] {
+        let mut joint = [[0.0; 2]; 3];
+        for j in 1..3 {
+            joint[j] = [
+                joint[j - 1][0] + self.l[j - 1] * dir[j - 1][0],
+                joint[j - 1][1] + self.l[j - 1] * dir[j - 1][1],
+            ];
+        }
+        let com = [0, 1, 2].map(|k| {
+            let r = self.mass.com[k] * self.l[k];
+            [joint[k][0] + r * dir[k][0], joint[k][1] + r * dir[k][1]]
+        });
+        let m = [self.mass.m[0], self.mass.m[1], self.mass.m[2] + payload_kg];
+        let mut out = [0.0; 3];
+        for j in 0..3 {
+            let inertia: f64 = (j..3)
+                .map(|k| {
+                    let r2 = (com[k][0] - joint[j][0]).powi(2) + (com[k][1] - joint[j][1]).powi(2);
+                    m[k] * r2 + self.mass.m[k] * self.l[k] * self.l[k] / 12.0
+                })
+                .sum();
+            // A moment arm of zero (toggle) would make the mass infinite; validation keeps the
+            // linkage away from it, the floor keeps the division finite regardless.
+            out[j] = inertia / d[j].abs().max(1e-3).powi(2);
+        }
+        out
     }
 }
 
@@ -709,6 +790,62 @@ mod tests {
             k.inverse(Pose::new(30.0, 0.0, 0.0)),
             Err(KinematicsError::Unreachable { .. })
         ));
+    }
+
+    /// m_j = 2·KE / v_j² with KE from finite-difference motion of the link centres of mass and
+    /// the links' rotation when only cylinder j moves.
+    #[test]
+    fn effective_masses_match_kinetic_energy() {
+        let k = kin();
+        let payload = 120.0;
+        let com_and_angles = |s: [f64; 3]| {
+            let th = k.joint_angles_clamped(s);
+            let abs = [th[0], th[0] + th[1], th[0] + th[1] + th[2]];
+            let mut joint = [0.0f64; 2];
+            let mut out = [([0.0; 2], 0.0); 3];
+            for i in 0..3 {
+                let r = k.mass.com[i] * k.l[i];
+                out[i] = (
+                    [joint[0] + r * abs[i].cos(), joint[1] + r * abs[i].sin()],
+                    abs[i],
+                );
+                joint = [
+                    joint[0] + k.l[i] * abs[i].cos(),
+                    joint[1] + k.l[i] * abs[i].sin(),
+                ];
+            }
+            out
+        };
+        for s in [[2.0, 2.3, 1.7], [1.7, 2.8, 1.5], [2.4, 1.9, 2.0]] {
+            let m = k.effective_masses(s, payload);
+            let (g, m2) = k.gravity_and_masses(s, payload);
+            assert_eq!(m, m2);
+            let g0 = k.gravity_forces(s, payload);
+            for j in 0..3 {
+                assert!((g[j] - g0[j]).abs() <= 1e-9 * g0[j].abs().max(1.0));
+            }
+            for j in 0..3 {
+                let d = 1e-6;
+                let (mut a, mut b) = (s, s);
+                a[j] -= d;
+                b[j] += d;
+                let (ca, cb) = (com_and_angles(a), com_and_angles(b));
+                let mut e2 = 0.0;
+                for i in 0..3 {
+                    let mass = k.mass.m[i] + if i == 2 { payload } else { 0.0 };
+                    let dx = [cb[i].0[0] - ca[i].0[0], cb[i].0[1] - ca[i].0[1]];
+                    let rod = k.mass.m[i] * k.l[i] * k.l[i] / 12.0;
+                    e2 +=
+                        mass * (dx[0] * dx[0] + dx[1] * dx[1]) + rod * (cb[i].1 - ca[i].1).powi(2);
+                }
+                let expected = e2 / (2.0 * d).powi(2);
+                assert!(
+                    (m[j] - expected).abs() < 1e-5 * expected,
+                    "cylinder {j} at {s:?}: {} vs {expected}",
+                    m[j]
+                );
+            }
+        }
     }
 
     #[test]
