@@ -34,6 +34,14 @@ pub struct ConformanceArgs {
     /// Clock modes to check.
     #[arg(long, default_value = "both", value_parser = ["both", "lockstep", "realtime"])]
     pub clock: String,
+    /// Lockstep: how long the plant waits for the probe after it left before dropping it [s]
+    /// (`run.barrier_timeout_s`; default: the stack's).
+    #[arg(long)]
+    pub barrier_timeout: Option<f64>,
+    /// How long the launcher waits for every process, the plant included, to report ready [s]
+    /// (`run.ready_timeout_s`; default: the stack's).
+    #[arg(long)]
+    pub ready_timeout: Option<f64>,
     /// Keep the stacks, recordings and logs in this folder (default: a temporary one, removed).
     #[arg(long)]
     pub keep: Option<PathBuf>,
@@ -52,6 +60,14 @@ pub fn run(a: ConformanceArgs) -> Result<ExitCode> {
             "--ticks {}: at least 200 ticks are needed for every check",
             a.ticks
         );
+    }
+    for (flag, v) in [
+        ("--barrier-timeout", a.barrier_timeout),
+        ("--ready-timeout", a.ready_timeout),
+    ] {
+        if let Some(v) = v.filter(|v| !(v.is_finite() && *v > 0.0 && *v < 1e6)) {
+            bail!("{flag} {v}: a positive number of seconds is needed");
+        }
     }
     let dir = match &a.keep {
         Some(d) => d.clone(),
@@ -112,6 +128,12 @@ fn stack_for(
     stack.record.path = Some(record.to_path_buf());
     stack.learner.checkpoint_dir = None;
     stack.learner.resume = false;
+    if let Some(t) = a.barrier_timeout {
+        stack.run.barrier_timeout_s = t;
+    }
+    if let Some(t) = a.ready_timeout {
+        stack.run.ready_timeout_s = t;
+    }
     let w = ticks / 3;
     let silent = 3 * stack.plant.stale_ticks + 20;
     let exit_at = lockstep.then_some(ticks * 3 / 4);
@@ -257,7 +279,9 @@ fn sigterm(a: &ConformanceArgs, dir: &Path, lockstep: bool) -> Result<Check> {
     let mut child = start(&stack, dir, &log_name, &name)?;
     let t0 = Instant::now();
     let mut plant_pid = None;
-    while plant_pid.is_none() && t0.elapsed() < Duration::from_secs(30) {
+    // The launcher gives up after the ready timeout; 10 s more for it to start everything.
+    let ready_wait = Duration::from_secs_f64(stack.run.ready_timeout_s + 10.0);
+    while plant_pid.is_none() && t0.elapsed() < ready_wait {
         if let Some(s) = statuses.recv_timeout(Duration::from_millis(100))? {
             if s.role.as_str() == "plant" && s.state == STATE_READY {
                 plant_pid = Some(s.pid);

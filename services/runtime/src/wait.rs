@@ -413,16 +413,22 @@ mod tests {
     }
 
     #[test]
-    fn lockstep_turns_deadline_into_block() {
+    fn lockstep_turns_deadline_and_after_into_block() {
         let d = WaitStrategy::Deadline {
             wake_early_us: 100,
             max_spin_us: 100,
         };
-        assert_eq!(
-            Waiter::new(d, 10_000_000, true).strategy(),
-            WaitStrategy::Block
-        );
-        assert_eq!(Waiter::new(d, 10_000_000, false).strategy(), d);
+        let a = WaitStrategy::After { delay_us: 500 };
+        for s in [d, a] {
+            assert_eq!(
+                Waiter::new(s, 10_000_000, true).strategy(),
+                WaitStrategy::Block
+            );
+            assert_eq!(Waiter::new(s, 10_000_000, false).strategy(), s);
+        }
+        // The others keep their strategy in lockstep.
+        let spin = WaitStrategy::Spin { max_spin_us: 300 };
+        assert_eq!(Waiter::new(spin, 10_000_000, true).strategy(), spin);
     }
 
     #[test]

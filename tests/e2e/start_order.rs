@@ -3,11 +3,11 @@
 //! created a service first with those settings joins the run; one that created it with
 //! iceoryx2's defaults makes the launcher fail naming the service and the setting.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
-use common::{run_xcav, text, TempDir};
+use crate::common::{run_xcav, text, TempDir};
 use iceoryx2::prelude::*;
 use shm_types::qos::ServiceQos;
 use shm_types::{PlantState, PLANT_STATE};

@@ -1,12 +1,12 @@
 //! `xcav run --foxglove`: a real WebSocket client, speaking the Foxglove protocol, subscribes to
 //! the plant state of a running realtime stack and receives its messages.
 
-mod common;
+use crate::common;
 
 use std::net::TcpListener;
 use std::time::{Duration, Instant};
 
-use common::{text, Launcher, TempDir};
+use crate::common::{text, Launcher, TempDir};
 use tungstenite::client::IntoClientRequest;
 use tungstenite::Message;
 

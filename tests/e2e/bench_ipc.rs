@@ -2,11 +2,11 @@
 //! number of samples, the JSON and the PNG are written, and nothing is left behind. Timing
 //! values are never asserted (they depend on the machine and its load).
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
-use common::{text, Launcher, TempDir};
+use crate::common::{text, Launcher, TempDir};
 
 const SAMPLES: u64 = 200;
 

@@ -3,11 +3,9 @@
 //! 0 and flag it, the learner refuses the readings, and the recording keeps the bad values in a
 //! form that our reader, the launcher's summary, `xcav report` and the JSON schema accept.
 
-mod common;
-
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 use shm_types::*;
 use xcav_recorder::Recording;
 

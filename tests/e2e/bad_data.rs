@@ -4,11 +4,11 @@
 //! clean run. Faults: soil resisting arm and bucket into the stall band, a boom stalled at
 //! relief, a faster task that saturates the pump, and a lasting payload change.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
-use common::{run_xcav, text, TempDir};
+use crate::common::{run_xcav, text, TempDir};
 
 #[test]
 fn after_each_fault_the_published_weights_predict_no_worse_than_golden() {

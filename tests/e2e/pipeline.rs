@@ -1,11 +1,9 @@
 //! The model pipeline: `xcav collect` (golden sample, normal mode) → `xcav train` → model files
 //! the controllers accept.
 
-mod common;
-
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 
 #[test]
 fn collect_then_train_produces_models_for_all_three_cylinders() {

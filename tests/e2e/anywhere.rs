@@ -2,11 +2,11 @@
 //! file and golden models come with the binary, and the outputs go to `./runs/` of the current
 //! directory.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
-use common::{text, Launcher, TempDir};
+use crate::common::{text, Launcher, TempDir};
 
 #[test]
 fn the_embedded_default_runs_in_an_empty_directory_and_writes_to_its_runs_folder() {

@@ -2,11 +2,11 @@
 //! run is the one `xcav latency` prints for its recording, and refused realtime settings are
 //! reported without stopping the stack.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
-use common::{leveling_stack, run_xcav, TempDir};
+use crate::common::{leveling_stack, run_xcav, TempDir};
 use xcav_latency::{LatencyReport, Unit};
 use xcav_recorder::Recording;
 
@@ -60,12 +60,15 @@ fn commands(rec: &Recording) -> Vec<Vec<(u64, u64)>> {
 
 #[test]
 fn every_wait_strategy_gives_the_same_lockstep_run() {
+    // `deadline` and `after` wait on a predicted period, which lockstep has not: there they
+    // are `block` (`xcav_runtime::wait`'s `lockstep_turns_deadline_and_after_into_block`), so
+    // running them here ran `block` twice more. Each delivers every tick in realtime
+    // (`services/runtime/tests/executor.rs`), and the default stack, which the realtime tests
+    // run, uses both.
     let strategies = [
         r#"{ strategy = "block" }"#,
         r#"{ strategy = "spin", max_spin_us = 300 }"#,
         r#"{ strategy = "spin-yield", max_spin_us = 300 }"#,
-        r#"{ strategy = "deadline" }"#,
-        r#"{ strategy = "after" }"#,
     ];
     let mut reference: Option<Vec<Vec<(u64, u64)>>> = None;
     for (i, wait) in strategies.iter().enumerate() {

@@ -1,11 +1,11 @@
 //! The introspection tools against a running realtime stack: `xcav domains`, `topics`, `echo`
 //! and `hz` see what the stack publishes, from outside it.
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 
-use common::{run_xcav, text, Launcher, TempDir};
+use crate::common::{run_xcav, text, Launcher, TempDir};
 use shm_types::{Message, PlantState, PLANT_STATE};
 
 fn json_lines(out: &std::process::Output) -> Vec<serde_json::Value> {

@@ -2,12 +2,10 @@
 //! holds the safe state, SIGKILL of each process kind stops the stack naming it, and a stack
 //! killed all at once leaves nothing a new stack in the same domain trips over.
 
-mod common;
-
 use std::time::{Duration, Instant};
 
-use common::*;
-use shm_types::{FAULT_STALE_COMMANDS, TICK_NONE};
+use crate::common::*;
+use shm_types::{FAULT_STALE_COMMANDS, N_CYLINDERS, TICK_NONE};
 use xcav_recorder::Recording;
 
 const LONG: Duration = Duration::from_secs(240);
@@ -120,11 +118,14 @@ fn a_stopped_controller_is_named_while_the_plant_holds_its_cylinder_safe() {
 
 #[test]
 fn a_stopped_learner_is_reported_and_the_run_goes_on() {
-    let (_dir, d, run) = realtime_run_with(
+    // Stopped once it has acknowledged ticks (the watchdog watches only participants that
+    // did; 1 s after start was too early on a loaded machine), 5 s before the end: beyond the
+    // hang timeout (2 s).
+    let (dir, d, run) = realtime_run_with(
         "sigstop_learner",
         8.0,
         "learner",
-        Duration::from_secs(1),
+        Duration::from_secs(3),
         libc::SIGSTOP,
     );
     let out = run.finish(LONG);
@@ -138,17 +139,52 @@ fn a_stopped_learner_is_reported_and_the_run_goes_on() {
         "{log}"
     );
     assert_no_processes_left(&d);
+
+    // What the stack did: the learner's acknowledgements stop for longer than the hang
+    // timeout, the plant runs every tick and every controller commands every one of them on
+    // the weights it had, none newer.
+    let rec = Recording::open(&dir.path("run.mcap")).expect("the recording is finalised");
+    assert_eq!(rec.states.len(), 800, "the plant ran its whole run");
+    let learner: Vec<u64> = rec
+        .acks
+        .iter()
+        .filter(|a| a.participant.as_str() == "learner")
+        .map(|a| a.header.tick)
+        .collect();
+    let hung_at = learner.windows(2).find(|w| w[1] > w[0] + 1).map_or(
+        *learner.last().expect("the learner acknowledged ticks"),
+        |w| w[0],
+    );
+    assert!(
+        hung_at + 200 < 800,
+        "the learner acknowledged up to tick {hung_at}: not stopped for the hang timeout"
+    );
+    for c in 0..N_CYLINDERS {
+        let cmds = &rec.commands[c];
+        assert_eq!(cmds.len(), 800, "cylinder {c}: a command every tick");
+        // Weights published before the stop may still be applied a few ticks later.
+        let settled: Vec<u64> = cmds
+            .iter()
+            .filter(|m| (hung_at + 20..hung_at + 200).contains(&m.header.tick))
+            .map(|m| m.weights_version)
+            .collect();
+        assert!(
+            settled.windows(2).all(|w| w[0] == w[1]),
+            "cylinder {c}: weights changed while the learner was stopped"
+        );
+    }
 }
 
 #[test]
 fn a_stopped_plant_is_named() {
-    let (_dir, d, run) = realtime_run_with(
+    let (dir, d, run) = realtime_run_with(
         "sigstop_plant",
         60.0,
         "plant",
         Duration::from_secs(3),
         libc::SIGSTOP,
     );
+    let stopped = Instant::now();
     let out = run.finish(LONG);
     let log = text(&out);
     assert!(!out.status.success(), "{log}");
@@ -156,12 +192,46 @@ fn a_stopped_plant_is_named() {
         log.contains("process `plant`") && log.contains("no state published"),
         "{log}"
     );
+    // Found after the hang timeout (2 s) plus shutdown, not at the run's end (60 s).
+    assert!(
+        stopped.elapsed() < Duration::from_secs(30),
+        "{:?}",
+        stopped.elapsed()
+    );
     assert_no_processes_left(&d);
+
+    // What happened: the states stop (without a gap before), every controller had answered
+    // the last one before the stop and none commanded a tick the plant never published. (When
+    // the launcher resumes the plant to stop it, it may publish one more state, which the
+    // controllers, stopping too, may not answer.)
+    let rec = Recording::open(&dir.path("run.mcap")).expect("the recording is finalised");
+    let last = rec
+        .states
+        .last()
+        .expect("states before the stop")
+        .header
+        .tick;
+    assert!(
+        (100..5000).contains(&last),
+        "the plant stopped at tick {last}"
+    );
+    assert!(rec
+        .states
+        .iter()
+        .enumerate()
+        .all(|(i, s)| s.header.tick == i as u64));
+    for c in 0..N_CYLINDERS {
+        let newest = rec.commands[c].last().expect("commands").header.tick;
+        assert!(
+            newest == last || newest + 1 == last,
+            "cylinder {c}: commanded up to tick {newest}, the last state is {last}"
+        );
+    }
 }
 
 #[test]
 fn sigkill_of_the_plant_planner_or_recorder_stops_the_stack_naming_it() {
-    // The controllers and the learner: tests/stack.rs.
+    // The controllers and the learner: tests/e2e/stack.rs.
     for name in ["plant", "planner", "recorder"] {
         let (dir, d, run) = realtime_run_with(
             &format!("kill_{name}"),
@@ -258,7 +328,8 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
 #[test]
 fn at_its_size_limit_the_recorder_stops_recording_and_the_stack_runs_on() {
     let dir = TempDir::new("rec_limit");
-    let stack = leveling_stack(&dir, "realtime", 20.0);
+    // Lockstep: the limit is in bytes, not time (20 s of plant time, a second of wall time).
+    let stack = leveling_stack(&dir, "lockstep", 20.0);
     let limit = xcav_stack::MIN_RECORD_BYTES;
     let toml = std::fs::read_to_string(&stack).unwrap().replacen(
         "[record]\n",

@@ -1,10 +1,10 @@
 //! End-to-end tests of the whole stack: real processes over iceoryx2, each test in its own domain.
 
-mod common;
+use crate::common;
 
 use std::time::Duration;
 
-use common::*;
+use crate::common::*;
 use shm_types::{FAULT_STALE_COMMANDS, N_CYLINDERS};
 use xcav_recorder::Recording;
 
@@ -211,28 +211,50 @@ fn realtime_run_keeps_its_deadline_grid_and_reports_what_the_recording_says() {
     assert!(out.status.success(), "realtime run failed:\n{log}");
     let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
     assert_eq!(rec.states.len(), 300, "3 s at 100 Hz");
-    // The deadlines are computed, not measured: exactly one period apart, and no tick starts
-    // before its deadline. How late ticks start is timing, reported but not asserted.
-    for w in rec.states.windows(2) {
+    // The deadlines are computed (one period apart); what is measured is when each tick was
+    // sampled (`t_origin_ns`) and which command each tick applied, and the counters the
+    // plant reports must be those measurements counted.
+    let period = 10_000_000u64;
+    let stale_ticks = 5; // plant.stale_ticks of the default stack
+    let mut lateness = Vec::new();
+    let (mut overruns, mut late_commands) = (0u64, 0u64);
+    for (i, s) in rec.states.iter().enumerate() {
+        let k = s.header.tick;
+        assert_eq!(k, i as u64, "one state per tick");
+        if i > 0 {
+            let prev = &rec.states[i - 1];
+            assert_eq!(s.t_deadline_ns - prev.t_deadline_ns, period, "tick {k}");
+            // Tick k - 1's selection, reported in state k: a command that is not for k - 1
+            // is late; none at all is late only after the start-up grace.
+            for t in s.cmd_tick_applied {
+                assert!(t == shm_types::TICK_NONE || t < k, "tick {k}: applied {t}");
+                if t != k - 1 && (t != shm_types::TICK_NONE || k - 1 >= stale_ticks) {
+                    late_commands += 1;
+                }
+            }
+        }
+        // No tick is sampled before its deadline; one sampled more than half a period after
+        // it is a missed deadline.
+        assert!(s.header.t_origin_ns >= s.t_deadline_ns, "tick {k}");
+        let late = s.header.t_origin_ns - s.t_deadline_ns;
+        overruns += u64::from(late > period / 2);
+        lateness.push(late);
         assert_eq!(
-            w[1].t_deadline_ns - w[0].t_deadline_ns,
-            10_000_000,
-            "tick {}",
-            w[1].header.tick
+            s.overruns, overruns,
+            "tick {k}: missed deadlines as measured"
         );
-        assert!(w[1].late_commands >= w[0].late_commands && w[1].overruns >= w[0].overruns);
-    }
-    for s in &rec.states {
-        assert!(
-            s.header.t_origin_ns >= s.t_deadline_ns,
-            "tick {}",
-            s.header.tick
+        assert_eq!(
+            s.late_commands, late_commands,
+            "tick {k}: late commands as applied"
         );
-        assert!(s
-            .cmd_tick_applied
-            .iter()
-            .all(|t| *t == shm_types::TICK_NONE || *t < s.header.tick));
     }
+    // On the grid: absolute deadlines keep a late tick from delaying the next. A plant that
+    // slept one period from each wake-up would drift by its wake-up latency every tick
+    // (40–60 µs here: a median of several ms over 300 ticks). Measured median: 0.4 µs with
+    // SCHED_FIFO; the bound leaves room for a loaded machine without it.
+    lateness.sort_unstable();
+    let median = lateness[lateness.len() / 2];
+    assert!(median < 1_000_000, "median sampling lateness {median} ns");
     let last = rec.states.last().expect("states");
     println!(
         "realtime 100 Hz, 300 ticks: late commands {}, missed deadlines {}",
@@ -375,13 +397,47 @@ fn killing_a_controller_stops_the_stack_naming_it_and_a_new_stack_starts_cleanly
         "the message names the dead process:\n{log}"
     );
     assert_no_processes_left(&d);
-    if let Ok(rec) = Recording::open(&dir.path("run.mcap")) {
-        let stale = rec
-            .states
-            .iter()
-            .filter(|s| s.faults & FAULT_STALE_COMMANDS != 0)
-            .count();
-        println!("states with stale-command safe state before the stop: {stale}");
+    // The recorder finalised the recording: the plant went on without the boom's commands,
+    // held it safe (flagged) from `stale_ticks` after its last command, and stopped soon.
+    let rec = Recording::open(&dir.path("run.mcap")).expect("the recording is finalised");
+    let last_cmd = rec.commands[0].last().expect("boom commands").header.tick;
+    let last_state = rec.states.last().expect("states").header.tick;
+    let stale_ticks = 5; // plant.stale_ticks of the default stack
+    let stale: Vec<u64> = rec
+        .states
+        .iter()
+        .filter(|s| s.faults & FAULT_STALE_COMMANDS != 0)
+        .map(|s| s.header.tick)
+        .collect();
+    println!(
+        "boom's last command at tick {last_cmd}, last state {last_state}, stale-flagged \
+         states {}",
+        stale.len()
+    );
+    assert!(
+        last_state < last_cmd + 300,
+        "the stack stopped {} ticks after the controller died",
+        last_state - last_cmd
+    );
+    // The command of tick j may serve until tick j + stale_ticks; the state after that
+    // reports it missing.
+    let expected: Vec<u64> = (last_cmd + stale_ticks + 2..=last_state).collect();
+    assert!(
+        stale.ends_with(&expected),
+        "stale-flagged states {stale:?}, expected every tick from {} to {last_state}",
+        last_cmd + stale_ticks + 2
+    );
+    for s in rec
+        .states
+        .iter()
+        .filter(|s| expected.contains(&s.header.tick))
+    {
+        assert_eq!(
+            s.cmd_tick_applied[0],
+            shm_types::TICK_NONE,
+            "tick {}",
+            s.header.tick
+        );
     }
     // Same domain again: stale resources of the killed node are cleaned, the stack runs.
     let stack = leveling_stack(&dir, "lockstep", 2.0);

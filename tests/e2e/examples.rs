@@ -1,14 +1,14 @@
 //! The examples of `examples/`, end to end. The C one needs a C compiler (`cc`). The Python ones
 //! need a `python3` with iceoryx2's Python bindings on `PATH` (`examples/requirements.txt`); CI
-//! provides it and runs them with `cargo test --workspace --release --test examples -- --ignored`.
+//! provides it and runs them with `cargo test --workspace --release --test e2e -- --ignored examples::`.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{run_xcav, text, Launcher, TempDir};
+use crate::common::{run_xcav, text, Launcher, TempDir};
 
 fn json_ticks(stdout: &[u8]) -> Vec<u64> {
     String::from_utf8_lossy(stdout)
@@ -129,11 +129,21 @@ fn the_rust_subscriber_prints_states_of_a_running_stack() {
 /// `examples/c-subscriber/README.md` gives the same command line.
 const C_LINK_LIBS: &str = "-lgcc_s -lutil -lrt -lpthread -lm -ldl -lc";
 
-/// Builds `libxcav_c.a` (cargo builds a static library only when asked for it) and compiles
-/// the C example against it, as its README does; returns the program.
+/// Finds `libxcav_c.a` and compiles the C example against it, as its README does; returns the
+/// program. Cargo is asked for the library with the feature set of `cargo test --workspace`
+/// (the library is built for `c-client/tests/api.rs`): `cargo build -p xcav-c` resolves other
+/// features and rebuilt iceoryx2 and half the dependency tree inside this test (minutes on a
+/// clean CI clone), where this is a no-op.
 fn c_subscriber(dir: &TempDir) -> PathBuf {
     let mut cargo = Command::new(env!("CARGO"));
-    cargo.args(["build", "-p", "xcav-c", "--message-format=json"]);
+    cargo.args([
+        "test",
+        "--workspace",
+        "--no-run",
+        "--test",
+        "api",
+        "--message-format=json",
+    ]);
     if !cfg!(debug_assertions) {
         cargo.arg("--release");
     }
@@ -142,7 +152,10 @@ fn c_subscriber(dir: &TempDir) -> PathBuf {
         .stderr(Stdio::inherit())
         .output()
         .expect("run cargo");
-    assert!(out.status.success(), "cargo build -p xcav-c failed");
+    assert!(
+        out.status.success(),
+        "cargo test --no-run --test api failed"
+    );
     let lib = String::from_utf8_lossy(&out.stdout)
         .lines()
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())

@@ -2,16 +2,31 @@
 //! kit rejects deliberately broken plants naming the point each breaks (`tests/bin/
 //! contract_plant.rs`: no staleness or bad-command handling, a tick gap, no READY).
 
-mod common;
-
 use std::time::Duration;
 
-use common::{run_xcav, text};
+use crate::common::{run_xcav, text};
 
 const TICKS: &str = "300";
 
+/// The probe leaves the lockstep run; the plant drops it after this [s] (the stack's default,
+/// 10 s, is sized for loaded machines in long runs; waiting it out proved nothing more).
+const BARRIER_TIMEOUT: &str = "2";
+
 fn conformance(plant: &[&str]) -> (bool, String) {
-    let mut args = vec!["conformance", "--ticks", TICKS, "--"];
+    conformance_with(&[], plant)
+}
+
+/// `xcav conformance` with extra kit options.
+fn conformance_with(options: &[&str], plant: &[&str]) -> (bool, String) {
+    let mut args = vec![
+        "conformance",
+        "--ticks",
+        TICKS,
+        "--barrier-timeout",
+        BARRIER_TIMEOUT,
+    ];
+    args.extend_from_slice(options);
+    args.push("--");
     args.extend_from_slice(plant);
     let out = run_xcav(&args, Duration::from_secs(600));
     (out.status.success(), text(&out))
@@ -93,11 +108,16 @@ fn a_plant_that_skips_a_tick_is_rejected_at_point_1() {
 
 #[test]
 fn a_plant_that_never_reports_ready_is_rejected_at_point_4() {
-    let (ok, log) = conformance(&broken("ready"));
+    // The launcher gives up on it after the ready timeout (the stack's 20 s, four times over).
+    let (ok, log) = conformance_with(&["--ready-timeout", "4"], &broken("ready"));
     assert!(!ok, "{log}");
     assert!(
         log.contains("✗ lockstep 4. the unchanged stack runs on the plant to its end"),
         "{log}"
     );
     assert!(log.contains("✗ realtime 4. stops cleanly"), "{log}");
+    assert!(
+        log.contains("processes not ready after 4 s: plant"),
+        "the launcher names the plant it waited for:\n{log}"
+    );
 }
