@@ -397,8 +397,12 @@ fn killing_a_controller_stops_the_stack_naming_it_and_a_new_stack_starts_cleanly
         "the message names the dead process:\n{log}"
     );
     assert_no_processes_left(&d);
-    // The recorder finalised the recording: the plant went on without the boom's commands,
-    // held it safe (flagged) from `stale_ticks` after its last command, and stopped soon.
+    // The recorder finalised the recording and the stack stopped soon after the boom's last
+    // command (measured: 2 ticks, so before any command went stale: the stale count this test
+    // printed was 0; the safe state of a silent controller is what
+    // `faults::a_stopped_controller_is_named_while_the_plant_holds_its_cylinder_safe` shows).
+    // Should the stop take longer, every tick from `stale_ticks` after the last command on
+    // must be flagged and hold the boom safe.
     let rec = Recording::open(&dir.path("run.mcap")).expect("the recording is finalised");
     let last_cmd = rec.commands[0].last().expect("boom commands").header.tick;
     let last_state = rec.states.last().expect("states").header.tick;
