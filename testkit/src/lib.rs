@@ -16,14 +16,17 @@
 //!
 //! [`fuzz`] holds what the crates' `tests/fuzz.rs` share: the case count, the mutations of real
 //! input files and the check that an error names its file. [`contract_section`] reads a
-//! section of the wire contract for the tests that check it against the code.
+//! section of the wire contract for the tests that check it against the code. [`Tmpfs`] is a
+//! small file system that fills, for full-disk tests.
 
 #![warn(missing_docs)]
 
 mod contract;
 pub mod fuzz;
+mod tmpfs;
 
 pub use contract::contract_section;
+pub use tmpfs::Tmpfs;
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;

@@ -3,17 +3,21 @@
 //! Messages are stored as JSON with a JSON-Schema per channel (generated from the contract types),
 //! so Foxglove can plot any field. Receiving runs on the main thread (one copy out of shared
 //! memory, JSON encoding); compression and file I/O run on a writer thread so a slow disk never
-//! stalls the receive loop. The file is written as `<out>.part` and renamed on a clean finish, so
-//! a crash never leaves a truncated file under the final name. Samples lost to buffer overflow are
-//! counted per topic and stored as MCAP metadata (`xcav.drops`).
+//! stalls the receive loop. The file is written as `<out>.part`, locked, and renamed on a clean
+//! finish, so a crash never leaves a truncated file under the final name; every complete chunk
+//! is on disk within [`FLUSH_EVERY`], so a killed recorder's `.part` can be recovered
+//! ([`recover`]), and a full disk still lets the file be finished (module `part`). Samples lost
+//! to buffer overflow are counted per topic and stored as MCAP metadata (`xcav.drops`).
 
 #![warn(missing_docs)]
 
+mod part;
 mod recording;
 mod writer;
 
-pub use recording::{Recording, RecordingError, Truncation};
-pub use writer::{run, RecorderArgs};
+pub use part::{in_use, part_path, recording_path, recover, PartError, Recovered};
+pub use recording::{Recording, RecordingError, Recovery, Truncation, TruncationReason};
+pub use writer::{run, RecorderArgs, FLUSH_EVERY};
 
 /// Every topic of the contract, in recording order.
 pub fn topics() -> Vec<String> {

@@ -62,20 +62,73 @@ pub struct Recording {
     /// Samples the recorder lost per topic (from the `xcav.drops` metadata); `None` when the
     /// file has none (a recorder that did not finish, or another writer).
     pub drops: Option<BTreeMap<String, u64>>,
-    /// Set when the recorder stopped recording at `record.max_bytes` (the `xcav.truncated`
-    /// metadata): the stack ran on, the file holds its beginning.
+    /// Set when the recorder stopped recording before the run ended (the `xcav.truncated`
+    /// metadata: `record.max_bytes`, a full disk): the stack ran on, the file holds its
+    /// beginning.
     pub truncated: Option<Truncation>,
+    /// Set when the recording was recovered from the `.part` a stopped recorder left (the
+    /// `xcav.recovered` metadata).
+    pub recovered: Option<Recovery>,
 }
 
 /// Where a recording was cut short.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Truncation {
-    /// The size limit [bytes].
-    pub max_bytes: u64,
+    /// Why.
+    pub reason: TruncationReason,
     /// Messages not recorded.
     pub left_out: u64,
     /// Log time of the first message left out [ns].
     pub at_log_time_ns: u64,
+}
+
+/// Why a recording was cut short.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TruncationReason {
+    /// `record.max_bytes` [bytes] was reached.
+    SizeLimit {
+        /// The limit [bytes].
+        max_bytes: u64,
+    },
+    /// The disk was full.
+    DiskFull,
+    /// Writing failed otherwise (the error).
+    WriteError(String),
+}
+
+impl std::fmt::Display for TruncationReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::SizeLimit { max_bytes } => write!(f, "record.max_bytes = {max_bytes} bytes"),
+            Self::DiskFull => write!(f, "a full disk"),
+            Self::WriteError(e) => write!(f, "a write error ({e})"),
+        }
+    }
+}
+
+/// How a recording was recovered.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Recovery {
+    /// What recovered it (`xcav recover`, the launcher, the next recorder).
+    pub by: String,
+    /// Bytes of an incomplete chunk left out.
+    pub dropped_bytes: u64,
+}
+
+/// A missing recording whose `.part` exists is named as such.
+fn with_part_hint(path: &Path, e: std::io::Error) -> std::io::Error {
+    let part = crate::part::part_path(path);
+    if e.kind() == std::io::ErrorKind::NotFound && part.exists() {
+        let live = crate::part::in_use(path).unwrap_or(false);
+        let what = if live {
+            "a live run is recording it"
+        } else {
+            "left unfinished by a stopped recorder: `xcav recover` finishes it"
+        };
+        std::io::Error::new(e.kind(), format!("{e}; {} exists ({what})", part.display()))
+    } else {
+        e
+    }
 }
 
 impl Recording {
@@ -83,16 +136,23 @@ impl Recording {
     pub fn open(path: &Path) -> Result<Self, RecordingError> {
         let bytes = std::fs::read(path).map_err(|source| RecordingError::Io {
             path: path.into(),
-            source,
+            source: with_part_hint(path, source),
         })?;
         let mcap_err = |e: mcap::McapError| RecordingError::Mcap {
             path: path.into(),
             reason: e.to_string(),
         };
         let mut rec = Recording::default();
-        check_chunks(&bytes).map_err(|reason| RecordingError::Mcap {
+        let notes = check_records(&bytes).map_err(|reason| RecordingError::Mcap {
             path: path.into(),
-            reason,
+            reason: if bytes.ends_with(mcap::MAGIC) {
+                reason
+            } else {
+                format!(
+                    "{reason}; it does not end like a finished recording (a recorder that was \
+                     killed, or is still writing, leaves `<file>.part`: `xcav recover` finishes it)"
+                )
+            },
         })?;
         let stream = mcap::MessageStream::new(&bytes).map_err(mcap_err)?;
         for msg in stream {
@@ -135,38 +195,61 @@ impl Recording {
                 }
             }
         }
-        if let Some(summary) = mcap::Summary::read(&bytes).map_err(mcap_err)? {
-            for idx in &summary.metadata_indexes {
-                let meta = mcap::read::metadata(&bytes, idx).map_err(mcap_err)?;
-                let count = |k: &str| -> Result<u64, RecordingError> {
-                    let v = meta.metadata.get(k).map_or("", String::as_str);
-                    v.parse().map_err(|_| RecordingError::Message {
-                        path: path.into(),
-                        topic: format!("metadata {}", meta.name),
-                        index: 0,
-                        reason: format!("`{k}` = `{v}` is not a count"),
-                    })
-                };
-                if meta.name == "xcav.truncated" {
+        // The notes are read from the data section, so a sealed recording (no summary) has
+        // them too.
+        for meta in notes {
+            let count = |k: &str| -> Result<u64, RecordingError> {
+                let v = meta.metadata.get(k).map_or("", String::as_str);
+                v.parse().map_err(|_| RecordingError::Message {
+                    path: path.into(),
+                    topic: format!("metadata {}", meta.name),
+                    index: 0,
+                    reason: format!("`{k}` = `{v}` is not a count"),
+                })
+            };
+            match meta.name.as_str() {
+                "xcav.truncated" => {
+                    let reason = match meta.metadata.get("reason").map(String::as_str) {
+                        Some("record.max_bytes") => TruncationReason::SizeLimit {
+                            max_bytes: count("max_bytes")?,
+                        },
+                        Some("disk full") => TruncationReason::DiskFull,
+                        Some(other) => TruncationReason::WriteError(other.to_string()),
+                        None => {
+                            return Err(RecordingError::Message {
+                                path: path.into(),
+                                topic: "metadata xcav.truncated".into(),
+                                index: 0,
+                                reason: "no `reason`".into(),
+                            })
+                        }
+                    };
                     rec.truncated = Some(Truncation {
-                        max_bytes: count("max_bytes")?,
+                        reason,
                         left_out: count("left_out")?,
                         at_log_time_ns: count("at_log_time_ns")?,
                     });
                 }
-                if meta.name == "xcav.drops" {
+                "xcav.recovered" => {
+                    rec.recovered = Some(Recovery {
+                        by: meta.metadata.get("by").cloned().unwrap_or_default(),
+                        dropped_bytes: count("dropped_bytes")?,
+                    });
+                }
+                "xcav.drops" => {
                     let mut drops = BTreeMap::new();
-                    for (k, v) in meta.metadata {
+                    for (k, v) in &meta.metadata {
                         let n = v.parse().map_err(|_| RecordingError::Message {
                             path: path.into(),
                             topic: "metadata xcav.drops".into(),
                             index: 0,
                             reason: format!("`{k}` = `{v}` is not a count"),
                         })?;
-                        drops.insert(k, n);
+                        drops.insert(k.clone(), n);
                     }
                     rec.drops = Some(drops);
                 }
+                _ => {}
             }
         }
         Ok(rec)
@@ -192,7 +275,8 @@ impl Recording {
             controls: self.controls.clone(),
             counts: self.counts.clone(),
             drops: self.drops.clone(),
-            truncated: self.truncated,
+            truncated: self.truncated.clone(),
+            recovered: self.recovered.clone(),
         }
     }
 
@@ -205,55 +289,67 @@ impl Recording {
 /// Largest uncompressed chunk accepted (the recorder writes at most 768 KiB).
 const MAX_CHUNK_BYTES: u64 = 1 << 30;
 
-/// Checks every chunk before `mcap` reads it: mcap 0.26 allocates whatever length a record
-/// inside a compressed chunk claims, so one corrupt byte aborted the process ("memory
-/// allocation of … bytes failed") instead of giving an error. Each chunk's uncompressed size
-/// must be plausible, its data must decompress to exactly that size, and every record inside
-/// must fit in it.
-fn check_chunks(bytes: &[u8]) -> Result<(), String> {
+/// Checks every record before `mcap` reads the file, and returns its metadata records.
+/// Chunks: mcap 0.26 allocates whatever length a record inside a compressed chunk claims, so
+/// one corrupt byte aborted the process ("memory allocation of … bytes failed") instead of
+/// giving an error.
+fn check_records(bytes: &[u8]) -> Result<Vec<mcap::records::Metadata>, String> {
+    let mut notes = Vec::new();
     for record in mcap::read::LinearReader::new(bytes).map_err(|e| e.to_string())? {
-        let record = record.map_err(|e| e.to_string())?;
-        let mcap::records::Record::Chunk { header, data } = record else {
-            continue;
-        };
-        let claimed = header.uncompressed_size;
-        let plausible = (data.len() as u64).saturating_mul(1000).max(1 << 20);
-        if claimed > MAX_CHUNK_BYTES.min(plausible) {
-            return Err(format!(
-                "a chunk claims {claimed} uncompressed bytes from {} compressed",
-                data.len()
-            ));
-        }
-        let content = match header.compression.as_str() {
-            "" => data.to_vec(),
-            "zstd" => zstd::bulk::decompress(&data, claimed as usize)
-                .map_err(|e| format!("a zstd chunk does not decompress: {e}"))?,
-            other => return Err(format!("chunk compression `{other}` is not supported")),
-        };
-        if content.len() as u64 != claimed {
-            return Err(format!(
-                "a chunk decompresses to {} bytes, its header says {claimed}",
-                content.len()
-            ));
-        }
-        // Records: opcode (1 byte), length (8 bytes, little endian), body.
-        let mut at = 0usize;
-        while at < content.len() {
-            let head = content
-                .get(at..at + 9)
-                .ok_or("a chunk ends inside a record header")?;
-            let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
-            let end = (at as u64 + 9).saturating_add(len);
-            if end > content.len() as u64 {
-                return Err(format!(
-                    "a record in a chunk claims {len} bytes, {} are left",
-                    content.len() - at - 9
-                ));
+        match record.map_err(|e| e.to_string())? {
+            mcap::records::Record::Chunk { header, data } => {
+                check_chunk(&header, &data)?;
             }
-            at = end as usize;
+            mcap::records::Record::Metadata(m) => notes.push(m),
+            _ => {}
         }
     }
-    Ok(())
+    Ok(notes)
+}
+
+/// A chunk's records, once checked: its uncompressed size is plausible, its data decompress
+/// to exactly that size with the CRC it names (unless 0), and every record inside fits in it.
+pub(crate) fn check_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
+    let claimed = header.uncompressed_size;
+    let plausible = (data.len() as u64).saturating_mul(1000).max(1 << 20);
+    if claimed > MAX_CHUNK_BYTES.min(plausible) {
+        return Err(format!(
+            "a chunk claims {claimed} uncompressed bytes from {} compressed",
+            data.len()
+        ));
+    }
+    let content = match header.compression.as_str() {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, claimed as usize)
+            .map_err(|e| format!("a zstd chunk does not decompress: {e}"))?,
+        other => return Err(format!("chunk compression `{other}` is not supported")),
+    };
+    if content.len() as u64 != claimed {
+        return Err(format!(
+            "a chunk decompresses to {} bytes, its header says {claimed}",
+            content.len()
+        ));
+    }
+    if header.uncompressed_crc != 0 && crc32fast::hash(&content) != header.uncompressed_crc {
+        return Err("a chunk's CRC does not match its content".into());
+    }
+    // Records: opcode (1 byte), length (8 bytes, little endian), body.
+    let mut at = 0usize;
+    while at < content.len() {
+        let head = content
+            .get(at..at + 9)
+            .ok_or("a chunk ends inside a record header")?;
+        let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        let end = (at as u64 + 9).saturating_add(len);
+        if end > content.len() as u64 {
+            return Err(format!(
+                "a record in a chunk claims {len} bytes, {} are left",
+                content.len() - at - 9
+            ));
+        }
+        at = end as usize;
+    }
+    Ok(content)
 }
 
 #[cfg(test)]
