@@ -1,6 +1,9 @@
 //! Faults during realtime runs: a hung process (SIGSTOP) is found and named while the plant
 //! holds the safe state, SIGKILL of each process kind stops the stack naming it, and a stack
-//! killed all at once leaves nothing a new stack in the same domain trips over.
+//! killed all at once leaves nothing a new stack in the same domain trips over. The recording
+//! survives them: a killed recorder's file is recovered with everything up to at most 1 s
+//! before the kill, a full disk leaves a finished file, and a second run cannot write a
+//! recording a live run writes.
 
 mod common;
 
@@ -11,6 +14,34 @@ use shm_types::{FAULT_STALE_COMMANDS, TICK_NONE};
 use xcav_recorder::Recording;
 
 const LONG: Duration = Duration::from_secs(240);
+
+/// CLOCK_MONOTONIC now [ns], the clock of the recorded stamps.
+fn monotonic_ns() -> u64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut t) };
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
+/// The recorded plant states are ticks 0, 1, 2, … and the last was sampled at most 1 s before
+/// `killed_ns` (the recorder's chunks reach the disk every 0.5 s).
+fn assert_recorded_until(rec: &Recording, killed_ns: u64) {
+    assert!(rec
+        .states
+        .iter()
+        .enumerate()
+        .all(|(i, s)| s.header.tick == i as u64));
+    let last = rec.states.last().expect("states recorded").header.t_origin_ns;
+    let lost_ms = killed_ns.saturating_sub(last) as f64 / 1e6;
+    eprintln!(
+        "recorded up to {lost_ms:.0} ms before the kill ({} states)",
+        rec.states.len()
+    );
+    assert!(lost_ms < 1000.0, "the last {lost_ms:.0} ms before the kill are lost");
+}
 
 /// A realtime leveling stack of `duration_s` in its own domain, started, with every process
 /// up; `signal` goes to process `name` `after` the learner (the last process) started.
@@ -170,6 +201,7 @@ fn sigkill_of_the_plant_planner_or_recorder_stops_the_stack_naming_it() {
             Duration::from_secs(2),
             libc::SIGKILL,
         );
+        let killed = monotonic_ns();
         let out = run.finish(LONG);
         let log = text(&out);
         assert!(!out.status.success(), "{name}:\n{log}");
@@ -178,9 +210,19 @@ fn sigkill_of_the_plant_planner_or_recorder_stops_the_stack_naming_it() {
             "{name}: the launcher names it:\n{log}"
         );
         assert_no_processes_left(&d);
-        if name != "recorder" {
-            let rec = Recording::open(&dir.path("run.mcap")).expect("the recorder finalised");
-            assert!(rec.states.len() > 50, "{name}: {} states", rec.states.len());
+        let rec = Recording::open(&dir.path("run.mcap")).expect("a readable recording");
+        assert!(rec.states.len() > 50, "{name}: {} states", rec.states.len());
+        if name == "recorder" {
+            // The launcher recovered what the killed recorder left.
+            assert!(
+                log.contains("the recorder did not finish") && log.contains("recovered"),
+                "{log}"
+            );
+            assert!(rec.recovered.is_some());
+            assert!(!dir.path("run.mcap.part").exists());
+            assert_recorded_until(&rec, killed);
+        } else {
+            assert!(rec.recovered.is_none(), "{name}: the recorder finalised it");
         }
     }
 }
@@ -221,8 +263,31 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
         // SAFETY: signalling processes this test started.
         unsafe { libc::kill(*pid as i32, libc::SIGKILL) };
     }
+    let killed = monotonic_ns();
     let _ = run.finish(LONG);
     assert_no_processes_left(&d);
+
+    // The killed recorder's `.part`: named by the tools, recovered by `xcav recover`.
+    let record = dir.path("run.mcap");
+    let record = record.to_str().expect("utf8");
+    let out = run_xcav(&["report", record], LONG);
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains("run.mcap.part exists") && log.contains("xcav recover"),
+        "{log}"
+    );
+    let out = run_xcav(&["recover", record], LONG);
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("recovered"), "{}", text(&out));
+    let recovered = Recording::open(&dir.path("run.mcap")).expect("recovered");
+    assert_recorded_until(&recovered, killed);
+    for tool in ["report", "latency"] {
+        let out = run_xcav(&[tool, record], LONG);
+        assert!(out.status.success(), "{tool}: {}", text(&out));
+    }
+    let report = text(&run_xcav(&["report", record], LONG));
+    assert!(report.contains("recording recovered by xcav recover"), "{report}");
     let left = domain_files(&d);
     assert!(
         !left.is_empty(),
@@ -247,6 +312,10 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
     assert_no_processes_left(&d);
     let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
     assert_eq!(rec.states.len(), 200);
+    // The recovered recording was not replaced: it is kept under the next number.
+    assert!(log.contains("kept it as") && log.contains("run.1.mcap"), "{log}");
+    let kept = Recording::open(&dir.path("run.1.mcap")).expect("the recovered one");
+    assert_eq!(kept.states.len(), recovered.states.len());
     assert_eq!(rec.total_drops(), Some(0));
     let after = domain_files(&d);
     assert!(
@@ -302,4 +371,85 @@ fn at_its_size_limit_the_recorder_stops_recording_and_the_stack_runs_on() {
         .iter()
         .enumerate()
         .all(|(i, s)| s.header.tick == i as u64));
+}
+
+#[test]
+fn a_full_disk_leaves_a_finished_recording_of_everything_before_it() {
+    let disk = 3u64 << 20;
+    let fs = testkit::Tmpfs::mount("full_disk", disk);
+    let dir = TempDir::new("full_disk");
+    // Lockstep, 60 s of plant time: far more than 3 MiB of recording in a few seconds.
+    let stack = leveling_stack(&dir, "lockstep", 60.0);
+    let record = fs.path().join("full.mcap");
+    let d = domain("full_disk");
+    let record_arg = record.to_str().expect("utf8");
+    let out = run_xcav(
+        &["run", stack.to_str().unwrap(), "--domain", &d, "--record", record_arg],
+        LONG,
+    );
+    let log = text(&out);
+    assert!(
+        log.contains("plant finished its run"),
+        "the stack ran on to the end:\n{log}"
+    );
+    assert!(log.contains("the disk is full"), "{log}");
+    assert!(
+        !out.status.success() && log.contains("recorder"),
+        "the recorder reports the full disk at the end:\n{log}"
+    );
+    assert!(
+        log.contains("recording truncated at a full disk"),
+        "the summary says so:\n{log}"
+    );
+    assert_no_processes_left(&d);
+    let size = std::fs::metadata(&record).expect("the recording").len();
+    let rec = Recording::open(&record).expect("a finished, readable MCAP");
+    let cut = rec.truncated.clone().expect("the truncation is noted");
+    assert_eq!(cut.reason, xcav_recorder::TruncationReason::DiskFull);
+    assert!(cut.left_out > 0);
+    assert_eq!(rec.total_drops(), Some(0), "drop counts still written");
+    // Everything from tick 0 up to the chunk that did not fit (1 MiB uncompressed, so at most
+    // about 0.2 MiB compressed are lost, plus the reserve).
+    assert!(rec
+        .states
+        .iter()
+        .enumerate()
+        .all(|(i, s)| s.header.tick == i as u64));
+    eprintln!(
+        "full disk: {size} of {disk} bytes, {} states, {} messages left out",
+        rec.states.len(),
+        cut.left_out
+    );
+    assert!(size > disk - (1 << 20), "{size} of {disk} bytes used");
+    assert!(rec.states.len() > 500, "{} states", rec.states.len());
+}
+
+#[test]
+fn a_recording_a_live_run_writes_is_refused_before_the_stack_starts() {
+    let dir = TempDir::new("rec_in_use");
+    let stack = leveling_stack(&dir, "realtime", 3.0);
+    let first = Launcher::start(&[
+        "run",
+        stack.to_str().unwrap(),
+        "--domain",
+        &domain("rec_in_use_a"),
+        "--quiet",
+    ]);
+    wait_for_process(&domain("rec_in_use_a"), "learner");
+    let d = domain("rec_in_use_b");
+    let started = Instant::now();
+    let out = run_xcav(&["run", stack.to_str().unwrap(), "--domain", &d], LONG);
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains("run.mcap is being recorded by a live run") && log.contains("run.mcap.part"),
+        "{log}"
+    );
+    assert!(!log.contains("stack running"), "refused before the stack starts:\n{log}");
+    assert!(started.elapsed() < Duration::from_secs(10));
+    assert_no_processes_left(&d);
+    let out = first.finish(LONG);
+    assert!(out.status.success(), "the first run is undisturbed:\n{}", text(&out));
+    let rec = Recording::open(&dir.path("run.mcap")).expect("its recording");
+    assert_eq!(rec.states.len(), 300);
 }

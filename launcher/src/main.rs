@@ -52,6 +52,13 @@ enum Cmd {
     },
     /// Per-hop latency of a recording: a table, JSON, and a PNG of the distributions.
     Latency(latency::LatencyArgs),
+    /// Finish the recording a killed recorder left as `FILE.part`: keep every complete chunk,
+    /// end the file there and install it as FILE (a recording already at FILE is kept as
+    /// FILE's `<stem>.<n>.<ext>`).
+    Recover {
+        /// The recording (`x.mcap` or `x.mcap.part`).
+        recording: PathBuf,
+    },
     /// The hardware conformance kit: run the stack on a plant command and check the contract.
     Conformance(conformance::ConformanceArgs),
     /// The kit's probe (started by `xcav conformance`).
@@ -105,6 +112,12 @@ fn main() -> ExitCode {
         Cmd::Evaluate(a) => evaluate::run(a),
         Cmd::Report { recording } => report::print(&recording).map(|_| ExitCode::SUCCESS),
         Cmd::Latency(a) => latency::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Recover { recording } => xcav_recorder::recover(&recording)
+            .map(|r| {
+                println!("{r}");
+                ExitCode::SUCCESS
+            })
+            .map_err(Into::into),
         Cmd::Conformance(a) => conformance::run(a),
         Cmd::ConformanceProbe(a) => conformance::run_probe(a).map(|_| ExitCode::SUCCESS),
         Cmd::Domains(a) => tools::domains(a).map(|_| ExitCode::SUCCESS),

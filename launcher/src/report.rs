@@ -48,8 +48,10 @@ pub struct Summary {
     pub overruns: u64,
     /// Samples the recorder lost.
     pub drops: Option<u64>,
-    /// Set when the recorder stopped at `record.max_bytes`.
+    /// Set when the recorder stopped early (`record.max_bytes`, a full disk).
     pub truncated: Option<xcav_recorder::Truncation>,
+    /// Set when the recording was recovered from a stopped recorder's `.part`.
+    pub recovered: Option<xcav_recorder::Recovery>,
     /// States that report a bad command applied as 0 (`FAULT_BAD_COMMAND`).
     pub bad_commands: usize,
     /// Boom, arm, bucket.
@@ -80,7 +82,8 @@ impl Summary {
             late_commands: last.map_or(0, |s| s.late_commands),
             overruns: last.map_or(0, |s| s.overruns),
             drops: rec.total_drops(),
-            truncated: rec.truncated,
+            truncated: rec.truncated.clone(),
+            recovered: rec.recovered.clone(),
             bad_commands: rec
                 .states
                 .iter()
@@ -167,9 +170,17 @@ impl fmt::Display for Summary {
         if let Some(t) = &self.truncated {
             writeln!(
                 f,
-                "recording truncated at record.max_bytes = {} bytes: {} later messages not \
-                 recorded; the figures below cover the recorded part only",
-                t.max_bytes, t.left_out
+                "recording truncated at {}: {} later messages not recorded; the figures below \
+                 cover the recorded part only",
+                t.reason, t.left_out
+            )?;
+        }
+        if let Some(r) = &self.recovered {
+            writeln!(
+                f,
+                "recording recovered by {} from the .part its stopped recorder left: it ends \
+                 where the recorder stopped ({} bytes of an incomplete chunk left out)",
+                r.by, r.dropped_bytes
             )?;
         }
         if self.bad_commands > 0 {

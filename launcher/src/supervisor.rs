@@ -44,6 +44,10 @@ pub struct LaunchOptions {
     /// Record to this MCAP file instead of the stack's `[record] path`.
     #[arg(long, alias = "out")]
     pub record: Option<PathBuf>,
+    /// Replace a finished recording at the recording path (default: it is kept as
+    /// `<stem>.<n>.<ext>`, the next free number).
+    #[arg(long)]
+    pub replace: bool,
     /// Run length [s], overriding `run.duration_s`.
     #[arg(long)]
     pub duration: Option<f64>,
@@ -357,9 +361,7 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
         .with_context(|| format!("writing {}", stack_file.display()))?;
     preflight(&stack, Path::new(source))?;
     if let Some(rec) = &stack.record.path {
-        if let Some(dir) = rec.parent() {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        }
+        prepare_recording(rec, o.replace)?;
     }
 
     let rt = Runtime::new(&domain, "launcher")?;
@@ -421,6 +423,9 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
     domain.remove_management_segment();
     let table = ProcessTable::of(&procs);
     let _ = std::fs::remove_dir_all(&run_dir);
+    if let Some(rec) = &stack.record.path {
+        recover_after_run(rec);
+    }
     let code = match outcome {
         Ok(Outcome::Finished) if failed.is_empty() => ExitCode::SUCCESS,
         Ok(Outcome::Finished) => {
@@ -451,6 +456,39 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
 enum Outcome {
     Finished,
     Interrupted,
+}
+
+/// Before a run: its recording is not one a live run writes (refused, by its lock), its folder
+/// exists, and with `--replace` a finished recording there is removed.
+fn prepare_recording(rec: &Path, replace: bool) -> Result<()> {
+    if xcav_recorder::in_use(rec)? {
+        return Err(xcav_recorder::PartError::InUse {
+            path: rec.into(),
+            part: xcav_recorder::part_path(rec),
+        }
+        .into());
+    }
+    if let Some(dir) = rec.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    if replace && rec.exists() {
+        std::fs::remove_file(rec).with_context(|| format!("replacing {}", rec.display()))?;
+        tracing::info!("removed the finished recording {} (--replace)", rec.display());
+    }
+    Ok(())
+}
+
+/// After a run: a `.part` its recorder did not finish (killed) is recovered under the
+/// recording's name, so the run's recording is readable at once.
+fn recover_after_run(rec: &Path) {
+    let part = xcav_recorder::part_path(rec);
+    if !part.exists() || xcav_recorder::in_use(rec).unwrap_or(true) {
+        return;
+    }
+    match xcav_recorder::recover(rec) {
+        Ok(r) => eprintln!("xcav: the recorder did not finish {}: {r}", part.display()),
+        Err(e) => eprintln!("xcav: cannot recover {}: {e}", part.display()),
+    }
 }
 
 /// Every cylinder has a process publishing its commands once all are ready, unless the stack

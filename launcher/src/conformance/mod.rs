@@ -169,6 +169,8 @@ fn start(stack: &Stack, dir: &Path, name: &str, domain: &str) -> Result<std::pro
             "--domain",
             domain,
             "--quiet",
+            // The kit's folder holds its latest runs.
+            "--replace",
         ])
         .stdout(Stdio::null())
         .stderr(log)

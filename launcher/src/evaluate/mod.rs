@@ -306,6 +306,8 @@ fn run_scenario(
     let opts = LaunchOptions {
         seed: Some(sc.seed),
         record: Some(record.clone()),
+        // The output folder holds the latest evaluation, not every earlier one.
+        replace: true,
         quiet: true,
         ..LaunchOptions::default()
     };

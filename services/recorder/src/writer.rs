@@ -840,4 +840,23 @@ mod tests {
         assert_eq!(last, 200);
         let _ = std::fs::remove_dir_all(&d);
     }
+
+    #[test]
+    fn a_part_left_by_a_killed_recorder_is_recovered_before_the_next_recording_starts() {
+        let d = temp("stale");
+        let out = d.join("run.mcap");
+        let (rx, drx) = feed(50);
+        let first = d.join("first.mcap");
+        write_loop(File::create(&first).unwrap(), infos(), rx, drx, None, FLUSH_EVERY).unwrap();
+        let bytes = std::fs::read(&first).unwrap();
+        // Its end is missing, and an older recording is at the name.
+        std::fs::write(part_path(&out), &bytes[..bytes.len() - 100]).unwrap();
+        std::fs::write(&out, b"older").unwrap();
+        let part = lock_part(&out).unwrap();
+        assert_eq!(part.len().unwrap(), 0, "a fresh .part for the new recording");
+        assert_eq!(prefix_len(&std::fs::read(&out).unwrap()), 50);
+        assert_eq!(std::fs::read(d.join("run.1.mcap")).unwrap(), b"older");
+        drop(part);
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }
