@@ -1,6 +1,7 @@
 //! The examples of `examples/`, end to end. The C one needs a C compiler (`cc`). The Python ones
-//! need a `python3` with iceoryx2's Python bindings on `PATH` (`examples/requirements.txt`); CI
-//! provides it and runs them with `cargo test --workspace --release --test examples -- --ignored`.
+//! need a `python3` with iceoryx2's Python bindings and the `mcap` reader on `PATH`
+//! (`examples/requirements.txt`); CI provides it and runs them with
+//! `cargo test --workspace --release --test examples -- --ignored`.
 
 mod common;
 
@@ -260,4 +261,47 @@ fn the_python_plant_passes_the_conformance_kit_and_runs_its_stack() {
     assert_eq!(rec.states.len(), 500);
     assert!(rec.states.iter().all(|s| s.mode == shm_types::MODE_UNKNOWN));
     common::assert_no_processes_left(&domain);
+}
+
+/// Reads a recording with the Python `mcap` reader; prints the plant states' ticks, one per line.
+const PYTHON_STATES: &str = r#"
+import sys, json
+from mcap.reader import make_reader
+with open(sys.argv[1], "rb") as f:
+    for _, channel, message in make_reader(f).iter_messages(topics=["xcav/plant/state"]):
+        print(json.loads(message.data)["header"]["tick"])
+"#;
+
+#[test]
+#[ignore = "needs python3 with mcap (examples/requirements.txt); CI runs it"]
+fn the_python_mcap_reader_reads_what_a_killed_recorder_left() {
+    let dir = TempDir::new("py-killed-recorder");
+    let domain = common::domain("py_killed_rec");
+    let stack = common::leveling_stack(&dir, "realtime", 30.0);
+    let run = Launcher::start(&["run", stack.to_str().unwrap(), "--domain", &domain]);
+    let pid = common::wait_for_process(&domain, "recorder");
+    common::wait_for_process(&domain, "learner");
+    std::thread::sleep(Duration::from_secs(2));
+    // SAFETY: signalling a process this test started.
+    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+    let out = run.finish(Duration::from_secs(120));
+    let log = text(&out);
+    assert!(log.contains("the recorder did not finish"), "{log}");
+    common::assert_no_processes_left(&domain);
+    let record = dir.path("run.mcap");
+    let out = Command::new("python3")
+        .args(["-c", PYTHON_STATES])
+        .arg(&record)
+        .output()
+        .expect("python3");
+    assert!(out.status.success(), "{}", text(&out));
+    let ticks: Vec<u64> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| l.parse().expect("a tick"))
+        .collect();
+    let rec = xcav_recorder::Recording::open(&record).expect("recording");
+    assert!(rec.recovered.is_some());
+    assert!(ticks.len() > 100, "{} states", ticks.len());
+    assert_eq!(ticks.len(), rec.states.len(), "both readers see the same states");
+    assert!(ticks.iter().enumerate().all(|(i, t)| *t == i as u64));
 }

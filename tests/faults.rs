@@ -353,7 +353,7 @@ fn at_its_size_limit_the_recorder_stops_recording_and_the_stack_runs_on() {
     let size = std::fs::metadata(&path).unwrap().len();
     assert!(size <= limit, "{size} bytes");
     let rec = Recording::open(&path).expect("a finished, readable MCAP");
-    let cut = rec.truncated.expect("truncation recorded");
+    let cut = rec.truncated.clone().expect("truncation recorded");
     assert!(cut.left_out > 0);
     assert_eq!(
         rec.total_drops(),
