@@ -302,6 +302,10 @@ fn the_python_mcap_reader_reads_what_a_killed_recorder_left() {
     let rec = xcav_recorder::Recording::open(&record).expect("recording");
     assert!(rec.recovered.is_some());
     assert!(ticks.len() > 100, "{} states", ticks.len());
-    assert_eq!(ticks.len(), rec.states.len(), "both readers see the same states");
+    assert_eq!(
+        ticks.len(),
+        rec.states.len(),
+        "both readers see the same states"
+    );
     assert!(ticks.iter().enumerate().all(|(i, t)| *t == i as u64));
 }

@@ -34,13 +34,21 @@ fn assert_recorded_until(rec: &Recording, killed_ns: u64) {
         .iter()
         .enumerate()
         .all(|(i, s)| s.header.tick == i as u64));
-    let last = rec.states.last().expect("states recorded").header.t_origin_ns;
+    let last = rec
+        .states
+        .last()
+        .expect("states recorded")
+        .header
+        .t_origin_ns;
     let lost_ms = killed_ns.saturating_sub(last) as f64 / 1e6;
     eprintln!(
         "recorded up to {lost_ms:.0} ms before the kill ({} states)",
         rec.states.len()
     );
-    assert!(lost_ms < 1000.0, "the last {lost_ms:.0} ms before the kill are lost");
+    assert!(
+        lost_ms < 1000.0,
+        "the last {lost_ms:.0} ms before the kill are lost"
+    );
 }
 
 /// A realtime leveling stack of `duration_s` in its own domain, started, with every process
@@ -287,7 +295,10 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
         assert!(out.status.success(), "{tool}: {}", text(&out));
     }
     let report = text(&run_xcav(&["report", record], LONG));
-    assert!(report.contains("recording recovered by xcav recover"), "{report}");
+    assert!(
+        report.contains("recording recovered by xcav recover"),
+        "{report}"
+    );
     let left = domain_files(&d);
     assert!(
         !left.is_empty(),
@@ -313,7 +324,10 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
     let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
     assert_eq!(rec.states.len(), 200);
     // The recovered recording was not replaced: it is kept under the next number.
-    assert!(log.contains("kept it as") && log.contains("run.1.mcap"), "{log}");
+    assert!(
+        log.contains("kept it as") && log.contains("run.1.mcap"),
+        "{log}"
+    );
     let kept = Recording::open(&dir.path("run.1.mcap")).expect("the recovered one");
     assert_eq!(kept.states.len(), recovered.states.len());
     assert_eq!(rec.total_drops(), Some(0));
@@ -384,7 +398,14 @@ fn a_full_disk_leaves_a_finished_recording_of_everything_before_it() {
     let d = domain("full_disk");
     let record_arg = record.to_str().expect("utf8");
     let out = run_xcav(
-        &["run", stack.to_str().unwrap(), "--domain", &d, "--record", record_arg],
+        &[
+            "run",
+            stack.to_str().unwrap(),
+            "--domain",
+            &d,
+            "--record",
+            record_arg,
+        ],
         LONG,
     );
     let log = text(&out);
@@ -445,11 +466,18 @@ fn a_recording_a_live_run_writes_is_refused_before_the_stack_starts() {
         log.contains("run.mcap is being recorded by a live run") && log.contains("run.mcap.part"),
         "{log}"
     );
-    assert!(!log.contains("stack running"), "refused before the stack starts:\n{log}");
+    assert!(
+        !log.contains("stack running"),
+        "refused before the stack starts:\n{log}"
+    );
     assert!(started.elapsed() < Duration::from_secs(10));
     assert_no_processes_left(&d);
     let out = first.finish(LONG);
-    assert!(out.status.success(), "the first run is undisturbed:\n{}", text(&out));
+    assert!(
+        out.status.success(),
+        "the first run is undisturbed:\n{}",
+        text(&out)
+    );
     let rec = Recording::open(&dir.path("run.mcap")).expect("its recording");
     assert_eq!(rec.states.len(), 300);
 }

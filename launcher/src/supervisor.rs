@@ -473,7 +473,10 @@ fn prepare_recording(rec: &Path, replace: bool) -> Result<()> {
     }
     if replace && rec.exists() {
         std::fs::remove_file(rec).with_context(|| format!("replacing {}", rec.display()))?;
-        tracing::info!("removed the finished recording {} (--replace)", rec.display());
+        tracing::info!(
+            "removed the finished recording {} (--replace)",
+            rec.display()
+        );
     }
     Ok(())
 }

@@ -50,7 +50,9 @@ pub enum PartError {
         source: std::io::Error,
     },
     /// The `.part` file is not an MCAP recording at all.
-    #[error("{path}: not an MCAP recording ({reason}); nothing recovered, the file is left as it is")]
+    #[error(
+        "{path}: not an MCAP recording ({reason}); nothing recovered, the file is left as it is"
+    )]
     NotMcap {
         /// The file.
         path: PathBuf,
@@ -507,7 +509,10 @@ mod tests {
         let out = d.join("run.mcap");
         std::fs::write(part_path(&out), b"not a recording at all").unwrap();
         let e = recover(&out).unwrap_err().to_string();
-        assert!(e.contains("run.mcap.part") && e.contains("not an MCAP"), "{e}");
+        assert!(
+            e.contains("run.mcap.part") && e.contains("not an MCAP"),
+            "{e}"
+        );
         assert_eq!(
             std::fs::read(part_path(&out)).unwrap(),
             b"not a recording at all"

@@ -309,7 +309,10 @@ fn check_records(bytes: &[u8]) -> Result<Vec<mcap::records::Metadata>, String> {
 
 /// A chunk's records, once checked: its uncompressed size is plausible, its data decompress
 /// to exactly that size with the CRC it names (unless 0), and every record inside fits in it.
-pub(crate) fn check_chunk(header: &mcap::records::ChunkHeader, data: &[u8]) -> Result<Vec<u8>, String> {
+pub(crate) fn check_chunk(
+    header: &mcap::records::ChunkHeader,
+    data: &[u8],
+) -> Result<Vec<u8>, String> {
     let claimed = header.uncompressed_size;
     let plausible = (data.len() as u64).saturating_mul(1000).max(1 << 20);
     if claimed > MAX_CHUNK_BYTES.min(plausible) {

@@ -195,11 +195,7 @@ pub fn run(args: RecorderArgs) -> Result<()> {
     let kept = install(&part.path, &args.out)?;
     drop(part);
     if let Some(k) = kept {
-        tracing::info!(
-            "{} existed: kept it as {}",
-            args.out.display(),
-            k.display()
-        );
+        tracing::info!("{} existed: kept it as {}", args.out.display(), k.display());
     }
     tracing::info!(
         file = %args.out.display(),
@@ -487,7 +483,9 @@ fn write_loop(
         .compression(Some(mcap::Compression::Zstd))
         .chunk_size(None)
         .profile("xcav");
-    let file = out.try_clone().context("opening the recording a second time")?;
+    let file = out
+        .try_clone()
+        .context("opening the recording a second time")?;
     let len = Rc::new(Cell::new(0));
     let disconnected = Rc::new(Cell::new(false));
     let measured = Measured {
@@ -638,7 +636,11 @@ fn write_loop(
     if let Some(end) = unreserved {
         tries.push((end, sealed_messages + pending, after_pending));
     }
-    let from = if pending > 0 { pending_from } else { after_pending };
+    let from = if pending > 0 {
+        pending_from
+    } else {
+        after_pending
+    };
     tries.push((sealable, sealed_messages, from));
     let mut last_err = None;
     for (cut, messages, at) in tries {
@@ -816,7 +818,10 @@ mod tests {
         drop(tx);
         writer.join().unwrap().unwrap();
         let s = part::scan(&snapshot).unwrap();
-        assert_eq!(s.messages, 200, "every message older than the flush interval");
+        assert_eq!(
+            s.messages, 200,
+            "every message older than the flush interval"
+        );
         assert!(!s.finished);
         // Cut anywhere, the snapshot recovers to a valid file holding a prefix of the
         // messages, never fewer for a longer cut.
@@ -847,13 +852,25 @@ mod tests {
         let out = d.join("run.mcap");
         let (rx, drx) = feed(50);
         let first = d.join("first.mcap");
-        write_loop(File::create(&first).unwrap(), infos(), rx, drx, None, FLUSH_EVERY).unwrap();
+        write_loop(
+            File::create(&first).unwrap(),
+            infos(),
+            rx,
+            drx,
+            None,
+            FLUSH_EVERY,
+        )
+        .unwrap();
         let bytes = std::fs::read(&first).unwrap();
         // Its end is missing, and an older recording is at the name.
         std::fs::write(part_path(&out), &bytes[..bytes.len() - 100]).unwrap();
         std::fs::write(&out, b"older").unwrap();
         let part = lock_part(&out).unwrap();
-        assert_eq!(part.len().unwrap(), 0, "a fresh .part for the new recording");
+        assert_eq!(
+            part.len().unwrap(),
+            0,
+            "a fresh .part for the new recording"
+        );
         assert_eq!(prefix_len(&std::fs::read(&out).unwrap()), 50);
         assert_eq!(std::fs::read(d.join("run.1.mcap")).unwrap(), b"older");
         drop(part);
