@@ -59,6 +59,12 @@ pub enum PartError {
         /// What is wrong.
         reason: String,
     },
+    /// The `.part` ends before the end of its MCAP header: nothing was recorded.
+    #[error("{part} holds nothing recorded (it ends inside the MCAP header); it was emptied")]
+    NothingRecorded {
+        /// The `.part` file.
+        part: PathBuf,
+    },
     /// There is no unfinished recording to recover.
     #[error("{path}: no unfinished recording ({part} does not exist)")]
     NothingToRecover {
@@ -406,17 +412,17 @@ pub fn recover(path: &Path) -> Result<Recovered, PartError> {
         return Err(PartError::NothingToRecover { path: out, part });
     }
     let locked = PartFile::lock(&out)?;
-    recover_locked(locked, &out, "xcav recover")
+    recover_locked(locked, &out, "xcav recover")?.ok_or(PartError::NothingRecorded { part })
 }
 
-/// [`recover`] of a `.part` already locked; `by` goes into the `xcav.recovered` note. An empty
-/// file, or one ending inside the MCAP header, holds nothing and is not installed
-/// ([`PartError::NothingToRecover`] is not returned; `messages` is 0 and `path` the `.part`).
+/// [`recover`] of a `.part` already locked; `by` goes into the `xcav.recovered` note. A file
+/// that ends before the end of its MCAP header holds nothing recorded: it is emptied, and
+/// `None` returned.
 pub(crate) fn recover_locked(
     locked: PartFile,
     out: &Path,
     by: &str,
-) -> Result<Recovered, PartError> {
+) -> Result<Option<Recovered>, PartError> {
     let path = &locked.path;
     let bytes = std::fs::read(path).map_err(io_err("reading", path))?;
     let s = scan(&bytes).map_err(|reason| PartError::NotMcap {
@@ -424,13 +430,8 @@ pub(crate) fn recover_locked(
         reason,
     })?;
     if s.valid_end == 0 {
-        return Ok(Recovered {
-            path: path.clone(),
-            messages: 0,
-            end_log_time: 0,
-            dropped_bytes: bytes.len() as u64,
-            kept_aside: None,
-        });
+        locked.file.set_len(0).map_err(io_err("emptying", path))?;
+        return Ok(None);
     }
     let dropped = if s.finished {
         0
@@ -447,13 +448,13 @@ pub(crate) fn recover_locked(
         dropped
     };
     let kept_aside = install(path, out)?;
-    Ok(Recovered {
+    Ok(Some(Recovered {
         path: out.into(),
         messages: s.messages,
         end_log_time: s.end_log_time,
         dropped_bytes: dropped,
         kept_aside,
-    })
+    }))
 }
 
 #[cfg(test)]

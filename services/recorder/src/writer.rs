@@ -227,8 +227,7 @@ fn lock_part(out: &Path) -> Result<PartFile> {
         if part.len()? == 0 {
             return Ok(part);
         }
-        let r = part::recover_locked(part, out, "the next recorder")?;
-        if r.messages > 0 || r.path == out {
+        if let Some(r) = part::recover_locked(part, out, "the next recorder")? {
             tracing::warn!("a stopped recorder left {}: {r}", part_path(out).display());
         }
     }
@@ -829,11 +828,11 @@ mod tests {
         let mut last = 0;
         for cut in (0..snapshot.len()).step_by(701).chain([snapshot.len()]) {
             std::fs::write(part_path(&out), &snapshot[..cut]).unwrap();
-            let r = crate::recover(&out).unwrap();
-            if cut < 8 + 30 {
-                assert_eq!(r.messages, 0);
-                continue;
-            }
+            let r = match crate::recover(&out) {
+                // Magic and header (profile, library) take the first 45 bytes.
+                Err(crate::PartError::NothingRecorded { .. }) if cut < 45 => continue,
+                r => r.unwrap(),
+            };
             let bytes = std::fs::read(&out).unwrap();
             let n = prefix_len(&bytes);
             assert_eq!(n, r.messages, "cut at {cut}");
@@ -874,6 +873,9 @@ mod tests {
         assert_eq!(prefix_len(&std::fs::read(&out).unwrap()), 50);
         assert_eq!(std::fs::read(d.join("run.1.mcap")).unwrap(), b"older");
         drop(part);
+        // One killed inside the header holds nothing: it is reused.
+        std::fs::write(part_path(&out), &bytes[..12]).unwrap();
+        assert_eq!(lock_part(&out).unwrap().len().unwrap(), 0);
         let _ = std::fs::remove_dir_all(&d);
     }
 }
