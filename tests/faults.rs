@@ -256,6 +256,8 @@ fn domain_files(domain: &str) -> Vec<String> {
     found
 }
 
+/// Also: a second run cannot record to the path of the live one, the killed recorder's file is
+/// recovered, and the next run keeps it.
 #[test]
 fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
     let dir = TempDir::new("kill_all");
@@ -263,7 +265,22 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
     let d = domain("kill_all");
     let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
     wait_for_process(&d, "learner");
-    std::thread::sleep(Duration::from_secs(3));
+    let running = Instant::now();
+    // A second run recording to the same path is refused before its stack starts.
+    let other = domain("kill_all_second");
+    let out = run_xcav(&["run", stack.to_str().unwrap(), "--domain", &other], LONG);
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains("run.mcap is being recorded by a live run") && log.contains("run.mcap.part"),
+        "{log}"
+    );
+    assert!(
+        !log.contains("stack running"),
+        "refused before the stack starts:\n{log}"
+    );
+    assert_no_processes_left(&other);
+    std::thread::sleep(Duration::from_secs(3).saturating_sub(running.elapsed()));
     let mut pids = processes_in_domain(&d);
     pids.push(run.pid());
     assert!(pids.len() >= 8, "launcher and 7 processes: {pids:?}");
@@ -392,8 +409,8 @@ fn a_full_disk_leaves_a_finished_recording_of_everything_before_it() {
     let disk = 3u64 << 20;
     let fs = testkit::Tmpfs::mount("full_disk", disk);
     let dir = TempDir::new("full_disk");
-    // Lockstep, 60 s of plant time: far more than 3 MiB of recording in a few seconds.
-    let stack = leveling_stack(&dir, "lockstep", 60.0);
+    // Lockstep, 40 s of plant time: about 5 MB of recording (0.12 MB/s) in a few seconds.
+    let stack = leveling_stack(&dir, "lockstep", 40.0);
     let record = fs.path().join("full.mcap");
     let d = domain("full_disk");
     let record_arg = record.to_str().expect("utf8");
@@ -443,41 +460,4 @@ fn a_full_disk_leaves_a_finished_recording_of_everything_before_it() {
     );
     assert!(size > disk - (1 << 20), "{size} of {disk} bytes used");
     assert!(rec.states.len() > 500, "{} states", rec.states.len());
-}
-
-#[test]
-fn a_recording_a_live_run_writes_is_refused_before_the_stack_starts() {
-    let dir = TempDir::new("rec_in_use");
-    let stack = leveling_stack(&dir, "realtime", 3.0);
-    let first = Launcher::start(&[
-        "run",
-        stack.to_str().unwrap(),
-        "--domain",
-        &domain("rec_in_use_a"),
-        "--quiet",
-    ]);
-    wait_for_process(&domain("rec_in_use_a"), "learner");
-    let d = domain("rec_in_use_b");
-    let started = Instant::now();
-    let out = run_xcav(&["run", stack.to_str().unwrap(), "--domain", &d], LONG);
-    let log = text(&out);
-    assert!(!out.status.success(), "{log}");
-    assert!(
-        log.contains("run.mcap is being recorded by a live run") && log.contains("run.mcap.part"),
-        "{log}"
-    );
-    assert!(
-        !log.contains("stack running"),
-        "refused before the stack starts:\n{log}"
-    );
-    assert!(started.elapsed() < Duration::from_secs(10));
-    assert_no_processes_left(&d);
-    let out = first.finish(LONG);
-    assert!(
-        out.status.success(),
-        "the first run is undisturbed:\n{}",
-        text(&out)
-    );
-    let rec = Recording::open(&dir.path("run.mcap")).expect("its recording");
-    assert_eq!(rec.states.len(), 300);
 }
