@@ -33,6 +33,7 @@ const ASSETS: &[Asset] = &[
     asset!("configs/evaluate.toml"),
     asset!("configs/machines/xcav11.toml"),
     asset!("configs/machines/xcav12.toml"),
+    asset!("configs/machines/xcav14.toml"),
     asset!("models/golden/boom.json"),
     asset!("models/golden/arm.json"),
     asset!("models/golden/bucket.json"),

@@ -28,7 +28,7 @@ use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_stack::{Clock, Stack};
 
 pub use config::EvaluateConfig;
-use score::{convergence, Fit, Scored, Scoring, Traces};
+use score::{convergence, dead_band_violations, FirstStroke, Fit, Scored, Scoring, Traces};
 
 use crate::embedded::EmbeddedStack;
 use crate::report::Summary;
@@ -61,6 +61,8 @@ pub struct RunResult {
     pub traces: Traces,
     /// Convergence per cylinder [s from the first update] (learning runs).
     pub convergence: [Option<f64>; N_CYLINDERS],
+    /// The first tracking stroke alone.
+    pub first_stroke: FirstStroke,
 }
 
 /// Everything measured on one machine with one seed.
@@ -89,6 +91,9 @@ pub struct Evaluation {
     pub learning_run: Scored,
     /// Bad-data runs, in the file's order.
     pub bad_data: Vec<BadDataResult>,
+    /// Wrong-sign or falling commands of each adapted inverse through the dead band
+    /// ([`score::dead_band_violations`]).
+    pub dead_band: [usize; N_CYLINDERS],
 }
 
 /// One bad-data scenario: the learning run with the fault and the clean scoring run.
@@ -248,7 +253,13 @@ fn evaluate_one(
             accuracy,
         });
     }
+    let mut dead_band = [0; N_CYLINDERS];
+    for (c, slot) in dead_band.iter_mut().enumerate() {
+        *slot = dead_band_violations(&adapted[c])
+            .with_context(|| format!("the adapted {} model", cylinder_name(c)))?;
+    }
     Ok(Evaluation {
+        dead_band,
         machine: m.name.clone(),
         spec: m.clone(),
         seed,
@@ -363,6 +374,7 @@ fn run_scenario(
     Ok((
         scored,
         RunResult {
+            first_stroke: FirstStroke::of(&traces),
             summary,
             traces,
             convergence: conv,

@@ -253,3 +253,87 @@ impl Scored {
             .collect()
     }
 }
+
+/// The first tracking stroke of a run's traces: the samples up to the first pause (a gap of
+/// more than two periods in the tracking phase's time).
+pub fn first_stroke(traces: &Traces) -> std::ops::Range<usize> {
+    let end = traces
+        .t
+        .windows(2)
+        .position(|w| w[1] - w[0] > FIRST_STROKE_GAP_S)
+        .map_or(traces.t.len(), |i| i + 1);
+    0..end
+}
+
+/// A gap in the tracking phase's time longer than this ends a stroke [s].
+const FIRST_STROKE_GAP_S: f64 = 0.05;
+
+/// What the first stroke alone scores: speed tracking per cylinder [% of max |v_R|] and the
+/// largest |height error| [cm] (NaN without samples).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FirstStroke {
+    /// RMSE(v_R − v) in % of max |v_R| of the stroke, per cylinder.
+    pub tracking: [f64; N_CYLINDERS],
+    /// max |z_TCP − z_ref| [cm].
+    pub height_max_cm: f64,
+}
+
+impl FirstStroke {
+    /// Of `traces`.
+    pub fn of(traces: &Traces) -> Self {
+        let r = first_stroke(traces);
+        FirstStroke {
+            tracking: std::array::from_fn(|c| {
+                metrics::rmse_percent(&traces.v_ref[c][r.clone()], &traces.v[c][r.clone()])
+            }),
+            height_max_cm: if r.is_empty() {
+                f64::NAN
+            } else {
+                100.0 * traces.e_z[r].iter().fold(0.0f64, |m, e| m.max(e.abs()))
+            },
+        }
+    }
+}
+
+/// Commands of the controller's inverse (the network bridged through the dead band's gap,
+/// `xcav_controller::inverse`) that have the wrong sign or fall while v rises, on a sweep of v
+/// across ±2× the gap at a = 0 and Δp_sys 25 and 5 bar; `MONOTONE_SLACK_PERCENT` of
+/// wobble is allowed.
+pub fn dead_band_violations(model: &Lmn) -> Result<usize> {
+    let p = FeaturePipeline::from_metadata(model.metadata())?;
+    let names = model.feature_names();
+    let Some(speed_index) = names.iter().position(|n| n == "speed") else {
+        bail!("the model has no speed input");
+    };
+    let gap = xcav_controller::inverse::DeadBandGap {
+        speed_index,
+        half_width: p.min_speed,
+    };
+    let mut bad = 0;
+    for dp in [25.0, 5.0] {
+        let mut last: Option<f64> = None;
+        for k in -400..=400 {
+            let v = k as f64 * 2.0 * p.min_speed / 400.0;
+            let x: Vec<f64> = names
+                .iter()
+                .enumerate()
+                .map(|(j, n)| match (j == speed_index, n.as_str()) {
+                    (true, _) => v,
+                    (_, "dp_sys") => dp,
+                    _ => 0.0,
+                })
+                .collect();
+            let u = gap.command(model, &x);
+            let wrong_sign = !u.is_finite() || u * v < 0.0 || (v == 0.0 && u != 0.0);
+            let falls = last.is_some_and(|l| u < l - MONOTONE_SLACK_PERCENT);
+            if wrong_sign || falls {
+                bad += 1;
+            }
+            last = Some(u);
+        }
+    }
+    Ok(bad)
+}
+
+/// How far a sweep of the inverse may fall back [% of full deflection].
+pub const MONOTONE_SLACK_PERCENT: f64 = 0.01;

@@ -23,6 +23,12 @@ pub const TARGET_BAD_DATA_COST: f64 = 1.0;
 /// Convergence target [s from the first update].
 pub const TARGET_CONVERGENCE_S: f64 = 20.0;
 
+/// The paper's own accuracy figures, for comparison (its real machine, its metric).
+pub const PAPER_ACCURACY: &str =
+    "For comparison, the paper (on its real machine, Tables 2 and 3): golden-sample \
+     models 4.0–4.8 % in normal mode and 4.6–6.5 % in power mode, adapted 1.4–3.2 %. Its \
+     similar machine is closest to `similar-normal` here; `similar` (power mode) is harsher.";
+
 /// The weights scored on each bad-data scenario's clean run, in [`super::BadDataResult`] order.
 pub const BAD_DATA_WEIGHTS: [&str; 3] = [
     "golden sample",
@@ -205,6 +211,9 @@ pub fn report(
             }
         }
         writeln!(s)?;
+        if i == 0 {
+            writeln!(s, "{PAPER_ACCURACY}\n")?;
+        }
     }
 
     writeln!(
@@ -277,18 +286,50 @@ pub fn report(
         }
     }
     writeln!(s)?;
+    writeln!(
+        s,
+        "The first stroke alone (feed-forward, learning; RMSE(v_R − v) in % of the stroke's max \
+         |v_R|, mean (worst seed)): what learning has reached before it has seen a stroke.\n"
+    )?;
+    writeln!(s, "{}", head("| machine | weights | run |", None))?;
+    for m in machines {
+        let es = of(evals, m);
+        let mut line = format!("| {} | learning | first stroke |", m.name);
+        for c in 0..N_CYLINDERS {
+            let v: Vec<f64> = es
+                .iter()
+                .map(|e| e.learning.first_stroke.tracking[c])
+                .collect();
+            let (mean, worst) = mean_max(&v);
+            write!(line, " {mean:.1} % ({worst:.1}) |")?;
+        }
+        writeln!(s, "{line}")?;
+    }
+    writeln!(s)?;
 
+    let ctrl = xcav_stack::Stack::load(&cfg.stack)?.controller;
+    let speed_loop = ctrl.as_ref().filter(|c| c.speed_feedback).map_or_else(
+        || format!("{:.0} % per m", cfg.feedback_gain),
+        |c| {
+            format!(
+                "the position error as a speed correction through the inverse, its gain from \
+                 each model's dead time at a {:.0}° phase margin; {:.0} % per m while standing",
+                c.phase_margin_deg, cfg.feedback_gain
+            )
+        },
+    );
     writeln!(
         s,
-        "## Leveling with position feedback ({:.0} % per m)\n\n\
-         Height error z_TCP − z_ref over the tracking phase (true TCP height).\n",
-        cfg.feedback_gain
+        "## Leveling with position feedback\n\n\
+         Feedback: {speed_loop}. Height error z_TCP − z_ref over the tracking phase of the whole \
+         plan, first stroke included (true TCP height); the last column is the first stroke \
+         alone.\n",
     )?;
     writeln!(
         s,
-        "| machine | weights | height RMSE | max abs error | within ±2 cm |"
+        "| machine | weights | height RMSE | max abs error | within ±2 cm | max abs error, first stroke |"
     )?;
-    writeln!(s, "| --- | --- | --- | --- | --- |")?;
+    writeln!(s, "| --- | --- | --- | --- | --- | --- |")?;
     for m in machines {
         let es = of(evals, m);
         for (label, pick) in [("golden sample", 0usize), ("learning", 1usize)] {
@@ -306,9 +347,15 @@ pub fn report(
             let (rmse, rmse_w) = mean_max(&h.iter().map(|h| h.rmse_cm).collect::<Vec<_>>());
             let (mx, mx_w) = mean_max(&h.iter().map(|h| h.max_abs_cm).collect::<Vec<_>>());
             let (w2, _) = mean_max(&h.iter().map(|h| 100.0 * h.within_2cm).collect::<Vec<_>>());
+            let (f, f_w) = mean_max(
+                &runs
+                    .iter()
+                    .map(|r| r.first_stroke.height_max_cm)
+                    .collect::<Vec<_>>(),
+            );
             writeln!(
                 s,
-                "| {} | {label} | {rmse:.2} cm ({rmse_w:.2}) | {mx:.2} cm ({mx_w:.2}) | {w2:.1} % |",
+                "| {} | {label} | {rmse:.2} cm ({rmse_w:.2}) | {mx:.2} cm ({mx_w:.2}) | {w2:.1} % | {f:.2} cm ({f_w:.2}) |",
                 m.name
             )?;
         }
@@ -401,26 +448,42 @@ fn targets(
     )?;
     writeln!(s, "| target | worst measured | where | met |")?;
     writeln!(s, "| --- | --- | --- | --- |")?;
-    let mut row = |name: &str, limit: f64, values: Vec<(f64, String)>| -> Result<()> {
-        let worst = values
-            .iter()
-            .cloned()
-            .fold((f64::NEG_INFINITY, String::new()), |a, b| {
-                if b.0 > a.0 {
-                    b
-                } else {
-                    a
-                }
-            });
-        writeln!(
-            s,
-            "| {name} | {:.2} | {} | {} |",
-            worst.0,
-            worst.1,
-            if worst.0 <= limit { "yes" } else { "**no**" }
-        )?;
-        Ok(())
-    };
+    // A target is met only by measured values: no values, or a NaN among them, is not met.
+    // `strict`: the value must stay below the limit (the "< 2 cm" target), else at or below.
+    let mut row =
+        |name: &str, limit: f64, strict: bool, values: Vec<(f64, String)>| -> Result<()> {
+            if values.is_empty() {
+                writeln!(s, "| {name} | no measurement | | **no** |")?;
+                return Ok(());
+            }
+            if let Some((_, at)) = values.iter().find(|(v, _)| v.is_nan()) {
+                writeln!(s, "| {name} | NaN | {at} | **no** |")?;
+                return Ok(());
+            }
+            let worst = values
+                .iter()
+                .cloned()
+                .fold((f64::NEG_INFINITY, String::new()), |a, b| {
+                    if b.0 > a.0 {
+                        b
+                    } else {
+                        a
+                    }
+                });
+            let met = if strict {
+                worst.0 < limit
+            } else {
+                worst.0 <= limit
+            };
+            writeln!(
+                s,
+                "| {name} | {:.2} | {} | {} |",
+                worst.0,
+                worst.1,
+                if met { "yes" } else { "**no**" }
+            )?;
+            Ok(())
+        };
     let mut in_sample = Vec::new();
     let mut held = Vec::new();
     let mut height = Vec::new();
@@ -428,6 +491,7 @@ fn targets(
     let mut conv = Vec::new();
     let mut worse = Vec::new();
     let mut cost = Vec::new();
+    let mut dead_band = Vec::new();
     let held_rows = cfg.held_out.len();
     for m in machines {
         for e in of(evals, m) {
@@ -444,6 +508,7 @@ fn targets(
                     track.push((v, at(c)));
                 }
                 conv.push((e.learning.convergence[c].unwrap_or(f64::INFINITY), at(c)));
+                dead_band.push((e.dead_band[c] as f64, at(c)));
             }
             for (b, r) in cfg.bad_data.iter().zip(&e.bad_data) {
                 for c in 0..N_CYLINDERS {
@@ -460,37 +525,50 @@ fn targets(
     row(
         &format!("adapted model RMSE in-sample ≤ {TARGET_IN_SAMPLE} %"),
         TARGET_IN_SAMPLE,
+        false,
         in_sample,
     )?;
     row(
         &format!("adapted model RMSE held out ≤ {TARGET_HELD_OUT} %"),
         TARGET_HELD_OUT,
+        false,
         held,
     )?;
     row(
         &format!("learning + feedback: max \\|height error\\| < {TARGET_HEIGHT_CM} cm"),
         TARGET_HEIGHT_CM,
+        true,
         height,
     )?;
     row(
         &format!("feed-forward, learning: speed tracking ≤ {TARGET_TRACKING} %"),
         TARGET_TRACKING,
+        false,
         track,
     )?;
     row(
         &format!("converged within {TARGET_CONVERGENCE_S:.0} s of the first update"),
         TARGET_CONVERGENCE_S,
+        false,
         conv,
+    )?;
+    row(
+        "adapted inverse through the dead band: wrong-sign or falling commands = 0",
+        0.0,
+        false,
+        dead_band,
     )?;
     if !worse.is_empty() {
         row(
             "after bad data: published RMSE − golden RMSE ≤ 0 (percentage points)",
             0.0,
+            false,
             worse,
         )?;
         row(
             &format!("after bad data: published RMSE − RMSE adapted on clean data ≤ {TARGET_BAD_DATA_COST} (percentage points)"),
             TARGET_BAD_DATA_COST,
+            false,
             cost,
         )?;
     }
@@ -510,6 +588,8 @@ pub fn json(cfg: &EvaluateConfig, evals: &[Evaluation]) -> serde_json::Value {
             "convergence_s": r.convergence.iter().map(|c| c.map_or(Value::Null, num)).collect::<Vec<_>>(),
             "height_max_abs_cm": r.summary.height.map_or(Value::Null, |h| num(h.max_abs_cm)),
             "height_rmse_cm": r.summary.height.map_or(Value::Null, |h| num(h.rmse_cm)),
+            "first_stroke_speed_rmse_percent": r.first_stroke.tracking.iter().map(|x| num(*x)).collect::<Vec<_>>(),
+            "first_stroke_height_max_abs_cm": num(r.first_stroke.height_max_cm),
         })
     };
     let rows = accuracy_rows(cfg);
@@ -533,6 +613,7 @@ pub fn json(cfg: &EvaluateConfig, evals: &[Evaluation]) -> serde_json::Value {
             json!({
                 "machine": e.machine,
                 "seed": e.seed,
+                "dead_band_violations": e.dead_band,
                 "accuracy": accuracy,
                 "fixed": run(&e.fixed),
                 "learning": run(&e.learning),
