@@ -833,4 +833,64 @@ mod tests {
         assert_eq!(key(nan_slope), "slope_percent");
         assert!(TaskConfig::default_leveling().validate().is_ok());
     }
+
+    /// The calibration excursion moves every cylinder away from the approach's direction
+    /// first, so each is seen moving both ways before the first stroke; 0 leaves it out.
+    #[test]
+    fn the_calibration_excursion_moves_every_cylinder_both_ways_before_the_first_stroke() {
+        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let start = [0, 1, 2].map(|i| {
+            let (lo, hi) = kin.stroke(i);
+            0.5 * (lo + hi)
+        });
+        let with = Trajectory::plan(&TaskConfig::default_leveling(), &kin, start).expect("plan");
+        let mut t = TaskConfig::default_leveling();
+        if let TaskConfig::Leveling { calibration_m, .. } = &mut t {
+            *calibration_m = 0.0;
+        }
+        let without = Trajectory::plan(&t, &kin, start).expect("plan");
+        let first = |tr: &Trajectory| tr.tracking_windows().next().expect("a stroke").0;
+        assert!(first(&with) > first(&without) + 1.0);
+        for (tr, both) in [(&with, true), (&without, false)] {
+            let (mut up, mut down) = ([false; 3], [false; 3]);
+            let mut k = 0.0;
+            while k < first(tr) {
+                let r = tr.sample(k);
+                for i in 0..3 {
+                    up[i] |= r.v[i] > 0.004;
+                    down[i] |= r.v[i] < -0.004;
+                }
+                k += 0.01;
+            }
+            for i in 0..3 {
+                assert_eq!(
+                    up[i] && down[i],
+                    both,
+                    "cylinder {i}: up {} down {}",
+                    up[i],
+                    down[i]
+                );
+            }
+        }
+        // Never closer than the margin to a stroke end.
+        let c = calibration_pose(&kin, start, start, MAX_CALIBRATION_M * 10.0);
+        for i in 0..3 {
+            let (lo, hi) = kin.stroke(i);
+            assert!(
+                c[i] >= lo + CALIBRATION_END_MARGIN_M - 1e-12
+                    && c[i] <= hi - CALIBRATION_END_MARGIN_M + 1e-12
+            );
+        }
+        let mut bad = TaskConfig::default_leveling();
+        if let TaskConfig::Leveling { calibration_m, .. } = &mut bad {
+            *calibration_m = f64::NAN;
+        }
+        assert!(matches!(
+            bad.validate(),
+            Err(TrajectoryError::Invalid {
+                key: "calibration_m",
+                ..
+            })
+        ));
+    }
 }
