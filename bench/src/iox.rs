@@ -63,7 +63,7 @@ pub fn clean_up(domain: &Domain) -> Leftovers {
 }
 
 /// Cleans up after earlier benchmark runs whose side A was killed (SIGKILL leaves its node and
-/// the domain's files behind): for every `xcav_bench<pid>_` domain whose pid is gone, iceoryx2
+/// the domain's files behind): for every domain `bench<pid>` whose pid is gone, iceoryx2
 /// removes the dead nodes, and the files (and the run's temporary directory) go only once no
 /// live node is left in it. Returns the domains cleaned.
 pub fn clean_dead_runs() -> Vec<String> {
@@ -77,14 +77,13 @@ pub fn clean_dead_runs() -> Vec<String> {
         };
         for e in entries.flatten() {
             let file = e.file_name().to_string_lossy().into_owned();
-            let Some(rest) = file.strip_prefix("xcav_bench") else {
-                continue;
-            };
-            let digits: String = rest.chars().take_while(char::is_ascii_digit).collect();
-            if let Ok(pid) = digits.parse::<u32>() {
-                if rest[digits.len()..].starts_with('_') && pid != std::process::id() {
-                    names.insert(pid);
-                }
+            // Exactly `bench<pid>`'s files: a domain `bench<pid>_x` is someone else's.
+            let pid = xcav_runtime::owner_of(&file).and_then(|d| {
+                let pid = d.strip_prefix("bench")?.parse::<u32>().ok()?;
+                (d == format!("bench{pid}")).then_some(pid)
+            });
+            if let Some(pid) = pid.filter(|&p| p != std::process::id()) {
+                names.insert(pid);
             }
         }
     }
@@ -405,5 +404,45 @@ pub fn echo<const N: usize>(args: &PeerArgs) -> Result<(), BenchError> {
             ports.clear_wakeups()?;
             expected = Some(s.t_send_ns.saturating_add(period_ns));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pid that no process has now (a child that has exited and been reaped).
+    fn dead_pid() -> u32 {
+        let mut child = std::process::Command::new("true").spawn().expect("spawn");
+        let pid = child.id();
+        child.wait().expect("wait");
+        pid
+    }
+
+    #[test]
+    fn dead_runs_cleanup_spares_a_live_domain_whose_name_extends_a_dead_runs() {
+        let pid = dead_pid();
+        let dead = Domain::new(&format!("bench{pid}")).expect("domain");
+        let live = Domain::new(&format!("bench{pid}_x")).expect("domain");
+        let _node = node(&live, "live").expect("node");
+        let kept = live.own_files();
+        assert!(kept.len() >= 3, "{kept:?}");
+        // A file of the dead run (a service's dynamic config), as SIGKILL would leave it.
+        let leftover = std::path::PathBuf::from(format!(
+            "/dev/shm/xcav_{}_{}_{}.dynamic",
+            dead.name(),
+            "112437a14a36c452eeea7e2aefc2af954fc5a3f2",
+            u128::MAX
+        ));
+        std::fs::write(&leftover, b"").expect("leftover");
+        let cleaned = clean_dead_runs();
+        assert!(cleaned.contains(&dead.name().to_string()), "{cleaned:?}");
+        assert!(!cleaned.contains(&live.name().to_string()), "{cleaned:?}");
+        assert!(!leftover.exists(), "the dead run's file goes");
+        let mut after = live.own_files();
+        after.sort();
+        let mut kept = kept;
+        kept.sort();
+        assert_eq!(after, kept, "every file of the live domain stays");
     }
 }

@@ -5,7 +5,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
 use shm_types::{ForMessage, Message};
 
-use crate::{Domain, RuntimeError};
+use crate::{owner_of, Domain, RuntimeError};
 
 /// One domain found on this machine.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -37,22 +37,14 @@ pub struct TopicInfo {
 }
 
 /// The domains whose services exist on this machine (from iceoryx2's service directory, whose
-/// entries are named `xcav_<domain>_<hash>.service`).
+/// entries are named `xcav_<domain>_<hash>.service`; [`owner_of`] reads the domain exactly).
 pub fn domains() -> Vec<DomainInfo> {
     let dir = iceoryx2::config::Config::default().global.service_dir();
     let dir = std::path::PathBuf::from(dir.to_string());
     let mut counts: std::collections::BTreeMap<String, usize> = Default::default();
     for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
         let file = e.file_name().to_string_lossy().into_owned();
-        let Some(rest) = file.strip_prefix("xcav_") else {
-            continue;
-        };
-        // `<domain>_<40 hex digits><suffix>`: the hash is the last `_`-separated part.
-        let Some((name, tail)) = rest.rsplit_once('_') else {
-            continue;
-        };
-        let hashed = tail.len() >= 40 && tail.as_bytes()[..40].iter().all(u8::is_ascii_hexdigit);
-        if hashed && Domain::new(name).is_ok() {
+        if let Some(name) = owner_of(&file).filter(|_| file.ends_with(".service")) {
             *counts.entry(name.to_string()).or_default() += 1;
         }
     }
@@ -160,5 +152,55 @@ fn count_event(node: &Node<ipc::Service>, name: &str) -> (Option<usize>, Option<
             (Some(d.number_of_notifiers()), Some(d.number_of_listeners()))
         }
         Err(_) => (None, None),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn node_with(d: &Domain, service: &str) -> (Node<ipc::Service>, impl Sized) {
+        let node = NodeBuilder::new()
+            .config(d.config())
+            .create::<ipc::Service>()
+            .expect("node");
+        let s = node
+            .service_builder(&service.try_into().expect("name"))
+            .publish_subscribe::<u64>()
+            .open_or_create()
+            .expect("service");
+        (node, s)
+    }
+
+    #[test]
+    fn domains_and_topics_keep_a_domain_apart_from_one_whose_name_extends_it() {
+        let name = format!("intro{}", std::process::id());
+        let a = Domain::new(&name).expect("domain");
+        let ab = Domain::new(&format!("{name}_b")).expect("domain");
+        let _a = node_with(&a, "only/in_a");
+        let _ab1 = node_with(&ab, "only/in_ab");
+        let _ab2 = node_with(&ab, "also/in_ab");
+        let found: Vec<DomainInfo> = domains()
+            .into_iter()
+            .filter(|d| d.name.starts_with(&name))
+            .collect();
+        let summary: Vec<(&str, usize, Option<usize>)> = found
+            .iter()
+            .map(|d| (d.name.as_str(), d.services, d.live_nodes))
+            .collect();
+        assert_eq!(
+            summary,
+            [(a.name(), 1, Some(1)), (ab.name(), 2, Some(2))],
+            "{found:?}"
+        );
+        let names = |d: &Domain| -> Vec<String> {
+            topics(d)
+                .expect("topics")
+                .into_iter()
+                .map(|t| t.name)
+                .collect()
+        };
+        assert_eq!(names(&a), ["only/in_a"]);
+        assert_eq!(names(&ab), ["also/in_ab", "only/in_ab"]);
     }
 }

@@ -36,7 +36,7 @@ mod tick;
 mod wait;
 
 pub use child::die_with_parent;
-pub use domain::{Cleanup, Domain, DomainError, NodeListError};
+pub use domain::{is_iceoryx2_name, owner_of, Cleanup, Domain, DomainError, NodeListError};
 pub use lifecycle::Lifecycle;
 pub use plant::{
     CommandGate, PlantReport, PlantRunner, PlantSettings, PlantTask, PlantTick, Selection,
