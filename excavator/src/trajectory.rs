@@ -21,6 +21,14 @@ fn default_approach_accel() -> f64 {
 pub const MAX_STROKES: usize = 10_000;
 /// Longest pause between strokes [s].
 pub const MAX_PAUSE_S: f64 = 3600.0;
+/// Longest plan [s] (approach, strokes and pauses): a day. A task far slower than any
+/// excavator's (a `speed` of 1e-9 m/s, or [`MAX_STROKES`] × [`MAX_PAUSE_S`]) is refused with
+/// the key to change instead of planning for ages.
+pub const MAX_PLAN_S: f64 = 86_400.0;
+/// Most samples per moving segment when [`Trajectory::plan`] looks for the peak cylinder
+/// speeds: every 10 ms up to 200 s, coarser beyond (so planning costs the same however long
+/// the plan is).
+const PEAK_SAMPLES_PER_SEGMENT: usize = 20_000;
 
 /// A TCP task, as written in a stack file (`kind = "leveling"` or `kind = "sloping"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -213,6 +221,30 @@ impl TaskConfig {
             return Err(TrajectoryError::Invalid {
                 key: "x_end",
                 reason: "stroke shorter than 1 mm".into(),
+            });
+        }
+        let profile = Profile::new(d, speed, accel);
+        if !(profile.total <= MAX_PLAN_S) {
+            // Too slow to cruise, or too slow to reach cruise speed within the stroke.
+            let key = if profile.v < speed { "accel" } else { "speed" };
+            return Err(TrajectoryError::Invalid {
+                key,
+                reason: format!(
+                    "one stroke of {d:.3} m at {speed} m/s, {accel} m/s² lasts {:.3e} s, \
+                     more than a whole plan may ({MAX_PLAN_S} s)",
+                    profile.total
+                ),
+            });
+        }
+        let total = strokes as f64 * (profile.total + pause) + pause;
+        if !(total <= MAX_PLAN_S) {
+            return Err(TrajectoryError::Invalid {
+                key: "strokes",
+                reason: format!(
+                    "{strokes} strokes of {:.3} s with {pause} s pauses last {total:.0} s, \
+                     more than a plan may ({MAX_PLAN_S} s)",
+                    profile.total
+                ),
             });
         }
         Ok(())
@@ -453,12 +485,27 @@ impl Trajectory {
             })?;
 
         // Quintic: peak speed 1.875·Δ/T, peak acceleration 5.7735·Δ/T².
-        let mut t_app: f64 = 1.0;
+        let (mut t_speed, mut t_accel) = (0.0f64, 0.0f64);
         for i in 0..3 {
             let ds = (s_a[i] - start[i]).abs();
-            t_app = t_app
-                .max(1.875 * ds / app_v)
-                .max((5.7735 * ds / app_a).sqrt());
+            t_speed = t_speed.max(1.875 * ds / app_v);
+            t_accel = t_accel.max((5.7735 * ds / app_a).sqrt());
+        }
+        let t_app = t_speed.max(t_accel).max(1.0);
+        let strokes_s = strokes as f64 * (Profile::new(d, speed, accel).total + pause) + pause;
+        if !(t_app + strokes_s <= MAX_PLAN_S) {
+            let key = if t_accel > t_speed {
+                "approach_accel"
+            } else {
+                "approach_speed"
+            };
+            return Err(TrajectoryError::Invalid {
+                key,
+                reason: format!(
+                    "the approach from the start lengths lasts {t_app:.3e} s and the strokes \
+                     {strokes_s:.0} s, more than a plan may ({MAX_PLAN_S} s)"
+                ),
+            });
         }
         let mut segs = Vec::with_capacity(2 * strokes + 2);
         let mut t = 0.0;
@@ -505,14 +552,40 @@ impl Trajectory {
             duration: t,
             peak_speed: [0.0; 3],
         };
-        let steps = (t / 0.01).ceil() as usize;
-        for k in 0..=steps {
-            let r = traj.sample(k as f64 * 0.01);
-            for i in 0..3 {
-                traj.peak_speed[i] = traj.peak_speed[i].max(r.v[i].abs());
-            }
-        }
+        (traj.peak_speed, _) = traj.find_peak_speeds();
         Ok(traj)
+    }
+
+    /// Peak |v| per cylinder, and the number of samples that took: holds do not move, and every
+    /// forward (backward) stroke is the same line with the same profile, so the approach and
+    /// the first stroke each way are sampled, every 10 ms, at most
+    /// [`PEAK_SAMPLES_PER_SEGMENT`] times each. The cost does not grow with the plan.
+    fn find_peak_speeds(&self) -> ([f64; 3], usize) {
+        let mut peak = [0.0f64; 3];
+        let mut samples = 0;
+        let moving = self
+            .segments
+            .iter()
+            .filter(|s| !matches!(s.kind, Kind::Hold { .. }));
+        let mut seen_lines: Vec<&Kind> = Vec::with_capacity(2);
+        for seg in moving {
+            if matches!(seg.kind, Kind::Line { .. }) {
+                if seen_lines.contains(&&seg.kind) {
+                    continue;
+                }
+                seen_lines.push(&seg.kind);
+            }
+            let len = seg.t1 - seg.t0;
+            let n = ((len / 0.01).ceil() as usize).clamp(1, PEAK_SAMPLES_PER_SEGMENT);
+            for k in 0..=n {
+                let r = self.sample(seg.t0 + len * k as f64 / n as f64);
+                for i in 0..3 {
+                    peak[i] = peak[i].max(r.v[i].abs());
+                }
+            }
+            samples += n + 1;
+        }
+        (peak, samples)
     }
 
     /// Plan and refuse plans whose cylinder speeds exceed `limits` [m/s].
@@ -759,5 +832,90 @@ mod tests {
         });
         assert_eq!(key(nan_slope), "slope_percent");
         assert!(TaskConfig::default_leveling().validate().is_ok());
+    }
+
+    fn leveling(f: impl FnOnce(&mut f64, &mut f64, &mut usize, &mut f64, &mut f64)) -> TaskConfig {
+        let mut t = TaskConfig::default_leveling();
+        if let TaskConfig::Leveling {
+            speed,
+            accel,
+            strokes,
+            pause,
+            approach_speed,
+            ..
+        } = &mut t
+        {
+            f(speed, accel, strokes, pause, approach_speed);
+        }
+        t
+    }
+
+    /// `speed = 1e-9` (or the most strokes with the longest pauses) once planned a plan of
+    /// years, sampled every 10 ms, in the planner's first tick: refused, naming the key.
+    #[test]
+    fn plans_longer_than_a_day_are_refused_naming_the_key() {
+        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let start = kin.inverse(Pose::new(6.0, -1.0, -0.8)).unwrap();
+        let cases: [(TaskConfig, &str); 5] = [
+            (leveling(|v, _, _, _, _| *v = 1e-9), "speed"),
+            (leveling(|v, _, _, _, _| *v = 5e-324), "speed"),
+            (leveling(|_, a, _, _, _| *a = 1e-300), "accel"),
+            (
+                leveling(|_, _, n, p, _| (*n, *p) = (MAX_STROKES, MAX_PAUSE_S)),
+                "strokes",
+            ),
+            (leveling(|_, _, _, _, av| *av = 1e-9), "approach_speed"),
+        ];
+        for (task, key) in cases {
+            match Trajectory::plan(&task, &kin, start) {
+                Err(TrajectoryError::Invalid { key: k, reason }) => {
+                    assert_eq!(k, key, "{reason}");
+                    assert!(reason.contains("86400"), "{reason}");
+                }
+                other => panic!("{key}: {other:?}"),
+            }
+        }
+        // The approach needs the start lengths, so only planning sees it; the rest `validate`
+        // (the stack's load) already refuses.
+        assert!(leveling(|_, _, _, _, av| *av = 1e-9).validate().is_ok());
+        assert!(leveling(|v, _, _, _, _| *v = 1e-9).validate().is_err());
+    }
+
+    /// Planning samples the approach and one stroke each way, not the whole plan: a plan of
+    /// nearly a day costs what the default one does.
+    #[test]
+    fn planning_cost_does_not_grow_with_the_plan() {
+        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let start = kin.inverse(Pose::new(6.0, -1.0, -0.8)).unwrap();
+        let short = Trajectory::plan(&TaskConfig::default_leveling(), &kin, start).unwrap();
+        let long_task = leveling(|_, _, n, p, _| (*n, *p) = (4000, 10.0));
+        let long = Trajectory::plan(&long_task, &kin, start).unwrap();
+        assert!(long.duration() > 70_000.0, "{}", long.duration());
+        let (peak_short, n_short) = short.find_peak_speeds();
+        let (peak_long, n_long) = long.find_peak_speeds();
+        // Approach plus two strokes of about 10 s, every 10 ms.
+        assert!((2000..4000).contains(&n_short), "{n_short}");
+        assert_eq!(n_long, n_short);
+        for i in 0..3 {
+            assert!(
+                (peak_long[i] - peak_short[i]).abs() < 1e-12,
+                "{peak_long:?} {peak_short:?}"
+            );
+        }
+        // The same peaks as sampling the whole plan every 10 ms (what planning did before).
+        let mut full = [0.0f64; 3];
+        let mut t = 0.0;
+        while t <= short.duration() {
+            let r = short.sample(t);
+            for i in 0..3 {
+                full[i] = full[i].max(r.v[i].abs());
+            }
+            t += 0.01;
+        }
+        for i in 0..3 {
+            let rel = (peak_short[i] - full[i]).abs() / full[i];
+            // Two 10 ms grids shifted against each other near a smooth maximum.
+            assert!(rel < 1e-3, "cylinder {i}: {} vs {}", peak_short[i], full[i]);
+        }
     }
 }

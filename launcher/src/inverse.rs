@@ -34,7 +34,7 @@ fn check_grid(rec: &Recording, file: &str) -> Result<f64> {
     if rec
         .states
         .windows(2)
-        .any(|w| w[1].header.tick != w[0].header.tick + 1)
+        .any(|w| w[0].header.tick.checked_add(1) != Some(w[1].header.tick))
     {
         bail!("{file}: topic `xcav/plant/state` has gaps; record in lockstep mode for training");
     }
@@ -269,5 +269,33 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(e.contains("has gaps"), "{e}");
+    }
+
+    /// `tick + 1` overflowed at u64::MAX (in a release build it wrapped to 0, so a recording
+    /// whose ticks jump from u64::MAX to 0 passed as gap-free): it is a gap.
+    #[test]
+    fn ticks_that_wrap_at_u64_max_are_a_gap_not_an_overflow() {
+        let mut rec = recording();
+        let base = u64::MAX - 150;
+        for (k, st) in rec.states.iter_mut().enumerate() {
+            st.header.tick = base.wrapping_add(k as u64);
+        }
+        let e = signals(&rec, "f.mcap", Features::Smoothed([10; 3]))
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.contains("has gaps"), "{e}");
+        // Up to u64::MAX itself the grid is fine.
+        rec.states.truncate(151);
+        for (k, st) in rec.states.iter_mut().enumerate() {
+            st.header.tick = u64::MAX - 150 + k as u64;
+        }
+        assert!(check_grid(&rec, "f.mcap").is_err(), "fewer than 200 states");
+        let mut long = recording();
+        for (k, st) in long.states.iter_mut().enumerate() {
+            st.header.tick = u64::MAX - (N as u64 - 1) + k as u64;
+        }
+        assert_eq!(long.states.last().map(|s| s.header.tick), Some(u64::MAX));
+        check_grid(&long, "f.mcap").expect("contiguous up to u64::MAX");
     }
 }

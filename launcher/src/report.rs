@@ -108,12 +108,15 @@ impl Summary {
         // Speed tracking and height error over the tracking phase: setpoint(k) against truth(k).
         let truths: std::collections::BTreeMap<u64, _> =
             rec.truths.iter().map(|t| (t.header.tick, t)).collect();
-        let tracked: Vec<_> = rec
+        let mut tracked: Vec<_> = rec
             .setpoints
             .iter()
             .filter(|sp| sp.phase == PHASE_TRACKING)
             .filter_map(|sp| truths.get(&sp.header.tick).map(|t| (sp, *t)))
             .collect();
+        // In tick order, whatever order a (foreign or damaged) recording holds them in: the
+        // times below start at the first tracked tick and never run backwards.
+        tracked.sort_by_key(|(sp, _)| sp.header.tick);
         let Some(first) = tracked.first() else {
             return s;
         };
@@ -131,7 +134,7 @@ impl Summary {
         let t0 = first.0.header.tick;
         let t: Vec<f64> = tracked
             .iter()
-            .map(|(sp, _)| (sp.header.tick - t0) as f64 * period)
+            .map(|(sp, _)| sp.header.tick.saturating_sub(t0) as f64 * period)
             .collect();
         let e: Vec<f64> = tracked
             .iter()
@@ -231,5 +234,48 @@ impl fmt::Display for Summary {
             )?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shm_types::{PlantState, PlantTruth, Setpoint};
+
+    /// Tracked setpoints at ticks 100..160, stored out of order: `tick - t0` with t0 = the
+    /// first one stored underflowed (a panic with overflow checks, times near 1.8e17 s
+    /// without).
+    #[test]
+    fn setpoints_out_of_tick_order_give_times_from_the_first_tick() {
+        let mut rec = Recording::default();
+        for k in 0..200u64 {
+            let mut st = PlantState::default();
+            st.header.tick = k;
+            st.time_s = k as f64 * 0.01;
+            rec.states.push(st);
+        }
+        let mut ticks: Vec<u64> = (100..160).collect();
+        ticks.swap(0, 30);
+        ticks.reverse();
+        for k in ticks {
+            let mut sp = Setpoint::default();
+            sp.header.tick = k;
+            sp.phase = PHASE_TRACKING;
+            sp.tcp = [5.0, -1.6, 0.0];
+            rec.setpoints.push(sp);
+            let mut tr = PlantTruth::default();
+            tr.header.tick = k;
+            // 1 cm above the line for the first 10 ticks, on it after.
+            tr.tcp = [5.0, if k < 110 { -1.59 } else { -1.6 }, 0.0];
+            rec.truths.push(tr);
+        }
+        let s = Summary::of_recording(&rec, "synthetic");
+        let h = s.height.expect("height error");
+        assert_eq!(h.samples, 60);
+        assert!((h.max_abs_cm - 1.0).abs() < 1e-9, "{h:?}");
+        // Always within 2 cm, so it has settled from the first tracked tick on.
+        assert_eq!(h.convergence_time_s, Some(0.0), "{h:?}");
+        let (first, last) = s.height_thirds.expect("thirds");
+        assert!(first > 0.5 && last == 0.0, "{first} {last}");
     }
 }

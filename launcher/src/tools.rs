@@ -46,8 +46,8 @@ pub struct EchoArgs {
     /// Stop after this many messages (default: until the stack ends or Ctrl-C).
     #[arg(long)]
     pub count: Option<u64>,
-    /// Give up after this many seconds without a message.
-    #[arg(long, default_value_t = 5.0)]
+    /// Give up after this many seconds without a message (0.01 to 86400).
+    #[arg(long, default_value_t = 5.0, value_parser = seconds_in(0.01, MAX_SECONDS))]
     pub timeout: f64,
 }
 
@@ -58,9 +58,31 @@ pub struct HzArgs {
     pub topic: String,
     #[command(flatten)]
     pub domain: DomainArg,
-    /// How long to measure [s].
-    #[arg(long, default_value_t = 5.0)]
+    /// How long to measure [s] (0.1 to 86400).
+    #[arg(long, default_value_t = 5.0, value_parser = seconds_in(0.1, MAX_SECONDS))]
     pub duration: f64,
+}
+
+/// Longest `--timeout` / `--duration` of the tools [s]: a day (a `Duration` from any larger
+/// float may not exist, and `now + it` may not be an `Instant`).
+pub const MAX_SECONDS: f64 = 86_400.0;
+
+/// A clap parser of a number of seconds in `[lo, hi]`: non-finite, huge or tiny values are
+/// refused with the range, never clamped in silence.
+fn seconds_in(lo: f64, hi: f64) -> impl Fn(&str) -> Result<f64, String> + Clone {
+    move |s: &str| {
+        let v: f64 = s
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{s}` is not a number of seconds"))?;
+        if (lo..=hi).contains(&v) {
+            Ok(v)
+        } else {
+            Err(format!(
+                "must be a number of seconds in [{lo}, {hi}], got {s}"
+            ))
+        }
+    }
 }
 
 impl DomainArg {
@@ -194,7 +216,7 @@ pub fn echo(a: EchoArgs) -> Result<()> {
         fn run<T: Message>(self) -> Result<u64> {
             let rt = Runtime::new(self.domain, "xcav-echo")?;
             let mut sub = rt.subscriber::<T>(&self.spec.name, self.spec.qos, 256)?;
-            let timeout = Duration::from_secs_f64(self.a.timeout.max(0.01));
+            let timeout = Duration::from_secs_f64(self.a.timeout);
             let mut n = 0u64;
             while self.a.count.is_none_or(|c| n < c) {
                 let Some(msg) = sub.recv_timeout(timeout)? else {
@@ -256,7 +278,7 @@ pub fn hz(a: HzArgs) -> Result<()> {
         Stamps {
             domain: &domain,
             spec: &spec,
-            duration: Duration::from_secs_f64(a.duration.max(0.1)),
+            duration: Duration::from_secs_f64(a.duration),
         },
     )
     .with_context(|| format!("no message type {} in this build", spec.payload))??;
@@ -288,4 +310,51 @@ pub fn hz(a: HzArgs) -> Result<()> {
         1e3 * sd
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    enum Cli {
+        Echo(EchoArgs),
+        Hz(HzArgs),
+    }
+
+    fn parse(args: &[&str]) -> Result<Cli, String> {
+        Cli::try_parse_from(std::iter::once("xcav").chain(args.iter().copied()))
+            .map_err(|e| e.to_string())
+    }
+
+    /// `--timeout inf` and `--duration 1e300` once panicked in `Duration::from_secs_f64`.
+    #[test]
+    fn non_finite_or_huge_seconds_are_refused_naming_the_flag_and_range() {
+        for (cmd, flag, range) in [
+            ("echo", "--timeout", "[0.01, 86400]"),
+            ("hz", "--duration", "[0.1, 86400]"),
+        ] {
+            for v in ["inf", "-inf", "nan", "1e300", "86401", "0", "-1", "x"] {
+                let e = match parse(&[cmd, "xcav/plant/state", flag, v]) {
+                    Ok(_) => panic!("{cmd} {flag} {v} accepted"),
+                    Err(e) => e,
+                };
+                assert!(e.contains(flag), "{e}");
+                assert!(e.contains(range) || e.contains("not a number"), "{e}");
+            }
+            let ok = parse(&[cmd, "xcav/plant/state", flag, "86400"]).expect("a day");
+            let secs = match ok {
+                Cli::Echo(a) => a.timeout,
+                Cli::Hz(a) => a.duration,
+            };
+            assert!(Instant::now()
+                .checked_add(Duration::from_secs_f64(secs))
+                .is_some());
+        }
+        assert!(matches!(
+            parse(&["echo", "t"]),
+            Ok(Cli::Echo(EchoArgs { timeout: 5.0, .. }))
+        ));
+    }
 }

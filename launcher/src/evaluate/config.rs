@@ -153,6 +153,20 @@ impl EvaluateConfig {
             excavator::load::validate(&b.load)
                 .with_context(|| format!("{name}: bad_data[{i}] `{}`", b.name))?;
         }
+        // Before any run: a task that would plan for ages (or is invalid) is named here.
+        let held_out = self.held_out.iter().map(|h| (&h.name, &h.task));
+        let bad_data = self.bad_data.iter().map(|b| (&b.name, &b.task));
+        for (table, tasks) in [
+            ("held_out", held_out.collect::<Vec<_>>()),
+            ("bad_data", bad_data.collect()),
+        ] {
+            for (i, (run, task)) in tasks.into_iter().enumerate() {
+                if let Some(t) = task {
+                    t.validate()
+                        .with_context(|| format!("{name}: {table}[{i}] `{run}`: task"))?;
+                }
+            }
+        }
         Ok(())
     }
 
@@ -204,5 +218,32 @@ mod tests {
         assert_eq!(golden.mode, collect.plant.mode);
         assert_eq!(golden.file, collect.plant.machine);
         assert!(cfg.machines(&["nope".into()]).is_err());
+    }
+
+    /// `speed = 1e-9` in a held-out task once hung `xcav evaluate` in planning; it is refused
+    /// at load, naming the run and the key.
+    #[test]
+    fn a_task_that_would_plan_for_ages_is_refused_at_load() {
+        let (text, base) = crate::embedded::evaluate_file().expect("embedded");
+        let dir = std::env::temp_dir().join(format!("xcav-eval-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let stack = base.join("leveling.toml");
+        let mut text = text.replace("speed = 0.2", "speed = 1e-9");
+        assert!(
+            text.contains("speed = 1e-9"),
+            "a held-out task sets a speed"
+        );
+        // Absolute paths, as the file moves to a temporary directory.
+        text = text.replace("\"machines/", &format!("\"{}/machines/", base.display()));
+        text = text.replace(
+            "\"leveling.toml\"",
+            &format!("{:?}", stack.display().to_string()),
+        );
+        let path = dir.join("evaluate.toml");
+        std::fs::write(&path, text).expect("write");
+        let e = EvaluateConfig::load(Some(&path)).expect_err("refused");
+        let e = format!("{e:#}");
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(e.contains("held_out") && e.contains("`speed`"), "{e}");
     }
 }

@@ -2,7 +2,7 @@
 
 use excavator::{FeaturePipeline, FixedLagSmoother, SensorRanges};
 use lomonet::{Lmn, LmnError, LocalRls, RlsConfig, WeightsFile};
-use shm_types::{Command, MAX_FEATURES};
+use shm_types::{Command, MAX_FEATURES, MAX_WEIGHT_PARAMS};
 use xcav_controller::Feature;
 
 use crate::guard::{RollbackGuard, Verdict};
@@ -98,6 +98,17 @@ impl CylinderLearner {
         }
         let smoother = FixedLagSmoother::new(smoother);
         let dp_smoother = smoother.clone();
+        // What the weights message carries (the controller refuses the same models).
+        if model.n_features() > MAX_FEATURES || model.n_params() > MAX_WEIGHT_PARAMS {
+            return Err(LmnError::config(
+                "inputs",
+                format!(
+                    "{} features; the wire carries at most {MAX_FEATURES} and \
+                     {MAX_WEIGHT_PARAMS} parameters per local model",
+                    model.n_features()
+                ),
+            ));
+        }
         let mut features = [Feature::Speed; MAX_FEATURES];
         for (slot, name) in features.iter_mut().zip(model.feature_names()) {
             *slot = Feature::from_name(name)

@@ -178,6 +178,13 @@ impl Task for LearnerTask {
                 self.msg.cylinder = c as u32;
                 self.msg.n_models = n_models as u32;
                 self.msg.n_params = n_params as u32;
+                // In bounds: a model has at most lomonet::MAX_MODELS local models (asserted
+                // below to fit the message) and the learner refuses more than
+                // MAX_WEIGHT_PARAMS parameters per local model (`CylinderLearner::new`).
+                const _: () = assert!(
+                    lomonet::MAX_MODELS <= shm_types::MAX_WEIGHT_MODELS,
+                    "the weights message must hold every local model lomonet allows"
+                );
                 self.msg.w[..w.len()].copy_from_slice(w);
                 self.weight_pubs[c].publish(self.msg)?;
             }

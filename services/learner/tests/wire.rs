@@ -111,3 +111,47 @@ proptest! {
         prop_assert!(l.weights().iter().all(|w| w.is_finite()));
     }
 }
+
+/// `msg.w[..w.len()]` holds MAX_WEIGHT_PARAMS parameters per local model: a model with more
+/// (four features, five parameters) is refused naming `inputs`, not truncated to four features.
+#[test]
+fn a_model_with_more_parameters_than_the_wire_carries_is_refused() {
+    // Only three features exist, so the fourth is one the learner does not know; the width
+    // is refused first.
+    let names: Vec<String> = ["speed", "acceleration", "dp_sys", "pressure"]
+        .map(String::from)
+        .to_vec();
+    let mut d = lomonet::Dataset::new(names.clone(), "u".into());
+    for i in 0..400 {
+        let v = (i as f64 * 0.37).sin() * 0.2;
+        let x = [
+            v,
+            (i as f64 * 0.11).cos(),
+            20.0 + (i % 7) as f64,
+            (i % 5) as f64,
+        ];
+        d.push(&x, 400.0 * x[0] + x[1]).expect("finite");
+    }
+    let cfg = lomonet::TrainConfig {
+        x_inputs: names.clone(),
+        z_inputs: names,
+        max_models: 2,
+        ..lomonet::TrainConfig::default()
+    };
+    let mut m = lomonet::train(&d, None, &cfg, &mut |_| {}).expect("trains");
+    assert_eq!(m.n_params(), 5);
+    excavator::FeaturePipeline {
+        delay_ticks: 4,
+        min_speed: 0.004,
+        train_half_window: 8,
+        half_window: 8,
+        dp_sys_lowpass_hz: 1.0,
+    }
+    .stamp(&mut m);
+    let ranges = excavator::SensorRanges::of(&excavator::MachineConfig::default_machine());
+    let e = match CylinderLearner::new(1, m, RlsConfig::default(), 0.01, ranges, true, false) {
+        Ok(_) => panic!("a five-parameter model was taken"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("inputs") && e.contains("4 features"), "{e}");
+}

@@ -304,7 +304,7 @@ impl<T: Message> Publisher<T> {
         let h = msg.header_mut();
         h.seq = self.seq;
         h.t_pub_ns = clock::now_ns();
-        self.seq += 1;
+        self.seq = self.seq.wrapping_add(1);
         let io = |op, reason: String| RuntimeError::Io {
             service: self.service.clone(),
             op,
@@ -379,16 +379,25 @@ impl<T: Message> Subscriber<T> {
         let msg = *sample;
         let publisher = sample.header().publisher_id();
         let seq = msg.header().seq;
-        // Sequence numbers are per publisher: track each one (few publishers per service).
+        // Sequence numbers are per publisher: track each one (few publishers per service). A
+        // foreign publisher may send any `seq`, u64::MAX included: after it comes 0.
+        let next = seq.wrapping_add(1);
         match self.next_seq.iter_mut().find(|(p, _)| *p == publisher) {
             Some((_, expected)) => {
                 // A restarted publisher starts again at 0; only forward gaps are losses.
                 if seq > *expected {
-                    self.lost += seq - *expected;
+                    self.lost = self.lost.saturating_add(seq - *expected);
                 }
-                *expected = seq + 1;
+                *expected = next;
             }
-            None => self.next_seq.push((publisher, seq + 1)),
+            None => {
+                // Every restart of a publisher is a new one: forget the longest-tracked, so
+                // the list never outgrows its capacity (no allocation on the receive path).
+                if self.next_seq.len() == MAX_PUBLISHERS_TRACKED {
+                    self.next_seq.remove(0);
+                }
+                self.next_seq.push((publisher, next));
+            }
         }
         Ok(Some(msg))
     }
@@ -504,5 +513,74 @@ impl<T: Message> Subscriber<T> {
     /// The service name.
     pub fn service(&self) -> &str {
         &self.service
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shm_types::{Header, PlantState};
+
+    fn pair(tag: &str) -> (Runtime, Subscriber<PlantState>) {
+        let d = Domain::new(&format!("seq{tag}{}", std::process::id())).expect("domain");
+        let rt = Runtime::with_shutdown(&d, "test", Shutdown::manual()).expect("node");
+        let sub = rt
+            .subscriber::<PlantState>("xcav/plant/state", ServiceQos::SINGLE, 8)
+            .expect("sub");
+        (rt, sub)
+    }
+
+    fn send(p: &mut Publisher<PlantState>, seq: u64) {
+        p.seq = seq;
+        p.publish(PlantState {
+            header: Header::default(),
+            ..PlantState::default()
+        })
+        .expect("send");
+    }
+
+    /// A foreign publisher's `seq = u64::MAX` overflowed `seq + 1` (a panic with overflow
+    /// checks); after it comes 0, which is no loss, and losses saturate.
+    #[test]
+    fn a_sequence_number_at_u64_max_is_followed_by_zero_without_overflow() {
+        let (rt, mut sub) = pair("max");
+        let mut p = rt
+            .publisher::<PlantState>("xcav/plant/state", ServiceQos::SINGLE)
+            .expect("pub");
+        for seq in [u64::MAX - 1, u64::MAX, 0, 1] {
+            send(&mut p, seq);
+            assert_eq!(
+                sub.try_recv().expect("recv").map(|m| m.header.seq),
+                Some(seq)
+            );
+        }
+        assert_eq!(sub.lost(), 0);
+        assert_eq!(p.published(), 2, "the publisher's own count wraps too");
+        send(&mut p, u64::MAX);
+        sub.try_recv().expect("recv");
+        assert_eq!(sub.lost(), u64::MAX - 2, "the gap from 2 to u64::MAX");
+        send(&mut p, 5);
+        sub.try_recv().expect("recv");
+        send(&mut p, u64::MAX);
+        sub.try_recv().expect("recv");
+        assert_eq!(sub.lost(), u64::MAX, "saturated, not wrapped");
+    }
+
+    /// Each restart of a publisher is a new publisher id: the tracked list once grew by one per
+    /// restart; it now stays within its capacity.
+    #[test]
+    fn publisher_restarts_do_not_grow_the_tracking_list() {
+        let (rt, mut sub) = pair("restart");
+        let cap = sub.next_seq.capacity();
+        for _ in 0..3 * MAX_PUBLISHERS_TRACKED {
+            let mut p = rt
+                .publisher::<PlantState>("xcav/plant/state", ServiceQos::SINGLE)
+                .expect("pub");
+            send(&mut p, 0);
+            assert!(sub.try_recv().expect("recv").is_some());
+        }
+        assert_eq!(sub.next_seq.len(), MAX_PUBLISHERS_TRACKED);
+        assert_eq!(sub.next_seq.capacity(), cap, "never reallocated");
+        assert_eq!(sub.lost(), 0);
     }
 }

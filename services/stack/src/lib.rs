@@ -69,6 +69,11 @@ pub enum Clock {
     Lockstep,
 }
 
+/// Longest accepted `run.ready_timeout_s`, `run.barrier_timeout_s` and `run.hang_timeout_s`
+/// [s]: a day. Far beyond any wait that means "still starting" or "not hung", and small enough
+/// that a deadline `now + timeout` is always a valid `Instant` and `Duration`.
+pub const MAX_TIMEOUT_S: f64 = 86_400.0;
+
 /// `[run]`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -83,15 +88,17 @@ pub struct RunSection {
     /// Seed of the plant's randomisation and noise (and of the exciter).
     #[serde(default)]
     pub seed: u64,
-    /// How long the launcher waits for every process to report ready [s].
+    /// How long the launcher waits for every process to report ready [s], at most
+    /// [`MAX_TIMEOUT_S`].
     #[serde(default = "default_ready_timeout")]
     pub ready_timeout_s: f64,
-    /// Lockstep: how long the plant waits for a participant's ack before dropping it [s].
+    /// Lockstep: how long the plant waits for a participant's ack before dropping it [s], at
+    /// most [`MAX_TIMEOUT_S`].
     #[serde(default = "default_barrier_timeout")]
     pub barrier_timeout_s: f64,
     /// How long a process may go without acknowledging a tick the plant published (or the
     /// plant without publishing one) before the launcher reports it hung [s]; a hung critical
-    /// process stops the run, naming it.
+    /// process stops the run, naming it. At most [`MAX_TIMEOUT_S`].
     #[serde(default = "default_hang_timeout")]
     pub hang_timeout_s: f64,
 }
@@ -528,8 +535,11 @@ impl Stack {
             ("run.barrier_timeout_s", r.barrier_timeout_s),
             ("run.hang_timeout_s", r.hang_timeout_s),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(bad(f, format!("must be > 0, got {v}")));
+            if !(v > 0.0 && v <= MAX_TIMEOUT_S) {
+                return Err(bad(
+                    f,
+                    format!("must be in (0, {MAX_TIMEOUT_S}] s (a day), got {v}"),
+                ));
             }
         }
         if let Some(name) = self
@@ -791,6 +801,31 @@ mod tests {
             .expect_err("negative force refused")
             .to_string();
         assert!(e.contains("plant.load[0].resist_kn"), "{e}");
+    }
+
+    /// `1e19` s once passed validation and panicked in `Duration::from_secs_f64` (launcher,
+    /// plant); every timeout is now refused above a day, naming the key and the limit.
+    #[test]
+    fn huge_timeouts_are_refused_naming_the_key_and_the_limit() {
+        for key in ["ready_timeout_s", "barrier_timeout_s", "hang_timeout_s"] {
+            for v in ["1e19", "86400.5", "inf", "nan", "0.0"] {
+                let text = DEFAULT_STACK.replacen("[run]", &format!("[run]\n{key} = {v}"), 1);
+                let e = Stack::from_toml(&text, "x.toml", Path::new("."))
+                    .expect_err("refused")
+                    .to_string();
+                assert!(
+                    e.contains(&format!("run.{key}")) && e.contains("86400"),
+                    "{e}"
+                );
+            }
+            let text = DEFAULT_STACK.replacen("[run]", &format!("[run]\n{key} = 86400.0"), 1);
+            let s = Stack::from_toml(&text, "x.toml", Path::new(".")).expect("a day is accepted");
+            // What the launcher and the plant do with it must not panic.
+            let d = std::time::Duration::from_secs_f64(
+                s.run.hang_timeout_s.max(s.run.ready_timeout_s) + s.run.barrier_timeout_s,
+            );
+            assert!(std::time::Instant::now().checked_add(d).is_some());
+        }
     }
 
     /// Fuzz findings (`stack_mutations`): NaN, or a value the process refuses at start, was
