@@ -336,7 +336,8 @@ mod tests {
             ("hz", "--duration", "[0.1, 86400]"),
         ] {
             for v in ["inf", "-inf", "nan", "1e300", "86401", "0", "-1", "x"] {
-                let e = match parse(&[cmd, "xcav/plant/state", flag, v]) {
+                let arg = format!("{flag}={v}");
+                let e = match parse(&[cmd, "xcav/plant/state", &arg]) {
                     Ok(_) => panic!("{cmd} {flag} {v} accepted"),
                     Err(e) => e,
                 };
