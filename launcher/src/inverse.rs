@@ -4,7 +4,7 @@
 //! estimated from the sensors with the pipeline's smoother (centred, no lag) or, on the
 //! simulator, the plant's true values.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use excavator::Smoother;
 use shm_types::N_CYLINDERS;
 use xcav_recorder::Recording;
@@ -60,7 +60,8 @@ pub fn signals(rec: &Recording, file: &str, features: Features) -> Result<(Signa
         Features::Smoothed(windows) => {
             let dp_raw: Vec<f64> = rec.states.iter().map(|st| st.dp_sys).collect();
             for (c, &window) in windows.iter().enumerate() {
-                let sm = Smoother::new(window, dt)?;
+                let sm = Smoother::new(window, dt)
+                    .with_context(|| format!("{file}: cylinder {c}: smoother"))?;
                 let s: Vec<f64> = rec.states.iter().map(|st| st.s[c]).collect();
                 let out = sm.smooth(&s);
                 sig.v[c] = out.v;
@@ -88,9 +89,32 @@ pub fn signals(rec: &Recording, file: &str, features: Features) -> Result<(Signa
             }
         }
     }
+    // A non-finite feature (a bad reading, or one the smoother overflows on) is named here,
+    // not turned into NaN samples downstream.
+    for c in 0..N_CYLINDERS {
+        for (what, x) in [
+            ("speed", &sig.v[c]),
+            ("acceleration", &sig.a[c]),
+            ("dp_sys", &sig.dp[c]),
+        ] {
+            if let Some(k) = x.iter().position(|x| !x.is_finite()) {
+                let topic = match features {
+                    Features::Truth => "xcav/plant/truth",
+                    Features::Smoothed(_) => "xcav/plant/state",
+                };
+                bail!(
+                    "{file}: topic `{topic}`: the {what} of cylinder {c} at tick {} is not finite \
+                     ({})",
+                    rec.states[k].header.tick,
+                    x[k]
+                );
+            }
+        }
+    }
     for c in 0..N_CYLINDERS {
         sig.u[c] = vec![None; n];
-        for cmd in &rec.commands[c] {
+        // A non-finite command is no command a plant applies (it applies 0 and flags it).
+        for cmd in rec.commands[c].iter().filter(|m| m.u.is_finite()) {
             if let Some(i) = cmd
                 .header
                 .tick

@@ -7,6 +7,8 @@
 //! the launcher spawns; a stack file may name any other executable instead.
 
 mod conformance;
+#[cfg(test)]
+mod decoded_fuzz;
 mod embedded;
 mod evaluate;
 mod inverse;

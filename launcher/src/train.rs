@@ -15,7 +15,7 @@ use lomonet::{Dataset, Lmn, TrainConfig};
 use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_recorder::Recording;
 
-use crate::inverse::{delay_ticks, for_each_sample, signals, Features};
+use crate::inverse::{delay_ticks, for_each_sample, signals, Features, Signals};
 use excavator::FeaturePipeline;
 
 /// `xcav train`.
@@ -54,17 +54,41 @@ pub fn table1(cylinder: usize) -> (Vec<&'static str>, usize, f64) {
     }
 }
 
+/// The smoother half-windows of excitation data: every cylinder's training window is the
+/// same (see the pipeline's docs).
+pub fn training_windows() -> [usize; N_CYLINDERS] {
+    [0, 1, 2].map(|c| FeaturePipeline::for_training(c, 0, 0.004).train_half_window)
+}
+
+/// Cylinder `c`'s training and validation samples of the recordings' signals, and the dead
+/// time they are paired with [ticks].
+pub fn samples(sigs: &[Signals], c: usize, min_speed: f64) -> Result<(Dataset, Dataset, usize)> {
+    let names: Vec<String> = table1(c).0.iter().map(|s| s.to_string()).collect();
+    let d = delay_ticks(sigs, c, min_speed);
+    let mut train = Dataset::new(names.clone(), "u".into());
+    let mut val = Dataset::new(names.clone(), "u".into());
+    for sig in sigs {
+        for_each_sample(sig, c, &names, d, min_speed, |k, x, u| {
+            // Every 7th block of 5 s goes to validation: held-out data from every segment.
+            let target = if (k / 500) % 7 == 6 {
+                &mut val
+            } else {
+                &mut train
+            };
+            target.push(x, u)
+        })?;
+    }
+    Ok((train, val, d))
+}
+
 /// Trains and writes the three models.
 pub fn run(a: TrainArgs) -> Result<()> {
     let mut sigs = Vec::new();
     let mut dt = 0.0;
-    // Excitation data: every cylinder's training window is the same (see the pipeline's docs).
-    let windows =
-        [0, 1, 2].map(|c| FeaturePipeline::for_training(c, 0, a.min_speed).train_half_window);
     for p in &a.recordings {
         let file = p.display().to_string();
         let rec = Recording::open(p)?;
-        let (s, d) = signals(&rec, &file, Features::Smoothed(windows))?;
+        let (s, d) = signals(&rec, &file, Features::Smoothed(training_windows()))?;
         sigs.push(s);
         dt = d;
     }
@@ -73,21 +97,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
     for c in 0..N_CYLINDERS {
         let (inputs, models, smoothness) = table1(c);
         let max_models = ((models as f64 * a.size_factor).round() as usize).max(1);
-        let d = delay_ticks(&sigs, c, a.min_speed);
         let names: Vec<String> = inputs.iter().map(|s| s.to_string()).collect();
-        let mut train = Dataset::new(names.clone(), "u".into());
-        let mut val = Dataset::new(names.clone(), "u".into());
-        for sig in &sigs {
-            for_each_sample(sig, c, &names, d, a.min_speed, |k, x, u| {
-                // Every 7th block of 5 s goes to validation: held-out data from every segment.
-                let target = if (k / 500) % 7 == 6 {
-                    &mut val
-                } else {
-                    &mut train
-                };
-                target.push(x, u)
-            })?;
-        }
+        let (train, val, d) = samples(&sigs, c, a.min_speed)?;
         let name = cylinder_name(c);
         if train.len() < 1000 {
             bail!(
