@@ -4,7 +4,7 @@
 //! estimated from the sensors with the pipeline's smoother (centred, no lag) or, on the
 //! simulator, the plant's true values.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use excavator::Smoother;
 use shm_types::N_CYLINDERS;
 use xcav_recorder::Recording;
@@ -34,7 +34,7 @@ fn check_grid(rec: &Recording, file: &str) -> Result<f64> {
     if rec
         .states
         .windows(2)
-        .any(|w| w[1].header.tick != w[0].header.tick + 1)
+        .any(|w| w[0].header.tick.checked_add(1) != Some(w[1].header.tick))
     {
         bail!("{file}: topic `xcav/plant/state` has gaps; record in lockstep mode for training");
     }
@@ -60,7 +60,8 @@ pub fn signals(rec: &Recording, file: &str, features: Features) -> Result<(Signa
         Features::Smoothed(windows) => {
             let dp_raw: Vec<f64> = rec.states.iter().map(|st| st.dp_sys).collect();
             for (c, &window) in windows.iter().enumerate() {
-                let sm = Smoother::new(window, dt)?;
+                let sm = Smoother::new(window, dt)
+                    .with_context(|| format!("{file}: cylinder {c}: smoother"))?;
                 let s: Vec<f64> = rec.states.iter().map(|st| st.s[c]).collect();
                 let out = sm.smooth(&s);
                 sig.v[c] = out.v;
@@ -88,9 +89,32 @@ pub fn signals(rec: &Recording, file: &str, features: Features) -> Result<(Signa
             }
         }
     }
+    // A non-finite feature (a bad reading, or one the smoother overflows on) is named here,
+    // not turned into NaN samples downstream.
+    for c in 0..N_CYLINDERS {
+        for (what, x) in [
+            ("speed", &sig.v[c]),
+            ("acceleration", &sig.a[c]),
+            ("dp_sys", &sig.dp[c]),
+        ] {
+            if let Some(k) = x.iter().position(|x| !x.is_finite()) {
+                let topic = match features {
+                    Features::Truth => "xcav/plant/truth",
+                    Features::Smoothed(_) => "xcav/plant/state",
+                };
+                bail!(
+                    "{file}: topic `{topic}`: the {what} of cylinder {c} at tick {} is not finite \
+                     ({})",
+                    rec.states[k].header.tick,
+                    x[k]
+                );
+            }
+        }
+    }
     for c in 0..N_CYLINDERS {
         sig.u[c] = vec![None; n];
-        for cmd in &rec.commands[c] {
+        // A non-finite command is no command a plant applies (it applies 0 and flags it).
+        for cmd in rec.commands[c].iter().filter(|m| m.u.is_finite()) {
             if let Some(i) = cmd
                 .header
                 .tick
@@ -269,5 +293,33 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(e.contains("has gaps"), "{e}");
+    }
+
+    /// `tick + 1` overflowed at u64::MAX (in a release build it wrapped to 0, so a recording
+    /// whose ticks jump from u64::MAX to 0 passed as gap-free): it is a gap.
+    #[test]
+    fn ticks_that_wrap_at_u64_max_are_a_gap_not_an_overflow() {
+        let mut rec = recording();
+        let base = u64::MAX - 150;
+        for (k, st) in rec.states.iter_mut().enumerate() {
+            st.header.tick = base.wrapping_add(k as u64);
+        }
+        let e = signals(&rec, "f.mcap", Features::Smoothed([10; 3]))
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.contains("has gaps"), "{e}");
+        // Up to u64::MAX itself the grid is fine.
+        rec.states.truncate(151);
+        for (k, st) in rec.states.iter_mut().enumerate() {
+            st.header.tick = u64::MAX - 150 + k as u64;
+        }
+        assert!(check_grid(&rec, "f.mcap").is_err(), "fewer than 200 states");
+        let mut long = recording();
+        for (k, st) in long.states.iter_mut().enumerate() {
+            st.header.tick = u64::MAX - (N as u64 - 1) + k as u64;
+        }
+        assert_eq!(long.states.last().map(|s| s.header.tick), Some(u64::MAX));
+        check_grid(&long, "f.mcap").expect("contiguous up to u64::MAX");
     }
 }

@@ -10,6 +10,7 @@ mod anywhere;
 mod bad_data;
 mod bench_ipc;
 mod conformance;
+mod domains;
 mod evaluate;
 mod examples;
 mod faults;
