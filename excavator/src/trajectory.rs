@@ -638,7 +638,10 @@ impl Trajectory {
                 seen_lines.push(&seg.kind);
             }
             let len = seg.t1 - seg.t0;
-            let n = ((len / 0.01).ceil() as usize).clamp(1, PEAK_SAMPLES_PER_SEGMENT);
+            // t1 − t0 of a late segment carries the rounding of its large times: without the
+            // slack, a stroke late in a long plan could get one sample more than the same
+            // stroke early in it.
+            let n = ((len / 0.01 - 1e-6).ceil() as usize).clamp(1, PEAK_SAMPLES_PER_SEGMENT);
             for k in 0..=n {
                 let r = self.sample(seg.t0 + len * k as f64 / n as f64);
                 for i in 0..3 {
