@@ -10,7 +10,8 @@
 //! `corrupt_compressed_chunk_is_an_error`). Every property writes a file, calls the
 //! real `Recording::open(path)` and asserts: no panic; an error names the file; a recording
 //! that opens has as many decoded messages per topic as it counts. Cases per property:
-//! `XCAV_FUZZ_CASES` (default 256).
+//! `XCAV_FUZZ_CASES` (default 256). What consumes the decoded messages (report, latency,
+//! inverse samples, training data) is fuzzed in `launcher/src/decoded_fuzz.rs`.
 
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -224,7 +224,7 @@ impl TaskConfig {
             });
         }
         let profile = Profile::new(d, speed, accel);
-        if !(profile.total <= MAX_PLAN_S) {
+        if !(0.0..=MAX_PLAN_S).contains(&profile.total) {
             // Too slow to cruise, or too slow to reach cruise speed within the stroke.
             let key = if profile.v < speed { "accel" } else { "speed" };
             return Err(TrajectoryError::Invalid {
@@ -237,7 +237,7 @@ impl TaskConfig {
             });
         }
         let total = strokes as f64 * (profile.total + pause) + pause;
-        if !(total <= MAX_PLAN_S) {
+        if !(0.0..=MAX_PLAN_S).contains(&total) {
             return Err(TrajectoryError::Invalid {
                 key: "strokes",
                 reason: format!(
@@ -493,7 +493,7 @@ impl Trajectory {
         }
         let t_app = t_speed.max(t_accel).max(1.0);
         let strokes_s = strokes as f64 * (Profile::new(d, speed, accel).total + pause) + pause;
-        if !(t_app + strokes_s <= MAX_PLAN_S) {
+        if !(0.0..=MAX_PLAN_S).contains(&(t_app + strokes_s)) {
             let key = if t_accel > t_speed {
                 "approach_accel"
             } else {
