@@ -228,7 +228,7 @@ fn realtime_run_keeps_its_deadline_grid_and_reports_what_the_recording_says() {
             // is late; none at all is late only after the start-up grace.
             for t in s.cmd_tick_applied {
                 assert!(t == shm_types::TICK_NONE || t < k, "tick {k}: applied {t}");
-                if t != k - 1 && (t != shm_types::TICK_NONE || k - 1 >= stale_ticks) {
+                if t != k - 1 && (t != shm_types::TICK_NONE || k > stale_ticks) {
                     late_commands += 1;
                 }
             }

@@ -70,8 +70,16 @@ fn moving_the_position_error_goes_through_the_valve_gain() {
     // 2 mm behind at 30 mm/s: a speed correction of k·2 mm, times the valve's 1500 %·s/m.
     let c = command(&mut ctrl, 0.03, 1.998);
     let expected = 1500.0 * k * 0.002;
-    assert!((c.u_fb - expected).abs() < 0.05 * expected, "u_fb {} vs {expected}", c.u_fb);
-    assert!((c.u_ff - (20.0 + 1500.0 * 0.03)).abs() < 0.5, "u_ff {}", c.u_ff);
+    assert!(
+        (c.u_fb - expected).abs() < 0.05 * expected,
+        "u_fb {} vs {expected}",
+        c.u_fb
+    );
+    assert!(
+        (c.u_ff - (20.0 + 1500.0 * 0.03)).abs() < 0.5,
+        "u_ff {}",
+        c.u_ff
+    );
 }
 
 #[test]
