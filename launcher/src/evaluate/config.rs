@@ -205,10 +205,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_embedded_evaluation_loads_and_names_three_machines() {
+    fn the_embedded_evaluation_loads_and_names_its_five_machines() {
         let (cfg, _) = EvaluateConfig::load(None).expect("embedded evaluate.toml");
         let names: Vec<_> = cfg.machine.iter().map(|m| m.name.as_str()).collect();
-        assert_eq!(names, ["golden", "similar", "xcav12"]);
+        assert_eq!(
+            names,
+            ["golden", "similar", "similar-normal", "xcav12", "xcav14"]
+        );
         // The golden sample is the unit the golden data was collected on.
         let collect = crate::embedded::EmbeddedStack::Collect
             .load()
