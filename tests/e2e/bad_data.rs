@@ -18,7 +18,7 @@ fn after_each_fault_the_published_weights_predict_no_worse_than_golden() {
         .unwrap()
         .replace("strokes = 6", "strokes = 2");
     std::fs::write(&stack, short).unwrap();
-    // The two strokes run from about 8 to 28 s.
+    // The two strokes run from about 11.5 to 32 s (after the calibration excursion).
     let cfg = format!(
         r#"stack = "stack.toml"
 seeds = [7]
@@ -35,16 +35,18 @@ mode = "normal"
 name = "digging"
 about = "soil against arm and bucket"
 score_seed_offset = 100
+# The fault windows sit on the strokes: the first starts at 11.5 s, after the calibration
+# excursion and the approach.
 load = [
-  {{ start_s = 10.0, duration_s = 5.0, resist_kn = [0.0, 140.0, 90.0] }},
-  {{ start_s = 19.0, duration_s = 5.0, resist_kn = [0.0, 140.0, 90.0] }},
+  {{ start_s = 14.7, duration_s = 5.0, resist_kn = [0.0, 140.0, 90.0] }},
+  {{ start_s = 23.7, duration_s = 5.0, resist_kn = [0.0, 140.0, 90.0] }},
 ]
 
 [[bad_data]]
 name = "stall"
 about = "a boom load beyond relief"
 score_seed_offset = 100
-load = [{{ start_s = 12.0, duration_s = 3.0, resist_kn = [600.0, 0.0, 0.0] }}]
+load = [{{ start_s = 16.7, duration_s = 3.0, resist_kn = [600.0, 0.0, 0.0] }}]
 
 [[bad_data]]
 name = "saturation"
@@ -56,7 +58,7 @@ task = {{ kind = "leveling", z = -1.6, x_start = 6.7, x_end = 4.0, speed = 0.45,
 name = "payload"
 about = "400 kg from 15 s on"
 score_seed_offset = 100
-load = [{{ start_s = 15.0, resist_kn = [0.0, 0.0, 0.0], payload_kg = 400.0 }}]
+load = [{{ start_s = 19.7, resist_kn = [0.0, 0.0, 0.0], payload_kg = 400.0 }}]
 "#,
         root = common::root().display()
     );

@@ -147,6 +147,8 @@ pub struct CylinderController {
     dp_filter: DpSysInput,
     /// Δp_sys as the inverse gets it, over plausible readings.
     dp_sys: f64,
+    /// The position error of the last tick with a fresh state [m].
+    last_error: f64,
     weights_version: u64,
     rejected_weights: u64,
     /// Largest |weight| of the model file, the scale of [`WEIGHT_LIMIT_FACTOR`].
@@ -227,6 +229,7 @@ impl CylinderController {
                 settings.dp_sys_fall_hz,
             ),
             dp_sys: 0.0,
+            last_error: 0.0,
             weights_version: 0,
             rejected_weights: 0,
             limits,
@@ -381,7 +384,14 @@ impl CylinderController {
                     };
                 }
                 let standing = sp.v_preview[c] == 0.0 && sp.a_preview[c] == 0.0 && sp.v[c] == 0.0;
-                let e = sp.s[c] - s_meas;
+                // A held state's position is stale: keep the correction the loop last had
+                // instead of feeding back an error that only grows because nothing is measured.
+                let e = if input_faults & INPUT_STATE_HELD != 0 {
+                    self.last_error
+                } else {
+                    self.last_error = sp.s[c] - s_meas;
+                    self.last_error
+                };
                 let n = self.n_features;
                 match self.speed_gain {
                     // Holding still needs no flow: do not let a model offset creep the
