@@ -1,18 +1,17 @@
-//! The README's reliability section names the test behind every fault it lists: each
-//! `path.rs::name` it cites must exist, so the section cannot point at a test that is gone.
+//! docs/reliability.md names the test behind every fault it lists: each `path.rs::name` it
+//! cites must exist, so it cannot point at a test that is gone; the README links to it.
 
 mod common;
 
 #[test]
 fn every_test_the_reliability_section_cites_exists() {
     let readme = std::fs::read_to_string(common::root().join("README.md")).expect("README.md");
-    let section = readme
-        .split("\n## Reliability")
-        .nth(1)
-        .expect("a Reliability section")
-        .split("\n## ")
-        .next()
-        .unwrap();
+    assert!(
+        readme.contains("](docs/reliability.md)"),
+        "the README links to docs/reliability.md"
+    );
+    let section = std::fs::read_to_string(common::root().join("docs/reliability.md"))
+        .expect("docs/reliability.md");
     let mut cited = 0;
     for cell in section.split('`').skip(1).step_by(2) {
         let Some((file, name)) = cell.split_once(".rs::") else {
@@ -20,10 +19,10 @@ fn every_test_the_reliability_section_cites_exists() {
         };
         let path = common::root().join(format!("{file}.rs"));
         let text = std::fs::read_to_string(&path)
-            .unwrap_or_else(|e| panic!("README cites {}: {e}", path.display()));
+            .unwrap_or_else(|e| panic!("docs/reliability.md cites {}: {e}", path.display()));
         assert!(
             text.contains(&format!("fn {name}(")),
-            "README cites `{cell}`, which {} does not define",
+            "docs/reliability.md cites `{cell}`, which {} does not define",
             path.display()
         );
         cited += 1;
