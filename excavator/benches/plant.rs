@@ -4,6 +4,10 @@
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use excavator::*;
 
+#[path = "../examples/common/drive.rs"]
+mod drive;
+use drive::Drive;
+
 fn plant_second(c: &mut Criterion) {
     let xcav14 = MachineConfig::load(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/machines/xcav14.toml"),
@@ -14,32 +18,15 @@ fn plant_second(c: &mut Criterion) {
         ("xcav11", MachineConfig::default_machine()),
         ("xcav14", xcav14),
     ] {
-        let mut plant = Plant::new(&cfg, Mode::Normal, 1).unwrap();
-        let mut exc = Excitation::new(
-            &ExcitationConfig::Aprbs {
-                hold_min: 0.2,
-                hold_max: 1.5,
-                amplitude: 100.0,
-                cylinders: vec![0, 1, 2],
-                zero_probability: 0.0,
-            },
-            1,
-            0.01,
-        )
-        .unwrap();
-        let mut guard = WorkspaceGuard::new(plant.kinematics(), 0.1);
-        let mut t = 0.0;
+        let mut drive = Drive::new(&cfg).unwrap();
         c.bench_function(
             &format!("plant {name}: 1 simulated second (1000 x 1 ms, 100 ticks)"),
             |b| {
                 b.iter(|| {
                     for _ in 0..100 {
-                        let m = plant.measure();
-                        plant.apply(guard.filter(m.s, exc.sample(t)));
-                        plant.advance(0.01);
-                        t += 0.01;
+                        drive.tick();
                     }
-                    black_box(plant.truth())
+                    black_box(drive.plant.truth())
                 })
             },
         );

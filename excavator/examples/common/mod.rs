@@ -1,0 +1,2 @@
+//! Shared by the speed measurements.
+pub mod drive;
