@@ -556,28 +556,21 @@ impl Trajectory {
         };
         let mut segs = Vec::with_capacity(2 * strokes + 3);
         let mut t = 0.0;
-        let mut start = start;
+        // The approach: through the calibration excursion's turning point, if any, to s_a.
         let cal = task.calibration_m();
-        if cal > 0.0 {
-            let s_c = calibration_pose(kin, start, s_a, cal);
-            let t_cal = quintic_time(start, s_c);
+        let turn = (cal > 0.0).then(|| calibration_pose(kin, start, s_a, cal));
+        let mut from = start;
+        for to in turn.into_iter().chain([s_a]) {
+            let dt = quintic_time(from, to);
             segs.push(Segment {
                 t0: t,
-                t1: t + t_cal,
-                kind: Kind::Approach { s0: start, s1: s_c },
+                t1: t + dt,
+                kind: Kind::Approach { s0: from, s1: to },
                 phase: Phase::Approach,
             });
-            t += t_cal;
-            start = s_c;
+            t += dt;
+            from = to;
         }
-        let t_app = quintic_time(start, s_a);
-        segs.push(Segment {
-            t0: t,
-            t1: t + t_app,
-            kind: Kind::Approach { s0: start, s1: s_a },
-            phase: Phase::Approach,
-        });
-        t += t_app;
         segs.push(Segment {
             t0: t,
             t1: t + pause,

@@ -296,44 +296,28 @@ impl FirstStroke {
 }
 
 /// Commands of the controller's inverse (the network bridged through the dead band's gap,
-/// `xcav_controller::inverse`) that have the wrong sign or fall while v rises, on a sweep of v
-/// across ±2× the gap at a = 0 and Δp_sys 25 and 5 bar; `MONOTONE_SLACK_PERCENT` of
-/// wobble is allowed.
+/// `xcav_controller::inverse`) that have the wrong sign or fall while v rises
+/// ([`xcav_controller::inverse::violations`]), on its sweep across ±2× the gap at a = 0 and
+/// Δp_sys 25 and 5 bar.
 pub fn dead_band_violations(model: &Lmn) -> Result<usize> {
+    use xcav_controller::inverse::{violations, DeadBandGap};
     let p = FeaturePipeline::from_metadata(model.metadata())?;
     let names = model.feature_names();
     let Some(speed_index) = names.iter().position(|n| n == "speed") else {
         bail!("the model has no speed input");
     };
-    let gap = xcav_controller::inverse::DeadBandGap {
+    let gap = DeadBandGap {
         speed_index,
         half_width: p.min_speed,
     };
-    let mut bad = 0;
-    for dp in [25.0, 5.0] {
-        let mut last: Option<f64> = None;
-        for k in -400..=400 {
-            let v = k as f64 * 2.0 * p.min_speed / 400.0;
+    Ok([25.0, 5.0]
+        .iter()
+        .map(|&dp| {
             let x: Vec<f64> = names
                 .iter()
-                .enumerate()
-                .map(|(j, n)| match (j == speed_index, n.as_str()) {
-                    (true, _) => v,
-                    (_, "dp_sys") => dp,
-                    _ => 0.0,
-                })
+                .map(|n| if n == "dp_sys" { dp } else { 0.0 })
                 .collect();
-            let u = gap.command(model, &x);
-            let wrong_sign = !u.is_finite() || u * v < 0.0 || (v == 0.0 && u != 0.0);
-            let falls = last.is_some_and(|l| u < l - MONOTONE_SLACK_PERCENT);
-            if wrong_sign || falls {
-                bad += 1;
-            }
-            last = Some(u);
-        }
-    }
-    Ok(bad)
+            violations(&gap.sweep(model, &x))
+        })
+        .sum())
 }
-
-/// How far a sweep of the inverse may fall back [% of full deflection].
-pub const MONOTONE_SLACK_PERCENT: f64 = 0.01;

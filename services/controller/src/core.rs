@@ -211,9 +211,9 @@ impl CylinderController {
             });
         let delay_s = pipeline.delay_ticks.max(1) as f64 * period_s;
         let settings = LoopSettings::default();
+        // `with_loop` derives the loop's gain and the Δp_sys filter from the settings.
         Ok(Self {
-            speed_gain: (settings.speed_feedback && kp > 0.0)
-                .then(|| speed_loop_gain(delay_s, settings.phase_margin_deg)),
+            speed_gain: None,
             delay_s,
             gap,
             dp_lowpass_hz: pipeline.dp_sys_lowpass_hz,
@@ -238,7 +238,8 @@ impl CylinderController {
             last_tick: None,
             faults: InputFaultCounts::default(),
             first_fault: None,
-        })
+        }
+        .with_loop(settings))
     }
 
     /// The same controller with `settings` for its position loop and Δp_sys input (`new` uses

@@ -67,3 +67,54 @@ impl DeadBandGap {
         side * u_side
     }
 }
+
+/// How far a sweep of the inverse may fall back while v rises [% of full deflection]: outside
+/// the gap the network's own flat stretches wobble by about 0.001 %.
+pub const MONOTONE_SLACK: f64 = 0.01;
+
+/// Points of [`DeadBandGap::sweep`].
+pub const SWEEP_POINTS: i32 = 400;
+
+impl DeadBandGap {
+    /// (v, command) along v across ±2× the gap — the gap and the stretch beyond each edge the
+    /// bridge reads the network on — with the other features as in `x`. Allocates the result.
+    pub fn sweep(&self, model: &Lmn, x: &[f64]) -> Vec<(f64, f64)> {
+        let mut x = x.to_vec();
+        (-SWEEP_POINTS..=SWEEP_POINTS)
+            .map(|k| {
+                let v = f64::from(k) * 2.0 * self.half_width / f64::from(SWEEP_POINTS);
+                x[self.speed_index] = v;
+                (v, self.command(model, &x))
+            })
+            .collect()
+    }
+}
+
+/// Points of a sweep (each counted once) whose command is non-finite, has the wrong sign (or is not 0 at v = 0),
+/// or falls by more than [`MONOTONE_SLACK`] from the point before.
+pub fn violations(sweep: &[(f64, f64)]) -> usize {
+    let wrong_sign = |&(v, u): &(f64, f64)| !u.is_finite() || u * v < 0.0 || (v == 0.0 && u != 0.0);
+    (0..sweep.len())
+        .filter(|&i| {
+            wrong_sign(&sweep[i]) || (i > 0 && sweep[i].1 < sweep[i - 1].1 - MONOTONE_SLACK)
+        })
+        .count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn violations_count_wrong_signs_and_falls() {
+        assert_eq!(violations(&[(-1.0, -2.0), (0.0, 0.0), (1.0, 2.0)]), 0);
+        assert_eq!(violations(&[(-1.0, 1.0), (0.0, 0.0), (1.0, 2.0)]), 2); // wrong sign; falls to 0
+        assert_eq!(violations(&[(0.0, 0.5), (1.0, 0.4)]), 2); // not 0 at 0; falls
+        assert_eq!(violations(&[(-1.0, -1.0), (1.0, -2.0)]), 1); // both at one point: once
+        assert_eq!(
+            violations(&[(1.0, 2.0), (2.0, 2.0 - MONOTONE_SLACK / 2.0)]),
+            0
+        );
+        assert_eq!(violations(&[(1.0, f64::NAN)]), 1);
+    }
+}

@@ -6,13 +6,10 @@
 //! dead-band edge it estimates to the network at the gap's edge.
 
 use lomonet::{train, Dataset, Lmn, TrainConfig};
-use xcav_controller::inverse::{DeadBandGap, ZERO_BAND_FRACTION};
+use xcav_controller::inverse::{violations, DeadBandGap, MONOTONE_SLACK, ZERO_BAND_FRACTION};
 
 /// The gap's half-width, as the shipped pipelines have it [m/s].
 const GAP: f64 = 0.004;
-
-/// How far a sweep may fall back [% of full deflection].
-const MONOTONE_SLACK: f64 = 0.01;
 
 /// One network per direction on |v| ≥ `GAP`, joined at v = 0, as `xcav train` builds them.
 fn fit(inverse: impl Fn(f64) -> f64) -> Lmn {
@@ -34,21 +31,16 @@ fn fit(inverse: impl Fn(f64) -> f64) -> Lmn {
     Lmn::join_at(&side(-1.0), &side(1.0), "speed", 0.0).unwrap()
 }
 
-/// Commands along a sweep of v across ±2·`GAP`: the gap and the stretch beyond each edge that
-/// the bridge reads the network on.
+/// The controller's sweep, speed first and the other features as in `rest`.
 fn sweep(gap: &DeadBandGap, model: &Lmn, rest: &[f64]) -> Vec<(f64, f64)> {
-    (-400..=400)
-        .map(|k| {
-            let v = k as f64 * 2.0 * GAP / 400.0;
-            let mut x = vec![v];
-            x.extend_from_slice(rest);
-            (v, gap.command(model, &x))
-        })
-        .collect()
+    let mut x = vec![0.0];
+    x.extend_from_slice(rest);
+    gap.sweep(model, &x)
 }
 
 /// Every command has the sign of v (0 at v = 0) and the sweep never decreases by more than
-/// `MONOTONE_SLACK` (outside the gap the network's own flat stretches wobble by 0.001 %).
+/// `MONOTONE_SLACK`; the message names the first offending point, and the count is the one
+/// `xcav evaluate` reports.
 fn assert_sign_and_monotone(what: &str, pts: &[(f64, f64)]) {
     for &(v, u) in pts {
         assert!(u.is_finite(), "{what}: u({v}) = {u}");
@@ -68,6 +60,7 @@ fn assert_sign_and_monotone(what: &str, pts: &[(f64, f64)]) {
             w[1].0 * 1e3
         );
     }
+    assert_eq!(violations(pts), 0, "{what}");
 }
 
 #[test]
