@@ -13,6 +13,7 @@ mod embedded;
 mod evaluate;
 mod inverse;
 mod latency;
+mod process_tree;
 mod report;
 mod supervisor;
 mod tools;
@@ -74,6 +75,10 @@ enum Cmd {
     Echo(tools::EchoArgs),
     /// Measure the publish rate of a topic of a running stack.
     Hz(tools::HzArgs),
+    /// The launcher's warden (started by every launch): stops the stack's process groups if the
+    /// launcher dies.
+    #[command(hide = true)]
+    Warden(process_tree::WardenArgs),
     /// Service: the simulated plant.
     PlantSim(xcav_plant_sim::PlantArgs),
     /// Service: TCP planner + inverse kinematics.
@@ -121,6 +126,7 @@ fn main() -> ExitCode {
             })
             .map_err(Into::into),
         Cmd::Conformance(a) => conformance::run(a),
+        Cmd::Warden(a) => process_tree::run_warden(a).map(|_| ExitCode::SUCCESS),
         Cmd::ConformanceProbe(a) => conformance::run_probe(a).map(|_| ExitCode::SUCCESS),
         Cmd::Domains(a) => tools::domains(a).map(|_| ExitCode::SUCCESS),
         Cmd::Topics(a) => tools::topics(a).map(|_| ExitCode::SUCCESS),

@@ -14,6 +14,7 @@ use xcav_runtime::{Domain, Runtime, ServiceQos};
 use xcav_stack::{Clock, ProcessSpec, Role, Stack};
 
 use crate::embedded::EmbeddedStack;
+use crate::process_tree;
 use crate::watchdog::{self, Hang, Watchdog};
 
 /// `xcav run`.
@@ -250,8 +251,10 @@ fn spawn(spec: &ProcessSpec, stack: &Stack, stack_file: &Path, domain: &Domain) 
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
-    // Children never outlive the launcher, even when it is killed with SIGKILL.
+    // Children never outlive the launcher, even when it is killed with SIGKILL (the direct
+    // child by its parent-death signal, the rest of its group by the warden).
     xcav_runtime::die_with_parent(&mut cmd);
+    process_tree::own_group(&mut cmd);
     let mut child = cmd
         .spawn()
         .with_context(|| format!("process `{}`: cannot start `{}`", spec.name, argv.join(" ")))?;
@@ -278,17 +281,17 @@ fn spawn(spec: &ProcessSpec, stack: &Stack, stack_file: &Path, domain: &Domain) 
     Ok(child)
 }
 
+/// Signals the process group the child leads: whatever its command started.
 fn signal(child: &Child, sig: libc::c_int) {
-    // SAFETY: plain kill(2) on our own child's pid.
-    unsafe { libc::kill(child.id() as libc::pid_t, sig) };
+    process_tree::signal_group(child.id(), sig);
 }
 
 /// Stops every process still running: SIGTERM, then SIGKILL after a grace period. Recorders stop
 /// last so they capture the others' final messages.
-fn stop_all(procs: &mut [Running]) {
+fn stop_all(procs: &mut [Running], warden: &process_tree::Warden) {
     let is_recorder = |p: &Running| p.spec.command.iter().any(|c| c == "recorder");
     for pass in [false, true] {
-        let deadline = Instant::now() + Duration::from_secs(5);
+        let deadline = Instant::now() + process_tree::STOP_GRACE;
         for p in procs
             .iter_mut()
             .filter(|p| is_recorder(p) == pass && p.exit.is_none())
@@ -305,7 +308,7 @@ fn stop_all(procs: &mut [Running]) {
                         std::thread::sleep(Duration::from_millis(10))
                     }
                     Ok(None) => {
-                        tracing::warn!(process = %p.spec.name, "did not stop within 5 s; killing it");
+                        tracing::warn!(process = %p.spec.name, "did not stop within the grace period; killing it");
                         signal(&p.child, libc::SIGKILL);
                         if let Err(e) = p.reap(true) {
                             tracing::warn!(process = %p.spec.name, "cannot reap it: {e}");
@@ -319,6 +322,20 @@ fn stop_all(procs: &mut [Running]) {
                 }
             }
         }
+    }
+    // What a wrapper left behind: members of a group whose leader exited, and descendants that
+    // left their group, are the subreaper's children now.
+    let known: Vec<u32> = procs
+        .iter()
+        .map(|p| p.child.id())
+        .chain([warden.pid()])
+        .collect();
+    let orphans = process_tree::stop_orphans(&known);
+    if orphans > 0 {
+        tracing::warn!(
+            orphans,
+            "stopped processes the stack's commands left behind after their own process exited"
+        );
     }
 }
 
@@ -373,9 +390,15 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
     let mut statuses = rt.subscriber::<Status>(STATUS, ServiceQos::LIFECYCLE, 128)?;
     let mut control = rt.publisher::<RunControl>(RUN_CONTROL, ServiceQos::SINGLE)?;
 
+    process_tree::become_subreaper();
+    let mut warden = process_tree::Warden::start(domain.name())?;
     let mut procs: Vec<Running> = Vec::new();
     for spec in &stack.processes {
-        match spawn(spec, &stack, &stack_file, &domain) {
+        let spawned = spawn(spec, &stack, &stack_file, &domain).and_then(|child| {
+            warden.watch(child.id())?;
+            Ok(child)
+        });
+        match spawned {
             Ok(child) => procs.push(Running {
                 spec: spec.clone(),
                 child,
@@ -385,7 +408,8 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
                 ready: None,
             }),
             Err(e) => {
-                stop_all(&mut procs);
+                stop_all(&mut procs, &warden);
+                warden.dismiss();
                 return Err(e);
             }
         }
@@ -393,7 +417,8 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
     let outcome = supervise(&stack, &rt, &mut statuses, &mut control, &mut procs);
     // The launcher's ports and node go before the domain's leftovers are cleaned up below.
     drop((statuses, control));
-    stop_all(&mut procs);
+    stop_all(&mut procs, &warden);
+    warden.dismiss();
     drop(services);
     let mut failed: Vec<String> = Vec::new();
     let mut exits = Vec::with_capacity(procs.len());
@@ -529,8 +554,10 @@ fn supervise(
     control: &mut xcav_runtime::Publisher<RunControl>,
     procs: &mut [Running],
 ) -> Result<Outcome> {
-    // 1. Readiness: every process reports STATE_READY (matched by pid, so any executable works).
+    // 1. Readiness: every process reports STATE_READY (matched by pid or process group, so any
+    //    executable and any wrapper works; see `ready_match`).
     let deadline = Instant::now() + Duration::from_secs_f64(stack.run.ready_timeout_s);
+    let mut unmatched: Vec<String> = Vec::new();
     while procs.iter().any(|p| p.ready.is_none()) {
         if rt.shutdown().requested() {
             return Ok(Outcome::Interrupted);
@@ -542,16 +569,39 @@ fn supervise(
                 .filter(|p| p.ready.is_none())
                 .map(|p| p.spec.name.as_str())
                 .collect();
+            let strays = if unmatched.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; READY came from {}, which is none of the stack's processes nor in their \
+                     process groups (a plant started through a wrapper that starts a new \
+                     session or runs elsewhere must report role `plant`)",
+                    unmatched.join(", ")
+                )
+            };
             bail!(
-                "processes not ready after {} s: {}",
+                "processes not ready after {} s (`run.ready_timeout_s`): {}{strays}",
                 stack.run.ready_timeout_s,
                 waiting.join(", ")
             );
         }
         while let Some(st) = statuses.recv_timeout(Duration::from_millis(20))? {
             if st.state == STATE_READY {
-                if let Some(p) = procs.iter_mut().find(|p| p.child.id() == st.pid) {
-                    p.ready = Some(st);
+                match ready_match(procs, &st) {
+                    Some(i) => procs[i].ready = Some(st),
+                    None => {
+                        let stray = format!(
+                            "pid {} (role `{}`, process group {})",
+                            st.pid,
+                            st.role.as_str(),
+                            process_tree::group_of(st.pid)
+                                .map_or("unknown".to_string(), |g| g.to_string())
+                        );
+                        if !unmatched.contains(&stray) {
+                            tracing::warn!("a READY matched no process of the stack: {stray}");
+                            unmatched.push(stray);
+                        }
+                    }
                 }
             }
         }
@@ -600,7 +650,7 @@ fn supervise(
         while let Some(st) = statuses.try_recv()? {
             let is_plant = procs
                 .iter()
-                .any(|p| p.spec.role == Role::Plant && p.child.id() == st.pid);
+                .any(|p| p.spec.role == Role::Plant && p.ready.is_some_and(|r| r.pid == st.pid));
             if is_plant && st.state == STATE_DONE {
                 watchdog.finish();
             }
@@ -662,6 +712,40 @@ fn supervise(
             );
         }
         std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The process (not yet ready) a READY status belongs to: the launcher's child itself, else
+/// the one whose process group the reporter is in (a wrapper that forked), else — for a
+/// reporter the launcher cannot see (a container, `sudo` with a terminal, a remote shell) — the
+/// only unready plant, when the status says role `plant` (a domain has one plant).
+fn ready_match(procs: &[Running], st: &Status) -> Option<usize> {
+    let unready = |p: &&Running| p.ready.is_none();
+    let index = |pred: &dyn Fn(&Running) -> bool| {
+        procs
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| unready(p))
+            .find(|(_, p)| pred(p))
+            .map(|(i, _)| i)
+    };
+    if let Some(i) = index(&|p| p.child.id() == st.pid) {
+        return Some(i);
+    }
+    if let Some(group) = process_tree::group_of(st.pid) {
+        if let Some(i) = index(&|p| p.child.id() == group) {
+            return Some(i);
+        }
+    }
+    let plants: Vec<usize> = procs
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.ready.is_none() && p.spec.role == Role::Plant)
+        .map(|(i, _)| i)
+        .collect();
+    match plants.as_slice() {
+        [only] if st.role.as_str() == "plant" => Some(*only),
+        _ => None,
     }
 }
 

@@ -229,6 +229,31 @@ pub fn assert_no_processes_left(domain: &str) {
     );
 }
 
+/// Every file under `dir` (any depth) whose name starts with `prefix`.
+fn files_with_prefix(dir: &std::path::Path, prefix: &str, out: &mut Vec<PathBuf>) {
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        if e.path().is_dir() {
+            files_with_prefix(&e.path(), prefix, out);
+        } else if e.file_name().to_string_lossy().starts_with(prefix) {
+            out.push(e.path());
+        }
+    }
+}
+
+/// The iceoryx2 files of domain `name`, found by its prefix (a test's domains have unique names
+/// that no other domain extends, so the prefix is exact here and independent of the cleanup
+/// under test).
+pub fn domain_files(name: &str) -> Vec<PathBuf> {
+    let d = xcav_runtime::Domain::new(name).expect("domain");
+    let root = d.config().global.root_path().to_string();
+    let prefix = format!("xcav_{name}_");
+    let mut out = Vec::new();
+    files_with_prefix(std::path::Path::new("/dev/shm"), &prefix, &mut out);
+    files_with_prefix(std::path::Path::new(&root), &prefix, &mut out);
+    out.sort();
+    out
+}
+
 pub fn text(out: &Output) -> String {
     format!(
         "{}{}",

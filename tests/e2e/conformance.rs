@@ -117,7 +117,7 @@ fn a_plant_that_never_reports_ready_is_rejected_at_point_4() {
     );
     assert!(log.contains("✗ realtime 4. stops cleanly"), "{log}");
     assert!(
-        log.contains("processes not ready after 4 s: plant"),
+        log.contains("processes not ready after 4 s (`run.ready_timeout_s`): plant"),
         "the launcher names the plant it waited for:\n{log}"
     );
 }

@@ -4,35 +4,11 @@
 
 use crate::common;
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use common::*;
+use std::path::PathBuf;
 use xcav_runtime::Domain;
-
-/// Every file under `dir` (any depth) whose name starts with `prefix`.
-fn files_with_prefix(dir: &std::path::Path, prefix: &str, out: &mut Vec<PathBuf>) {
-    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-        if e.path().is_dir() {
-            files_with_prefix(&e.path(), prefix, out);
-        } else if e.file_name().to_string_lossy().starts_with(prefix) {
-            out.push(e.path());
-        }
-    }
-}
-
-/// The files of domain `name`, found by its prefix: nothing else here has a name that extends
-/// it, so the prefix is exact in this test (and independent of the cleanup under test).
-fn files_of(name: &str) -> Vec<PathBuf> {
-    let d = Domain::new(name).expect("domain");
-    let root = d.config().global.root_path().to_string();
-    let prefix = format!("xcav_{name}_");
-    let mut out = Vec::new();
-    files_with_prefix(std::path::Path::new("/dev/shm"), &prefix, &mut out);
-    files_with_prefix(std::path::Path::new(&root), &prefix, &mut out);
-    out.sort();
-    out
-}
 
 fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
     let start = Instant::now();
@@ -74,14 +50,14 @@ fn a_launch_keeps_its_hands_off_a_running_stack_whose_domain_extends_its_name() 
     });
     // Its launcher opens and closes services while it starts the run: wait until its files
     // have stayed the same for 0.5 s.
-    let mut before = files_of(&long);
+    let mut before = domain_files(&long);
     let mut same_since = Instant::now();
     wait_for(
         "the first stack's files to settle",
         Duration::from_secs(30),
         || {
             std::thread::sleep(Duration::from_millis(50));
-            let now = files_of(&long);
+            let now = domain_files(&long);
             if now != before {
                 (before, same_since) = (now, Instant::now());
             }
@@ -136,6 +112,10 @@ fn a_launch_keeps_its_hands_off_a_running_stack_whose_domain_extends_its_name() 
     for name in DEFAULT_PROCESSES {
         assert!(err.contains(&format!("{name}=0")), "{name} exited 0: {err}");
     }
-    assert!(files_of(&long).is_empty(), "{:?}", files_of(&long));
-    assert!(files_of(&short).is_empty(), "{:?}", files_of(&short));
+    assert!(domain_files(&long).is_empty(), "{:?}", domain_files(&long));
+    assert!(
+        domain_files(&short).is_empty(),
+        "{:?}",
+        domain_files(&short)
+    );
 }

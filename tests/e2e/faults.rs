@@ -353,7 +353,17 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
     std::thread::sleep(Duration::from_secs(3).saturating_sub(running.elapsed()));
     let mut pids = processes_in_domain(&d);
     pids.push(run.pid());
-    assert!(pids.len() >= 8, "launcher and 7 processes: {pids:?}");
+    // All at once means the launcher's warden too (which would otherwise stop what is left and
+    // clean up: tests/e2e/wrappers.rs).
+    let warden = live_processes(|dir| {
+        std::fs::read(dir.join("cmdline")).is_ok_and(|c| {
+            let args: Vec<&[u8]> = c.split(|b| *b == 0).collect();
+            args.contains(&&b"warden"[..]) && args.contains(&d.as_bytes())
+        })
+    });
+    assert_eq!(warden.len(), 1, "one warden: {warden:?}");
+    pids.extend(warden);
+    assert!(pids.len() >= 9, "launcher, warden and 7 processes: {pids:?}");
     for pid in &pids {
         // SAFETY: signalling processes this test started.
         unsafe { libc::kill(*pid as i32, libc::SIGKILL) };

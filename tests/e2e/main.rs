@@ -22,3 +22,4 @@ mod stack;
 mod start_order;
 mod tools;
 mod wire_faults;
+mod wrappers;
