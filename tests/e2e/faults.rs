@@ -363,7 +363,10 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
     });
     assert_eq!(warden.len(), 1, "one warden: {warden:?}");
     pids.extend(warden);
-    assert!(pids.len() >= 9, "launcher, warden and 7 processes: {pids:?}");
+    assert!(
+        pids.len() >= 9,
+        "launcher, warden and 7 processes: {pids:?}"
+    );
     for pid in &pids {
         // SAFETY: signalling processes this test started.
         unsafe { libc::kill(*pid as i32, libc::SIGKILL) };

@@ -63,7 +63,7 @@ fn every_wait_strategy_gives_the_same_lockstep_run() {
     // `deadline` and `after` wait on a predicted period, which lockstep has not: there they
     // are `block` (`xcav_runtime::wait`'s `lockstep_turns_deadline_and_after_into_block`), so
     // running them here ran `block` twice more. Each delivers every tick in realtime
-    // (`services/runtime/tests/executor.rs`), and the default stack, which the realtime tests
+    // (`services/runtime/tests/runtime/executor.rs`), and the default stack, which the realtime tests
     // run, uses both.
     let strategies = [
         r#"{ strategy = "block" }"#,

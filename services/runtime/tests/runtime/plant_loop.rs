@@ -12,9 +12,6 @@ use xcav_runtime::{
     ServiceQos, Shutdown, TaskError, TaskSettings, WaitStrategy,
 };
 
-#[global_allocator]
-static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
-
 const TICKS: u64 = 300;
 const PERIOD_NS: u64 = 2_000_000;
 /// Ticks before the allocation count starts.

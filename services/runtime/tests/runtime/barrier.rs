@@ -4,9 +4,6 @@
 use shm_types::{Header, Name32, TickDone};
 use xcav_runtime::{Barrier, BarrierOutcome};
 
-#[global_allocator]
-static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
-
 fn ack(name: &Name32, tick: u64) -> TickDone {
     TickDone {
         header: Header {

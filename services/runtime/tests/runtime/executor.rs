@@ -13,9 +13,6 @@ use xcav_runtime::{
     TaskSettings, TickInfo, WaitStrategy,
 };
 
-#[global_allocator]
-static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
-
 const TICKS: u64 = 400;
 const PERIOD_NS: u64 = 1_000_000;
 /// Ticks before the allocation count starts (ports connect, histograms warm up).
