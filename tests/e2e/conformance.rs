@@ -112,7 +112,7 @@ fn a_plant_that_never_reports_ready_is_rejected_at_point_4() {
     let (ok, log) = conformance_with(&["--ready-timeout", "4"], &broken("ready"));
     assert!(!ok, "{log}");
     assert!(
-        log.contains("✗ lockstep 4. the unchanged stack runs on the plant to its end"),
+        log.contains("✗ lockstep 4. the stack runs on the plant to its end"),
         "{log}"
     );
     assert!(log.contains("✗ realtime 4. stops cleanly"), "{log}");

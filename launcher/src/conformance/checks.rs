@@ -5,16 +5,54 @@ use xcav_recorder::Recording;
 
 use super::probe::{bad_at, Bad, BAD_TICKS};
 
-/// One checked point: the contract duty it belongs to, what was checked, and what was found.
+/// One point of the checklist: the contract duty it belongs to, what was checked, and what was
+/// found.
 #[derive(Debug, Clone)]
 pub struct Check {
     /// The duty's number in CONTRACT.md ("The plant contract", Duties).
     pub point: u32,
     /// What was checked.
     pub what: &'static str,
-    /// `Err(reason)` when the plant broke it.
-    pub result: Result<(), String>,
+    /// What was found, or why it was not checked.
+    pub outcome: Outcome,
 }
+
+/// The result of one point.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    /// The plant did what the contract says.
+    Passed,
+    /// The plant broke it: why.
+    Failed(String),
+    /// Not checked in this profile: why (never counted as passed).
+    Skipped(&'static str),
+}
+
+impl Outcome {
+    /// The word the checklist and the JSON report use.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Outcome::Passed => "passed",
+            Outcome::Failed(_) => "failed",
+            Outcome::Skipped(_) => "skipped",
+        }
+    }
+}
+
+impl From<Result<(), String>> for Outcome {
+    fn from(r: Result<(), String>) -> Self {
+        match r {
+            Ok(()) => Outcome::Passed,
+            Err(why) => Outcome::Failed(why),
+        }
+    }
+}
+
+/// The no-motion profile sends no withheld commands: why the points that need them are skipped.
+pub const NO_WITHHOLDING: &str =
+    "the no-motion profile withholds no commands (a machine on its tracks keeps its commander)";
+/// The no-motion profile sends no NaN or out-of-range command.
+pub const NO_BAD_VALUES: &str = "the no-motion profile sends no NaN or out-of-range command";
 
 /// What the kit did during the run.
 #[derive(Debug, Clone, Copy)]
@@ -27,19 +65,30 @@ pub struct Plan {
     pub stale_ticks: u64,
     /// The probe's cylinder.
     pub probe: usize,
-    /// Ticks without a probe command.
-    pub withhold: (u64, u64),
+    /// Ticks without a probe command (none in the no-motion profile).
+    pub withhold: Option<(u64, u64)>,
     /// Tick at which the probe left (lockstep).
     pub exit_at: Option<u64>,
     /// First tick of the probe's bad commands.
     pub bad_from: u64,
+    /// Whether the probe sends NaN and 250 % commands (not in the no-motion profile; the
+    /// commands from the future, valid values for a wrong tick, it always sends).
+    pub bad_values: bool,
 }
 
 fn check(point: u32, what: &'static str, result: Result<(), String>) -> Check {
     Check {
         point,
         what,
-        result,
+        outcome: result.into(),
+    }
+}
+
+fn skipped(point: u32, what: &'static str, why: &'static str) -> Check {
+    Check {
+        point,
+        what,
+        outcome: Outcome::Skipped(why),
     }
 }
 
@@ -91,16 +140,17 @@ pub fn run_checks(rec: &Recording, p: &Plan) -> Vec<Check> {
         "the newest command applied and reported",
         newest_applied(rec, p),
     ));
-    out.push(check(
-        3,
-        "a cylinder without commands goes safe and is flagged",
-        staleness(rec, p),
-    ));
-    out.push(check(
-        3,
-        "a non-finite or out-of-range command is applied as 0 and flagged",
-        bad_values(rec, p),
-    ));
+    let what = "a cylinder without commands goes safe and is flagged";
+    out.push(match p.withhold {
+        Some(w) => check(3, what, staleness(rec, p, w)),
+        None => skipped(3, what, NO_WITHHOLDING),
+    });
+    let what = "a non-finite or out-of-range command is applied as 0 and flagged";
+    out.push(if p.bad_values {
+        check(3, what, bad_values(rec, p))
+    } else {
+        skipped(3, what, NO_BAD_VALUES)
+    });
     out.push(check(
         3,
         "a command for a tick not yet published is ignored and flagged",
@@ -122,28 +172,23 @@ pub fn run_checks(rec: &Recording, p: &Plan) -> Vec<Check> {
             "lockstep: tick k+1 only after every ack of tick k",
             barrier(rec, p),
         ));
-        out.push(check(
-            5,
-            "lockstep: a participant that leaves is dropped and flagged",
-            {
-                match p.exit_at {
-                    None => Ok(()),
-                    Some(x) => {
-                        let flagged = states
-                            .iter()
-                            .skip(x as usize)
-                            .any(|s| s.faults & FAULT_PARTICIPANT_LOST != 0);
-                        if (states.len() as u64) < p.ticks {
-                            Err(format!("the run stopped at tick {}", states.len()))
-                        } else if !flagged {
-                            Err("FAULT_PARTICIPANT_LOST never set".into())
-                        } else {
-                            Ok(())
-                        }
-                    }
+        let what = "lockstep: a participant that leaves is dropped and flagged";
+        out.push(match p.exit_at {
+            None => skipped(5, what, NO_WITHHOLDING),
+            Some(x) => check(5, what, {
+                let flagged = states
+                    .iter()
+                    .skip(x as usize)
+                    .any(|s| s.faults & FAULT_PARTICIPANT_LOST != 0);
+                if (states.len() as u64) < p.ticks {
+                    Err(format!("the run stopped at tick {}", states.len()))
+                } else if !flagged {
+                    Err("FAULT_PARTICIPANT_LOST never set".into())
+                } else {
+                    Ok(())
                 }
-            },
-        ));
+            }),
+        });
     }
     out
 }
@@ -155,7 +200,8 @@ pub fn run_checks(rec: &Recording, p: &Plan) -> Vec<Check> {
 fn newest_applied(rec: &Recording, p: &Plan) -> Result<(), String> {
     let silent = |c: usize, k: u64| {
         c == p.probe
-            && ((p.withhold.0..p.withhold.1 + 2).contains(&k) || p.exit_at.is_some_and(|x| k >= x))
+            && (p.withhold.is_some_and(|(from, to)| (from..to + 2).contains(&k))
+                || p.exit_at.is_some_and(|x| k >= x))
     };
     let mut exact = 0u64;
     let mut counted = 0u64;
@@ -226,8 +272,7 @@ fn shown(t: u64) -> String {
 /// After the probe's last command (tick w − 1) the plant must apply none for its cylinder and
 /// set `FAULT_STALE_COMMANDS` once the command is older than `stale_ticks`, until commands
 /// come again.
-fn staleness(rec: &Recording, p: &Plan) -> Result<(), String> {
-    let (w, end) = p.withhold;
+fn staleness(rec: &Recording, p: &Plan, (w, end): (u64, u64)) -> Result<(), String> {
     let c = p.probe;
     // The last command (tick w − 1) may be used through selection tick w − 1 + stale; that
     // selection is reported in the state one tick later.

@@ -1,11 +1,16 @@
-//! `xcav conformance -- PLANT COMMAND…`: the hardware conformance kit.
+//! `xcav conformance [--stack STACK] [--profile no-motion|full] [-- PLANT COMMAND…]`: the
+//! hardware conformance kit.
 //!
-//! It runs the unchanged default stack against the plant command, once per clock mode, with one
-//! change: the bucket's controller is replaced by a probe that withholds its commands for a
-//! while (the plant must go safe and flag it) and, in lockstep, leaves the run near the end (the
-//! plant must drop it from its barrier). The recording of each run is checked against the
-//! plant's duties in CONTRACT.md; a last run in each mode sends SIGTERM to the plant, which must
-//! stop cleanly. It prints a checklist and exits non-zero naming every point that failed.
+//! It runs a stack against the plant, once per clock mode: the embedded leveling stack, or the
+//! user's (`--stack`: their period, machine file and plant process). In the `full` profile the
+//! bucket's controller is replaced by a probe that withholds its commands for a while (the plant
+//! must go safe and flag it), sends bad ones and, in lockstep, leaves the run near the end (the
+//! plant must drop it from its barrier). In the `no-motion` profile, for a machine on its tracks,
+//! every commander is replaced by a probe that sends only 0 and tiny commands, and the points
+//! that need anything else are reported as skipped. The recording of each run is checked against
+//! the plant's duties in CONTRACT.md; a last run in each mode sends SIGTERM to the plant, which
+//! must stop cleanly. It prints a checklist (or `--json`, a report) and exits non-zero naming
+//! every point that failed.
 
 mod checks;
 mod probe;
@@ -15,15 +20,35 @@ use std::process::{Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use shm_types::{Status, STATE_READY, STATUS};
+use shm_types::{Status, N_CYLINDERS, STATE_READY, STATUS};
 use xcav_recorder::Recording;
 use xcav_runtime::{Domain, Runtime, ServiceQos};
 use xcav_stack::{Clock, Role, Stack};
 
-pub use probe::{run as run_probe, ProbeArgs};
+pub use probe::{run as run_probe, ProbeArgs, NO_MOTION_MAX_PERCENT};
 
 use crate::embedded::EmbeddedStack;
-use checks::{Check, Plan};
+use checks::{Check, Outcome, Plan};
+
+/// What the kit may command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Profile {
+    /// For a machine on its tracks: only 0 and tiny commands (at most
+    /// `NO_MOTION_MAX_PERCENT`), never NaN, out-of-range or withheld ones.
+    NoMotion,
+    /// For a bench or HIL plant: the leveling controllers move the machine, and the probe
+    /// withholds commands, sends NaN, 250 % and future ones, and leaves a lockstep run.
+    Full,
+}
+
+impl Profile {
+    fn name(self) -> &'static str {
+        match self {
+            Profile::NoMotion => "no-motion",
+            Profile::Full => "full",
+        }
+    }
+}
 
 /// `xcav conformance`.
 #[derive(Debug, clap::Args)]
@@ -45,8 +70,23 @@ pub struct ConformanceArgs {
     /// Keep the stacks, recordings and logs in this folder (default: a temporary one, removed).
     #[arg(long)]
     pub keep: Option<PathBuf>,
-    /// The plant's command line (`{xcav}` is this executable), after `--`.
-    #[arg(last = true, required = true)]
+    /// The stack to run instead of the embedded leveling stack: its period, machine file,
+    /// timeouts and `role = "plant"` process (whose command is used unless one follows `--`).
+    #[arg(long)]
+    pub stack: Option<PathBuf>,
+    /// Control period [ms], overriding `run.period_ms`.
+    #[arg(long)]
+    pub period_ms: Option<f64>,
+    /// What the kit may command: `no-motion` for a machine on its tracks, `full` for a bench
+    /// or HIL plant.
+    #[arg(long, value_enum, default_value_t = Profile::Full)]
+    pub profile: Profile,
+    /// Print the report as one JSON object instead of the checklist.
+    #[arg(long)]
+    pub json: bool,
+    /// The plant's command line (`{xcav}` is this executable), after `--`; default: the
+    /// `--stack`'s plant process.
+    #[arg(last = true)]
     pub plant: Vec<String>,
 }
 
@@ -69,6 +109,12 @@ pub fn run(a: ConformanceArgs) -> Result<ExitCode> {
             bail!("{flag} {v}: a positive number of seconds is needed");
         }
     }
+    if let Some(p) = a.period_ms {
+        if !(p.is_finite() && p > 0.0) {
+            bail!("--period-ms {p}: a positive number of milliseconds is needed");
+        }
+    }
+    let kit = Kit::new(&a)?;
     let dir = match &a.keep {
         Some(d) => d.clone(),
         None => std::env::temp_dir().join(format!("xcav-conformance-{}", std::process::id())),
@@ -82,28 +128,25 @@ pub fn run(a: ConformanceArgs) -> Result<ExitCode> {
     let mut all: Vec<(String, Check)> = Vec::new();
     for lockstep in modes {
         let mode = if lockstep { "lockstep" } else { "realtime" };
-        for c in checked_run(&a, &dir, lockstep)? {
+        for c in checked_run(&a, &kit, &dir, lockstep)? {
             all.push((mode.to_string(), c));
         }
-        all.push((mode.to_string(), sigterm(&a, &dir, lockstep)?));
-    }
-
-    println!("xcav conformance: {}", a.plant.join(" "));
-    let mut failed = Vec::new();
-    for (mode, c) in &all {
-        match &c.result {
-            Ok(()) => println!("  ✓ {mode:<8} {}. {}", c.point, c.what),
-            Err(why) => {
-                println!("  ✗ {mode:<8} {}. {}: {why}", c.point, c.what);
-                failed.push(format!("{mode} point {} ({})", c.point, c.what));
-            }
-        }
+        all.push((mode.to_string(), sigterm(&a, &kit, &dir, lockstep)?));
     }
     if a.keep.is_none() {
         let _ = std::fs::remove_dir_all(&dir);
     }
+    let failed: Vec<String> = all
+        .iter()
+        .filter(|(_, c)| matches!(c.outcome, Outcome::Failed(_)))
+        .map(|(mode, c)| format!("{mode} point {} ({})", c.point, c.what))
+        .collect();
+    if a.json {
+        println!("{}", report_json(&a, &kit, &all));
+    } else {
+        print_checklist(&a, &kit, &all);
+    }
     if failed.is_empty() {
-        println!("all {} checks passed", all.len());
         Ok(ExitCode::SUCCESS)
     } else {
         eprintln!("xcav conformance: failed: {}", failed.join("; "));
@@ -111,14 +154,149 @@ pub fn run(a: ConformanceArgs) -> Result<ExitCode> {
     }
 }
 
-/// The default stack with the plant and the probe in place.
+/// What the kit runs: the base stack (the user's or the embedded one), where it came from, and
+/// the plant command.
+struct Kit {
+    base: Stack,
+    source: String,
+    plant: Vec<String>,
+    /// The embedded leveling stack: the recorder and probe entries the kit adds come from it.
+    leveling: Stack,
+}
+
+impl Kit {
+    fn new(a: &ConformanceArgs) -> Result<Self> {
+        let leveling = EmbeddedStack::Leveling.load()?;
+        let (mut base, source) = match &a.stack {
+            Some(path) => {
+                let stack =
+                    Stack::load(path).with_context(|| format!("--stack {}", path.display()))?;
+                (stack, path.display().to_string())
+            }
+            None => (leveling.clone(), EmbeddedStack::Leveling.name()),
+        };
+        if let Some(p) = a.period_ms {
+            base.run.period_ms = p;
+        }
+        let plant = if !a.plant.is_empty() {
+            a.plant.clone()
+        } else if a.stack.is_some() {
+            // `Stack::load` checked there is exactly one.
+            plant_process(&mut base)?.command.clone()
+        } else {
+            bail!(
+                "no plant to check: give its command after `--` (`xcav conformance -- \
+                 /path/to/plant --its args`), or --stack with a role = \"plant\" process"
+            );
+        };
+        let kit = Self {
+            base,
+            source,
+            plant,
+            leveling,
+        };
+        // Every change the kit makes, checked as the launcher will check it: a bad
+        // --period-ms or a stack the kit cannot use fails here, before anything starts.
+        let (stack, _) = stack_for(a, &kit, true, a.ticks, Path::new("/dev/null"))?;
+        let label = format!("{} as the kit runs it", kit.source);
+        Stack::from_toml(&stack.to_toml()?, &label, Path::new("/"))?;
+        Ok(kit)
+    }
+}
+
+fn plant_process(stack: &mut Stack) -> Result<&mut xcav_stack::ProcessSpec> {
+    stack
+        .processes
+        .iter_mut()
+        .find(|p| p.role == Role::Plant)
+        .context("the stack has no role = \"plant\" process")
+}
+
+/// True when `p` is `xcav controller` for cylinder `c` (or the leveling stack's name for it).
+fn commands_cylinder(p: &xcav_stack::ProcessSpec, c: usize) -> bool {
+    let name = shm_types::cylinder_name(c);
+    let cmd = &p.command;
+    let is_controller = cmd.iter().any(|x| x == "controller");
+    let for_c = cmd.windows(2).any(|w| w[0] == "--cylinder" && w[1] == name)
+        || cmd.iter().any(|x| *x == format!("--cylinder={name}"));
+    p.name == format!("ctrl-{name}") || (is_controller && for_c)
+}
+
+/// True when `p` runs the recorder.
+fn is_recorder(p: &xcav_stack::ProcessSpec) -> bool {
+    p.command.iter().any(|x| x == "recorder")
+}
+
+fn print_checklist(a: &ConformanceArgs, kit: &Kit, all: &[(String, Check)]) {
+    println!(
+        "xcav conformance: {} (profile {}, stack {}, period {} ms)",
+        kit.plant.join(" "),
+        a.profile.name(),
+        kit.source,
+        kit.base.run.period_ms
+    );
+    for (mode, c) in all {
+        match &c.outcome {
+            Outcome::Passed => println!("  ✓ {mode:<8} {}. {}", c.point, c.what),
+            Outcome::Failed(why) => println!("  ✗ {mode:<8} {}. {}: {why}", c.point, c.what),
+            Outcome::Skipped(why) => {
+                println!("  - {mode:<8} {}. {}: skipped: {why}", c.point, c.what)
+            }
+        }
+    }
+    let count = |name| all.iter().filter(|(_, c)| c.outcome.name() == name).count();
+    let (passed, failed, skipped) = (count("passed"), count("failed"), count("skipped"));
+    let skipped = if skipped > 0 {
+        format!(", {skipped} skipped (profile {})", a.profile.name())
+    } else {
+        String::new()
+    };
+    if failed == 0 {
+        println!("all {passed} checks passed{skipped}");
+    } else {
+        println!("{failed} of {} checks failed{skipped}", passed + failed);
+    }
+}
+
+fn report_json(a: &ConformanceArgs, kit: &Kit, all: &[(String, Check)]) -> serde_json::Value {
+    let checks: Vec<serde_json::Value> = all
+        .iter()
+        .map(|(mode, c)| {
+            let reason = match &c.outcome {
+                Outcome::Passed => None,
+                Outcome::Failed(why) => Some(why.clone()),
+                Outcome::Skipped(why) => Some(why.to_string()),
+            };
+            serde_json::json!({
+                "clock": mode, "point": c.point, "what": c.what,
+                "outcome": c.outcome.name(), "reason": reason,
+            })
+        })
+        .collect();
+    let count = |name| all.iter().filter(|(_, c)| c.outcome.name() == name).count();
+    serde_json::json!({
+        "profile": a.profile.name(),
+        "stack": kit.source,
+        "period_ms": kit.base.run.period_ms,
+        "plant": kit.plant,
+        "no_motion_max_percent": (a.profile == Profile::NoMotion).then_some(NO_MOTION_MAX_PERCENT),
+        "passed": count("passed"),
+        "failed": count("failed"),
+        "skipped": count("skipped"),
+        "checks": checks,
+    })
+}
+
+/// The kit's stack for one run: the base stack with the plant command, the recorder, and the
+/// profile's probes in place.
 fn stack_for(
     a: &ConformanceArgs,
+    kit: &Kit,
     lockstep: bool,
     ticks: u64,
     record: &Path,
 ) -> Result<(Stack, Plan)> {
-    let mut stack = EmbeddedStack::Leveling.load()?;
+    let mut stack = kit.base.clone();
     stack.run.clock = if lockstep {
         Clock::Lockstep
     } else {
@@ -134,48 +312,96 @@ fn stack_for(
     if let Some(t) = a.ready_timeout {
         stack.run.ready_timeout_s = t;
     }
+    plant_process(&mut stack)?.command = kit.plant.clone();
+    let no_motion = a.profile == Profile::NoMotion;
     let w = ticks / 3;
     let silent = 3 * stack.plant.stale_ticks + 20;
-    let exit_at = lockstep.then_some(ticks * 3 / 4);
+    let exit_at = (lockstep && !no_motion).then_some(ticks * 3 / 4);
     let bad_from = ticks / 6;
-    let plant = stack
-        .processes
-        .iter_mut()
-        .find(|p| p.role == Role::Plant)
-        .context("the default stack has no plant")?;
-    plant.command = a.plant.clone();
-    let probe_name = format!("ctrl-{}", shm_types::cylinder_name(PROBE_CYLINDER));
-    let probe = stack
-        .processes
-        .iter_mut()
-        .find(|p| p.name == probe_name)
-        .with_context(|| format!("the default stack has no process {probe_name}"))?;
-    probe.command = vec![
-        "{xcav}".into(),
-        "conformance-probe".into(),
-        "--cylinder".into(),
-        shm_types::cylinder_name(PROBE_CYLINDER).into(),
-        "--withhold-from".into(),
-        w.to_string(),
-        "--withhold-ticks".into(),
-        silent.to_string(),
-        "--bad-from".into(),
-        bad_from.to_string(),
-    ];
-    if let Some(x) = exit_at {
-        probe.command.extend(["--exit-at".into(), x.to_string()]);
+    let probe_command = |c: usize| {
+        let mut cmd: Vec<String> = vec![
+            "{xcav}".into(),
+            "conformance-probe".into(),
+            "--cylinder".into(),
+            shm_types::cylinder_name(c).into(),
+        ];
+        if no_motion {
+            cmd.push("--no-motion".into());
+        }
+        let (from, n) = if c == PROBE_CYLINDER && !no_motion {
+            (w, silent)
+        } else {
+            (0, 0)
+        };
+        cmd.extend([
+            "--withhold-from".into(),
+            from.to_string(),
+            "--withhold-ticks".into(),
+            n.to_string(),
+        ]);
+        if c == PROBE_CYLINDER {
+            cmd.extend(["--bad-from".into(), bad_from.to_string()]);
+            if let Some(x) = exit_at {
+                cmd.extend(["--exit-at".into(), x.to_string()]);
+            }
+        }
+        cmd
+    };
+    if no_motion {
+        // Nothing but the plant, the recorder and a probe per cylinder: no planner, controller,
+        // exciter or learner could command a motion.
+        stack
+            .processes
+            .retain(|p| p.role == Role::Plant || is_recorder(p));
+        for c in 0..N_CYLINDERS {
+            let mut probe = kit_process(kit, &format!("ctrl-{}", shm_types::cylinder_name(c)))?;
+            probe.name = format!("probe-{}", shm_types::cylinder_name(c));
+            probe.command = probe_command(c);
+            probe.critical = false;
+            stack.processes.push(probe);
+        }
+    } else {
+        let probe = stack
+            .processes
+            .iter_mut()
+            .find(|p| commands_cylinder(p, PROBE_CYLINDER))
+            .with_context(|| {
+                format!(
+                    "{}: the full profile replaces the {} controller (a [[process]] running \
+                     `{{xcav}} controller --cylinder {}`) by its probe, and the stack has none; \
+                     use a leveling stack, or --profile no-motion",
+                    kit.source,
+                    shm_types::cylinder_name(PROBE_CYLINDER),
+                    shm_types::cylinder_name(PROBE_CYLINDER)
+                )
+            })?;
+        probe.command = probe_command(PROBE_CYLINDER);
+        probe.critical = false;
     }
-    probe.critical = false;
+    if !stack.processes.iter().any(is_recorder) {
+        stack.processes.push(kit_process(kit, "recorder")?);
+    }
     let plan = Plan {
         ticks,
         lockstep,
         stale_ticks: stack.plant.stale_ticks,
         probe: PROBE_CYLINDER,
-        withhold: (w, w + silent),
+        withhold: (!no_motion).then_some((w, w + silent)),
         exit_at,
         bad_from,
+        bad_values: !no_motion,
     };
     Ok((stack, plan))
+}
+
+/// The embedded leveling stack's `[[process]]` named `name` (the kit's recorder and probes).
+fn kit_process(kit: &Kit, name: &str) -> Result<xcav_stack::ProcessSpec> {
+    kit.leveling
+        .processes
+        .iter()
+        .find(|p| p.name == name)
+        .cloned()
+        .with_context(|| format!("the embedded leveling stack has no process {name}"))
 }
 
 /// Starts `xcav run` on `stack` in domain `domain`, logging to `log`.
@@ -226,10 +452,10 @@ fn domain_name(tag: &str) -> String {
 }
 
 /// One run and the checks on its recording.
-fn checked_run(a: &ConformanceArgs, dir: &Path, lockstep: bool) -> Result<Vec<Check>> {
+fn checked_run(a: &ConformanceArgs, kit: &Kit, dir: &Path, lockstep: bool) -> Result<Vec<Check>> {
     let mode = if lockstep { "lockstep" } else { "realtime" };
     let record = dir.join(format!("{mode}.mcap"));
-    let (stack, plan) = stack_for(a, lockstep, a.ticks, &record)?;
+    let (stack, plan) = stack_for(a, kit, lockstep, a.ticks, &record)?;
     let timeout = Duration::from_secs_f64(stack.run.duration_s * 3.0 + 60.0);
     let mut child = start(&stack, dir, mode, &domain_name(mode))?;
     let status = wait(&mut child, timeout)?;
@@ -247,15 +473,15 @@ fn checked_run(a: &ConformanceArgs, dir: &Path, lockstep: bool) -> Result<Vec<Ch
     };
     let mut out = vec![Check {
         point: 4,
-        what: "the unchanged stack runs on the plant to its end",
-        result: ran,
+        what: "the stack runs on the plant to its end",
+        outcome: ran.into(),
     }];
     match Recording::open(&record) {
         Ok(rec) => out.extend(checks::run_checks(&rec, &plan)),
         Err(e) => out.push(Check {
             point: 1,
             what: "a recording of the run",
-            result: Err(format!("{e}")),
+            outcome: Outcome::Failed(format!("{e}")),
         }),
     }
     Ok(out)
@@ -263,15 +489,15 @@ fn checked_run(a: &ConformanceArgs, dir: &Path, lockstep: bool) -> Result<Vec<Ch
 
 /// A run in which the plant gets SIGTERM a second after it is ready: it must exit 0 within
 /// 5 s (in lockstep, from wherever it waits for the barrier).
-fn sigterm(a: &ConformanceArgs, dir: &Path, lockstep: bool) -> Result<Check> {
+fn sigterm(a: &ConformanceArgs, kit: &Kit, dir: &Path, lockstep: bool) -> Result<Check> {
     let what = "stops cleanly (exit 0 within 5 s) on SIGTERM";
     let mode = if lockstep { "lockstep" } else { "realtime" };
     let record = dir.join(format!("sigterm-{mode}.mcap"));
     // Long enough that the run is still going when the signal comes (lockstep runs fast).
     let ticks = if lockstep { 1_000_000 } else { 6000 };
-    let (mut stack, _) = stack_for(a, lockstep, ticks, &record)?;
+    let (mut stack, _) = stack_for(a, kit, lockstep, ticks, &record)?;
     stack.record.path = None;
-    stack.processes.retain(|p| p.name != "recorder");
+    stack.processes.retain(|p| !is_recorder(p));
     let name = domain_name(&format!("term_{mode}"));
     let domain = Domain::new(&name)?;
     // Subscribed before the stack exists, to see the plant's READY live.
@@ -336,6 +562,6 @@ fn sigterm(a: &ConformanceArgs, dir: &Path, lockstep: bool) -> Result<Check> {
     Ok(Check {
         point: 4,
         what,
-        result,
+        outcome: result.into(),
     })
 }

@@ -2,8 +2,12 @@
 //! (0 %, the safe value) every tick except in a window where it withholds them (the plant must
 //! go safe and flag it) and in a window of bad commands (the plant must refuse and flag them),
 //! and in lockstep runs may leave the run at a tick (the plant must drop it from its barrier).
+//!
+//! With `--no-motion` it sends only commands a machine on its tracks can take: 0 and
+//! ±[`NO_MOTION_MAX_PERCENT`], every tick, and of the bad commands only those for a future tick
+//! (valid values for a wrong tick).
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use shm_types::*;
 use xcav_runtime::{
     CommonArgs, Domain, Executor, Publisher, ServiceQos, Task, TaskError, TickInfo,
@@ -32,6 +36,29 @@ pub struct ProbeArgs {
     /// a command for a tick 50 ticks ahead after the real one.
     #[arg(long)]
     pub bad_from: Option<u64>,
+    /// Only 0 and ±`NO_MOTION_MAX_PERCENT` commands, never NaN or out of range (the no-motion
+    /// profile; `--withhold-ticks` must then be 0 and `--exit-at` absent).
+    #[arg(long)]
+    pub no_motion: bool,
+}
+
+/// The largest |command| the no-motion profile sends [%]. Below every dead band: the valves
+/// of the shipped machines open beyond 6 % at the earliest (xcav14's retracting dead band in
+/// power mode, 8 %, less its ±2 % tolerance; a unit test checks every machine file), and a
+/// real machine's valve dead band is wider than that, so nothing moves; yet it is not 0, so
+/// the plant is seen to take commands of both signs.
+pub const NO_MOTION_MAX_PERCENT: f64 = 2.0;
+
+/// Ticks of each step of the no-motion probe's command: 0, +max, 0, −max, …
+const NO_MOTION_STEP_TICKS: u64 = 25;
+
+/// The no-motion probe's command at tick `k`.
+pub fn no_motion_u(k: u64) -> f64 {
+    match (k / NO_MOTION_STEP_TICKS) % 4 {
+        1 => NO_MOTION_MAX_PERCENT,
+        3 => -NO_MOTION_MAX_PERCENT,
+        _ => 0.0,
+    }
 }
 
 /// Ticks of each kind of bad command.
@@ -66,6 +93,7 @@ struct Probe {
     withhold: std::ops::Range<u64>,
     exit_at: Option<u64>,
     bad_from: Option<u64>,
+    no_motion: bool,
 }
 
 impl Task for Probe {
@@ -80,18 +108,20 @@ impl Task for Probe {
         if self.withhold.contains(&k) {
             return Ok(());
         }
+        let safe = if self.no_motion { no_motion_u(k) } else { 0.0 };
         let command = Command {
             header: at.header(),
-            u: 0.0,
+            u: safe,
             cylinder: self.cylinder,
             setpoint_tick: TICK_NONE,
             ..Command::default()
         };
         let bad = self.bad_from.and_then(|from| bad_at(from, k));
         let u = match bad {
+            _ if self.no_motion => safe,
             Some(Bad::NotFinite) => f64::NAN,
             Some(Bad::OutOfRange) => 250.0,
-            _ => 0.0,
+            _ => safe,
         };
         self.out.publish(Command { u, ..command })?;
         if bad == Some(Bad::FromTheFuture) {
@@ -107,6 +137,9 @@ impl Task for Probe {
 pub fn run(a: ProbeArgs) -> Result<()> {
     let c = cylinder_index(&a.cylinder)
         .with_context(|| format!("--cylinder `{}`: expected boom, arm or bucket", a.cylinder))?;
+    if a.no_motion && (a.withhold_ticks > 0 || a.exit_at.is_some()) {
+        bail!("--no-motion: the probe withholds no commands (--withhold-ticks 0, no --exit-at)");
+    }
     let stack = Stack::load(&a.common.stack)?;
     let settings = stack.task_settings(a.common.process.as_deref(), a.common.lockstep)?;
     let domain = Domain::new(&a.common.domain)?;
@@ -119,7 +152,49 @@ pub fn run(a: ProbeArgs) -> Result<()> {
         withhold: a.withhold_from..a.withhold_from.saturating_add(a.withhold_ticks),
         exit_at: a.exit_at,
         bad_from: a.bad_from,
+        no_motion: a.no_motion,
     };
     exec.run(states, &mut task)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_no_motion_commands_are_tiny_of_both_signs() {
+        let u: Vec<f64> = (0..200).map(no_motion_u).collect();
+        assert!(u.iter().all(|u| u.abs() <= NO_MOTION_MAX_PERCENT));
+        assert!(u.contains(&NO_MOTION_MAX_PERCENT) && u.contains(&-NO_MOTION_MAX_PERCENT));
+        assert!(u.contains(&0.0));
+    }
+
+    /// The claim of [`NO_MOTION_MAX_PERCENT`]'s doc comment, on every shipped machine file.
+    #[test]
+    fn no_motion_commands_are_below_every_shipped_dead_band() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/machines");
+        let mut smallest = f64::INFINITY;
+        let mut files = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_none_or(|e| e != "toml") {
+                continue;
+            }
+            let m = excavator::MachineConfig::load(&path).unwrap();
+            files += 1;
+            for mode in [&m.modes.normal, &m.modes.power] {
+                let db = mode.deadband.min(mode.deadband_retract.unwrap_or(mode.deadband));
+                smallest = smallest.min(db - m.randomisation.deadband_abs);
+            }
+        }
+        assert!(files >= 3, "{files} machine files in {}", dir.display());
+        // Dead bands are fractions of full deflection, commands percent.
+        assert!(
+            (smallest * 100.0 - 6.0).abs() < 1e-9,
+            "the doc comment says 6 %, the files {:.1} %",
+            smallest * 100.0
+        );
+        assert!(NO_MOTION_MAX_PERCENT < smallest * 100.0);
+    }
 }
