@@ -50,7 +50,9 @@ impl Valve {
     }
 }
 
-/// The machine: three valve-driven cylinders.
+/// The machine: three valve-driven cylinders (the model; hardware would read and write its
+/// I/O here instead).
+#[derive(Debug, Clone)]
 struct Hydraulics {
     valves: [Valve; N_CYLINDERS],
     s: [f64; N_CYLINDERS],
@@ -58,49 +60,23 @@ struct Hydraulics {
     strokes: [(f64, f64); N_CYLINDERS],
     at_stop: bool,
     period_s: f64,
-    state_pub: Publisher<PlantState>,
 }
 
 impl Hydraulics {
-    /// The safe state: every valve closed now, nothing in transit, zero flow. On real hardware
-    /// this is where the valve drivers are switched off.
-    fn safe(&mut self) {
-        self.valves = [Valve::default(); N_CYLINDERS];
-        self.v = [0.0; N_CYLINDERS];
-    }
-}
-
-impl PlantTask for Hydraulics {
-    fn sample(&mut self, tick: &PlantTick, faults: u32) -> Result<(), TaskError> {
-        // A cylinder whose commands went stale got 0 from the loop (cmd_tick_applied = none):
-        // close its valve at once rather than let the commands still in transit play out.
-        for (valve, applied) in self.valves.iter_mut().zip(tick.applied.tick) {
-            if applied == TICK_NONE {
-                *valve = Valve::default();
-            }
+    /// At rest at `initial` (default: mid-stroke), valves closed.
+    fn new(strokes: [(f64, f64); N_CYLINDERS], initial: Option<[f64; 3]>, period_s: f64) -> Self {
+        Self {
+            valves: [Valve::default(); N_CYLINDERS],
+            s: initial.unwrap_or(strokes.map(|(lo, hi)| 0.5 * (lo + hi))),
+            v: [0.0; N_CYLINDERS],
+            strokes,
+            at_stop: false,
+            period_s,
         }
-        let mut state = PlantState {
-            s: self.s,
-            time_s: tick.tick as f64 * self.period_s,
-            mode: MODE_UNKNOWN,
-            faults: faults | if self.at_stop { FAULT_END_STOP } else { 0 },
-            ..PlantState::default()
-        };
-        for c in 0..N_CYLINDERS {
-            let load = self.v[c] / MAX_SPEED[c][0];
-            state.p_a[c] = P_A_HOLD[c] + 40.0 * load.max(0.0);
-            state.p_b[c] = P_B_HOLD[c] + 40.0 * (-load).max(0.0);
-        }
-        state.p_ls = state.p_a.iter().chain(&state.p_b).fold(0.0, |a, p| a.max(*p));
-        state.dp_sys = DP_SYS;
-        state.p_pump = state.p_ls + DP_SYS;
-        tick.stamp(&mut state);
-        self.state_pub.publish(state)?;
-        Ok(())
     }
 
-    fn actuate(&mut self, _tick: u64, u: &[f64; N_CYLINDERS]) -> Result<(), TaskError> {
-        // The model integrates the whole period now; hardware would write `u` to its drivers.
+    /// Sends the period's commands `u` [%] and integrates the period.
+    fn step(&mut self, u: &[f64; N_CYLINDERS]) {
         let lag = 1.0 - (-self.period_s / VALVE_TAU_S).exp();
         self.at_stop = false;
         for c in 0..N_CYLINDERS {
@@ -118,14 +94,72 @@ impl PlantTask for Hydraulics {
             }
             self.s[c] = s.clamp(lo, hi);
         }
+    }
+
+    /// The safe state for cylinder `c`: its valve closed now, nothing in transit, zero flow.
+    /// On real hardware this is where the valve driver is switched off.
+    fn close(&mut self, c: usize) {
+        self.valves[c] = Valve::default();
+        self.v[c] = 0.0;
+    }
+
+    /// The safe state for every cylinder.
+    fn safe(&mut self) {
+        (0..N_CYLINDERS).for_each(|c| self.close(c));
+    }
+
+    /// The sensors: lengths, and pressures that follow the motion a little.
+    fn measure(&self, state: &mut PlantState) {
+        state.s = self.s;
+        for c in 0..N_CYLINDERS {
+            let load = self.v[c] / MAX_SPEED[c][0];
+            state.p_a[c] = P_A_HOLD[c] + 40.0 * load.max(0.0);
+            state.p_b[c] = P_B_HOLD[c] + 40.0 * (-load).max(0.0);
+        }
+        state.p_ls = state.p_a.iter().chain(&state.p_b).fold(0.0, |a, p| a.max(*p));
+        state.dp_sys = DP_SYS;
+        state.p_pump = state.p_ls + DP_SYS;
+    }
+}
+
+/// The hydraulics behind the plant loop.
+struct Plant {
+    hw: Hydraulics,
+    state_pub: Publisher<PlantState>,
+}
+
+impl PlantTask for Plant {
+    fn sample(&mut self, tick: &PlantTick, faults: u32) -> Result<(), TaskError> {
+        // A cylinder whose commands went stale got 0 from the loop (cmd_tick_applied = none):
+        // close its valve at once rather than let the commands still in transit play out.
+        for (c, applied) in tick.applied.tick.iter().enumerate() {
+            if *applied == TICK_NONE {
+                self.hw.close(c);
+            }
+        }
+        let mut state = PlantState {
+            time_s: tick.tick as f64 * self.hw.period_s,
+            mode: MODE_UNKNOWN,
+            faults: faults | if self.hw.at_stop { FAULT_END_STOP } else { 0 },
+            ..PlantState::default()
+        };
+        self.hw.measure(&mut state);
+        tick.stamp(&mut state);
+        self.state_pub.publish(state)?;
+        Ok(())
+    }
+
+    fn actuate(&mut self, _tick: u64, u: &[f64; N_CYLINDERS]) -> Result<(), TaskError> {
+        // The model integrates the whole period now; hardware would write `u` to its drivers.
+        self.hw.step(u);
         Ok(())
     }
 }
 
-impl Drop for Hydraulics {
+impl Drop for Plant {
     /// Whatever ends the process (the run's end, SIGTERM, an error): zero flow.
     fn drop(&mut self) {
-        self.safe();
+        self.hw.safe();
     }
 }
 
@@ -152,24 +186,16 @@ fn main() -> Result<()> {
         barrier_timeout: Duration::from_secs_f64(stack.run.barrier_timeout_s),
     };
     let runner = PlantRunner::new(&Domain::new(&args.common.domain)?, "plant", settings)?;
-    let mut plant = Hydraulics {
-        valves: [Valve::default(); N_CYLINDERS],
+    let mut plant = Plant {
         // The stack's initial lengths, else mid-stroke.
-        s: stack
-            .plant
-            .initial
-            .unwrap_or(strokes.map(|(lo, hi)| 0.5 * (lo + hi))),
-        v: [0.0; N_CYLINDERS],
-        strokes,
-        at_stop: false,
-        period_s: stack.period_s(),
+        hw: Hydraulics::new(strokes, stack.plant.initial, stack.period_s()),
         state_pub: runner
             .runtime()
             .publisher::<PlantState>(PLANT_STATE, ServiceQos::SINGLE)?,
     };
     // Returns at the run's end, or early on SIGTERM / SIGINT (the loop checks every tick).
     let report = runner.run(&mut plant);
-    plant.safe();
+    plant.hw.safe();
     let report = report?;
     eprintln!(
         "xcav-example-plant: {} ticks{}; valves closed",
@@ -181,4 +207,55 @@ fn main() -> Result<()> {
         }
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn machine() -> Hydraulics {
+        Hydraulics::new([(1.0, 2.0); N_CYLINDERS], None, 0.01)
+    }
+
+    #[test]
+    fn commands_arrive_after_the_transport_delay_and_not_within_the_dead_band() {
+        let mut hw = machine();
+        for _ in 0..DELAY_TICKS {
+            hw.step(&[50.0, -50.0, DEAD_BAND[2]]);
+            assert_eq!(hw.v, [0.0; N_CYLINDERS], "still in transit");
+        }
+        hw.step(&[50.0, -50.0, DEAD_BAND[2]]);
+        assert!(hw.v[0] > 0.0 && hw.v[1] < 0.0, "{:?}", hw.v);
+        assert_eq!(hw.v[2], 0.0, "a command at the dead band moves nothing");
+        // The first-order valve approaches its opening; the speed stays within the limit.
+        for _ in 0..100 {
+            hw.step(&[100.0, -100.0, 0.0]);
+        }
+        assert!((hw.v[0] - MAX_SPEED[0][0]).abs() < 1e-3 * MAX_SPEED[0][0]);
+        assert!((hw.v[1] + MAX_SPEED[1][1]).abs() < 1e-3 * MAX_SPEED[1][1]);
+    }
+
+    #[test]
+    fn closing_stops_the_flow_at_once_with_commands_in_transit() {
+        let mut hw = machine();
+        for _ in 0..20 {
+            hw.step(&[80.0; N_CYLINDERS]);
+        }
+        assert!(hw.v.iter().all(|v| *v > 0.0));
+        hw.safe();
+        let s = hw.s;
+        // The loop sends 0 from now on; nothing sent earlier may still move a cylinder.
+        hw.step(&[0.0; N_CYLINDERS]);
+        assert_eq!((hw.s, hw.v), (s, [0.0; N_CYLINDERS]));
+    }
+
+    #[test]
+    fn the_cylinders_stop_at_their_stroke_ends() {
+        let mut hw = machine();
+        for _ in 0..2000 {
+            hw.step(&[100.0, -100.0, 0.0]);
+        }
+        assert_eq!([hw.s[0], hw.s[1]], [2.0, 1.0]);
+        assert!(hw.at_stop && hw.v == [0.0; N_CYLINDERS]);
+    }
 }
