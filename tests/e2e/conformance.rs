@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use crate::common::{run_xcav, text};
+use crate::common::{self, run_xcav, text};
 
 const TICKS: &str = "300";
 
@@ -119,5 +119,200 @@ fn a_plant_that_never_reports_ready_is_rejected_at_point_4() {
     assert!(
         log.contains("processes not ready after 4 s: plant"),
         "the launcher names the plant it waited for:\n{log}"
+    );
+}
+
+/// The kit's report (`--json`).
+fn report(out: &std::process::Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("not a JSON report ({e}):\n{}", text(out)))
+}
+
+#[test]
+fn no_motion_on_the_simulator_sends_only_tiny_commands_and_names_what_it_skipped() {
+    let dir = common::TempDir::new("conf-no-motion");
+    let keep = dir.path("kit");
+    let out = run_xcav(
+        &[
+            "conformance",
+            "--profile",
+            "no-motion",
+            "--period-ms",
+            "20",
+            "--ticks",
+            TICKS,
+            "--barrier-timeout",
+            BARRIER_TIMEOUT,
+            "--keep",
+            keep.to_str().unwrap(),
+            "--json",
+            "--",
+            "{xcav}",
+            "plant-sim",
+        ],
+        Duration::from_secs(600),
+    );
+    let r = report(&out);
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(r["profile"], "no-motion");
+    assert_eq!(r["period_ms"], 20.0);
+    let limit = r["no_motion_max_percent"].as_f64().expect("the limit");
+    assert_eq!(limit, 2.0);
+    // Staleness, bad values (both modes) and a participant leaving (lockstep): skipped with a
+    // reason, never passed; everything else ran and passed.
+    let checks = r["checks"].as_array().expect("checks");
+    let skipped: Vec<String> = checks
+        .iter()
+        .filter(|c| c["outcome"] == "skipped")
+        .map(|c| format!("{} {}. {}", c["clock"], c["point"], c["what"]).replace('"', ""))
+        .collect();
+    assert_eq!(
+        skipped,
+        [
+            "lockstep 3. a cylinder without commands goes safe and is flagged",
+            "lockstep 3. a non-finite or out-of-range command is applied as 0 and flagged",
+            "lockstep 5. lockstep: a participant that leaves is dropped and flagged",
+            "realtime 3. a cylinder without commands goes safe and is flagged",
+            "realtime 3. a non-finite or out-of-range command is applied as 0 and flagged",
+        ],
+        "{r:#}"
+    );
+    assert!(checks
+        .iter()
+        .filter(|c| c["outcome"] == "skipped")
+        .all(|c| c["reason"]
+            .as_str()
+            .is_some_and(|r| r.contains("no-motion"))));
+    assert_eq!(
+        (r["passed"].as_u64(), r["failed"].as_u64()),
+        (Some(19), Some(0))
+    );
+    assert_eq!(r["skipped"].as_u64(), Some(5));
+
+    for mode in ["lockstep", "realtime"] {
+        let rec = xcav_recorder::Recording::open(&keep.join(format!("{mode}.mcap")))
+            .expect("the kept recording");
+        // Every command of the run, of every cylinder: finite and tiny, of both signs.
+        let u: Vec<f64> = rec.commands.iter().flatten().map(|c| c.u).collect();
+        assert!(u.len() >= 3 * 299, "{mode}: {} commands", u.len());
+        let biggest = u.iter().fold(0.0f64, |m, u| m.max(u.abs()));
+        assert!(
+            u.iter().all(|u| u.is_finite()) && biggest <= limit,
+            "{mode}: |u| up to {biggest}"
+        );
+        assert!(u.contains(&limit) && u.contains(&-limit), "{mode}");
+        // Nothing else commanded: no planner ran.
+        assert!(rec.setpoints.is_empty(), "{mode}: setpoints recorded");
+        // The overridden period: 20 ms of plant time per tick.
+        assert!(
+            rec.states
+                .windows(2)
+                .all(|w| (w[1].time_s - w[0].time_s - 0.020).abs() < 1e-9),
+            "{mode}"
+        );
+    }
+}
+
+#[test]
+fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
+    let dir = common::TempDir::new("conf-stack");
+    // A user's stack: the leveling one on another machine file with a longer staleness limit,
+    // its plant the simulator.
+    let stack = common::leveling_stack(&dir, "realtime", 5.0);
+    let ours = std::fs::read_to_string(&stack)
+        .unwrap()
+        .replace("/machines/xcav11.toml\"", "/machines/xcav12.toml\"")
+        .replace("[plant]\n", "[plant]\nstale_ticks = 8\n");
+    assert!(ours.contains("/machines/xcav12.toml\"") && ours.contains("stale_ticks = 8\n"));
+    std::fs::write(&stack, ours).unwrap();
+    let keep = dir.path("kit");
+    let out = run_xcav(
+        &[
+            "conformance",
+            "--stack",
+            stack.to_str().unwrap(),
+            "--clock",
+            "lockstep",
+            "--ticks",
+            "200",
+            "--barrier-timeout",
+            BARRIER_TIMEOUT,
+            "--keep",
+            keep.to_str().unwrap(),
+        ],
+        Duration::from_secs(600),
+    );
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    let header = format!(
+        "xcav conformance: {{xcav}} plant-sim (profile full, stack {}, period 10 ms)",
+        stack.display()
+    );
+    assert!(log.contains(&header), "missing `{header}`:\n{log}");
+    assert!(log.contains("all 13 checks passed\n"), "{log}");
+    // The kit ran their stack, with the probe in place of the bucket's controller.
+    let ran = std::fs::read_to_string(keep.join("lockstep.toml")).unwrap();
+    for line in ["xcav12.toml\"", "stale_ticks = 8", "\"conformance-probe\""] {
+        assert!(ran.contains(line), "no `{line}` in the kit's stack:\n{ran}");
+    }
+    let rec = xcav_recorder::Recording::open(&keep.join("lockstep.mcap")).expect("recording");
+    assert_eq!(rec.states.len(), 200);
+}
+
+#[test]
+fn a_bad_stack_or_period_is_named_before_anything_starts() {
+    let missing = common::root().join("no-such-dir/stack.toml");
+    let out = run_xcav(
+        &["conformance", "--stack", missing.to_str().unwrap()],
+        Duration::from_secs(30),
+    );
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains(&format!("--stack {}", missing.display())),
+        "{log}"
+    );
+    assert!(log.contains("No such file"), "{log}");
+
+    let out = run_xcav(
+        &[
+            "conformance",
+            "--period-ms",
+            "0.5",
+            "--",
+            "{xcav}",
+            "plant-sim",
+        ],
+        Duration::from_secs(30),
+    );
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains("field `run.period_ms`: must be in [1, 1000]"),
+        "{log}"
+    );
+
+    // The full profile needs a bucket controller to stand in for; a collection stack has none.
+    let collect = common::root().join("configs/collect.toml");
+    let out = run_xcav(
+        &["conformance", "--stack", collect.to_str().unwrap()],
+        Duration::from_secs(30),
+    );
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains(&format!(
+            "{}: the full profile replaces the bucket controller",
+            collect.display()
+        )) && log.contains("--profile no-motion"),
+        "{log}"
+    );
+
+    // Neither a plant command nor a stack: nothing to check.
+    let out = run_xcav(&["conformance"], Duration::from_secs(30));
+    let log = text(&out);
+    assert!(
+        !out.status.success() && log.contains("no plant to check"),
+        "{log}"
     );
 }

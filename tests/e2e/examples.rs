@@ -322,3 +322,104 @@ fn the_python_mcap_reader_reads_what_a_killed_recorder_left() {
     );
     assert!(ticks.iter().enumerate().all(|(i, t)| *t == i as u64));
 }
+
+/// The program `examples/rust-plant/stack.toml` starts, relative to the repository root.
+const RUST_PLANT: &str = "target/release/xcav-example-plant";
+
+#[test]
+fn the_rust_plant_passes_the_conformance_kit_and_runs_its_stack() {
+    let root = common::root();
+    let stack = std::fs::read_to_string(root.join("examples/rust-plant/stack.toml")).unwrap();
+    assert!(stack.contains(&format!("command = [\"{RUST_PLANT}\"]")));
+    // The stack starts the program by that path: it must be the one built for this test.
+    let built = PathBuf::from(env!("CARGO_BIN_EXE_xcav-example-plant"));
+    assert_eq!(
+        root.join(RUST_PLANT).canonicalize().ok(),
+        built.canonicalize().ok(),
+        "examples/rust-plant/stack.toml starts {RUST_PLANT}, and cargo built {}: run the tests \
+         with --release and the default target directory",
+        built.display()
+    );
+    // The README's facts about the machine are the constants of main.rs.
+    let main = std::fs::read_to_string(root.join("examples/rust-plant/main.rs")).unwrap();
+    let readme = std::fs::read_to_string(root.join("examples/rust-plant/README.md")).unwrap();
+    let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+    for (code, doc) in [
+        ("const DELAY_TICKS: usize = 4;", "a transport delay of 4 ticks"),
+        (
+            "const DEAD_BAND: [f64; N_CYLINDERS] = [9.0, 7.0, 11.0];",
+            "a dead band (9 / 7 / 11 % for boom / arm / bucket)",
+        ),
+        ("const VALVE_TAU_S: f64 = 0.06;", "a first-order valve opening (60 ms)"),
+        (
+            "const MAX_SPEED: [[f64; 2]; N_CYLINDERS] = [[0.12, 0.09], [0.16, 0.16], [0.13, 0.13]];",
+            "boom 0.12 m/s up, 0.09 m/s down; arm and bucket 0.16 and 0.13 m/s",
+        ),
+    ] {
+        assert!(main.contains(code), "main.rs has no `{code}`");
+        assert!(readme.contains(doc), "README.md has no `{doc}`");
+    }
+
+    // The kit with the example's stack as its README runs it: its period, its machine file and
+    // its plant command, both clock modes.
+    let out = run_xcav(
+        &[
+            "conformance",
+            "--stack",
+            "examples/rust-plant/stack.toml",
+            "--ticks",
+            "300",
+            "--barrier-timeout",
+            "2",
+        ],
+        Duration::from_secs(600),
+    );
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(
+        log.contains(&format!(
+            "xcav conformance: {RUST_PLANT} (profile full, stack examples/rust-plant/stack.toml"
+        )),
+        "{log}"
+    );
+    assert!(log.contains("all 24 checks passed\n"), "{log}");
+
+    // A short leveling run on its stack (5 s of lockstep), as its README runs it.
+    let domain = common::domain("ex_rust_plant");
+    let dir = TempDir::new("ex-rust-plant");
+    let record = dir.path("run.mcap");
+    let out = run_xcav(
+        &[
+            "run",
+            "examples/rust-plant/stack.toml",
+            "--domain",
+            &domain,
+            "--quiet",
+            "--record",
+            record.to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    // The README's last line of the plant.
+    assert!(readme.contains("`xcav-example-plant: 500 ticks; valves closed`"));
+    assert!(
+        log.contains("xcav-example-plant: 500 ticks; valves closed"),
+        "{log}"
+    );
+    assert!(log.contains(" plant=0"), "{log}");
+    let rec = xcav_recorder::Recording::open(&record).expect("recording");
+    assert_eq!(rec.states.len(), 500);
+    assert!(rec.states.iter().all(|s| s.mode == shm_types::MODE_UNKNOWN));
+    // A healthy run: every command in time and valid, and the controllers moved the machine.
+    let unhealthy = shm_types::FAULT_STALE_COMMANDS | shm_types::FAULT_BAD_COMMAND;
+    assert!(rec.states.iter().all(|s| s.faults & unhealthy == 0));
+    for c in 0..shm_types::N_CYLINDERS {
+        let s: Vec<f64> = rec.states.iter().map(|s| s.s[c]).collect();
+        let travel =
+            s.iter().cloned().fold(f64::MIN, f64::max) - s.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(travel > 0.005, "cylinder {c} moved {travel} m");
+    }
+    common::assert_no_processes_left(&domain);
+}

@@ -200,7 +200,9 @@ pub fn run_checks(rec: &Recording, p: &Plan) -> Vec<Check> {
 fn newest_applied(rec: &Recording, p: &Plan) -> Result<(), String> {
     let silent = |c: usize, k: u64| {
         c == p.probe
-            && (p.withhold.is_some_and(|(from, to)| (from..to + 2).contains(&k))
+            && (p
+                .withhold
+                .is_some_and(|(from, to)| (from..to + 2).contains(&k))
                 || p.exit_at.is_some_and(|x| k >= x))
     };
     let mut exact = 0u64;

@@ -353,6 +353,11 @@ fn stack_for(
         stack
             .processes
             .retain(|p| p.role == Role::Plant || is_recorder(p));
+        // Their settings are for processes that no longer run (and the controllers' models
+        // would pin the period the kit may run at).
+        stack.planner = None;
+        stack.controller = None;
+        stack.exciter = None;
         for c in 0..N_CYLINDERS {
             let mut probe = kit_process(kit, &format!("ctrl-{}", shm_types::cylinder_name(c)))?;
             probe.name = format!("probe-{}", shm_types::cylinder_name(c));

@@ -184,7 +184,9 @@ mod tests {
             let m = excavator::MachineConfig::load(&path).unwrap();
             files += 1;
             for mode in [&m.modes.normal, &m.modes.power] {
-                let db = mode.deadband.min(mode.deadband_retract.unwrap_or(mode.deadband));
+                let db = mode
+                    .deadband
+                    .min(mode.deadband_retract.unwrap_or(mode.deadband));
                 smallest = smallest.min(db - m.randomisation.deadband_abs);
             }
         }
