@@ -116,7 +116,11 @@ impl Hydraulics {
             state.p_a[c] = P_A_HOLD[c] + 40.0 * load.max(0.0);
             state.p_b[c] = P_B_HOLD[c] + 40.0 * (-load).max(0.0);
         }
-        state.p_ls = state.p_a.iter().chain(&state.p_b).fold(0.0, |a, p| a.max(*p));
+        state.p_ls = state
+            .p_a
+            .iter()
+            .chain(&state.p_b)
+            .fold(0.0, |a, p| a.max(*p));
         state.dp_sys = DP_SYS;
         state.p_pump = state.p_ls + DP_SYS;
     }

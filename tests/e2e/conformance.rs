@@ -224,6 +224,14 @@ fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
         .replace("/machines/xcav11.toml\"", "/machines/xcav12.toml\"")
         .replace("[plant]\n", "[plant]\nstale_ticks = 8\n");
     assert!(ours.contains("/machines/xcav12.toml\"") && ours.contains("stale_ticks = 8\n"));
+    // Without a recorder: the kit adds its own.
+    let recorder = ours.find("name = \"recorder\"").expect("a recorder");
+    let from = ours[..recorder].rfind("[[process]]").unwrap();
+    let to = ours[recorder..]
+        .find("[[process]]")
+        .map_or(ours.len(), |i| recorder + i);
+    let ours = format!("{}{}", &ours[..from], &ours[to..]);
+    assert!(!ours.contains("\"recorder\""), "{ours}");
     std::fs::write(&stack, ours).unwrap();
     let keep = dir.path("kit");
     let out = run_xcav(
@@ -252,7 +260,12 @@ fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
     assert!(log.contains("all 13 checks passed\n"), "{log}");
     // The kit ran their stack, with the probe in place of the bucket's controller.
     let ran = std::fs::read_to_string(keep.join("lockstep.toml")).unwrap();
-    for line in ["xcav12.toml\"", "stale_ticks = 8", "\"conformance-probe\""] {
+    for line in [
+        "xcav12.toml\"",
+        "stale_ticks = 8",
+        "\"conformance-probe\"",
+        "\"recorder\"",
+    ] {
         assert!(ran.contains(line), "no `{line}` in the kit's stack:\n{ran}");
     }
     let rec = xcav_recorder::Recording::open(&keep.join("lockstep.mcap")).expect("recording");
