@@ -305,6 +305,26 @@ fn a_bad_stack_or_period_is_named_before_anything_starts() {
         "{log}"
     );
 
+    // The full profile runs the shipped controllers: their models are for 10 ms.
+    let out = run_xcav(
+        &[
+            "conformance",
+            "--period-ms",
+            "20",
+            "--",
+            "{xcav}",
+            "plant-sim",
+        ],
+        Duration::from_secs(30),
+    );
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains("the model was trained at 10 ms, the stack runs at 20 ms"),
+        "{log}"
+    );
+    assert!(!log.contains('✗'), "nothing ran:\n{log}");
+
     // The full profile needs a bucket controller to stand in for; a collection stack has none.
     let collect = common::root().join("configs/collect.toml");
     let out = run_xcav(

@@ -36,7 +36,7 @@ pub enum Profile {
     /// For a machine on its tracks: only 0 and tiny commands (at most
     /// `NO_MOTION_MAX_PERCENT`), never NaN, out-of-range or withheld ones.
     NoMotion,
-    /// For a bench or HIL plant: the leveling controllers move the machine, and the probe
+    /// For a bench or HIL plant: the stack's controllers move the machine, and the probe
     /// withholds commands, sends NaN, 250 % and future ones, and leaves a lockstep run.
     Full,
 }
@@ -200,6 +200,15 @@ impl Kit {
         let (stack, _) = stack_for(a, &kit, true, a.ticks, Path::new("/dev/null"))?;
         let label = format!("{} as the kit runs it", kit.source);
         Stack::from_toml(&stack.to_toml()?, &label, Path::new("/"))?;
+        // What the processes will load, as the launcher checks it (a model trained at another
+        // period than --period-ms, say), once instead of in every run.
+        excavator::MachineConfig::load(&stack.plant.machine)
+            .with_context(|| format!("{label}: field `plant.machine`"))?;
+        if stack.controller.is_some() {
+            for c in 0..N_CYLINDERS {
+                xcav_controller::load_model(&stack, Path::new(&label), c)?;
+            }
+        }
         Ok(kit)
     }
 }
