@@ -217,6 +217,30 @@ fn main() -> Result<()> {
 mod tests {
     use super::*;
 
+    #[global_allocator]
+    static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
+
+    /// The plant's work inside the loop, which must not allocate (the loop itself does not).
+    #[test]
+    fn the_model_allocates_nothing() {
+        let mut hw = machine();
+        let mut state = PlantState::default();
+        let ((), n) = testkit::count_allocations(|| {
+            for k in 0..1000 {
+                hw.step(&[60.0, -30.0, (k % 200) as f64 - 100.0]);
+                hw.measure(&mut state);
+                if k % 300 == 0 {
+                    hw.close(k % N_CYLINDERS);
+                }
+            }
+            hw.safe();
+        });
+        assert_eq!(n, 0);
+        assert!(state.s.iter().all(|s| s.is_finite()));
+        // The counter counts.
+        assert_eq!(testkit::count_allocations(|| vec![0u8; 8]).1, 1);
+    }
+
     fn machine() -> Hydraulics {
         Hydraulics::new([(1.0, 2.0); N_CYLINDERS], None, 0.01)
     }
