@@ -1,11 +1,15 @@
 //! `xcav`: the launcher and every service of the stack in one executable.
 //!
 //! `xcav run [STACK]` starts a stack (its embedded default: leveling in power mode with online
-//! learning, realtime, shipped models), `xcav collect` records golden-sample excitation data,
-//! `xcav train` fits the three cylinder models, `xcav report` summarises a recording. The service
-//! subcommands (`plant-sim`, `planner`, `controller`, `learner`, `exciter`, `recorder`) are what
-//! the launcher spawns; a stack file may name any other executable instead.
+//! learning, realtime, shipped models), `xcav collect [STACK]` records golden-sample excitation
+//! data, `xcav check [STACK]` validates a stack and prints it resolved, `xcav train` fits the
+//! three cylinder models, `xcav report` summarises a recording. The service subcommands
+//! (`plant-sim`, `planner`, `controller`, `learner`, `exciter`, `recorder`, `foxglove-bridge`)
+//! are what the launcher spawns from a stack's `[[process]]` commands, hidden from `--help`
+//! with the launcher's helpers (`warden`, `conformance-probe`); a stack file may name any other
+//! executable instead.
 
+mod check;
 mod conformance;
 #[cfg(test)]
 mod decoded_fuzz;
@@ -30,7 +34,10 @@ use clap::{Parser, Subcommand};
 #[command(
     name = "xcav",
     version,
-    about = "Learned, self-calibrating cylinder-velocity control for excavators"
+    about = "Learned, self-calibrating cylinder-velocity control for excavators",
+    after_help = "Hidden: the services (plant-sim, planner, controller, learner, exciter, recorder, \
+                  foxglove-bridge), which the launcher starts from a stack's [[process]] commands, \
+                  and its helpers conformance-probe and warden; `xcav <name> --help` shows each."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -41,8 +48,11 @@ struct Cli {
 enum Cmd {
     /// Run a stack (default: the embedded leveling stack).
     Run(supervisor::RunArgs),
-    /// Golden-sample excitation run in normal mode → MCAP.
+    /// Golden-sample excitation run in normal mode → MCAP (default: the embedded collection
+    /// stack).
     Collect(supervisor::CollectArgs),
+    /// Validate a stack as `xcav run` would and print it resolved (every default) as TOML.
+    Check(check::CheckArgs),
     /// Fit the three cylinder models from recordings (paper Table 1 settings).
     Train(train::TrainArgs),
     /// The paper's experiment: normal/power mode × fixed/learning, speed tracking and height error.
@@ -80,18 +90,25 @@ enum Cmd {
     #[command(hide = true)]
     Warden(process_tree::WardenArgs),
     /// Service: the simulated plant.
+    #[command(hide = true)]
     PlantSim(xcav_plant_sim::PlantArgs),
     /// Service: TCP planner + inverse kinematics.
+    #[command(hide = true)]
     Planner(xcav_planner::PlannerArgs),
     /// Service: one cylinder controller.
+    #[command(hide = true)]
     Controller(xcav_controller::ControllerArgs),
     /// Service: the online learner.
+    #[command(hide = true)]
     Learner(xcav_learner::LearnerArgs),
     /// Service: excitation for data collection.
+    #[command(hide = true)]
     Exciter(xcav_exciter::ExciterArgs),
     /// Service: record every topic to MCAP.
+    #[command(hide = true)]
     Recorder(xcav_recorder::RecorderArgs),
     /// Service: serve every topic to Foxglove over WebSocket (`xcav run --foxglove`).
+    #[command(hide = true)]
     FoxgloveBridge(xcav_foxglove::BridgeArgs),
     /// Benchmarks: `xcav bench ipc` measures IPC latency between two processes.
     #[command(subcommand)]
@@ -115,6 +132,7 @@ fn main() -> ExitCode {
     let result: Result<ExitCode> = match cli.cmd {
         Cmd::Run(a) => supervisor::run(a),
         Cmd::Collect(a) => supervisor::collect(a),
+        Cmd::Check(a) => check::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Train(a) => train::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Evaluate(a) => evaluate::run(a),
         Cmd::Report { recording } => report::print(&recording).map(|_| ExitCode::SUCCESS),
@@ -169,4 +187,100 @@ pub(crate) fn error_chain(e: &anyhow::Error) -> String {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    fn parse(args: &[&str]) -> Result<Cli, clap::Error> {
+        Cli::try_parse_from(std::iter::once("xcav").chain(args.iter().copied()))
+    }
+
+    #[test]
+    fn foxglove_takes_its_address_only_after_an_equals_sign() {
+        let Cmd::Run(a) = parse(&["run", "--foxglove", "my.toml"]).unwrap().cmd else {
+            panic!("not run");
+        };
+        assert_eq!(a.stack.as_deref(), Some(std::path::Path::new("my.toml")));
+        assert_eq!(a.common.foxglove.as_deref(), Some("127.0.0.1:8765"));
+        let Cmd::Run(a) = parse(&["run", "--foxglove=0.0.0.0:9000"]).unwrap().cmd else {
+            panic!("not run");
+        };
+        assert_eq!(a.stack, None);
+        assert_eq!(a.common.foxglove.as_deref(), Some("0.0.0.0:9000"));
+    }
+
+    #[test]
+    fn collect_takes_its_stack_as_run_does() {
+        let Cmd::Collect(a) = parse(&["collect", "my.toml", "--quiet"]).unwrap().cmd else {
+            panic!("not collect");
+        };
+        assert_eq!(a.stack.as_deref(), Some(std::path::Path::new("my.toml")));
+        assert!(parse(&["collect", "--stack", "my.toml"]).is_err());
+    }
+
+    #[test]
+    fn a_cylinder_typo_is_refused_with_the_choices() {
+        let e = parse(&[
+            "controller",
+            "--stack",
+            "s.toml",
+            "--domain",
+            "d",
+            "--cylinder",
+            "bom",
+        ])
+        .err()
+        .expect("refused");
+        assert_eq!(e.kind(), clap::error::ErrorKind::InvalidValue);
+        let text = e.to_string();
+        assert!(
+            text.contains("bom") && text.contains("boom, arm, bucket"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn the_services_are_hidden_from_the_help_but_still_parse() {
+        let help = Cli::command().render_help().to_string();
+        let commands = help
+            .split("Commands:")
+            .nth(1)
+            .and_then(|c| c.split("Options:").next())
+            .expect("a command list");
+        let listed: Vec<&str> = commands
+            .lines()
+            .filter_map(|l| l.split_whitespace().next())
+            .collect();
+        for hidden in [
+            "plant-sim",
+            "planner",
+            "controller",
+            "learner",
+            "exciter",
+            "recorder",
+            "foxglove-bridge",
+            "conformance-probe",
+            "warden",
+        ] {
+            assert!(!listed.contains(&hidden), "{hidden} listed:\n{help}");
+            assert!(
+                help.contains(hidden),
+                "{hidden} named by the after-help:\n{help}"
+            );
+            assert!(Cli::command().find_subcommand(hidden).is_some());
+        }
+        for shown in [
+            "run",
+            "collect",
+            "check",
+            "train",
+            "evaluate",
+            "conformance",
+        ] {
+            assert!(listed.contains(&shown), "{shown} missing:\n{help}");
+        }
+    }
 }

@@ -30,7 +30,6 @@ pub struct RunArgs {
 #[derive(Debug, clap::Args)]
 pub struct CollectArgs {
     /// Stack file; default: the embedded golden-sample collection stack.
-    #[arg(long)]
     pub stack: Option<PathBuf>,
     #[command(flatten)]
     pub common: LaunchOptions,
@@ -71,9 +70,16 @@ pub struct LaunchOptions {
     /// Do not print the summary.
     #[arg(long)]
     pub quiet: bool,
-    /// Serve the stack's topics live to Foxglove over WebSocket at this address (a process of
-    /// its own, off the control path).
-    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    /// Serve the stack's topics live to Foxglove over WebSocket (a process of its own, off the
+    /// control path): `--foxglove` at 127.0.0.1:8765, `--foxglove=HOST:PORT` elsewhere (the
+    /// address needs the `=`, so `--foxglove STACK` still reads STACK as the stack).
+    #[arg(
+        long,
+        value_name = "HOST:PORT",
+        num_args = 0..=1,
+        require_equals = true,
+        default_missing_value = "127.0.0.1:8765"
+    )]
     pub foxglove: Option<String>,
 }
 
@@ -151,8 +157,8 @@ pub(crate) fn load(
     Ok((Stack::from_toml(&text, &source, Path::new("."))?, source))
 }
 
-/// Checks everything the processes will load, before any of them starts.
-fn preflight(stack: &Stack, file: &Path) -> Result<()> {
+/// Checks everything the processes will load, before any of them starts (also `xcav check`).
+pub(crate) fn preflight(stack: &Stack, file: &Path) -> Result<()> {
     excavator::MachineConfig::load(&stack.plant.machine)
         .with_context(|| format!("{}: field `plant.machine`", file.display()))?;
     if stack.controller.is_some() {

@@ -28,8 +28,7 @@ fn a_websocket_client_receives_the_plant_state_live() {
         "--domain",
         &domain,
         "--quiet",
-        "--foxglove",
-        &addr,
+        &format!("--foxglove={addr}"),
     ]);
     let mut request = format!("ws://{addr}").into_client_request().unwrap();
     request

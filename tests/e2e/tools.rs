@@ -1,5 +1,6 @@
 //! The introspection tools against a running realtime stack: `xcav domains`, `topics`, `echo`
-//! and `hz` see what the stack publishes, from outside it.
+//! and `hz` see what the stack publishes, from outside it; and the command line's grammar
+//! (`--foxglove`, `xcav check`), which starts no stack.
 
 use crate::common;
 
@@ -112,4 +113,61 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
         quick,
     );
     assert!(!out.status.success());
+}
+
+#[test]
+fn foxglove_without_an_equals_sign_leaves_the_stack_positional() {
+    let dir = TempDir::new("foxglove-positional");
+    let missing = dir.path("missing.toml");
+    let out = run_xcav(
+        &["run", "--foxglove", missing.to_str().unwrap()],
+        Duration::from_secs(30),
+    );
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    // The stack file is read (and found missing), not taken for an address.
+    assert!(log.contains(&missing.display().to_string()), "{log}");
+    assert!(!log.contains("--foxglove"), "{log}");
+}
+
+#[test]
+fn check_prints_the_resolved_stack_or_names_the_file_and_field() {
+    let dir = TempDir::new("check");
+    let quick = Duration::from_secs(30);
+
+    let out = run_xcav(&["check"], quick);
+    assert!(out.status.success(), "{}", text(&out));
+    let embedded: toml::Table = String::from_utf8_lossy(&out.stdout)
+        .parse()
+        .expect("the resolved stack is TOML");
+    // Defaults the file leaves out are filled in.
+    assert!(
+        embedded["run"].get("ready_timeout_s").is_some(),
+        "{embedded}"
+    );
+
+    let good = common::leveling_stack(&dir, "lockstep", 1.5);
+    let out = run_xcav(&["check", good.to_str().unwrap()], quick);
+    assert!(out.status.success(), "{}", text(&out));
+    let resolved: toml::Table = String::from_utf8_lossy(&out.stdout).parse().unwrap();
+    assert_eq!(resolved["run"]["clock"].as_str(), Some("lockstep"));
+    assert_eq!(resolved["run"]["duration_s"].as_float(), Some(1.5));
+
+    let original = std::fs::read_to_string(&good).unwrap();
+    // A field the stack's own validation refuses, and a machine file only the run's preflight
+    // opens: both are refused, naming the file and the field.
+    for (from, to, field) in [
+        ("period_ms = 10\n", "period_ms = 0.5\n", "run.period_ms"),
+        ("xcav11.toml\"", "no-such-machine.toml\"", "plant.machine"),
+    ] {
+        assert!(original.contains(from), "{from}");
+        let bad = dir.path("bad.toml");
+        std::fs::write(&bad, original.replace(from, to)).unwrap();
+        let out = run_xcav(&["check", bad.to_str().unwrap()], quick);
+        let log = text(&out);
+        assert!(!out.status.success(), "{log}");
+        assert!(out.stdout.is_empty(), "nothing printed on failure: {log}");
+        assert!(log.contains(&bad.display().to_string()), "{log}");
+        assert!(log.contains(field), "{field}: {log}");
+    }
 }

@@ -16,9 +16,31 @@ pub struct ControllerArgs {
     /// Stack, domain, lockstep.
     #[command(flatten)]
     pub common: CommonArgs,
-    /// The cylinder this process drives: boom, arm or bucket.
-    #[arg(long)]
-    pub cylinder: String,
+    /// The cylinder this process drives.
+    #[arg(long, value_enum)]
+    pub cylinder: Cylinder,
+}
+
+/// A cylinder as named on the command line; clap refuses any other name, listing these.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Cylinder {
+    /// The boom cylinder.
+    Boom,
+    /// The arm (stick) cylinder.
+    Arm,
+    /// The bucket cylinder.
+    Bucket,
+}
+
+impl Cylinder {
+    /// The cylinder's wire index (`shm_types::CYLINDER_NAMES` order).
+    pub fn index(self) -> usize {
+        match self {
+            Cylinder::Boom => 0,
+            Cylinder::Arm => 1,
+            Cylinder::Bucket => 2,
+        }
+    }
 }
 
 /// Loads and checks the model of `cylinder` named by the stack.
@@ -128,12 +150,7 @@ impl Task for ControllerTask {
 
 /// Runs one cylinder controller until SIGINT/SIGTERM.
 pub fn run(args: ControllerArgs) -> Result<()> {
-    let c = cylinder_index(&args.cylinder).with_context(|| {
-        format!(
-            "--cylinder `{}`: expected boom, arm or bucket",
-            args.cylinder
-        )
-    })?;
+    let c = args.cylinder.index();
     let stack = Stack::load(&args.common.stack)?;
     let ctrl = load_model(&stack, &args.common.stack, c)?;
     let settings = stack.task_settings(args.common.process.as_deref(), args.common.lockstep)?;
@@ -168,4 +185,23 @@ pub fn run(args: ControllerArgs) -> Result<()> {
         "controller stopped"
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::ValueEnum;
+
+    #[test]
+    fn cylinder_names_and_indices_are_the_wire_names() {
+        let names: Vec<String> = Cylinder::value_variants()
+            .iter()
+            .map(|c| {
+                let name = c.to_possible_value().unwrap().get_name().to_string();
+                assert_eq!(cylinder_name(c.index()), name);
+                name
+            })
+            .collect();
+        assert_eq!(names, CYLINDER_NAMES);
+    }
 }

@@ -4,7 +4,7 @@
 //!
 //! It is an ordinary subscriber: it wakes on the plant state (like the recorder, after the
 //! critical path), drains every other topic without a listener, never acknowledges ticks, and
-//! is not critical: the stack runs the same with or without it. `xcav run --foxglove [ADDR]`
+//! is not critical: the stack runs the same with or without it. `xcav run --foxglove[=HOST:PORT]`
 //! adds it to a stack.
 
 #![warn(missing_docs)]
