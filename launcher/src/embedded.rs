@@ -159,6 +159,36 @@ pub fn defaults_dir() -> Result<PathBuf> {
     }
 }
 
+/// Writes every embedded file into `dir` in the repository's layout (`configs/…`, `models/…`),
+/// so its stacks run from there (`xcav run DIR/configs/leveling.toml`) and can be edited.
+/// Refuses, before writing anything, when one of the files exists already; each file is written
+/// whole or not at all (a temporary file renamed into place). Returns the paths written.
+pub fn write_defaults(dir: &Path) -> Result<Vec<PathBuf>> {
+    let targets: Vec<PathBuf> = ASSETS.iter().map(|a| dir.join(a.path)).collect();
+    let existing: Vec<String> = targets
+        .iter()
+        .filter(|p| p.exists())
+        .map(|p| p.display().to_string())
+        .collect();
+    if !existing.is_empty() {
+        anyhow::bail!(
+            "not overwriting what is there already: {} (move it away or choose another folder)",
+            existing.join(", ")
+        );
+    }
+    for (a, path) in ASSETS.iter().zip(&targets) {
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("creating {}", parent.display()))?;
+        }
+        let tmp = path.with_extension(format!("tmp-{}", std::process::id()));
+        std::fs::write(&tmp, a.bytes).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("moving {} into place", path.display()))?;
+    }
+    Ok(targets)
+}
+
 fn is_complete(dir: &Path) -> bool {
     ASSETS
         .iter()
@@ -168,6 +198,28 @@ fn is_complete(dir: &Path) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_defaults_written_out_run_from_their_folder_and_are_never_overwritten() {
+        let dir = std::env::temp_dir().join(format!("xcav-init-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let written = write_defaults(&dir).expect("write");
+        assert_eq!(written.len(), ASSETS.len());
+        for (a, p) in ASSETS.iter().zip(&written) {
+            assert_eq!(std::fs::read(p).unwrap(), a.bytes, "{}", p.display());
+        }
+        // The stack resolves inside the folder: machine, models and recording.
+        let stack = Stack::load(&dir.join("configs/leveling.toml")).expect("stack");
+        assert!(stack.plant.machine.starts_with(&dir));
+        assert!(stack.record.path.as_ref().unwrap().starts_with(&dir));
+        // An edit survives a second init, which names the file it refuses to overwrite.
+        let edited = dir.join("configs/leveling.toml");
+        std::fs::write(&edited, "# mine\n").unwrap();
+        let err = write_defaults(&dir).unwrap_err().to_string();
+        assert!(err.contains("configs/leveling.toml"), "{err}");
+        assert_eq!(std::fs::read_to_string(&edited).unwrap(), "# mine\n");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn the_embedded_files_are_the_repository_files() {

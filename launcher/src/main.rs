@@ -53,6 +53,11 @@ enum Cmd {
     Collect(supervisor::CollectArgs),
     /// Validate a stack as `xcav run` would and print it resolved (every default) as TOML.
     Check(check::CheckArgs),
+    /// Write the embedded defaults (stacks, machine files, models) into a folder to edit them.
+    Init {
+        /// The folder (created; files already in it are never overwritten).
+        dir: PathBuf,
+    },
     /// Fit the three cylinder models from recordings (paper Table 1 settings).
     Train(train::TrainArgs),
     /// The paper's experiment: normal/power mode × fixed/learning, speed tracking and height error.
@@ -133,6 +138,16 @@ fn main() -> ExitCode {
         Cmd::Run(a) => supervisor::run(a),
         Cmd::Collect(a) => supervisor::collect(a),
         Cmd::Check(a) => check::run(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Init { dir } => embedded::write_defaults(&dir).map(|files| {
+            for f in &files {
+                println!("{}", f.display());
+            }
+            eprintln!(
+                "xcav init: wrote the defaults; run them with `xcav run {}`",
+                dir.join("configs/leveling.toml").display()
+            );
+            ExitCode::SUCCESS
+        }),
         Cmd::Train(a) => train::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Evaluate(a) => evaluate::run(a),
         Cmd::Report { recording } => report::print(&recording).map(|_| ExitCode::SUCCESS),

@@ -171,3 +171,29 @@ fn check_prints_the_resolved_stack_or_names_the_file_and_field() {
         assert!(log.contains(field), "{field}: {log}");
     }
 }
+
+#[test]
+fn init_writes_defaults_that_check_and_refuses_to_overwrite_them() {
+    let dir = TempDir::new("init");
+    let target = dir.path("mine");
+    let target = target.to_str().expect("utf8");
+    let out = run_xcav(&["init", target], Duration::from_secs(30));
+    assert!(out.status.success(), "{}", text(&out));
+    let stack = format!("{target}/configs/leveling.toml");
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains(&stack),
+        "{}",
+        text(&out)
+    );
+    let out = run_xcav(&["check", &stack], Duration::from_secs(30));
+    assert!(out.status.success(), "{}", text(&out));
+    // The resolved stack reads its machine from the written folder.
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains(&format!("{target}/configs/machines/")),
+        "{}",
+        text(&out)
+    );
+    let out = run_xcav(&["init", target], Duration::from_secs(30));
+    assert!(!out.status.success());
+    assert!(text(&out).contains("not overwriting"), "{}", text(&out));
+}
