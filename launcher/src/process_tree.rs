@@ -79,7 +79,9 @@ fn parent_of(pid: u32) -> Option<u32> {
 }
 
 /// Stops and reaps every orphan the subreaper inherited (children not in `known`): SIGTERM,
-/// SIGKILL after [`STOP_GRACE`]. Returns how many there were.
+/// SIGKILL after [`STOP_GRACE`]. Returns how many there were. Every child not in `known` counts,
+/// so `known` must name all the launcher's own children (the stack's processes and the warden;
+/// `xcav conformance` and `xcav evaluate` start nothing else while a stack runs).
 pub fn stop_orphans(known: &[u32]) -> usize {
     let found = orphans(known);
     for &pid in &found {
