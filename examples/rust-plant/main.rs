@@ -6,17 +6,14 @@
 //!
 //! Started by the launcher from `examples/rust-plant/stack.toml` (see README.md).
 
-use std::time::Duration;
-
 use anyhow::{Context, Result};
 use clap::Parser;
 use excavator::{Kinematics, MachineConfig};
 use shm_types::{PlantState, FAULT_END_STOP, MODE_UNKNOWN, N_CYLINDERS, PLANT_STATE, TICK_NONE};
 use xcav_runtime::{
-    CommonArgs, Domain, PlantRunner, PlantSettings, PlantTask, PlantTick, Publisher, ServiceQos,
-    TaskError,
+    CommonArgs, Domain, PlantRunner, PlantTask, PlantTick, Publisher, ServiceQos, TaskError,
 };
-use xcav_stack::{Clock, Stack};
+use xcav_stack::Stack;
 
 /// Ticks from a command to its valve (ECU, CAN bus, pilot stage): a transport delay.
 const DELAY_TICKS: usize = 4;
@@ -181,14 +178,7 @@ fn main() -> Result<()> {
         .with_context(|| format!("machine file {}", stack.plant.machine.display()))?;
     let kin = Kinematics::new(&machine);
     let strokes = [kin.stroke(0), kin.stroke(1), kin.stroke(2)];
-    let lockstep = stack.run.clock == Clock::Lockstep;
-    let settings = PlantSettings {
-        task: stack.task_settings(args.common.process.as_deref(), lockstep)?,
-        ticks: stack.ticks(),
-        stale_ticks: stack.plant.stale_ticks,
-        command_deadline: COMMAND_DEADLINE,
-        barrier_timeout: Duration::from_secs_f64(stack.run.barrier_timeout_s),
-    };
+    let settings = stack.plant_settings(args.common.process.as_deref(), COMMAND_DEADLINE)?;
     let runner = PlantRunner::new(&Domain::new(&args.common.domain)?, "plant", settings)?;
     let mut plant = Plant {
         // The stack's initial lengths, else mid-stroke.

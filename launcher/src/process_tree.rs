@@ -46,12 +46,17 @@ pub fn group_alive(leader: u32) -> bool {
     unsafe { libc::kill(-(leader as libc::pid_t), 0) == 0 }
 }
 
-/// The process group of `pid`, from `/proc/<pid>/stat` (`None`: no such process here).
-pub fn group_of(pid: u32) -> Option<u32> {
+/// Field `n` after the command name in `/proc/<pid>/stat` (0: state, 1: ppid, 2: pgrp).
+fn stat_field(pid: u32, n: usize) -> Option<u32> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     // `pid (comm) state ppid pgrp …`; comm may contain spaces and parentheses.
     let rest = &stat[stat.rfind(')')? + 1..];
-    rest.split_whitespace().nth(2)?.parse().ok()
+    rest.split_whitespace().nth(n)?.parse().ok()
+}
+
+/// The process group of `pid` (`None`: no such process here).
+pub fn group_of(pid: u32) -> Option<u32> {
+    stat_field(pid, 2)
 }
 
 /// Makes this process a child subreaper: orphaned descendants become its children.
@@ -68,14 +73,8 @@ fn orphans(known: &[u32]) -> Vec<u32> {
     };
     dir.filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
         .filter(|pid| !known.contains(pid))
-        .filter(|&pid| parent_of(pid) == Some(me))
+        .filter(|&pid| stat_field(pid, 1) == Some(me))
         .collect()
-}
-
-fn parent_of(pid: u32) -> Option<u32> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let rest = &stat[stat.rfind(')')? + 1..];
-    rest.split_whitespace().nth(1)?.parse().ok()
 }
 
 /// Stops and reaps every orphan the subreaper inherited (children not in `known`): SIGTERM,

@@ -229,6 +229,15 @@ pub fn assert_no_processes_left(domain: &str) {
     );
 }
 
+/// Polls `done` every 20 ms until it holds; fails naming `what` after `timeout`.
+pub fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// Every file under `dir` (any depth) whose name starts with `prefix`.
 fn files_with_prefix(dir: &std::path::Path, prefix: &str, out: &mut Vec<PathBuf>) {
     for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {

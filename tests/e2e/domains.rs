@@ -10,14 +10,6 @@ use common::*;
 use std::path::PathBuf;
 use xcav_runtime::Domain;
 
-fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
-    let start = Instant::now();
-    while !done() {
-        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 #[test]
 fn a_launch_keeps_its_hands_off_a_running_stack_whose_domain_extends_its_name() {
     let short = domain("dq");

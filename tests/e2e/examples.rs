@@ -254,13 +254,21 @@ fn the_python_plant_passes_the_conformance_kit_and_runs_its_stack() {
     assert!(out.status.success(), "{log}");
     assert!(log.contains("all 24 checks passed"), "{log}");
     // The example's own stack, as its README runs it.
-    let domain = common::domain("ex_py_plant");
-    let dir = TempDir::new("ex-py-plant");
+    let (_, _, domain) = run_example_stack("examples/python-plant/stack.toml", "ex_py_plant");
+    common::assert_no_processes_left(&domain);
+}
+
+/// Runs an example plant's own stack (500 lockstep ticks) as its README does, in a domain of
+/// its own; checks it ends well with every state recorded from a plant without a hydraulic
+/// mode. Returns the launcher's output, the recording and the domain.
+fn run_example_stack(stack: &str, tag: &str) -> (String, xcav_recorder::Recording, String) {
+    let domain = common::domain(tag);
+    let dir = TempDir::new(tag);
     let record = dir.path("run.mcap");
     let out = run_xcav(
         &[
             "run",
-            "examples/python-plant/stack.toml",
+            stack,
             "--domain",
             &domain,
             "--quiet",
@@ -269,11 +277,12 @@ fn the_python_plant_passes_the_conformance_kit_and_runs_its_stack() {
         ],
         Duration::from_secs(120),
     );
-    assert!(out.status.success(), "{}", text(&out));
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
     let rec = xcav_recorder::Recording::open(&record).expect("recording");
     assert_eq!(rec.states.len(), 500);
     assert!(rec.states.iter().all(|s| s.mode == shm_types::MODE_UNKNOWN));
-    common::assert_no_processes_left(&domain);
+    (log, rec, domain)
 }
 
 /// Reads a recording with the Python `mcap` reader; prints the plant states' ticks, one per line.
@@ -385,23 +394,7 @@ fn the_rust_plant_passes_the_conformance_kit_and_runs_its_stack() {
     assert!(log.contains("all 24 checks passed\n"), "{log}");
 
     // A short leveling run on its stack (5 s of lockstep), as its README runs it.
-    let domain = common::domain("ex_rust_plant");
-    let dir = TempDir::new("ex-rust-plant");
-    let record = dir.path("run.mcap");
-    let out = run_xcav(
-        &[
-            "run",
-            "examples/rust-plant/stack.toml",
-            "--domain",
-            &domain,
-            "--quiet",
-            "--record",
-            record.to_str().unwrap(),
-        ],
-        Duration::from_secs(120),
-    );
-    let log = text(&out);
-    assert!(out.status.success(), "{log}");
+    let (log, rec, domain) = run_example_stack("examples/rust-plant/stack.toml", "ex_rust_plant");
     // The README's last line of the plant.
     assert!(readme.contains("`xcav-example-plant: 500 ticks; valves closed`"));
     assert!(
@@ -409,9 +402,6 @@ fn the_rust_plant_passes_the_conformance_kit_and_runs_its_stack() {
         "{log}"
     );
     assert!(log.contains(" plant=0"), "{log}");
-    let rec = xcav_recorder::Recording::open(&record).expect("recording");
-    assert_eq!(rec.states.len(), 500);
-    assert!(rec.states.iter().all(|s| s.mode == shm_types::MODE_UNKNOWN));
     // A healthy run: every command in time and valid, and the controllers moved the machine.
     let unhealthy = shm_types::FAULT_STALE_COMMANDS | shm_types::FAULT_BAD_COMMAND;
     assert!(rec.states.iter().all(|s| s.faults & unhealthy == 0));

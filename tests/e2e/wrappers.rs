@@ -6,7 +6,7 @@
 
 use crate::common;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::*;
 
@@ -22,14 +22,6 @@ fn wrapped_plant_stack(dir: &TempDir, clock: &str, duration_s: f64) -> std::path
     assert_ne!(wrapped, text, "the plant's command is rewritten");
     std::fs::write(&path, wrapped).expect("write stack");
     path
-}
-
-fn wait_until(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
-    let start = Instant::now();
-    while !done() {
-        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 #[test]
@@ -74,7 +66,7 @@ fn a_killed_launcher_takes_a_wrapped_plant_and_its_files_with_it() {
     ]);
     // The plant itself (the wrapper's child), not only the wrapper, is running.
     let plant = wait_for_process(&domain, "plant");
-    wait_until(
+    wait_for(
         "the plant under the wrapper",
         Duration::from_secs(30),
         || {
@@ -92,7 +84,7 @@ fn a_killed_launcher_takes_a_wrapped_plant_and_its_files_with_it() {
     child.wait().expect("reap the launcher");
     // The warden stops every group (SIGTERM, SIGKILL after 5 s) and removes the domain's files.
     assert_no_processes_left(&domain);
-    wait_until("the domain's files to go", Duration::from_secs(10), || {
+    wait_for("the domain's files to go", Duration::from_secs(10), || {
         domain_files(&domain).is_empty()
     });
 }

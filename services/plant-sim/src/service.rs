@@ -1,15 +1,12 @@
 //! The plant process: the model behind the runtime's plant loop.
 
-use std::time::Duration;
-
 use anyhow::{bail, Context, Result};
 use excavator::{Kinematics, LoadSegment, MachineConfig, Mode, Plant};
 use shm_types::*;
 use xcav_runtime::{
-    CommonArgs, Domain, PlantRunner, PlantSettings, PlantTask, PlantTick, Publisher, ServiceQos,
-    TaskError,
+    CommonArgs, Domain, PlantRunner, PlantTask, PlantTick, Publisher, ServiceQos, TaskError,
 };
-use xcav_stack::{Clock, SensorFault, Stack};
+use xcav_stack::{SensorFault, Stack};
 
 /// Command line of `xcav plant-sim`.
 #[derive(Debug, Clone, clap::Args)]
@@ -119,14 +116,8 @@ pub fn run(args: PlantArgs) -> Result<()> {
         Mode::Normal => MODE_NORMAL,
         Mode::Power => MODE_POWER,
     };
-    let lockstep = stack.run.clock == Clock::Lockstep;
-    let settings = PlantSettings {
-        task: stack.task_settings(args.common.process.as_deref(), lockstep)?,
-        ticks: stack.ticks(),
-        stale_ticks: stack.plant.stale_ticks,
-        command_deadline: COMMAND_DEADLINE,
-        barrier_timeout: Duration::from_secs_f64(stack.run.barrier_timeout_s),
-    };
+    let settings = stack.plant_settings(args.common.process.as_deref(), COMMAND_DEADLINE)?;
+    let lockstep = settings.task.lockstep;
 
     let domain = Domain::new(&args.common.domain)?;
     let runner = PlantRunner::new(&domain, "plant", settings)?;

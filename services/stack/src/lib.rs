@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 pub use excavator::{ExcitationConfig, Mode, TaskConfig};
 pub use lomonet::RlsConfig;
-pub use xcav_runtime::{RealtimeSettings, SchedPolicy, TaskSettings, WaitStrategy};
+pub use xcav_runtime::{PlantSettings, RealtimeSettings, SchedPolicy, TaskSettings, WaitStrategy};
 
 /// The embedded default stack: leveling in power mode with online learning, realtime.
 pub const DEFAULT_STACK: &str = include_str!("../../../configs/leveling.toml");
@@ -757,6 +757,23 @@ impl Stack {
             settings.realtime = spec.realtime.clone();
         }
         Ok(settings)
+    }
+
+    /// How the plant process named `process` runs its loop: the stack's clock, period, length,
+    /// staleness limit and barrier timeout, and `command_deadline` (the fraction of a realtime
+    /// period after which it applies the commands it has).
+    pub fn plant_settings(
+        &self,
+        process: Option<&str>,
+        command_deadline: f64,
+    ) -> Result<PlantSettings, StackError> {
+        Ok(PlantSettings {
+            task: self.task_settings(process, self.run.clock == Clock::Lockstep)?,
+            ticks: self.ticks(),
+            stale_ticks: self.plant.stale_ticks,
+            command_deadline,
+            barrier_timeout: std::time::Duration::from_secs_f64(self.run.barrier_timeout_s),
+        })
     }
 
     /// Lockstep participants: the processes the plant waits for each tick.
