@@ -61,7 +61,12 @@ impl BenchCmd {
             BenchCmd::Ipc(a) => run_ipc(a),
             BenchCmd::IpcPeer(a) => run_peer(a),
             BenchCmd::Timer(a) => {
-                println!("{}", run_timer(&a)?);
+                let report = run_timer(&a)?;
+                if a.json {
+                    println!("{}", report::to_json(&report)?);
+                } else {
+                    println!("{report}");
+                }
                 Ok(())
             }
         }
@@ -179,9 +184,9 @@ pub struct IpcArgs {
     /// Transports to measure (comma-separated; default: all).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub transports: Vec<Transport>,
-    /// Also write every number and the machine facts as JSON to this file.
+    /// Print every number and the machine facts as JSON instead of the table.
     #[arg(long)]
-    pub json: Option<PathBuf>,
+    pub json: bool,
     /// Also plot one-way latency against payload size (log-log) to this PNG.
     #[arg(long)]
     pub png: Option<PathBuf>,
@@ -198,7 +203,7 @@ impl Default for IpcArgs {
             max_spin_us: 1000,
             timeout_ms: 2000,
             transports: Vec::new(),
-            json: None,
+            json: false,
             png: None,
         }
     }
@@ -247,7 +252,7 @@ impl IpcArgs {
                 self.timeout_ms
             ));
         }
-        for p in [&self.json, &self.png].into_iter().flatten() {
+        if let Some(p) = &self.png {
             if p.as_os_str().is_empty() || p.is_dir() {
                 return bad(format!("output `{}` is not a file path", p.display()));
             }
@@ -511,9 +516,10 @@ pub fn run_ipc(args: IpcArgs) -> anyhow::Result<()> {
         );
     }
     let report = Report::new(&args, rows, started.elapsed());
-    print!("{}", report.table());
-    if let Some(path) = &args.json {
-        report.write_json(path)?;
+    if args.json {
+        println!("{}", report.to_json()?);
+    } else {
+        print!("{}", report.table());
     }
     if let Some(path) = &args.png {
         report.write_png(path)?;
@@ -653,7 +659,7 @@ mod tests {
             ),
             (
                 IpcArgs {
-                    json: Some(std::env::temp_dir()),
+                    png: Some(std::env::temp_dir()),
                     ..IpcArgs::default()
                 },
                 "not a file path",

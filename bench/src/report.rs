@@ -211,9 +211,9 @@ impl Report {
         out
     }
 
-    /// Writes the report as JSON.
-    pub fn write_json(&self, path: &Path) -> anyhow::Result<()> {
-        write_json(self, path)
+    /// The report as pretty JSON.
+    pub fn to_json(&self) -> anyhow::Result<String> {
+        to_json(self)
     }
 
     /// The chart: one-way latency against payload size, log-log, per transport p50 (solid)
@@ -262,15 +262,9 @@ impl Report {
     }
 }
 
-/// Writes `value` as pretty JSON to `path`, beside and renamed, so that a reader never sees
-/// half a file (the benchmarks' reports).
-pub(crate) fn write_json<T: Serialize>(value: &T, path: &Path) -> anyhow::Result<()> {
-    let text = serde_json::to_string_pretty(value).context("encoding the report as JSON")? + "\n";
-    let mut part = path.as_os_str().to_owned();
-    part.push(".part");
-    std::fs::write(&part, text)
-        .and_then(|()| std::fs::rename(&part, path))
-        .with_context(|| format!("writing the JSON report {}", path.display()))
+/// `value` as pretty JSON (the benchmarks' reports).
+pub(crate) fn to_json<T: Serialize>(value: &T) -> anyhow::Result<String> {
+    serde_json::to_string_pretty(value).context("encoding the report as JSON")
 }
 
 #[cfg(test)]

@@ -3,7 +3,6 @@
 //! same way, so stalls that show here come from below the stack (kernel, hypervisor), not from
 //! it.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use serde::Serialize;
@@ -31,9 +30,9 @@ pub struct TimerArgs {
     /// The CPU to run on (the stack's plant has CPU 1); none: any.
     #[arg(long)]
     pub cpu: Option<usize>,
-    /// Also write the result as JSON to this file.
+    /// Print the result as JSON instead of text.
     #[arg(long)]
-    pub json: Option<PathBuf>,
+    pub json: bool,
 }
 
 impl TimerArgs {
@@ -196,9 +195,6 @@ pub fn run_timer(a: &TimerArgs) -> anyhow::Result<TimerReport> {
         largest_stalls: stalls,
         steal_ms: steal,
     };
-    if let Some(path) = &a.json {
-        crate::report::write_json(&report, path)?;
-    }
     Ok(report)
 }
 
@@ -212,7 +208,7 @@ mod tests {
             period_us: 1000,
             priority: 0,
             cpu: None,
-            json: None,
+            json: false,
         }
     }
 

@@ -64,10 +64,7 @@ enum Cmd {
     Evaluate(evaluate::EvaluateArgs),
     /// Summarise a recording: ticks, late commands, weights, latency, speed tracking, height
     /// error.
-    Report {
-        /// The MCAP recording.
-        recording: PathBuf,
-    },
+    Report(report::ReportArgs),
     /// Per-hop latency of a recording: a table, JSON, and a PNG of the distributions.
     Latency(latency::LatencyArgs),
     /// Finish the recording a killed recorder left as `FILE.part`: keep every complete chunk,
@@ -150,7 +147,7 @@ fn main() -> ExitCode {
         }),
         Cmd::Train(a) => train::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Evaluate(a) => evaluate::run(a),
-        Cmd::Report { recording } => report::print(&recording).map(|_| ExitCode::SUCCESS),
+        Cmd::Report(a) => report::print(&a).map(|_| ExitCode::SUCCESS),
         Cmd::Latency(a) => latency::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Recover { recording } => xcav_recorder::recover(&recording)
             .map(|r| {
@@ -225,6 +222,39 @@ mod tests {
         };
         assert_eq!(a.stack, None);
         assert_eq!(a.common.foxglove.as_deref(), Some("0.0.0.0:9000"));
+    }
+
+    /// One grammar: wherever `--json` exists it is a flag (JSON on stdout instead of the
+    /// table), never a path.
+    #[test]
+    fn every_json_option_is_a_flag() {
+        fn walk(cmd: &clap::Command, path: &str, found: &mut Vec<String>) {
+            for a in cmd.get_arguments() {
+                if a.get_long() == Some("json") {
+                    assert!(
+                        matches!(a.get_action(), clap::ArgAction::SetTrue),
+                        "`{path} --json` takes a value"
+                    );
+                    found.push(path.to_string());
+                }
+            }
+            for sub in cmd.get_subcommands() {
+                walk(sub, &format!("{path} {}", sub.get_name()), found);
+            }
+        }
+        let mut found = Vec::new();
+        walk(&Cli::command(), "xcav", &mut found);
+        for expected in [
+            "xcav domains",
+            "xcav topics",
+            "xcav report",
+            "xcav latency",
+            "xcav conformance",
+            "xcav bench ipc",
+            "xcav bench timer",
+        ] {
+            assert!(found.iter().any(|f| f == expected), "{expected}: {found:?}");
+        }
     }
 
     #[test]

@@ -9,11 +9,27 @@ use shm_types::{cylinder_name, FAULT_BAD_COMMAND, N_CYLINDERS, PHASE_TRACKING};
 use xcav_latency::LatencyReport;
 use xcav_recorder::Recording;
 
+/// `xcav report`.
+#[derive(Debug, clap::Args)]
+pub struct ReportArgs {
+    /// The MCAP recording.
+    pub recording: std::path::PathBuf,
+    /// Print JSON instead of the summary's text.
+    #[arg(long)]
+    pub json: bool,
+}
+
 /// Prints the summary of a recording.
-pub fn print(path: &Path) -> Result<()> {
+pub fn print(a: &ReportArgs) -> Result<()> {
     use std::io::Write;
+    let s = Summary::of(&a.recording)?;
+    let mut out = std::io::stdout();
     // A closed pipe (e.g. `| head`) is not an error worth a panic.
-    let _ = writeln!(std::io::stdout(), "{}", Summary::of(path)?);
+    let _ = if a.json {
+        writeln!(out, "{:#}", s.to_json())
+    } else {
+        writeln!(out, "{s}")
+    };
     Ok(())
 }
 
@@ -153,6 +169,67 @@ impl Summary {
             s.height_thirds = Some((rmse_cm(0..third), rmse_cm(n - third..n)));
         }
         s
+    }
+}
+
+/// A finite number, or `null` (what is not defined, e.g. a height error without a tracking
+/// phase, is `null`, never a made-up value).
+fn num(x: f64) -> serde_json::Value {
+    serde_json::Number::from_f64(x).map_or(serde_json::Value::Null, serde_json::Value::Number)
+}
+
+impl Summary {
+    /// The summary as JSON: the same figures as the text, in SI units named in the keys.
+    pub fn to_json(&self) -> serde_json::Value {
+        use serde_json::json;
+        let cylinders: serde_json::Map<String, serde_json::Value> = self
+            .cylinders
+            .iter()
+            .enumerate()
+            .map(|(c, cs)| {
+                (
+                    cylinder_name(c).to_string(),
+                    json!({
+                        "commands": cs.commands,
+                        "weights_published": cs.weights_published,
+                        "newest_version": cs.newest_version,
+                        "applied_version": cs.applied_version,
+                        "flagged_inputs": cs.flagged_inputs,
+                        "speed_tracking_rmse_percent": cs.speed.map(|s| num(s.0)),
+                        "speed_tracking_r2": cs.speed.map(|s| num(s.1)),
+                    }),
+                )
+            })
+            .collect();
+        json!({
+            "file": self.file,
+            "ticks": self.ticks,
+            "late_commands": self.late_commands,
+            "missed_deadlines": self.overruns,
+            "recorder_drops": self.drops,
+            "truncated": self.truncated.as_ref().map(|t| json!({
+                "reason": t.reason.to_string(),
+                "left_out": t.left_out,
+                "at_log_time_ns": t.at_log_time_ns,
+            })),
+            "recovered": self.recovered.as_ref().map(|r| json!({
+                "by": r.by,
+                "dropped_bytes": r.dropped_bytes,
+            })),
+            "bad_commands": self.bad_commands,
+            "cylinders": cylinders,
+            "height_error": self.height.as_ref().map(|h| json!({
+                "rmse_cm": num(h.rmse_cm),
+                "max_abs_cm": num(h.max_abs_cm),
+                "within_2cm": num(h.within_2cm),
+                "within_3cm": num(h.within_3cm),
+                "convergence_time_s": h.convergence_time_s.map(num),
+                "samples": h.samples,
+                "rmse_first_third_cm": self.height_thirds.map(|t| num(t.0)),
+                "rmse_last_third_cm": self.height_thirds.map(|t| num(t.1)),
+            })),
+            "latency": self.latency.to_json(),
+        })
     }
 }
 

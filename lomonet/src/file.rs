@@ -5,7 +5,6 @@ use crate::partition::Partition;
 use crate::{LmnError, TrainConfig};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::Path;
 
 /// Model file format version written by this build (it reads 1 and 2; 2 added `partition.cut`).
@@ -482,31 +481,12 @@ fn read(path: &Path) -> Result<String, LmnError> {
     })
 }
 
-/// Writes `bytes` to a temporary sibling, syncs it and renames it over `path`, so readers
-/// see either the old or the new file, never a half-written one.
+/// Writes `bytes` whole or not at all ([`atomic_write`]).
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LmnError> {
-    let io = |source| LmnError::Io {
+    atomic_write::write_atomically(path, bytes).map_err(|source| LmnError::Io {
         path: path.to_path_buf(),
         source,
-    };
-    let name = path
-        .file_name()
-        .ok_or_else(|| io(std::io::Error::other("path has no file name")))?;
-    let tmp = path.with_file_name(format!(
-        ".{}.tmp.{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
+    })
 }
 
 #[cfg(test)]

@@ -49,8 +49,6 @@
 //! ```
 #![warn(missing_docs)]
 
-use std::ffi::OsString;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -703,28 +701,13 @@ fn distinct_pixels(
         .collect()
 }
 
-/// Writes `bytes` to `<path>.part`, syncs it and renames it onto `path`.
+/// Writes `bytes` whole or not at all ([`atomic_write`]).
 fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
-    let mut part = OsString::from(path.as_os_str());
-    part.push(".part");
-    let part = PathBuf::from(part);
-    let io = |op: String| {
-        let path = path.to_path_buf();
-        move |source| PlotError::Io { path, op, source }
-    };
-    let written = std::fs::File::create(&part).and_then(|mut f| {
-        f.write_all(bytes)?;
-        f.sync_all()
-    });
-    if let Err(e) = written {
-        let _ = std::fs::remove_file(&part);
-        return Err(io(format!("writing {}", part.display()))(e));
-    }
-    if let Err(e) = std::fs::rename(&part, path) {
-        let _ = std::fs::remove_file(&part);
-        return Err(io(format!("renaming {} into place", part.display()))(e));
-    }
-    Ok(())
+    atomic_write::write_atomically(path, bytes).map_err(|source| PlotError::Io {
+        path: path.to_path_buf(),
+        op: "writing".into(),
+        source,
+    })
 }
 
 #[cfg(test)]

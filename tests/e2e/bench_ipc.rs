@@ -65,7 +65,6 @@ fn processes_naming(needle: &str) -> Vec<u32> {
 #[test]
 fn bench_ipc_measures_every_cell_and_cleans_up() {
     let dir = TempDir::new("bench-ipc");
-    let json = dir.path("bench.json");
     let png = dir.path("bench.png");
     let samples = SAMPLES.to_string();
     let launcher = Launcher::start(&[
@@ -74,7 +73,6 @@ fn bench_ipc_measures_every_cell_and_cleans_up() {
         "--samples",
         &samples,
         "--json",
-        &json.display().to_string(),
         "--png",
         &png.display().to_string(),
     ]);
@@ -84,8 +82,7 @@ fn bench_ipc_measures_every_cell_and_cleans_up() {
     assert!(out.status.success(), "xcav bench ipc failed:\n{all}");
 
     let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).expect("JSON written"))
-            .expect("valid JSON");
+        serde_json::from_slice(&out.stdout).expect("JSON on stdout (`--json`)");
     let rows = report["rows"].as_array().expect("rows");
     let cells = expected_cells();
     assert_eq!(rows.len(), cells.len(), "one row per cell:\n{all}");
@@ -109,15 +106,17 @@ fn bench_ipc_measures_every_cell_and_cleans_up() {
                 "{cell} {side}: quantiles out of order: {s}"
             );
         }
-        let line = format!("\n{t:15} ");
-        assert!(all.contains(&line), "{cell}: no table line:\n{all}");
     }
     assert!(report["machine"]["cpus"].as_u64().is_some_and(|c| c >= 1));
     assert!(report["machine"]["kernel"]["release"]
         .as_str()
         .is_some_and(|r| !r.is_empty()));
-    assert!(all.contains("stack path / raw iceoryx2"), "{all}");
-    assert!(all.contains("iceoryx2 1 MiB / PlantState size"), "{all}");
+    for ratio in ["stack_over_raw_plant_state", "iox_1mib_over_plant_state"] {
+        assert!(
+            report["ratios"][ratio].as_f64().is_some_and(|r| r > 0.0),
+            "ratio {ratio}: {report}"
+        );
+    }
 
     let png_bytes = std::fs::read(&png).expect("PNG written");
     assert!(png_bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "not a PNG");

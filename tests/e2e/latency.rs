@@ -145,11 +145,28 @@ fn the_run_summary_and_xcav_latency_report_the_same_hops() {
     let png_bytes = std::fs::read(&png).expect("png written");
     assert_eq!(&png_bytes[..8], b"\x89PNG\r\n\x1a\n");
     let out = run_xcav(
-        &["latency", rec_path.to_str().expect("utf-8"), "--json", "-"],
+        &["latency", rec_path.to_str().expect("utf-8"), "--json"],
         Duration::from_secs(60),
     );
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON on stdout");
     assert_eq!(json, report.to_json());
+
+    // `xcav report --json`: the same run as JSON, its latency the same table again.
+    let out = run_xcav(
+        &["report", rec_path.to_str().expect("utf-8"), "--json"],
+        Duration::from_secs(60),
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("report JSON on stdout");
+    assert_eq!(summary["ticks"].as_u64(), Some(states));
+    assert_eq!(summary["latency"], report.to_json());
+    for c in ["boom", "arm", "bucket"] {
+        assert_eq!(
+            summary["cylinders"][c]["commands"].as_u64(),
+            Some(states),
+            "{c}: {summary}"
+        );
+    }
 }
 
 #[test]

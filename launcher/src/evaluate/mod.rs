@@ -131,9 +131,13 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
     let report = tables::report(&cfg, &cfg_name, &machines, &seeds, &evals)?;
     println!("{report}");
     let path = out_dir.join("report.md");
-    crate::latency::write_atomically(&path, report.as_bytes())?;
+    let write = |path: &std::path::Path, bytes: &[u8]| {
+        atomic_write::write_atomically(path, bytes)
+            .with_context(|| format!("writing {}", path.display()))
+    };
+    write(&path, report.as_bytes())?;
     let json = tables::json(&cfg, &evals);
-    crate::latency::write_atomically(
+    write(
         &out_dir.join("report.json"),
         format!("{json:#}\n").as_bytes(),
     )?;
