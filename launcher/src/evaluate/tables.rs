@@ -311,9 +311,19 @@ pub fn report(
     let speed_loop = ctrl.as_ref().filter(|c| c.speed_feedback).map_or_else(
         || format!("{:.0} % per m", cfg.feedback_gain),
         |c| {
+            let warp = if c.time_warp {
+                format!(
+                    "; the reference followed delayed by the pump's lag (the flow share \
+                     √(Δp_sys / margin) measured, the lag given back at {} /s)",
+                    c.time_warp_recovery_per_s
+                )
+            } else {
+                String::new()
+            };
             format!(
                 "the position error as a speed correction through the inverse, its gain from \
-                 each model's dead time at a {:.0}° phase margin; {:.0} % per m while standing",
+                 each model's dead time at a {:.0}° phase margin; {:.0} % per m while \
+                 standing{warp}",
                 c.phase_margin_deg, cfg.feedback_gain
             )
         },

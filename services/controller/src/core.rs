@@ -2,6 +2,7 @@
 
 use crate::inverse::DeadBandGap;
 use crate::pressure::DpSysInput;
+use crate::time_warp::TimeWarp;
 use excavator::{FeatureError, FeaturePipeline, Implausible, SensorRanges};
 use lomonet::Lmn;
 use shm_types::{
@@ -57,6 +58,9 @@ pub struct LoopSettings {
     pub phase_margin_deg: f64,
     /// How fast the Δp_sys input follows a fall [Hz] ([`crate::pressure`]).
     pub dp_sys_fall_hz: f64,
+    /// How fast the reference's time lag behind a lagging pump is given back [1/s]; `None`:
+    /// the position loop follows the plan's own timing ([`crate::time_warp`]).
+    pub time_warp_recovery_per_s: Option<f64>,
 }
 
 impl Default for LoopSettings {
@@ -65,6 +69,7 @@ impl Default for LoopSettings {
             speed_feedback: true,
             phase_margin_deg: 45.0,
             dp_sys_fall_hz: 0.2,
+            time_warp_recovery_per_s: Some(1.0),
         }
     }
 }
@@ -145,6 +150,8 @@ pub struct CylinderController {
     /// The model's Δp_sys cut-off [Hz].
     dp_lowpass_hz: f64,
     dp_filter: DpSysInput,
+    /// The reference's lag behind a lagging pump (`None`: the plan's own timing).
+    time_warp: Option<TimeWarp>,
     /// Δp_sys as the inverse gets it, over plausible readings.
     dp_sys: f64,
     /// The position error of the last tick with a fresh state [m].
@@ -229,6 +236,7 @@ impl CylinderController {
                 settings.dp_sys_fall_hz,
             ),
             dp_sys: 0.0,
+            time_warp: None,
             last_error: 0.0,
             weights_version: 0,
             rejected_weights: 0,
@@ -249,7 +257,15 @@ impl CylinderController {
             .then(|| speed_loop_gain(self.delay_s, settings.phase_margin_deg));
         self.dp_filter =
             DpSysInput::new(self.period_s, self.dp_lowpass_hz, settings.dp_sys_fall_hz);
+        self.time_warp = settings
+            .time_warp_recovery_per_s
+            .map(|r| TimeWarp::new(self.period_s, r));
         self
+    }
+
+    /// The lag Δσ [s] the position loop follows the plan with (0 without the time warp).
+    pub fn time_lag_s(&self) -> f64 {
+        self.time_warp.as_ref().map_or(0.0, TimeWarp::lag_s)
     }
 
     /// The speed loop's gain [1/s], if the position error goes through the inverse.
@@ -366,6 +382,17 @@ impl CylinderController {
         let c = self.cylinder;
         let (mut input_faults, s_meas) = self.check_state(state);
         let dp_sys = self.dp_sys;
+        let lag_s = match self.time_warp.as_mut() {
+            Some(w) => {
+                let plausible = self
+                    .limits
+                    .ranges
+                    .check_pressure_difference("dp_sys", state.dp_sys)
+                    .is_ok();
+                w.update(plausible.then_some(state.dp_sys))
+            }
+            None => 0.0,
+        };
         let sp = match sp {
             Some(sp) if !self.setpoint_usable(sp) => {
                 input_faults |= INPUT_SETPOINT_REFUSED;
@@ -390,7 +417,8 @@ impl CylinderController {
                 let e = if input_faults & INPUT_STATE_HELD != 0 {
                     self.last_error
                 } else {
-                    self.last_error = sp.s[c] - s_meas;
+                    // The plan delayed by the pump's lag: s_R(t − Δσ) ≈ s_R − v_R·Δσ.
+                    self.last_error = sp.s[c] - sp.v[c] * lag_s - s_meas;
                     self.last_error
                 };
                 let n = self.n_features;

@@ -13,6 +13,7 @@ mod core;
 pub mod inverse;
 pub mod pressure;
 mod service;
+pub mod time_warp;
 
 pub use crate::core::{
     speed_loop_gain, CylinderController, Feature, InputFaultCounts, InputLimits, LoopSettings,

@@ -80,6 +80,9 @@ pub fn load_model(
             speed_feedback: section.speed_feedback,
             phase_margin_deg: section.phase_margin_deg,
             dp_sys_fall_hz: section.dp_sys_fall_hz,
+            time_warp_recovery_per_s: section
+                .time_warp
+                .then_some(section.time_warp_recovery_per_s),
         })
     })
     .with_context(|| {

@@ -100,3 +100,63 @@ fn without_the_speed_loop_or_standing_the_gain_is_in_percent_per_metre() {
     // No feedback gain: no loop at all.
     assert_eq!(controller(0.0, LoopSettings::default()).speed_gain(), None);
 }
+
+/// One tick `k` at reference speed `v` (length 2.0 m), the boom measured at `s`, Δp_sys `dp`.
+fn tick(ctrl: &mut CylinderController, k: u64, v: f64, s: f64, dp: f64) -> shm_types::Command {
+    let state = PlantState {
+        header: Header {
+            tick: k,
+            ..Header::default()
+        },
+        s: [s, 2.3, 1.7],
+        dp_sys: dp,
+        ..PlantState::default()
+    };
+    let sp = Setpoint {
+        s: [2.0, 2.3, 1.7],
+        v: [v, 0.0, 0.0],
+        v_preview: [v, 0.0, 0.0],
+        phase: PHASE_TRACKING,
+        ..Setpoint::default()
+    };
+    ctrl.step(&state, Some(&sp))
+}
+
+#[test]
+fn a_pump_that_lags_delays_the_reference_instead_of_driving_the_starved_cylinder_on() {
+    let plain = LoopSettings {
+        time_warp_recovery_per_s: None,
+        ..LoopSettings::default()
+    };
+    let mut warped = controller(1000.0, LoopSettings::default());
+    let mut fixed = controller(1000.0, plain);
+    let v = 0.03;
+    // The pump keeps up (the 25 bar margin), then for 0.3 s the valves get half their flow
+    // (Δp_sys = 0.5² · 25 bar): the plan runs 0.15 s ahead of what the pump let happen.
+    let mut k = 0;
+    let mut previous_lag = 0.0;
+    for dp in std::iter::repeat_n(25.0, 50).chain(std::iter::repeat_n(6.25, 30)) {
+        k += 1;
+        previous_lag = warped.time_lag_s();
+        tick(&mut warped, k, v, 2.0, dp);
+        tick(&mut fixed, k, v, 2.0, dp);
+    }
+    let lag = warped.time_lag_s();
+    // 0.3 s × (1 − 0.5), less what the 1 /s recovery gave back and the low-pass's few ticks.
+    assert!((0.12..0.15).contains(&lag), "lag {lag} s");
+    assert_eq!(fixed.time_lag_s(), 0.0);
+    // The boom is exactly where the delayed plan is: no correction; the plan's own timing
+    // would drive it on by v · lag. The next tick's update grows the lag once more.
+    let next_lag = 2.0 * lag - previous_lag;
+    let behind = 2.0 - v * next_lag;
+    let w = tick(&mut warped, k + 1, v, behind, 6.25);
+    let f = tick(&mut fixed, k + 1, v, behind, 6.25);
+    assert!(w.u_fb.abs() < 0.1, "warped u_fb {}", w.u_fb);
+    let gain = speed_loop_gain(DELAY as f64 * PERIOD, 45.0);
+    let expected = 1500.0 * gain * v * next_lag;
+    assert!(
+        (f.u_fb - expected).abs() < 0.05 * expected,
+        "fixed u_fb {} vs {expected}",
+        f.u_fb
+    );
+}

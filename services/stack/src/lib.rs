@@ -267,6 +267,21 @@ pub struct ControllerSection {
     /// commands.
     #[serde(default = "default_dp_sys_fall_hz")]
     pub dp_sys_fall_hz: f64,
+    /// Follow the plan delayed by the pump's lag: while the measured Δp_sys says the pump-fed
+    /// valves get only a share of their flow, the position loop's reference falls behind by
+    /// the deficit ∫(1 − share) dt, for all three cylinders alike, so a cylinder that the pump
+    /// starved is not driven to catch up (and overshoot) while an overrunning one runs ahead.
+    /// False: the plan's own timing.
+    #[serde(default = "yes")]
+    pub time_warp: bool,
+    /// How fast that lag is given back [1/s] (1 /s: several times slower than the position
+    /// loop, so catching up never makes the tool overshoot).
+    #[serde(default = "default_time_warp_recovery")]
+    pub time_warp_recovery_per_s: f64,
+}
+
+fn default_time_warp_recovery() -> f64 {
+    1.0
 }
 
 fn default_phase_margin() -> f64 {
@@ -661,6 +676,18 @@ impl Stack {
                 return Err(bad(
                     "controller.phase_margin_deg",
                     format!("must be in (0, 90) degrees, got {}", c.phase_margin_deg),
+                ));
+            }
+            if !(c.time_warp_recovery_per_s.is_finite()
+                && c.time_warp_recovery_per_s > 0.0
+                && c.time_warp_recovery_per_s <= 100.0)
+            {
+                return Err(bad(
+                    "controller.time_warp_recovery_per_s",
+                    format!(
+                        "must be in (0, 100] per second, got {}",
+                        c.time_warp_recovery_per_s
+                    ),
                 ));
             }
             if !(c.dp_sys_fall_hz.is_finite() && c.dp_sys_fall_hz > 0.0) {
