@@ -134,9 +134,9 @@ fn models() -> &'static [lomonet::Lmn] {
 }
 
 /// The shipped machine (the learner's sensor ranges come from it).
-fn machine() -> &'static excavator::MachineConfig {
-    static MACHINE: OnceLock<excavator::MachineConfig> = OnceLock::new();
-    MACHINE.get_or_init(excavator::MachineConfig::default_machine)
+fn machine() -> &'static excavator::MachineDescription {
+    static MACHINE: OnceLock<excavator::MachineDescription> = OnceLock::new();
+    MACHINE.get_or_init(excavator::MachineDescription::default_machine)
 }
 
 /// A fresh learner on each shipped model, as `xcav learner` builds them before resuming.

@@ -199,11 +199,9 @@ class Plant:
         self.barrier_timeout_ns = int(float(run.get("barrier_timeout_s", 10.0)) * 1e9)
         self.ready_timeout_s = float(run.get("ready_timeout_s", 20.0))
         self.stale_ticks = int(plant.get("stale_ticks", 5))
-        initial = plant.get("initial", DEFAULT_INITIAL)
-        if not (isinstance(initial, list | tuple) and len(initial) == 3):
-            log(f"ignoring plant.initial = {initial!r} (want three lengths)")
-            initial = DEFAULT_INITIAL
-        self.machine = Machine(initial)
+        # A plant outside the simulator starts where the machine stands (`plant.initial` is a
+        # simulator key, refused for `plant.kind = "external"`).
+        self.machine = Machine(DEFAULT_INITIAL)
         self.process = next(
             (p for p in stack.get("process", []) if p.get("name") == process), {}
         )

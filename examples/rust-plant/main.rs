@@ -8,7 +8,7 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use excavator::{Kinematics, MachineConfig};
+use excavator::Kinematics;
 use shm_types::{PlantState, FAULT_END_STOP, MODE_UNKNOWN, N_CYLINDERS, PLANT_STATE, TICK_NONE};
 use xcav_runtime::{
     CommonArgs, Domain, PlantRunner, PlantTask, PlantTick, Publisher, ServiceQos, TaskError,
@@ -60,11 +60,11 @@ struct Hydraulics {
 }
 
 impl Hydraulics {
-    /// At rest at `initial` (default: mid-stroke), valves closed.
-    fn new(strokes: [(f64, f64); N_CYLINDERS], initial: Option<[f64; 3]>, period_s: f64) -> Self {
+    /// At rest at mid-stroke, valves closed.
+    fn new(strokes: [(f64, f64); N_CYLINDERS], period_s: f64) -> Self {
         Self {
             valves: [Valve::default(); N_CYLINDERS],
-            s: initial.unwrap_or(strokes.map(|(lo, hi)| 0.5 * (lo + hi))),
+            s: strokes.map(|(lo, hi)| 0.5 * (lo + hi)),
             v: [0.0; N_CYLINDERS],
             strokes,
             at_stop: false,
@@ -174,15 +174,16 @@ struct Args {
 fn main() -> Result<()> {
     let args = Args::parse();
     let stack = Stack::load(&args.common.stack)?;
-    let machine = MachineConfig::load(&stack.plant.machine)
-        .with_context(|| format!("machine file {}", stack.plant.machine.display()))?;
+    let machine = stack
+        .machine()
+        .with_context(|| args.common.stack.display().to_string())?;
     let kin = Kinematics::new(&machine);
     let strokes = [kin.stroke(0), kin.stroke(1), kin.stroke(2)];
     let settings = stack.plant_settings(args.common.process.as_deref(), COMMAND_DEADLINE)?;
     let runner = PlantRunner::new(&Domain::new(&args.common.domain)?, "plant", settings)?;
     let mut plant = Plant {
-        // The stack's initial lengths, else mid-stroke.
-        hw: Hydraulics::new(strokes, stack.plant.initial, stack.period_s()),
+        // Mid-stroke: a real machine starts wherever it stands.
+        hw: Hydraulics::new(strokes, stack.period_s()),
         state_pub: runner
             .runtime()
             .publisher::<PlantState>(PLANT_STATE, ServiceQos::SINGLE)?,
@@ -232,7 +233,7 @@ mod tests {
     }
 
     fn machine() -> Hydraulics {
-        Hydraulics::new([(1.0, 2.0); N_CYLINDERS], None, 0.01)
+        Hydraulics::new([(1.0, 2.0); N_CYLINDERS], 0.01)
     }
 
     #[test]

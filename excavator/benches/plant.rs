@@ -9,13 +9,15 @@ mod drive;
 use drive::Drive;
 
 fn plant_second(c: &mut Criterion) {
-    let xcav14 = MachineConfig::load(
+    let xcav14 = SimulatedMachine::load(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/machines/xcav14.toml"),
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs/machines/xcav14.sim.toml"),
     )
     .unwrap();
     // The lag model (xcav11) and the compressible one with friction (xcav14).
     for (name, cfg) in [
-        ("xcav11", MachineConfig::default_machine()),
+        ("xcav11", SimulatedMachine::default_machine()),
         ("xcav14", xcav14),
     ] {
         let mut drive = Drive::new(&cfg).unwrap();
@@ -34,8 +36,8 @@ fn plant_second(c: &mut Criterion) {
 }
 
 fn estimator_and_reference(c: &mut Criterion) {
-    let cfg = MachineConfig::default_machine();
-    let kin = Kinematics::new(&cfg);
+    let cfg = SimulatedMachine::default_machine();
+    let kin = Kinematics::new(&cfg.description);
     let start = kin.inverse(Pose::new(5.5, -0.5, -0.6)).unwrap();
     let traj = Trajectory::plan(&TaskConfig::default_leveling(), &kin, start).unwrap();
     let mut k = 0u64;

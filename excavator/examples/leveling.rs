@@ -5,8 +5,8 @@
 use excavator::*;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let cfg = MachineConfig::default_machine();
-    let kin = Kinematics::new(&cfg);
+    let cfg = SimulatedMachine::default_machine();
+    let kin = Kinematics::new(&cfg.description);
     let start = kin.inverse(Pose::new(5.5, -0.5, -0.6))?;
     let task = TaskConfig::default_leveling();
     let traj = Trajectory::plan(&task, &kin, start)?;

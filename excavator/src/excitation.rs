@@ -533,7 +533,7 @@ impl WorkspaceGuard {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::machine::MachineConfig;
+    use crate::machine::MachineDescription;
 
     fn aprbs() -> ExcitationConfig {
         ExcitationConfig::Aprbs {
@@ -650,7 +650,7 @@ mod tests {
 
     #[test]
     fn guard_turns_back_at_the_ends() {
-        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let kin = Kinematics::new(&MachineDescription::default_machine());
         let mut g = WorkspaceGuard::new(&kin, 0.08);
         let (lo, hi) = kin.stroke(0);
         let mid = 0.5 * (lo + hi);

@@ -6,7 +6,7 @@
 //! four-bar (cylinder → rocker H → link → crank G on the bucket). All maps are closed form, so
 //! nothing here allocates.
 
-use crate::machine::{BucketLinkage, MachineConfig, TriangleCylinder, CYLINDERS};
+use crate::machine::{BucketLinkage, MachineDescription, Masses, TriangleCylinder, CYLINDERS};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -305,7 +305,7 @@ struct MassModel {
     com: [f64; 3],
 }
 
-/// Kinematics of one machine, built from its [`MachineConfig`] geometry.
+/// Kinematics of one machine, built from its [`MachineDescription`] geometry.
 #[derive(Debug, Clone)]
 pub struct Kinematics {
     l: [f64; 3],
@@ -323,8 +323,9 @@ pub struct Kinematics {
 }
 
 impl Kinematics {
-    /// Build from a validated machine config.
-    pub fn new(cfg: &MachineConfig) -> Self {
+    /// Build from a validated machine description. The links are massless (no gravity loads)
+    /// until [`Kinematics::with_masses`] gives them masses: only the simulator needs them.
+    pub fn new(cfg: &MachineDescription) -> Self {
         let g = &cfg.geometry;
         let tri = [
             Triangle::new(&g.boom_cylinder),
@@ -335,7 +336,6 @@ impl Kinematics {
             Linkage::build(&g.bucket_linkage).unwrap_or_else(|_| Linkage::raw(&g.bucket_linkage));
         let arm_mid = tri[1].angle(0.5 * (tri[1].min + tri[1].max));
         let theta3_mid = link.angle(0.5 * (link.min + link.max)).unwrap_or(0.0);
-        let m = &cfg.masses;
         let l = [g.boom_length_m, g.arm_length_m, g.bucket_length_m];
         Kinematics {
             l,
@@ -344,12 +344,22 @@ impl Kinematics {
             elbow: if arm_mid < 0.0 { -1.0 } else { 1.0 },
             theta3_mid,
             mass: MassModel {
-                m: [m.boom_kg, m.arm_kg, m.bucket_kg],
-                com: [m.boom_com, m.arm_com, m.bucket_com],
+                m: [0.0; 3],
+                com: [0.5; 3],
             },
             w0: l[0] * l[1] * 10f64.to_radians().sin(),
             lambda_max: 0.05,
         }
+    }
+
+    /// The same kinematics with the links' masses and centres of mass, for gravity loads and
+    /// effective masses.
+    pub fn with_masses(mut self, m: &Masses) -> Self {
+        self.mass = MassModel {
+            m: [m.boom_kg, m.arm_kg, m.bucket_kg],
+            com: [m.boom_com, m.arm_com, m.bucket_com],
+        };
+        self
     }
 
     /// Link lengths [L1, L2, L3] [m].
@@ -728,8 +738,10 @@ impl Kinematics {
 mod tests {
     use super::*;
 
+    /// The shipped machine's kinematics, with its (simulated) link masses.
     fn kin() -> Kinematics {
-        Kinematics::new(&MachineConfig::default_machine())
+        let m = crate::SimulatedMachine::default_machine();
+        Kinematics::new(&m.description).with_masses(&m.params.masses)
     }
 
     #[test]

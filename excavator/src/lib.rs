@@ -1,6 +1,6 @@
 //! Machine model of an 11 t class hydraulic excavator for learned cylinder-velocity control.
 //!
-//! Pure library, no IPC: machine files ([`machine`]), kinematics and IK ([`kinematics`]), TCP
+//! Pure library, no IPC: machine descriptions and simulator parameters ([`machine`]), kinematics and IK ([`kinematics`]), TCP
 //! trajectories ([`trajectory`]), the hydraulic plant with its sensor model ([`plant`],
 //! [`hydraulics`], [`sensors`]), excitation signals with a workspace guard ([`excitation`]),
 //! velocity / acceleration estimation ([`estimation`]) and evaluation metrics ([`metrics`]).
@@ -15,7 +15,10 @@ pub mod kinematics;
 pub mod machine;
 
 pub use kinematics::{Kinematics, KinematicsError, Pose};
-pub use machine::{MachineConfig, MachineError, Mode, CYLINDERS};
+pub use machine::{
+    CommandLimits, MachineDescription, MachineError, Mode, SimulatedMachine, SimulatorParams,
+    Workspace, CYLINDERS,
+};
 pub mod dynamics;
 pub mod hydraulics;
 pub mod load;

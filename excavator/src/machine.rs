@@ -1,15 +1,15 @@
-//! Machine file: geometry, masses, cylinders, hydraulics per mode, sensors and randomisation.
+//! Machine files: the machine description every process reads, and the simulator's parameters.
 //!
-//! Every parameter of the simulated machine lives in a TOML file (`configs/machines/*.toml`).
-//! Parsing refuses unknown keys; [`MachineConfig::validate`] refuses physically meaningless
-//! values and names the offending key.
+//! A machine is described in `configs/machines/<name>.toml` ([`MachineDescription`]: geometry and
+//! strokes, sensor ranges, the workspace and the command limits), which is all a stack needs to
+//! run a real machine. The simulated plant also reads `<name>.sim.toml` ([`SimulatorParams`]:
+//! masses, cylinders, hydraulics per mode, sensor noise, production tolerances); together they
+//! are a [`SimulatedMachine`]. Parsing refuses unknown keys; validation refuses physically
+//! meaningless values and names the offending key and file.
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use thiserror::Error;
-
-/// The shipped default machine file.
-const DEFAULT_MACHINE: &str = include_str!("../../configs/machines/xcav11.toml");
 
 /// Cylinder names, indexed boom = 0, arm = 1, bucket = 2 everywhere in this crate.
 pub const CYLINDERS: [&str; 3] = ["boom", "arm", "bucket"];
@@ -309,10 +309,24 @@ pub struct Modes {
     pub power: ModeParams,
 }
 
-/// Sensor model parameters.
+/// What every process reads about the sensors (`[sensors]` of the machine description): which
+/// readings are physically possible. The simulator's noise model is in [`SensorNoise`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct SensorParams {
+pub struct SensorSpec {
+    /// How far beyond its stroke ends a length reading is still plausible (sensor offset and
+    /// mounting tolerance) [m].
+    pub position_margin_m: f64,
+    /// Measuring range of the pressure transducers [bar, gauge]; readings outside are faults.
+    pub pressure_range_bar: [f64; 2],
+    /// Fastest a cylinder can move [m/s]; a larger step between readings is a fault.
+    pub max_speed_m_s: f64,
+}
+
+/// The simulator's sensor model (`[sensors]` of the simulator's parameters).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorNoise {
     /// Position noise standard deviation [m].
     pub position_noise_m: f64,
     /// Position quantisation step [m] (0 = none).
@@ -321,13 +335,93 @@ pub struct SensorParams {
     pub pressure_noise_bar: f64,
     /// Pressure quantisation step [bar] (0 = none).
     pub pressure_quantum_bar: f64,
-    /// How far beyond its stroke ends a length reading is still plausible (sensor offset and
-    /// mounting tolerance) [m].
-    pub position_margin_m: f64,
-    /// Measuring range of the pressure transducers [bar]; readings outside are faults.
-    pub pressure_range_bar: [f64; 2],
-    /// Fastest a cylinder can move [m/s]; a larger step between readings is a fault.
-    pub max_speed_m_s: f64,
+}
+
+/// Where the tool may go (`[workspace]` of the machine description), in the boom-foot frame
+/// (x forward, z up) of [`crate::kinematics`]: the safety envelope's geometric part.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Workspace {
+    /// No cylinder is driven closer than this to either end of its stroke [m].
+    pub stroke_margin_m: f64,
+    /// The TCP stays above this height [m].
+    pub ground_z_m: f64,
+    /// The cab's box, x from..to [m]: the TCP and the bucket pin stay outside it.
+    pub cab_x_m: [f64; 2],
+    /// The cab's box, z from..to [m].
+    pub cab_z_m: [f64; 2],
+    /// The TCP stays closer than this to the boom foot, horizontally [m].
+    pub reach_max_m: f64,
+}
+
+/// Limits on every command a process of the stack publishes (`[limits]` of the machine
+/// description): the safety envelope's command part.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandLimits {
+    /// Largest |command| [% of full deflection], in (0, 100].
+    pub command_max_percent: f64,
+    /// Fastest change of a command [% per s].
+    pub slew_max_percent_per_s: f64,
+    /// After the run starts (and after the operator's enable returns), the command limit rises
+    /// linearly from 0 to `command_max_percent` over this time [s]; 0 = at once.
+    pub ramp_in_s: f64,
+}
+
+/// The machine description: what every process of a stack needs to know about the machine
+/// (kinematics, strokes, sensor ranges, workspace, command limits), simulated or real.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MachineDescription {
+    /// Machine name.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Kinematic geometry and strokes.
+    pub geometry: Geometry,
+    /// Plausible sensor readings.
+    pub sensors: SensorSpec,
+    /// Where the tool may go.
+    pub workspace: Workspace,
+    /// Limits on the commands.
+    pub limits: CommandLimits,
+}
+
+/// The simulator's parameters of one machine: what only the simulated plant needs (masses,
+/// cylinders, hydraulics per mode, sensor noise, production tolerances, optional dynamics).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulatorParams {
+    /// `name` of the machine description these parameters simulate.
+    pub machine: String,
+    /// Link masses.
+    pub masses: Masses,
+    /// Cylinder areas and meter-out coefficients.
+    pub cylinders: Cylinders,
+    /// Hydraulics common to both modes.
+    pub hydraulics: Hydraulics,
+    /// Mode-specific hydraulics.
+    pub modes: Modes,
+    /// Sensor noise and quantisation.
+    pub sensors: SensorNoise,
+    /// Per-run randomisation.
+    pub randomisation: Randomisation,
+    /// Oil compressibility; absent: the lumped velocity lag of `hydraulics`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capacitance: Option<Capacitance>,
+    /// Cylinder friction; absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction: Option<Friction>,
+}
+
+/// A simulated machine: its description and the simulator's parameters, checked together.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimulatedMachine {
+    /// What every process reads.
+    pub description: MachineDescription,
+    /// What only the simulator reads.
+    pub params: SimulatorParams,
 }
 
 /// Per-run randomisation ranges (production tolerances), drawn once per plant from its seed.
@@ -342,37 +436,6 @@ pub struct Randomisation {
     pub time_constant_rel: f64,
     /// Payload range in the bucket [kg].
     pub payload_kg: [f64; 2],
-}
-
-/// Parsed and validated machine file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MachineConfig {
-    /// Machine name.
-    pub name: String,
-    /// Free text.
-    #[serde(default)]
-    pub description: String,
-    /// Kinematic geometry.
-    pub geometry: Geometry,
-    /// Link masses.
-    pub masses: Masses,
-    /// Cylinder areas and meter-out coefficients.
-    pub cylinders: Cylinders,
-    /// Hydraulics common to both modes.
-    pub hydraulics: Hydraulics,
-    /// Mode-specific hydraulics.
-    pub modes: Modes,
-    /// Sensor model.
-    pub sensors: SensorParams,
-    /// Per-run randomisation.
-    pub randomisation: Randomisation,
-    /// Oil compressibility; absent: the lumped velocity lag of `hydraulics`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub capacitance: Option<Capacitance>,
-    /// Cylinder friction; absent: none.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub friction: Option<Friction>,
 }
 
 /// Largest magnitude of any value of a machine file: far beyond every physical value of the
@@ -449,45 +512,45 @@ impl Checker<'_> {
     }
 }
 
-impl MachineConfig {
-    /// Parse and validate a machine file; `origin` (usually the file name) is used in errors.
+/// The shipped default machine description.
+const DEFAULT_DESCRIPTION: &str = include_str!("../../configs/machines/xcav11.toml");
+/// The simulator's parameters of the shipped default machine.
+const DEFAULT_SIMULATOR: &str = include_str!("../../configs/machines/xcav11.sim.toml");
+
+fn parse<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T, MachineError> {
+    toml::from_str(text).map_err(|e| MachineError::Parse {
+        origin: origin.to_string(),
+        message: e.to_string(),
+    })
+}
+
+fn read(path: &Path) -> Result<String, MachineError> {
+    std::fs::read_to_string(path).map_err(|source| MachineError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+impl MachineDescription {
+    /// Parse and validate a machine description; `origin` (usually the file name) is used in
+    /// errors.
     pub fn from_toml_str(s: &str, origin: &str) -> Result<Self, MachineError> {
-        let cfg: MachineConfig = toml::from_str(s).map_err(|e| MachineError::Parse {
-            origin: origin.to_string(),
-            message: e.to_string(),
-        })?;
-        cfg.validate(origin)?;
-        Ok(cfg)
+        let d: MachineDescription = parse(s, origin)?;
+        d.validate(origin)?;
+        Ok(d)
     }
 
-    /// Read, parse and validate a machine file.
+    /// Read, parse and validate a machine description.
     pub fn load(path: &Path) -> Result<Self, MachineError> {
-        let text = std::fs::read_to_string(path).map_err(|source| MachineError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        Self::from_toml_str(&read(path)?, &path.display().to_string())
     }
 
     /// The shipped `configs/machines/xcav11.toml`.
     pub fn default_machine() -> Self {
-        match Self::from_toml_str(DEFAULT_MACHINE, "configs/machines/xcav11.toml") {
-            Ok(cfg) => cfg,
+        match Self::from_toml_str(DEFAULT_DESCRIPTION, "configs/machines/xcav11.toml") {
+            Ok(d) => d,
             // The shipped file is checked by the unit tests; failing here is a build defect.
-            Err(e) => panic!("shipped machine file is invalid: {e}"),
-        }
-    }
-
-    /// The text of the shipped default machine file.
-    pub fn default_machine_toml() -> &'static str {
-        DEFAULT_MACHINE
-    }
-
-    /// Parameters of one mode.
-    pub fn mode(&self, mode: Mode) -> &ModeParams {
-        match mode {
-            Mode::Normal => &self.modes.normal,
-            Mode::Power => &self.modes.power,
+            Err(e) => panic!("shipped machine description is invalid: {e}"),
         }
     }
 
@@ -551,7 +614,153 @@ impl MachineConfig {
         // The four-bar must assemble, monotonically and away from toggle, over the whole stroke.
         crate::kinematics::check_linkage(b).map_err(|reason| c.err(k, reason))?;
 
-        let m = &self.masses;
+        let s = &self.sensors;
+        c.non_negative("sensors.position_margin_m", s.position_margin_m)?;
+        c.positive("sensors.max_speed_m_s", s.max_speed_m_s)?;
+        c.finite("sensors.pressure_range_bar[0]", s.pressure_range_bar[0])?;
+        c.finite("sensors.pressure_range_bar[1]", s.pressure_range_bar[1])?;
+        if s.pressure_range_bar[1] <= s.pressure_range_bar[0] {
+            return Err(c.err(
+                "sensors.pressure_range_bar",
+                "the upper end must exceed the lower one",
+            ));
+        }
+
+        let w = &self.workspace;
+        let shortest = [
+            g.boom_cylinder.stroke_max_m - g.boom_cylinder.stroke_min_m,
+            g.arm_cylinder.stroke_max_m - g.arm_cylinder.stroke_min_m,
+            b.stroke_max_m - b.stroke_min_m,
+        ]
+        .into_iter()
+        .fold(f64::INFINITY, f64::min);
+        c.in_range(
+            "workspace.stroke_margin_m",
+            w.stroke_margin_m,
+            0.0,
+            0.25 * shortest,
+        )?;
+        c.finite("workspace.ground_z_m", w.ground_z_m)?;
+        for (key, r) in [
+            ("workspace.cab_x_m", w.cab_x_m),
+            ("workspace.cab_z_m", w.cab_z_m),
+        ] {
+            c.finite(&format!("{key}[0]"), r[0])?;
+            c.finite(&format!("{key}[1]"), r[1])?;
+            if r[1] <= r[0] {
+                return Err(c.err(key, "the upper end must exceed the lower one"));
+            }
+        }
+        c.positive("workspace.reach_max_m", w.reach_max_m)?;
+
+        let l = &self.limits;
+        c.in_range(
+            "limits.command_max_percent",
+            l.command_max_percent,
+            MIN_POSITIVE,
+            100.0 + 1e-9,
+        )?;
+        c.positive("limits.slew_max_percent_per_s", l.slew_max_percent_per_s)?;
+        c.in_range("limits.ramp_in_s", l.ramp_in_s, 0.0, 60.0 + 1e-9)?;
+        Ok(())
+    }
+}
+
+impl SimulatorParams {
+    /// Parse a simulator parameters file (validated with its description by
+    /// [`SimulatedMachine::new`]).
+    pub fn from_toml_str(s: &str, origin: &str) -> Result<Self, MachineError> {
+        parse(s, origin)
+    }
+
+    /// Parameters of one mode.
+    pub fn mode(&self, mode: Mode) -> &ModeParams {
+        match mode {
+            Mode::Normal => &self.modes.normal,
+            Mode::Power => &self.modes.power,
+        }
+    }
+}
+
+impl SimulatedMachine {
+    /// A simulated machine from its validated description and its simulator parameters, which
+    /// are checked here; `origin` names the parameters' file in errors.
+    pub fn new(
+        description: MachineDescription,
+        params: SimulatorParams,
+        origin: &str,
+    ) -> Result<Self, MachineError> {
+        let m = SimulatedMachine {
+            description,
+            params,
+        };
+        m.validate(origin)?;
+        Ok(m)
+    }
+
+    /// Parse both files' texts and check them together.
+    pub fn from_toml_strs(
+        description: &str,
+        description_origin: &str,
+        params: &str,
+        params_origin: &str,
+    ) -> Result<Self, MachineError> {
+        let d = MachineDescription::from_toml_str(description, description_origin)?;
+        let p = SimulatorParams::from_toml_str(params, params_origin)?;
+        // Name both files: a mismatch between them may be in either.
+        Self::new(
+            d,
+            p,
+            &format!("{params_origin} (with {description_origin})"),
+        )
+    }
+
+    /// Read a machine description and the simulator's parameters of that machine.
+    pub fn load(description: &Path, params: &Path) -> Result<Self, MachineError> {
+        let d = MachineDescription::load(description)?;
+        let origin = params.display().to_string();
+        let p = SimulatorParams::from_toml_str(&read(params)?, &origin)?;
+        // Name both files: a mismatch between them may be in either.
+        Self::new(d, p, &format!("{origin} (with {})", description.display()))
+    }
+
+    /// The shipped xcav11 (`configs/machines/xcav11.toml` and `xcav11.sim.toml`).
+    pub fn default_machine() -> Self {
+        match Self::from_toml_strs(
+            DEFAULT_DESCRIPTION,
+            "configs/machines/xcav11.toml",
+            DEFAULT_SIMULATOR,
+            "configs/machines/xcav11.sim.toml",
+        ) {
+            Ok(m) => m,
+            // The shipped files are checked by the unit tests; failing here is a build defect.
+            Err(e) => panic!("shipped machine files are invalid: {e}"),
+        }
+    }
+
+    /// Parameters of one mode.
+    pub fn mode(&self, mode: Mode) -> &ModeParams {
+        self.params.mode(mode)
+    }
+
+    /// Check the description and the simulator's parameters, and that they belong together;
+    /// the error names the first offending key (of the parameters' file `origin`, unless the
+    /// description is at fault).
+    pub fn validate(&self, origin: &str) -> Result<(), MachineError> {
+        let name = self.description.name.clone();
+        self.description.validate(&name)?;
+        let c = Checker { origin };
+        if self.params.machine != self.description.name {
+            return Err(c.err(
+                "machine",
+                format!(
+                    "these parameters simulate `{}`, but the machine description is `{}`",
+                    self.params.machine, self.description.name
+                ),
+            ));
+        }
+        let p = &self.params;
+        let m = &p.masses;
         c.non_negative("masses.boom_kg", m.boom_kg)?;
         c.non_negative("masses.arm_kg", m.arm_kg)?;
         c.non_negative("masses.bucket_kg", m.bucket_kg)?;
@@ -560,7 +769,7 @@ impl MachineConfig {
         c.in_range("masses.bucket_com", m.bucket_com, 0.0, 1.0 + 1e-12)?;
 
         for (i, name) in CYLINDERS.iter().enumerate() {
-            let cy = self.cylinders.get(i);
+            let cy = p.cylinders.get(i);
             let key = format!("cylinders.{name}");
             c.positive(&format!("{key}.area_a"), cy.area_a)?;
             c.positive(&format!("{key}.area_b"), cy.area_b)?;
@@ -573,14 +782,14 @@ impl MachineConfig {
             c.non_negative(&format!("{key}.meter_out_lpm"), cy.meter_out_lpm)?;
         }
 
-        let h = &self.hydraulics;
+        let h = &p.hydraulics;
         c.in_range("hydraulics.spool_overlap", h.spool_overlap, 0.0, 1.0)?;
         c.positive("hydraulics.opening_exponent", h.opening_exponent)?;
         c.positive("hydraulics.spool_time_constant_s", h.spool_time_constant_s)?;
         c.positive("hydraulics.spool_rate_limit", h.spool_rate_limit)?;
         c.in_range("hydraulics.delay_s", h.delay_s, 0.0, 2.0)?;
         c.positive("hydraulics.pump_time_constant_s", h.pump_time_constant_s)?;
-        match (h.cylinder_time_constant_s, &self.capacitance) {
+        match (h.cylinder_time_constant_s, &p.capacitance) {
             (Some(tau), None) => c.positive("hydraulics.cylinder_time_constant_s", tau)?,
             (None, None) => {
                 return Err(c.err(
@@ -621,9 +830,9 @@ impl MachineConfig {
         if h.back_pressure_bar >= h.relief_bar {
             return Err(c.err("hydraulics.back_pressure_bar", "must be below relief_bar"));
         }
-        self.validate_dynamics(&c)?;
+        p.validate_dynamics(&c)?;
 
-        for (mname, mp) in [("normal", &self.modes.normal), ("power", &self.modes.power)] {
+        for (mname, mp) in [("normal", &p.modes.normal), ("power", &p.modes.power)] {
             let key = format!("modes.{mname}");
             c.positive(&format!("{key}.engine_rpm"), mp.engine_rpm)?;
             c.positive(
@@ -640,7 +849,7 @@ impl MachineConfig {
             c.in_range(&format!("{key}.deadband"), mp.deadband, 0.0, 1.0)?;
             if let Some(d) = mp.deadband_retract {
                 c.in_range(&format!("{key}.deadband_retract"), d, 0.0, 1.0)?;
-                if d + self.randomisation.deadband_abs.abs() >= 1.0 {
+                if d + p.randomisation.deadband_abs.abs() >= 1.0 {
                     return Err(c.err(
                         &format!("{key}.deadband_retract"),
                         "dead band plus randomisation.deadband_abs must stay below 1",
@@ -654,7 +863,7 @@ impl MachineConfig {
                 c.positive(&format!("{key}.extend_lpm[{i}]"), mp.extend_lpm[i])?;
                 c.positive(&format!("{key}.retract_lpm[{i}]"), mp.retract_lpm[i])?;
             }
-            if mp.deadband + self.randomisation.deadband_abs.abs() >= 1.0 {
+            if mp.deadband + p.randomisation.deadband_abs.abs() >= 1.0 {
                 return Err(c.err(
                     &format!("{key}.deadband"),
                     "dead band plus randomisation.deadband_abs must stay below 1",
@@ -662,32 +871,23 @@ impl MachineConfig {
             }
         }
 
-        let s = &self.sensors;
+        let s = &p.sensors;
         c.non_negative("sensors.position_noise_m", s.position_noise_m)?;
         c.zero_or_positive("sensors.position_quantum_m", s.position_quantum_m)?;
         c.non_negative("sensors.pressure_noise_bar", s.pressure_noise_bar)?;
         c.zero_or_positive("sensors.pressure_quantum_bar", s.pressure_quantum_bar)?;
-        c.non_negative("sensors.position_margin_m", s.position_margin_m)?;
-        c.positive("sensors.max_speed_m_s", s.max_speed_m_s)?;
-        c.finite("sensors.pressure_range_bar[0]", s.pressure_range_bar[0])?;
-        c.finite("sensors.pressure_range_bar[1]", s.pressure_range_bar[1])?;
-        if s.pressure_range_bar[1] <= s.pressure_range_bar[0] {
+        let range = self.description.sensors.pressure_range_bar;
+        if range[1] <= p.hydraulics.relief_bar {
             return Err(c.err(
-                "sensors.pressure_range_bar",
-                "the upper end must exceed the lower one",
-            ));
-        }
-        if s.pressure_range_bar[1] <= self.hydraulics.relief_bar {
-            return Err(c.err(
-                "sensors.pressure_range_bar",
+                "hydraulics.relief_bar",
                 format!(
-                    "must reach above hydraulics.relief_bar ({}), or readings at relief are faults",
-                    self.hydraulics.relief_bar
+                    "must stay below the description's sensors.pressure_range_bar ({}), or readings at relief are faults",
+                    range[1]
                 ),
             ));
         }
 
-        let r = &self.randomisation;
+        let r = &p.randomisation;
         c.in_range("randomisation.gain_rel", r.gain_rel, 0.0, 0.5)?;
         c.in_range("randomisation.deadband_abs", r.deadband_abs, 0.0, 0.5)?;
         c.in_range(
@@ -703,7 +903,9 @@ impl MachineConfig {
         }
         Ok(())
     }
+}
 
+impl SimulatorParams {
     /// The optional `[capacitance]` and `[friction]` tables.
     fn validate_dynamics(&self, c: &Checker) -> Result<(), MachineError> {
         if let Some(cap) = &self.capacitance {
@@ -754,10 +956,20 @@ impl MachineConfig {
 mod tests {
     use super::*;
 
-    fn with(replace: &str, by: &str) -> Result<MachineConfig, MachineError> {
-        let text = DEFAULT_MACHINE.replacen(replace, by, 1);
-        assert_ne!(text, DEFAULT_MACHINE, "replacement `{replace}` not found");
-        MachineConfig::from_toml_str(&text, "test.toml")
+    /// The default machine with `replace` replaced by `by` in the description, or (where the
+    /// description does not have it) in the simulator's parameters.
+    fn with(replace: &str, by: &str) -> Result<SimulatedMachine, MachineError> {
+        let (mut d, mut p) = (
+            DEFAULT_DESCRIPTION.to_string(),
+            DEFAULT_SIMULATOR.to_string(),
+        );
+        if d.contains(replace) {
+            d = d.replacen(replace, by, 1);
+        } else {
+            assert!(p.contains(replace), "replacement `{replace}` not found");
+            p = p.replacen(replace, by, 1);
+        }
+        SimulatedMachine::from_toml_strs(&d, "test.toml", &p, "test.sim.toml")
     }
 
     fn key_of(e: MachineError) -> String {
@@ -769,10 +981,10 @@ mod tests {
 
     #[test]
     fn shipped_machine_parses() {
-        let cfg = MachineConfig::default_machine();
-        assert_eq!(cfg.name, "xcav11");
-        assert!((cfg.modes.normal.pump_max_lpm() - 153.9).abs() < 0.1);
-        assert!(cfg.modes.power.pump_max_lpm() > cfg.modes.normal.pump_max_lpm());
+        let cfg = SimulatedMachine::default_machine();
+        assert_eq!(cfg.description.name, "xcav11");
+        assert!((cfg.params.modes.normal.pump_max_lpm() - 153.9).abs() < 0.1);
+        assert!(cfg.params.modes.power.pump_max_lpm() > cfg.params.modes.normal.pump_max_lpm());
     }
 
     #[test]
@@ -780,7 +992,7 @@ mod tests {
         let e = with("[masses]\n", "[masses]\nboom_kgs = 3.0\n").unwrap_err();
         let msg = e.to_string();
         assert!(msg.contains("boom_kgs"), "{msg}");
-        assert!(msg.contains("test.toml"), "{msg}");
+        assert!(msg.contains("test.sim.toml"), "{msg}");
     }
 
     #[test]
@@ -838,16 +1050,18 @@ mod tests {
     }
 
     const XCAV14: &str = include_str!("../../configs/machines/xcav14.toml");
+    const XCAV14_SIM: &str = include_str!("../../configs/machines/xcav14.sim.toml");
 
-    fn with14(replace: &str, by: &str) -> Result<MachineConfig, MachineError> {
-        let text = XCAV14.replacen(replace, by, 1);
-        assert_ne!(text, XCAV14, "replacement `{replace}` not found");
-        MachineConfig::from_toml_str(&text, "test.toml")
+    fn with14(replace: &str, by: &str) -> Result<SimulatedMachine, MachineError> {
+        let text = XCAV14_SIM.replacen(replace, by, 1);
+        assert_ne!(text, XCAV14_SIM, "replacement `{replace}` not found");
+        SimulatedMachine::from_toml_strs(XCAV14, "xcav14.toml", &text, "test.sim.toml")
     }
 
     #[test]
     fn optional_dynamics_are_validated_by_key() {
-        MachineConfig::from_toml_str(XCAV14, "xcav14.toml").unwrap();
+        SimulatedMachine::from_toml_strs(XCAV14, "xcav14.toml", XCAV14_SIM, "xcav14.sim.toml")
+            .unwrap();
         let e = with14("bulk_modulus_bar = 8000.0", "bulk_modulus_bar = 0.0").unwrap_err();
         assert_eq!(key_of(e), "capacitance.bulk_modulus_bar");
         let e = with14("hose_volume_b_l = [2.5,", "hose_volume_b_l = [0.0,").unwrap_err();
@@ -878,12 +1092,170 @@ mod tests {
         assert_eq!(key_of(e), "hydraulics.cylinder_time_constant_s");
         // Friction needs the force balance of the capacitance model.
         let e = with(
-            "[sensors]",
+            "# The sensor model",
             "[friction]\ncoulomb_kn = [1.0, 1.0, 1.0]\nstiction_kn = [1.0, 1.0, 1.0]\n\
-             viscous_kn_s_per_m = [0.0, 0.0, 0.0]\nstribeck_m_s = 0.01\n\n[sensors]",
+             viscous_kn_s_per_m = [0.0, 0.0, 0.0]\nstribeck_m_s = 0.01\n\n# The sensor model",
         )
         .unwrap_err();
         assert_eq!(key_of(e), "friction");
+    }
+
+    /// A machine description alone is a whole machine for every process but the simulator.
+    #[test]
+    fn a_description_loads_without_simulator_parameters() {
+        let d = MachineDescription::from_toml_str(DEFAULT_DESCRIPTION, "xcav11.toml").unwrap();
+        assert_eq!(d, MachineDescription::default_machine());
+        assert_eq!(d.geometry.boom_cylinder.stroke_max_m, 2.56);
+        // A simulator key in a description is refused, naming it and the file.
+        let e = MachineDescription::from_toml_str(
+            &DEFAULT_DESCRIPTION.replacen(
+                "[sensors]\n",
+                "[sensors]\nposition_noise_m = 0.001\n",
+                1,
+            ),
+            "hw.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("position_noise_m") && e.contains("hw.toml"),
+            "{e}"
+        );
+        let e = MachineDescription::from_toml_str(
+            &format!("{DEFAULT_DESCRIPTION}\n[masses]\nboom_kg = 900.0\n"),
+            "hw.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("masses") && e.contains("hw.toml"), "{e}");
+    }
+
+    #[test]
+    fn parameters_of_another_machine_are_refused() {
+        let e = with("machine = \"xcav11\"", "machine = \"xcav12\"").unwrap_err();
+        let msg = e.to_string();
+        assert_eq!(key_of(e), "machine");
+        assert!(
+            msg.contains("test.sim.toml") && msg.contains("test.toml"),
+            "{msg}"
+        );
+        // The relief pressure must stay inside the description's transducer range.
+        let e = with(
+            "pressure_range_bar = [-10.0, 400.0]",
+            "pressure_range_bar = [-10.0, 250.0]",
+        )
+        .unwrap_err();
+        assert_eq!(key_of(e), "hydraulics.relief_bar");
+    }
+
+    #[test]
+    fn workspace_and_limits_are_validated_by_key() {
+        for (a, b, key) in [
+            (
+                "stroke_margin_m = 0.01",
+                "stroke_margin_m = -0.01",
+                "workspace.stroke_margin_m",
+            ),
+            (
+                "stroke_margin_m = 0.01",
+                "stroke_margin_m = 0.5",
+                "workspace.stroke_margin_m",
+            ),
+            (
+                "ground_z_m = -7.0",
+                "ground_z_m = nan",
+                "workspace.ground_z_m",
+            ),
+            (
+                "cab_x_m = [-3.0, -0.5]",
+                "cab_x_m = [-0.5, -3.0]",
+                "workspace.cab_x_m",
+            ),
+            (
+                "cab_z_m = [-1.5, 2.0]",
+                "cab_z_m = [-1.5, inf]",
+                "workspace.cab_z_m[1]",
+            ),
+            (
+                "reach_max_m = 8.2",
+                "reach_max_m = 0.0",
+                "workspace.reach_max_m",
+            ),
+            (
+                "command_max_percent = 100.0",
+                "command_max_percent = 120.0",
+                "limits.command_max_percent",
+            ),
+            (
+                "command_max_percent = 100.0",
+                "command_max_percent = 0.0",
+                "limits.command_max_percent",
+            ),
+            (
+                "slew_max_percent_per_s = 20000.0",
+                "slew_max_percent_per_s = 0.0",
+                "limits.slew_max_percent_per_s",
+            ),
+            ("ramp_in_s = 0.0", "ramp_in_s = -1.0", "limits.ramp_in_s"),
+        ] {
+            assert_eq!(key_of(with(a, b).unwrap_err()), key, "{b}");
+        }
+    }
+
+    /// The shipped descriptions: each parses, and every value's line says its unit in brackets
+    /// in a comment (`# [m] ...`), the unit its key's suffix names (what a user bringing up
+    /// hardware reads to fill them in).
+    #[test]
+    fn every_description_value_is_commented_with_its_unit() {
+        let files = [
+            ("xcav11.toml", DEFAULT_DESCRIPTION),
+            (
+                "xcav12.toml",
+                include_str!("../../configs/machines/xcav12.toml"),
+            ),
+            ("xcav14.toml", XCAV14),
+        ];
+        // Key suffix → the unit its comment must start with.
+        let units = [
+            ("_percent_per_s", "[%/s"),
+            ("_percent", "[%"),
+            ("_m_s", "[m/s"),
+            ("_deg", "[deg"),
+            ("_bar", "[bar"),
+            ("_m", "[m"),
+            ("_s", "[s"),
+            ("_sign", "[1 or -1"),
+            ("_branch", "[1 or -1"),
+        ];
+        for (file, text) in files {
+            MachineDescription::from_toml_str(text, file).unwrap();
+            let mut values = 0;
+            for line in text.lines().map(str::trim) {
+                let Some((key, rest)) = line.split_once('=') else {
+                    continue;
+                };
+                let key = key.trim();
+                if line.starts_with('#') || key == "name" || key == "description" {
+                    continue;
+                }
+                values += 1;
+                let comment = rest.split_once('#').map(|(_, c)| c.trim());
+                let unit = units.iter().find(|(suffix, _)| key.ends_with(suffix));
+                let (Some(comment), Some((_, unit))) = (comment, unit) else {
+                    panic!("{file}: `{key}` has no unit suffix or no comment");
+                };
+                assert!(
+                    comment.starts_with(unit),
+                    "{file}: `{key}`: comment `{comment}` does not start with {unit}"
+                );
+                assert!(
+                    comment.len() > unit.len() + 5,
+                    "{file}: `{key}` has a unit but no explanation"
+                );
+            }
+            // Every field of the description (the parser requires each).
+            assert_eq!(values, 3 + 6 + 6 + 10 + 3 + 5 + 3, "{file}");
+        }
     }
 
     #[test]

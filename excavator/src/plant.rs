@@ -10,7 +10,7 @@ use crate::dynamics::{CylinderDynamics, CylinderState, Drive, FrictionParams, Os
 use crate::hydraulics::{self, BAR, LPM};
 use crate::kinematics::{Kinematics, Pose};
 use crate::load::ExternalLoad;
-use crate::machine::{MachineConfig, MachineError, Mode};
+use crate::machine::{MachineError, Mode, SimulatedMachine};
 use crate::sensors::{Measurement, SensorModel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -137,10 +137,10 @@ pub struct PlantParams {
 impl PlantParams {
     /// Resolve mode parameters and draw this run's tolerances from `machine_seed`
     /// (`randomise = false` gives the nominal machine).
-    pub fn new(cfg: &MachineConfig, mode: Mode, machine_seed: u64, randomise: bool) -> Self {
+    pub fn new(cfg: &SimulatedMachine, mode: Mode, machine_seed: u64, randomise: bool) -> Self {
         let mp = cfg.mode(mode);
-        let h = &cfg.hydraulics;
-        let r = &cfg.randomisation;
+        let h = &cfg.params.hydraulics;
+        let r = &cfg.params.randomisation;
         let mut rng = ChaCha8Rng::seed_from_u64(machine_seed);
         let mut sym = |w: f64| -> f64 {
             let x: f64 = rng.gen_range(-1.0..=1.0);
@@ -161,7 +161,7 @@ impl PlantParams {
             tau_spool: 0.1,
         }; 3];
         for (i, sec) in sections.iter_mut().enumerate() {
-            let c = cfg.cylinders.get(i);
+            let c = cfg.params.cylinders.get(i);
             let gain = 1.0 + sym(r.gain_rel);
             // One tolerance draw shifts both directions' dead bands alike.
             let deadband_shift = sym(r.deadband_abs);
@@ -183,11 +183,11 @@ impl PlantParams {
         } else {
             r.payload_kg[0]
         };
-        let cylinder = match (&cfg.capacitance, h.cylinder_time_constant_s) {
+        let cylinder = match (&cfg.params.capacitance, h.cylinder_time_constant_s) {
             (Some(cap), _) => CylinderModel::Compressible([0, 1, 2].map(|i| {
-                let c = cfg.cylinders.get(i);
+                let c = cfg.params.cylinders.get(i);
                 let t = if i < 2 {
-                    let g = &cfg.geometry;
+                    let g = &cfg.description.geometry;
                     let t = if i == 0 {
                         &g.boom_cylinder
                     } else {
@@ -195,18 +195,19 @@ impl PlantParams {
                     };
                     (t.stroke_min_m, t.stroke_max_m)
                 } else {
-                    let b = &cfg.geometry.bucket_linkage;
+                    let b = &cfg.description.geometry.bucket_linkage;
                     (b.stroke_min_m, b.stroke_max_m)
                 };
-                let friction = cfg
-                    .friction
-                    .as_ref()
-                    .map_or(FrictionParams::default(), |f| FrictionParams {
-                        coulomb: f.coulomb_kn[i] * 1e3,
-                        stiction: f.stiction_kn[i] * 1e3,
-                        viscous: f.viscous_kn_s_per_m[i] * 1e3,
-                        stribeck: f.stribeck_m_s,
-                    });
+                let friction =
+                    cfg.params
+                        .friction
+                        .as_ref()
+                        .map_or(FrictionParams::default(), |f| FrictionParams {
+                            coulomb: f.coulomb_kn[i] * 1e3,
+                            stiction: f.stiction_kn[i] * 1e3,
+                            viscous: f.viscous_kn_s_per_m[i] * 1e3,
+                            stribeck: f.stribeck_m_s,
+                        });
                 CylinderDynamics {
                     bulk_modulus: cap.bulk_modulus_bar * BAR,
                     area_a: c.area_a,
@@ -364,22 +365,22 @@ const MAX_OMEGA_DT: f64 = 0.2;
 
 impl Plant {
     /// Plant with per-run randomisation drawn from `seed` and sensor noise seeded from it.
-    pub fn new(cfg: &MachineConfig, mode: Mode, seed: u64) -> Result<Plant, MachineError> {
+    pub fn new(cfg: &SimulatedMachine, mode: Mode, seed: u64) -> Result<Plant, MachineError> {
         Self::with_seeds(cfg, mode, seed, seed, true)
     }
 
     /// Plant with separate seeds for the machine tolerances and the sensor noise; `randomise =
     /// false` gives the nominal machine.
     pub fn with_seeds(
-        cfg: &MachineConfig,
+        cfg: &SimulatedMachine,
         mode: Mode,
         machine_seed: u64,
         noise_seed: u64,
         randomise: bool,
     ) -> Result<Plant, MachineError> {
-        cfg.validate(&cfg.name)?;
+        cfg.validate(&cfg.description.name)?;
         let p = PlantParams::new(cfg, mode, machine_seed, randomise);
-        let kin = Kinematics::new(cfg);
+        let kin = Kinematics::new(&cfg.description).with_masses(&cfg.params.masses);
         let mid = [0, 1, 2].map(|i| {
             let (lo, hi) = kin.stroke(i);
             0.5 * (lo + hi)
@@ -399,7 +400,7 @@ impl Plant {
             delay: vec![[0.0; 3]; p.delay_steps.max(1)],
             p,
             kin,
-            sensors: SensorModel::new(&cfg.sensors, noise_seed ^ 0x5EED_5EED_5EED_5EED),
+            sensors: SensorModel::new(&cfg.params.sensors, noise_seed ^ 0x5EED_5EED_5EED_5EED),
             steps: 0,
             u: [0.0; 3],
             cmd: [0.0; 3],
@@ -862,7 +863,7 @@ mod tests {
 
     #[test]
     fn rest_stays_at_rest() {
-        let cfg = MachineConfig::default_machine();
+        let cfg = SimulatedMachine::default_machine();
         let mut p = Plant::new(&cfg, Mode::Normal, 1).unwrap();
         let s0 = p.truth().s;
         p.advance(2.0);
@@ -873,7 +874,7 @@ mod tests {
 
     #[test]
     fn steady_speed_is_where_the_simulation_settles() {
-        let cfg = MachineConfig::default_machine();
+        let cfg = SimulatedMachine::default_machine();
         for (i, u) in [
             (0, 60.0),
             (0, -45.0),
@@ -900,7 +901,7 @@ mod tests {
 
     #[test]
     fn soil_resistance_slows_and_stalls_a_cylinder() {
-        let cfg = MachineConfig::default_machine();
+        let cfg = SimulatedMachine::default_machine();
         let speed = |resist_kn: f64| {
             let mut p = Plant::new(&cfg, Mode::Normal, 3).unwrap();
             p.set_load(ExternalLoad {
@@ -932,7 +933,7 @@ mod tests {
 
     #[test]
     fn nan_command_is_ignored() {
-        let cfg = MachineConfig::default_machine();
+        let cfg = SimulatedMachine::default_machine();
         let mut p = Plant::new(&cfg, Mode::Normal, 1).unwrap();
         p.apply([f64::NAN, f64::INFINITY, -1e9]);
         assert_eq!(p.command(), [0.0, 0.0, -100.0]);

@@ -3,7 +3,7 @@
 //! a cylinder can move). A reading outside them is a sensor or wire fault, never something a
 //! model should be fed. Allocation free.
 
-use crate::machine::MachineConfig;
+use crate::machine::MachineDescription;
 
 /// Why a reading is not plausible. `field` is the wire field (`s[1]`, `dp_sys`, …).
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -56,7 +56,7 @@ pub struct SensorRanges {
 
 impl SensorRanges {
     /// The ranges the machine file declares.
-    pub fn of(machine: &MachineConfig) -> Self {
+    pub fn of(machine: &MachineDescription) -> Self {
         let g = &machine.geometry;
         let s = &machine.sensors;
         let m = s.position_margin_m;
@@ -129,12 +129,12 @@ mod tests {
     use super::*;
 
     fn ranges() -> SensorRanges {
-        SensorRanges::of(&MachineConfig::default_machine())
+        SensorRanges::of(&MachineDescription::default_machine())
     }
 
     #[test]
     fn the_machine_files_ranges_are_its_strokes_widened_by_the_margin() {
-        let m = MachineConfig::default_machine();
+        let m = MachineDescription::default_machine();
         let r = ranges();
         let margin = m.sensors.position_margin_m;
         assert!(margin > 0.0);

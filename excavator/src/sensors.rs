@@ -2,7 +2,7 @@
 //! noise and quantisation. Velocities are never measured; they are estimated
 //! ([`crate::estimation`]).
 
-use crate::machine::SensorParams;
+use crate::machine::SensorNoise;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -67,13 +67,13 @@ fn quantise(x: f64, q: f64) -> f64 {
 /// Noise and quantisation for every published signal.
 #[derive(Debug, Clone)]
 pub struct SensorModel {
-    params: SensorParams,
+    params: SensorNoise,
     noise: Gaussian,
 }
 
 impl SensorModel {
     /// Sensor model with its own noise stream.
-    pub fn new(params: &SensorParams, seed: u64) -> Self {
+    pub fn new(params: &SensorNoise, seed: u64) -> Self {
         SensorModel {
             params: params.clone(),
             noise: Gaussian::new(seed, 7),
@@ -140,12 +140,11 @@ mod tests {
 
     #[test]
     fn position_noise_level_and_quantum() {
-        let p = SensorParams {
+        let p = SensorNoise {
             position_noise_m: 5e-4,
             position_quantum_m: 1e-4,
             pressure_noise_bar: 1.0,
             pressure_quantum_bar: 0.1,
-            ..crate::MachineConfig::default_machine().sensors
         };
         let mut m = SensorModel::new(&p, 3);
         let n = 50_000;

@@ -796,7 +796,7 @@ pub fn calibration_pose(kin: &Kinematics, start: [f64; 3], target: [f64; 3], cal
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::machine::MachineConfig;
+    use crate::machine::MachineDescription;
 
     #[test]
     fn profile_integrates() {
@@ -837,7 +837,7 @@ mod tests {
 
     #[test]
     fn stroke_counts_and_pauses_are_bounded() {
-        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let kin = Kinematics::new(&MachineDescription::default_machine());
         let start = kin.inverse(Pose::new(6.0, -1.0, -0.8)).unwrap();
         for (strokes, pause, key) in [
             (usize::MAX, 1.0, "strokes"),
@@ -863,7 +863,7 @@ mod tests {
 
     #[test]
     fn bad_tasks_are_refused() {
-        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let kin = Kinematics::new(&MachineDescription::default_machine());
         let start = kin.inverse(Pose::new(6.0, -1.0, -0.8)).unwrap();
         let mut t = TaskConfig::default_leveling();
         if let TaskConfig::Leveling { speed, .. } = &mut t {
@@ -914,7 +914,7 @@ mod tests {
     /// first, so each is seen moving both ways before the first stroke; 0 leaves it out.
     #[test]
     fn the_calibration_excursion_moves_every_cylinder_both_ways_before_the_first_stroke() {
-        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let kin = Kinematics::new(&MachineDescription::default_machine());
         let start = [0, 1, 2].map(|i| {
             let (lo, hi) = kin.stroke(i);
             0.5 * (lo + hi)
@@ -990,7 +990,7 @@ mod tests {
     /// years, sampled every 10 ms, in the planner's first tick: refused, naming the key.
     #[test]
     fn plans_longer_than_a_day_are_refused_naming_the_key() {
-        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let kin = Kinematics::new(&MachineDescription::default_machine());
         let start = kin.inverse(Pose::new(6.0, -1.0, -0.8)).unwrap();
         let cases: [(TaskConfig, &str); 5] = [
             (leveling(|v, _, _, _, _| *v = 1e-9), "speed"),
@@ -1021,7 +1021,7 @@ mod tests {
     /// nearly a day costs what the default one does.
     #[test]
     fn planning_cost_does_not_grow_with_the_plan() {
-        let kin = Kinematics::new(&MachineConfig::default_machine());
+        let kin = Kinematics::new(&MachineDescription::default_machine());
         let start = kin.inverse(Pose::new(6.0, -1.0, -0.8)).unwrap();
         let short = Trajectory::plan(&TaskConfig::default_leveling(), &kin, start).unwrap();
         let long_task = leveling(|_, _, n, p, _| (*n, *p) = (4000, 10.0));

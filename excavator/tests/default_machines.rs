@@ -53,17 +53,20 @@ fn hash_measurement(h: &mut Fnv, m: &Measurement) {
     h.all(&[m.p_pump, m.p_ls, m.dp_sys]);
 }
 
-fn machine(file: &str) -> MachineConfig {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../configs/machines")
-        .join(file);
-    MachineConfig::load(&path).unwrap()
+/// The shipped machine `name` (its description and simulator parameters).
+fn machine(name: &str) -> SimulatedMachine {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/machines");
+    SimulatedMachine::load(
+        &dir.join(format!("{name}.toml")),
+        &dir.join(format!("{name}.sim.toml")),
+    )
+    .unwrap()
 }
 
 /// 16 s at 100 Hz: APRBS on all three cylinders through the workspace guard (every mode of
 /// motion, flow sharing, meter-out), soil resistance and a payload for 3 s of it, then 4 s of
 /// full commands into the end stops (dead-heading, relief).
-fn run_checksum(cfg: &MachineConfig, mode: Mode, machine_seed: u64, randomise: bool) -> u64 {
+fn run_checksum(cfg: &SimulatedMachine, mode: Mode, machine_seed: u64, randomise: bool) -> u64 {
     let mut plant = Plant::with_seeds(cfg, mode, machine_seed, machine_seed + 100, randomise)
         .expect("shipped machine builds a plant");
     let mut exc = Excitation::new(
@@ -115,14 +118,14 @@ fn run_checksum(cfg: &MachineConfig, mode: Mode, machine_seed: u64, randomise: b
 
 /// (file, mode, machine seed, randomised, checksum recorded at commit 5498b97).
 const RECORDED: [(&str, Mode, u64, bool, u64); 8] = [
-    ("xcav11.toml", Mode::Normal, 1, true, 0xe00785b20eca1b75),
-    ("xcav11.toml", Mode::Power, 7, true, 0xeb7c98e1e24820c1),
-    ("xcav11.toml", Mode::Normal, 0, false, 0x840a387e7d760bbe),
-    ("xcav11.toml", Mode::Power, 0, false, 0x3f367af5ec67097f),
-    ("xcav12.toml", Mode::Normal, 3, true, 0xd6d3bf6d06494d5c),
-    ("xcav12.toml", Mode::Power, 3, true, 0xa3ea639e9feaf238),
-    ("xcav12.toml", Mode::Normal, 0, false, 0xbef613d057c2d07f),
-    ("xcav12.toml", Mode::Power, 0, false, 0x6b04602fe2513e93),
+    ("xcav11", Mode::Normal, 1, true, 0xe00785b20eca1b75),
+    ("xcav11", Mode::Power, 7, true, 0xeb7c98e1e24820c1),
+    ("xcav11", Mode::Normal, 0, false, 0x840a387e7d760bbe),
+    ("xcav11", Mode::Power, 0, false, 0x3f367af5ec67097f),
+    ("xcav12", Mode::Normal, 3, true, 0xd6d3bf6d06494d5c),
+    ("xcav12", Mode::Power, 3, true, 0xa3ea639e9feaf238),
+    ("xcav12", Mode::Normal, 0, false, 0xbef613d057c2d07f),
+    ("xcav12", Mode::Power, 0, false, 0x6b04602fe2513e93),
 ];
 
 #[test]

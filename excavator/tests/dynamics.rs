@@ -7,13 +7,12 @@ use excavator::hydraulics::BAR;
 use excavator::*;
 use std::f64::consts::PI;
 
-fn xcav14() -> MachineConfig {
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/machines/xcav14.toml");
-    MachineConfig::load(&path).unwrap()
+fn xcav14() -> SimulatedMachine {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/machines");
+    SimulatedMachine::load(&dir.join("xcav14.toml"), &dir.join("xcav14.sim.toml")).unwrap()
 }
 
-fn nominal(cfg: &MachineConfig, mode: Mode) -> Plant {
+fn nominal(cfg: &SimulatedMachine, mode: Mode) -> Plant {
     Plant::with_seeds(cfg, mode, 0, 0, false).unwrap()
 }
 
@@ -81,7 +80,7 @@ fn ring(x: &[f64], mean: f64, dt: f64) -> (f64, f64) {
 fn oil_spring_mode_has_the_analytic_frequency_and_damping() {
     let mut cfg = xcav14();
     // Viscous friction only: dry friction would stop the ringing within a cycle or two.
-    if let Some(f) = cfg.friction.as_mut() {
+    if let Some(f) = cfg.params.friction.as_mut() {
         f.coulomb_kn = [0.0; 3];
         f.stiction_kn = [0.0; 3];
     }
@@ -142,7 +141,7 @@ fn oil_spring_mode_has_the_analytic_frequency_and_damping() {
 #[test]
 fn moving_mode_matches_its_linearisation() {
     let mut cfg = xcav14();
-    if let Some(f) = cfg.friction.as_mut() {
+    if let Some(f) = cfg.params.friction.as_mut() {
         f.coulomb_kn = [0.0; 3];
         f.stiction_kn = [0.0; 3];
     }
@@ -200,7 +199,7 @@ fn moving_mode_matches_its_linearisation() {
 #[test]
 fn pressure_builds_up_until_break_away_at_the_stiction_force() {
     let cfg = xcav14();
-    let f = cfg.friction.clone().unwrap();
+    let f = cfg.params.friction.clone().unwrap();
     for i in 0..3 {
         let mut p = nominal(&cfg, Mode::Normal);
         let c = dynamics(&p)[i];

@@ -10,7 +10,7 @@ struct Run {
 }
 
 fn aprbs_run(seconds: f64) -> Run {
-    let cfg = MachineConfig::default_machine();
+    let cfg = SimulatedMachine::default_machine();
     let mut p = Plant::new(&cfg, Mode::Normal, 11).unwrap();
     let mut e = Excitation::new(
         &ExcitationConfig::Aprbs {

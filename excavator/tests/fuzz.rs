@@ -1,5 +1,5 @@
-//! Bounded fuzzing of the machine file parser ([`MachineConfig::load`] and the validation it
-//! runs) and of the feature pipeline a model file carries in its metadata
+//! Bounded fuzzing of the machine files' parsers ([`SimulatedMachine::load`] of a description
+//! and the simulator's parameters, and the validation it runs) and of the feature pipeline a model file carries in its metadata
 //! ([`FeaturePipeline::from_metadata`] on a model read by [`Lmn::load`]); see docs/fuzzing.md.
 //!
 //! Every property writes a file, calls the real `load(path)` and asserts: no panic; an error
@@ -8,7 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
-use excavator::{FeaturePipeline, Kinematics, MachineConfig, Mode, Plant};
+use excavator::{FeaturePipeline, Kinematics, Mode, Plant, SimulatedMachine};
 use lomonet::Lmn;
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
@@ -18,31 +18,49 @@ fn repo(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
 }
 
-/// The shipped machine files (the seeds of the mutations).
-fn machine_texts() -> Vec<Vec<u8>> {
-    [
+/// The shipped machines (description, simulator parameters): each file is a seed of the
+/// mutations, loaded with its unmutated partner.
+const MACHINES: [(&str, &str); 3] = [
+    (
         "configs/machines/xcav11.toml",
+        "configs/machines/xcav11.sim.toml",
+    ),
+    (
         "configs/machines/xcav12.toml",
+        "configs/machines/xcav12.sim.toml",
+    ),
+    (
         "configs/machines/xcav14.toml",
-    ]
-    .iter()
-    .map(|p| std::fs::read(repo(p)).unwrap_or_else(|e| panic!("{p}: {e}")))
-    .collect()
+        "configs/machines/xcav14.sim.toml",
+    ),
+];
+
+/// The seed files: the descriptions, then the simulator parameters.
+fn machine_texts() -> Vec<Vec<u8>> {
+    let read = |p: &str| std::fs::read(repo(p)).unwrap_or_else(|e| panic!("{p}: {e}"));
+    let descriptions = MACHINES.iter().map(|(d, _)| read(d));
+    descriptions
+        .chain(MACHINES.iter().map(|(_, p)| read(p)))
+        .collect()
 }
 
 /// A machine that loaded: every number finite, the file it writes reads back as the same
 /// machine, and both modes build a plant that steps to a finite state at full commands.
-fn check_machine(m: &MachineConfig) -> Result<(), TestCaseError> {
-    let value = toml::Value::try_from(m).map_err(|e| fail("serialising", e))?;
+fn check_machine(m: &SimulatedMachine) -> Result<(), TestCaseError> {
     let mut all = Vec::new();
-    fuzz::toml_floats(&value, "", &mut all);
+    let d = toml::Value::try_from(&m.description).map_err(|e| fail("serialising", e))?;
+    fuzz::toml_floats(&d, "", &mut all);
+    let p = toml::Value::try_from(&m.params).map_err(|e| fail("serialising", e))?;
+    fuzz::toml_floats(&p, "", &mut all);
     for (key, f) in &all {
         prop_assert!(f.is_finite(), "`{}` = {} was accepted", key, f);
     }
-    let text = toml::to_string(m).map_err(|e| fail("writing", e))?;
-    let back = MachineConfig::from_toml_str(&text, "round trip").map_err(|e| fail("reading", e))?;
+    let d = toml::to_string(&m.description).map_err(|e| fail("writing", e))?;
+    let p = toml::to_string(&m.params).map_err(|e| fail("writing", e))?;
+    let back = SimulatedMachine::from_toml_strs(&d, "round trip", &p, "round trip sim")
+        .map_err(|e| fail("reading", e))?;
     prop_assert!(back == *m, "the machine does not round trip");
-    let kin = Kinematics::new(m);
+    let kin = Kinematics::new(&m.description);
     for i in 0..3 {
         let (lo, hi) = kin.stroke(i);
         prop_assert!(lo.is_finite() && hi.is_finite() && lo < hi);
@@ -73,8 +91,16 @@ fn check_machine(m: &MachineConfig) -> Result<(), TestCaseError> {
     Ok(())
 }
 
-fn load_machine(path: &Path) -> Result<(), TestCaseError> {
-    match MachineConfig::load(path) {
+/// Loads seed `seed`'s machine with that seed's file replaced by `bytes` (written to `file`).
+fn load_machine(seed: usize, bytes: &[u8], file: &TempFile) -> Result<(), TestCaseError> {
+    let (d, p) = MACHINES[seed % MACHINES.len()];
+    let path = file.write(bytes);
+    let (d, p) = if seed < MACHINES.len() {
+        (path.to_path_buf(), repo(p))
+    } else {
+        (repo(d), path.to_path_buf())
+    };
+    match SimulatedMachine::load(&d, &p) {
         Ok(m) => check_machine(&m),
         Err(e) => fuzz::check_names_file(&e, path),
     }
@@ -120,17 +146,19 @@ proptest! {
     #![proptest_config(fuzz::config())]
 
     #[test]
-    fn machine_arbitrary_bytes(bytes in fuzz::arbitrary_bytes()) {
+    fn machine_arbitrary_bytes(bytes in fuzz::arbitrary_bytes(), which in 0..2 * MACHINES.len()) {
         let file = TempFile::new("fuzz-machine.toml");
-        load_machine(file.write(&bytes))?;
+        load_machine(which, &bytes, &file)?;
     }
 
+    /// Mutations of xcav11's and xcav12's files (xcav14's substepped plant is slow to check).
     #[test]
-    fn machine_mutations(case in fuzz::mutated(2)) {
+    fn machine_mutations(case in fuzz::mutated(4)) {
         let seeds = machine_texts();
         let file = TempFile::new("fuzz-machine.toml");
-        let seed = &seeds[case.seed];
-        let r = load_machine(file.write(&case.apply(seed)));
+        let which = [0, 1, MACHINES.len(), MACHINES.len() + 1][case.seed];
+        let seed = &seeds[which];
+        let r = load_machine(which, &case.apply(seed), &file);
         fuzz::explained(r, || case.describe(seed))?;
     }
 
@@ -166,9 +194,8 @@ proptest! {
 #[test]
 fn seeds_are_valid() {
     let file = TempFile::new("fuzz-machine.toml");
-    for t in machine_texts() {
-        load_machine(file.write(&t)).unwrap();
-        assert!(MachineConfig::load(file.path()).is_ok());
+    for (i, t) in machine_texts().iter().enumerate() {
+        load_machine(i, t, &file).unwrap();
     }
     for name in ["boom", "arm", "bucket"] {
         let m = Lmn::load(&repo(&format!("models/golden/{name}.json"))).unwrap();

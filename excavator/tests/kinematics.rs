@@ -4,7 +4,7 @@
 use excavator::*;
 
 fn kin() -> Kinematics {
-    Kinematics::new(&MachineConfig::default_machine())
+    Kinematics::new(&MachineDescription::default_machine())
 }
 
 /// Grid over the full stroke box.

@@ -11,15 +11,17 @@ use testkit::count_allocations as counted;
 
 #[test]
 fn tick_paths_do_not_allocate() {
-    let cfg = MachineConfig::default_machine();
+    let cfg = SimulatedMachine::default_machine();
     let mut plant = Plant::new(&cfg, Mode::Normal, 1).unwrap();
     // The held-out machine steps compressible cylinders with friction, hysteresis and substeps.
-    let held_out = MachineConfig::load(
+    let held_out = SimulatedMachine::load(
         &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/machines/xcav14.toml"),
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../configs/machines/xcav14.sim.toml"),
     )
     .unwrap();
     let mut plant14 = Plant::new(&held_out, Mode::Power, 1).unwrap();
-    let kin = Kinematics::new(&cfg);
+    let kin = Kinematics::new(&cfg.description);
     let start = plant.truth().s;
     let traj = Trajectory::plan(&TaskConfig::default_leveling(), &kin, start).unwrap();
     let mut est = [

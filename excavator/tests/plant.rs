@@ -3,7 +3,7 @@
 use excavator::*;
 
 fn nominal(mode: Mode) -> Plant {
-    Plant::with_seeds(&MachineConfig::default_machine(), mode, 0, 0, false).unwrap()
+    Plant::with_seeds(&SimulatedMachine::default_machine(), mode, 0, 0, false).unwrap()
 }
 
 /// Steady speed of cylinder `i` at command `u`, starting 2 cm from the stroke end it moves away
@@ -24,7 +24,7 @@ fn steady(mode: Mode, i: usize, u: f64) -> f64 {
 #[test]
 fn dead_band_holds_still() {
     for mode in [Mode::Normal, Mode::Power] {
-        let d = MachineConfig::default_machine().mode(mode).deadband * 100.0;
+        let d = SimulatedMachine::default_machine().mode(mode).deadband * 100.0;
         for u in [d, -d, 0.5 * d] {
             let mut p = nominal(mode);
             let s0 = p.truth().s;
@@ -135,9 +135,9 @@ fn boom_down_under_gravity_is_faster_than_up() {
         assert!(down > 1.2 * up);
     }
     // Down speed grows with load: a payload makes it faster (meter-out ∝ √load).
-    let cfg = MachineConfig::default_machine();
+    let cfg = SimulatedMachine::default_machine();
     let mut heavy = cfg.clone();
-    heavy.randomisation.payload_kg = [800.0, 800.0];
+    heavy.params.randomisation.payload_kg = [800.0, 800.0];
     let mut a = Plant::with_seeds(&cfg, Mode::Normal, 0, 0, false).unwrap();
     let mut b = Plant::with_seeds(&heavy, Mode::Normal, 0, 0, false).unwrap();
     for p in [&mut a, &mut b] {
@@ -175,7 +175,7 @@ fn end_stops_hold() {
 
 #[test]
 fn same_seed_same_run_other_seed_other_noise() {
-    let cfg = MachineConfig::default_machine();
+    let cfg = SimulatedMachine::default_machine();
     let run = |seed: u64| {
         let mut p = Plant::new(&cfg, Mode::Normal, seed).unwrap();
         let mut e = Excitation::new(
@@ -238,8 +238,8 @@ fn measurement_noise_matches_config() {
 
 #[test]
 fn bad_config_is_refused_by_plant() {
-    let mut cfg = MachineConfig::default_machine();
-    cfg.cylinders.boom.area_a = -1.0;
+    let mut cfg = SimulatedMachine::default_machine();
+    cfg.params.cylinders.boom.area_a = -1.0;
     let e = Plant::new(&cfg, Mode::Normal, 0).unwrap_err();
     assert!(e.to_string().contains("cylinders.boom.area_a"), "{e}");
 }

@@ -1,4 +1,4 @@
-/* The xcav wire contract, version 3, for C and C++ iceoryx2 clients.
+/* The xcav wire contract, version 4, for C and C++ iceoryx2 clients.
  * Generated from the Rust definitions (shm-types); do not edit: run
  * `UPDATE_CONTRACT=1 cargo test -p shm-types --test generated`. CONTRACT.md explains
  * every field and duty. */
@@ -9,7 +9,7 @@
 #include <stdint.h>
 
 /* Limits and markers */
-#define XCAV_CONTRACT_VERSION 3u
+#define XCAV_CONTRACT_VERSION 4u
 #define XCAV_N_CYLINDERS 3u
 #define XCAV_MAX_WEIGHT_MODELS 128u
 #define XCAV_MAX_WEIGHT_PARAMS 4u
@@ -40,6 +40,17 @@
 #define XCAV_INPUT_SETPOINT_REFUSED 4u
 #define XCAV_INPUT_TICK_BACKWARDS 8u
 #define XCAV_INPUT_TICK_GAP 16u
+
+/* Command::envelope bits */
+#define XCAV_ENVELOPE_COMMAND_LIMIT 1u
+#define XCAV_ENVELOPE_SLEW 2u
+#define XCAV_ENVELOPE_RAMP 4u
+#define XCAV_ENVELOPE_STROKE 8u
+#define XCAV_ENVELOPE_GROUND 16u
+#define XCAV_ENVELOPE_CAB 32u
+#define XCAV_ENVELOPE_REACH 64u
+#define XCAV_ENVELOPE_DISABLED 128u
+#define XCAV_ENVELOPE_ESTOP 256u
 
 /* Status::state */
 #define XCAV_STATE_STARTING 1u
@@ -82,6 +93,7 @@
 #define XCAV_SERVICE_SYS_DONE "xcav/sys/done"
 #define XCAV_SERVICE_SYS_STATUS "xcav/sys/status"
 #define XCAV_SERVICE_SYS_CONTROL "xcav/sys/control"
+#define XCAV_SERVICE_OPERATOR "xcav/operator"
 
 /* Common header of every message (40 bytes). Times are CLOCK_MONOTONIC in ns; 0 = not stamped. */
 typedef struct xcav_Header {
@@ -100,7 +112,7 @@ _Static_assert(offsetof(xcav_Header, t_recv_ns) == 24, "xcav_Header.t_recv_ns of
 _Static_assert(offsetof(xcav_Header, t_pub_ns) == 32, "xcav_Header.t_pub_ns offset");
 
 /* `xcav/plant/state`: what the machine's sensors measured at tick `header.tick`. */
-#define XCAV_PLANT_STATE_TYPE_NAME "xcav.v3.PlantState"
+#define XCAV_PLANT_STATE_TYPE_NAME "xcav.v4.PlantState"
 typedef struct xcav_PlantState {
     xcav_Header header; /* Common header; `t_origin_ns` is the sampling instant. */
     double s[3]; /* Measured cylinder lengths [m]. */
@@ -139,7 +151,7 @@ _Static_assert(offsetof(xcav_PlantState, mode) == 224, "xcav_PlantState.mode off
 _Static_assert(offsetof(xcav_PlantState, faults) == 228, "xcav_PlantState.faults offset");
 
 /* `xcav/plant/truth`: true simulator state, for evaluation only, never for control. */
-#define XCAV_PLANT_TRUTH_TYPE_NAME "xcav.v3.PlantTruth"
+#define XCAV_PLANT_TRUTH_TYPE_NAME "xcav.v4.PlantTruth"
 typedef struct xcav_PlantTruth {
     xcav_Header header; /* Common header, same tick as the matching [`PlantState`]. */
     double s[3]; /* True cylinder lengths [m]. */
@@ -164,7 +176,7 @@ _Static_assert(offsetof(xcav_PlantTruth, saturated) == 152, "xcav_PlantTruth.sat
 _Static_assert(offsetof(xcav_PlantTruth, reserved) == 156, "xcav_PlantTruth.reserved offset");
 
 /* `xcav/plan/setpoint`: cylinder references for tick `header.tick`. */
-#define XCAV_SETPOINT_TYPE_NAME "xcav.v3.Setpoint"
+#define XCAV_SETPOINT_TYPE_NAME "xcav.v4.Setpoint"
 typedef struct xcav_Setpoint {
     xcav_Header header; /* Common header; `tick` is the tick these references are for. */
     double s[3]; /* Reference cylinder lengths s_R at the tick [m]. */
@@ -191,7 +203,7 @@ _Static_assert(offsetof(xcav_Setpoint, phase) == 192, "xcav_Setpoint.phase offse
 _Static_assert(offsetof(xcav_Setpoint, reserved) == 196, "xcav_Setpoint.reserved offset");
 
 /* `xcav/ctrl/<cylinder>/command`: the joystick command for one cylinder at tick `header.tick`. */
-#define XCAV_COMMAND_TYPE_NAME "xcav.v3.Command"
+#define XCAV_COMMAND_TYPE_NAME "xcav.v4.Command"
 typedef struct xcav_Command {
     xcav_Header header; /* Common header; `t_origin_ns` is copied from the plant state that caused it. */
     double u; /* Command to apply [% of full deflection], saturated to ±100. */
@@ -204,8 +216,10 @@ typedef struct xcav_Command {
     uint64_t setpoint_tick; /* Tick of the setpoint the command was computed from (`TICK_NONE` = none). */
     uint32_t saturated; /* 1 when `u` was saturated. */
     uint32_t input_faults; /* Bit set of `INPUT_*` flags: what was wrong with this tick's inputs and what the controller did about it (0 = inputs plausible). */
+    uint32_t envelope; /* Bit set of `ENVELOPE_*` flags: what the safety envelope did to this command (0 = it passed unchanged). */
+    uint32_t reserved; /* Padding, always 0. */
 } xcav_Command;
-_Static_assert(sizeof(xcav_Command) == 128, "xcav_Command size");
+_Static_assert(sizeof(xcav_Command) == 136, "xcav_Command size");
 _Static_assert(_Alignof(xcav_Command) == 8, "xcav_Command alignment");
 _Static_assert(offsetof(xcav_Command, header) == 0, "xcav_Command.header offset");
 _Static_assert(offsetof(xcav_Command, u) == 40, "xcav_Command.u offset");
@@ -218,9 +232,11 @@ _Static_assert(offsetof(xcav_Command, weights_version) == 104, "xcav_Command.wei
 _Static_assert(offsetof(xcav_Command, setpoint_tick) == 112, "xcav_Command.setpoint_tick offset");
 _Static_assert(offsetof(xcav_Command, saturated) == 120, "xcav_Command.saturated offset");
 _Static_assert(offsetof(xcav_Command, input_faults) == 124, "xcav_Command.input_faults offset");
+_Static_assert(offsetof(xcav_Command, envelope) == 128, "xcav_Command.envelope offset");
+_Static_assert(offsetof(xcav_Command, reserved) == 132, "xcav_Command.reserved offset");
 
 /* `xcav/learn/<cylinder>/weights`: adapted local-model weights for one cylinder. */
-#define XCAV_WEIGHTS_TYPE_NAME "xcav.v3.Weights"
+#define XCAV_WEIGHTS_TYPE_NAME "xcav.v4.Weights"
 typedef struct xcav_Weights {
     xcav_Header header; /* Common header. */
     uint64_t version; /* Monotonic weights version, starting at 1 for the first adapted set. */
@@ -245,7 +261,7 @@ _Static_assert(offsetof(xcav_Weights, reserved) == 76, "xcav_Weights.reserved of
 _Static_assert(offsetof(xcav_Weights, w) == 80, "xcav_Weights.w offset");
 
 /* `xcav/sys/done`: a participant finished its work for tick `header.tick`. */
-#define XCAV_TICK_DONE_TYPE_NAME "xcav.v3.TickDone"
+#define XCAV_TICK_DONE_TYPE_NAME "xcav.v4.TickDone"
 typedef struct xcav_TickDone {
     xcav_Header header; /* Common header. */
     uint8_t participant[32]; /* Participant id, e.g. `planner`, `ctrl-boom`. */
@@ -258,7 +274,7 @@ _Static_assert(offsetof(xcav_TickDone, participant) == 40, "xcav_TickDone.partic
 _Static_assert(offsetof(xcav_TickDone, t_done_ns) == 72, "xcav_TickDone.t_done_ns offset");
 
 /* `xcav/sys/status`: life-cycle reports of every process. */
-#define XCAV_STATUS_TYPE_NAME "xcav.v3.Status"
+#define XCAV_STATUS_TYPE_NAME "xcav.v4.Status"
 typedef struct xcav_Status {
     xcav_Header header; /* Common header. */
     uint8_t role[32]; /* Process role id, e.g. `plant`, `ctrl-arm`. */
@@ -287,7 +303,7 @@ _Static_assert(offsetof(xcav_Status, rt_refused) == 100, "xcav_Status.rt_refused
 _Static_assert(offsetof(xcav_Status, cpu_mask) == 104, "xcav_Status.cpu_mask offset");
 
 /* `xcav/sys/control`: published by the launcher once every process is ready. */
-#define XCAV_RUN_CONTROL_TYPE_NAME "xcav.v3.RunControl"
+#define XCAV_RUN_CONTROL_TYPE_NAME "xcav.v4.RunControl"
 typedef struct xcav_RunControl {
     xcav_Header header; /* Common header. */
     uint32_t command; /* `RUN_START`. */
@@ -298,5 +314,18 @@ _Static_assert(_Alignof(xcav_RunControl) == 8, "xcav_RunControl alignment");
 _Static_assert(offsetof(xcav_RunControl, header) == 0, "xcav_RunControl.header offset");
 _Static_assert(offsetof(xcav_RunControl, command) == 40, "xcav_RunControl.command offset");
 _Static_assert(offsetof(xcav_RunControl, participants) == 44, "xcav_RunControl.participants offset");
+
+/* `xcav/operator`: the operator's enable (a dead-man: it must keep coming) and emergency stop, published by `xcav operator` at least every `operator.heartbeat_ms`. */
+#define XCAV_OPERATOR_TYPE_NAME "xcav.v4.Operator"
+typedef struct xcav_Operator {
+    xcav_Header header; /* Common header; `header.seq` counts the heartbeats (a repeated one is no heartbeat). */
+    uint32_t enable; /* 1: the operator allows motion; 0: every command is 0. */
+    uint32_t estop; /* 1: emergency stop, every command is 0 for the rest of the run (latched by every command publisher). */
+} xcav_Operator;
+_Static_assert(sizeof(xcav_Operator) == 48, "xcav_Operator size");
+_Static_assert(_Alignof(xcav_Operator) == 8, "xcav_Operator alignment");
+_Static_assert(offsetof(xcav_Operator, header) == 0, "xcav_Operator.header offset");
+_Static_assert(offsetof(xcav_Operator, enable) == 40, "xcav_Operator.enable offset");
+_Static_assert(offsetof(xcav_Operator, estop) == 44, "xcav_Operator.estop offset");
 
 #endif /* XCAV_H */

@@ -1,4 +1,4 @@
-"""The xcav wire contract, version 3, for Python iceoryx2 clients.
+"""The xcav wire contract, version 4, for Python iceoryx2 clients.
 
 Generated from the Rust definitions (shm-types); do not edit: run
 `UPDATE_CONTRACT=1 cargo test -p shm-types --test generated`. CONTRACT.md explains every
@@ -8,7 +8,7 @@ field and duty.
 import ctypes
 
 # Limits and markers
-CONTRACT_VERSION = 3
+CONTRACT_VERSION = 4
 N_CYLINDERS = 3
 MAX_WEIGHT_MODELS = 128
 MAX_WEIGHT_PARAMS = 4
@@ -39,6 +39,17 @@ INPUT_STATE_LOST = 2
 INPUT_SETPOINT_REFUSED = 4
 INPUT_TICK_BACKWARDS = 8
 INPUT_TICK_GAP = 16
+
+# Command::envelope bits
+ENVELOPE_COMMAND_LIMIT = 1
+ENVELOPE_SLEW = 2
+ENVELOPE_RAMP = 4
+ENVELOPE_STROKE = 8
+ENVELOPE_GROUND = 16
+ENVELOPE_CAB = 32
+ENVELOPE_REACH = 64
+ENVELOPE_DISABLED = 128
+ENVELOPE_ESTOP = 256
 
 # Status::state
 STATE_STARTING = 1
@@ -72,18 +83,19 @@ EVENT_SUFFIX = "/event"
 
 # Every service: name -> (payload type name, max_publishers, history_size)
 SERVICES = {
-    "xcav/plant/state": ("xcav.v3.PlantState", 1, 1),
-    "xcav/plant/truth": ("xcav.v3.PlantTruth", 1, 1),
-    "xcav/plan/setpoint": ("xcav.v3.Setpoint", 1, 1),
-    "xcav/ctrl/boom/command": ("xcav.v3.Command", 1, 1),
-    "xcav/ctrl/arm/command": ("xcav.v3.Command", 1, 1),
-    "xcav/ctrl/bucket/command": ("xcav.v3.Command", 1, 1),
-    "xcav/learn/boom/weights": ("xcav.v3.Weights", 1, 1),
-    "xcav/learn/arm/weights": ("xcav.v3.Weights", 1, 1),
-    "xcav/learn/bucket/weights": ("xcav.v3.Weights", 1, 1),
-    "xcav/sys/done": ("xcav.v3.TickDone", 16, 1),
-    "xcav/sys/status": ("xcav.v3.Status", 16, 4),
-    "xcav/sys/control": ("xcav.v3.RunControl", 1, 1),
+    "xcav/plant/state": ("xcav.v4.PlantState", 1, 1),
+    "xcav/plant/truth": ("xcav.v4.PlantTruth", 1, 1),
+    "xcav/plan/setpoint": ("xcav.v4.Setpoint", 1, 1),
+    "xcav/ctrl/boom/command": ("xcav.v4.Command", 1, 1),
+    "xcav/ctrl/arm/command": ("xcav.v4.Command", 1, 1),
+    "xcav/ctrl/bucket/command": ("xcav.v4.Command", 1, 1),
+    "xcav/learn/boom/weights": ("xcav.v4.Weights", 1, 1),
+    "xcav/learn/arm/weights": ("xcav.v4.Weights", 1, 1),
+    "xcav/learn/bucket/weights": ("xcav.v4.Weights", 1, 1),
+    "xcav/sys/done": ("xcav.v4.TickDone", 16, 1),
+    "xcav/sys/status": ("xcav.v4.Status", 16, 4),
+    "xcav/sys/control": ("xcav.v4.RunControl", 1, 1),
+    "xcav/operator": ("xcav.v4.Operator", 1, 1),
 }
 
 # Settings of every publish-subscribe service (max_publishers and history_size: per service)
@@ -143,7 +155,7 @@ class PlantState(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v3.PlantState"
+        return "xcav.v4.PlantState"
 
 
 assert ctypes.sizeof(PlantState) == 232, "PlantState size"
@@ -182,7 +194,7 @@ class PlantTruth(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v3.PlantTruth"
+        return "xcav.v4.PlantTruth"
 
 
 assert ctypes.sizeof(PlantTruth) == 160, "PlantTruth size"
@@ -215,7 +227,7 @@ class Setpoint(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v3.Setpoint"
+        return "xcav.v4.Setpoint"
 
 
 assert ctypes.sizeof(Setpoint) == 200, "Setpoint size"
@@ -246,14 +258,16 @@ class Command(ctypes.Structure):
         ("setpoint_tick", ctypes.c_uint64),
         ("saturated", ctypes.c_uint32),
         ("input_faults", ctypes.c_uint32),
+        ("envelope", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
     ]
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v3.Command"
+        return "xcav.v4.Command"
 
 
-assert ctypes.sizeof(Command) == 128, "Command size"
+assert ctypes.sizeof(Command) == 136, "Command size"
 assert ctypes.alignment(Command) == 8, "Command alignment"
 assert Command.header.offset == 0, "Command.header offset"
 assert Command.u.offset == 40, "Command.u offset"
@@ -266,6 +280,8 @@ assert Command.weights_version.offset == 104, "Command.weights_version offset"
 assert Command.setpoint_tick.offset == 112, "Command.setpoint_tick offset"
 assert Command.saturated.offset == 120, "Command.saturated offset"
 assert Command.input_faults.offset == 124, "Command.input_faults offset"
+assert Command.envelope.offset == 128, "Command.envelope offset"
+assert Command.reserved.offset == 132, "Command.reserved offset"
 
 class Weights(ctypes.Structure):
     """`xcav/learn/<cylinder>/weights`: adapted local-model weights for one cylinder."""
@@ -284,7 +300,7 @@ class Weights(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v3.Weights"
+        return "xcav.v4.Weights"
 
 
 assert ctypes.sizeof(Weights) == 4176, "Weights size"
@@ -310,7 +326,7 @@ class TickDone(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v3.TickDone"
+        return "xcav.v4.TickDone"
 
 
 assert ctypes.sizeof(TickDone) == 80, "TickDone size"
@@ -338,7 +354,7 @@ class Status(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v3.Status"
+        return "xcav.v4.Status"
 
 
 assert ctypes.sizeof(Status) == 112, "Status size"
@@ -366,7 +382,7 @@ class RunControl(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v3.RunControl"
+        return "xcav.v4.RunControl"
 
 
 assert ctypes.sizeof(RunControl) == 48, "RunControl size"
@@ -374,3 +390,23 @@ assert ctypes.alignment(RunControl) == 8, "RunControl alignment"
 assert RunControl.header.offset == 0, "RunControl.header offset"
 assert RunControl.command.offset == 40, "RunControl.command offset"
 assert RunControl.participants.offset == 44, "RunControl.participants offset"
+
+class Operator(ctypes.Structure):
+    """`xcav/operator`: the operator's enable (a dead-man: it must keep coming) and emergency stop, published by `xcav operator` at least every `operator.heartbeat_ms`."""
+
+    _fields_ = [
+        ("header", Header),
+        ("enable", ctypes.c_uint32),
+        ("estop", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "xcav.v4.Operator"
+
+
+assert ctypes.sizeof(Operator) == 48, "Operator size"
+assert ctypes.alignment(Operator) == 8, "Operator alignment"
+assert Operator.header.offset == 0, "Operator.header offset"
+assert Operator.enable.offset == 40, "Operator.enable offset"
+assert Operator.estop.offset == 44, "Operator.estop offset"

@@ -10,7 +10,7 @@ use crate::qos::{services, ServiceQos, EVENT_QOS, PUBLISHER_MAX_LOANED_SAMPLES};
 use crate::*;
 
 /// The header and every message, in contract order.
-pub fn layouts() -> [Layout; 9] {
+pub fn layouts() -> [Layout; 10] {
     [
         Header::LAYOUT,
         PlantState::LAYOUT,
@@ -21,17 +21,19 @@ pub fn layouts() -> [Layout; 9] {
         TickDone::LAYOUT,
         Status::LAYOUT,
         RunControl::LAYOUT,
+        Operator::LAYOUT,
     ]
 }
 
 /// Every group of constants: a title and its table.
-pub fn constant_groups() -> [(&'static str, &'static [Constant]); 10] {
+pub fn constant_groups() -> [(&'static str, &'static [Constant]); 11] {
     [
         ("Limits and markers", LIMITS),
         ("`PlantState::faults` bits", FAULT_BITS),
         ("`PlantState::mode`", MODES),
         ("`Setpoint::phase`", PHASES),
         ("`Command::input_faults` bits", INPUT_BITS),
+        ("`Command::envelope` bits", ENVELOPE_BITS),
         ("`Status::state`", STATES),
         ("`Status::wait`", WAITS),
         ("`Status::sched_policy`", SCHED_POLICIES),

@@ -271,6 +271,54 @@ wire_struct! { message Command {
         /// Bit set of `INPUT_*` flags: what was wrong with this tick's inputs and what the
         /// controller did about it (0 = inputs plausible).
         input_faults: u32,
+        /// Bit set of `ENVELOPE_*` flags: what the safety envelope did to this command (0 = it
+        /// passed unchanged).
+        envelope: u32,
+        /// Padding, always 0.
+        reserved: u32,
+    }
+} }
+
+wire_consts! { ENVELOPE_BITS:
+    /// Envelope bit: |command| exceeded the machine's `limits.command_max_percent` (or was
+    /// non-finite); clipped (0).
+    pub const ENVELOPE_COMMAND_LIMIT: u32 = 1;
+    /// Envelope bit: the command moved away from 0 faster than `limits.slew_max_percent_per_s`;
+    /// it rises at that rate.
+    pub const ENVELOPE_SLEW: u32 = 2;
+    /// Envelope bit: the command exceeded the ramp-in's limit (it rises from 0 over
+    /// `limits.ramp_in_s` after the run starts and after the enable returns); clipped.
+    pub const ENVELOPE_RAMP: u32 = 4;
+    /// Envelope bit: the command drove a cylinder toward a stroke end inside
+    /// `workspace.stroke_margin_m` (or the pose was unknown); 0.
+    pub const ENVELOPE_STROKE: u32 = 8;
+    /// Envelope bit: the TCP is below `workspace.ground_z_m` and the command would lower it; 0.
+    pub const ENVELOPE_GROUND: u32 = 16;
+    /// Envelope bit: the TCP or the bucket pin is inside the cab's box and the command would
+    /// take it deeper in; 0.
+    pub const ENVELOPE_CAB: u32 = 32;
+    /// Envelope bit: the TCP is beyond `workspace.reach_max_m` and the command would take it
+    /// further out; 0.
+    pub const ENVELOPE_REACH: u32 = 64;
+    /// Envelope bit: the operator's enable is off or its heartbeat stopped; 0.
+    pub const ENVELOPE_DISABLED: u32 = 128;
+    /// Envelope bit: the operator's emergency stop is set (latched for the run); 0.
+    pub const ENVELOPE_ESTOP: u32 = 256;
+}
+
+wire_struct! { message Operator {
+    /// `xcav/operator`: the operator's enable (a dead-man: it must keep coming) and emergency
+    /// stop, published by `xcav operator` at least every `operator.heartbeat_ms`.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+    #[serde(deny_unknown_fields)]
+    fields {
+        /// Common header; `header.seq` counts the heartbeats (a repeated one is no heartbeat).
+        header: Header,
+        /// 1: the operator allows motion; 0: every command is 0.
+        enable: u32,
+        /// 1: emergency stop, every command is 0 for the rest of the run (latched by every
+        /// command publisher).
+        estop: u32,
     }
 } }
 
@@ -572,6 +620,7 @@ pub fn for_message<F: ForMessage>(type_name: &str, f: F) -> Option<F::Output> {
         t if t == TickDone::TYPE_NAME => f.run::<TickDone>(),
         t if t == Status::TYPE_NAME => f.run::<Status>(),
         t if t == RunControl::TYPE_NAME => f.run::<RunControl>(),
+        t if t == Operator::TYPE_NAME => f.run::<Operator>(),
         _ => return None,
     })
 }

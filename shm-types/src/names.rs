@@ -19,6 +19,8 @@ pub const TICK_DONE: &str = "xcav/sys/done";
 pub const STATUS: &str = "xcav/sys/status";
 /// `xcav/sys/control`: [`RunControl`](crate::RunControl), published by the launcher.
 pub const RUN_CONTROL: &str = "xcav/sys/control";
+/// `xcav/operator`: [`Operator`](crate::Operator), the operator's enable and emergency stop.
+pub const OPERATOR: &str = "xcav/operator";
 
 /// Environment of every stack process (CONTRACT.md, "Inputs"): the resolved stack file.
 pub const ENV_STACK: &str = "XCAV_STACK";

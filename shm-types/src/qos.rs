@@ -6,9 +6,9 @@
 //! services the stack created). `CONTRACT.md` lists them, generated from here.
 
 use crate::{
-    command_service, weights_service, Command, Message, PlantState, PlantTruth, RunControl,
-    Setpoint, Status, TickDone, Weights, EVENT_SUFFIX, N_CYLINDERS, PLANT_STATE, PLANT_TRUTH,
-    RUN_CONTROL, SETPOINT, STATUS, TICK_DONE,
+    command_service, weights_service, Command, Message, Operator, PlantState, PlantTruth,
+    RunControl, Setpoint, Status, TickDone, Weights, EVENT_SUFFIX, N_CYLINDERS, OPERATOR,
+    PLANT_STATE, PLANT_TRUTH, RUN_CONTROL, SETPOINT, STATUS, TICK_DONE,
 };
 
 /// The settings of a publish-subscribe service (iceoryx2 `service_builder(..).publish_subscribe()`).
@@ -179,6 +179,13 @@ pub fn services() -> Vec<ServiceSpec> {
             "the launcher",
             "RUN_START once every process is READY",
         ),
+        ServiceSpec::of::<Operator>(
+            OPERATOR,
+            Q::SINGLE,
+            "`xcav operator` (the operator's enable and emergency stop)",
+            "a heartbeat at least every `operator.heartbeat_ms` while it runs; read by every \
+             command publisher",
+        ),
     ]);
     v
 }
@@ -194,7 +201,7 @@ mod tests {
         names.sort();
         names.dedup();
         assert_eq!(names.len(), s.len());
-        assert_eq!(s.len(), 3 + 2 * N_CYLINDERS + 3);
+        assert_eq!(s.len(), 3 + 2 * N_CYLINDERS + 4);
         for x in s.iter().filter(|x| x.name.contains("/ctrl/")) {
             assert_eq!(x.qos.max_publishers, 1, "{}", x.name);
         }

@@ -16,11 +16,13 @@ fn sizes_are_pinned() {
     );
     assert_eq!(size_of::<PlantTruth>(), H + 12 * 8 + 2 * 8 + 8);
     assert_eq!(size_of::<Setpoint>(), H + 18 * 8 + 8 + 8);
-    assert_eq!(size_of::<Command>(), H + 7 * 8 + 8 + 8 + 8 + 8);
+    // … saturated, input_faults | envelope, reserved.
+    assert_eq!(size_of::<Command>(), H + 7 * 8 + 8 + 8 + 8 + 8 + 8);
     assert_eq!(size_of::<Weights>(), H + 3 * 8 + 16 + 512 * 8);
     assert_eq!(size_of::<TickDone>(), H + 32 + 8);
     assert_eq!(size_of::<Status>(), H + 32 + 8 * 4 + 8);
     assert_eq!(size_of::<RunControl>(), H + 8);
+    assert_eq!(size_of::<Operator>(), H + 8);
 }
 
 #[test]

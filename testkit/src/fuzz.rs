@@ -14,7 +14,7 @@
 //!     fn mutated_machine_files(case in fuzz::mutated(seeds.len())) {
 //!         let file = fuzz::TempFile::new("machine.toml");
 //!         let path = file.write(&case.apply(&seeds[case.seed]));
-//!         if let Err(e) = MachineConfig::load(path) {
+//!         if let Err(e) = MachineDescription::load(path) {
 //!             fuzz::check_names_file(&e, path)?;
 //!         }
 //!     }

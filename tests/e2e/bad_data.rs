@@ -28,6 +28,7 @@ feedback_gain = 1000.0
 name = "golden"
 about = "the golden sample"
 file = "{root}/configs/machines/xcav11.toml"
+simulator = "{root}/configs/machines/xcav11.sim.toml"
 tolerance_seed = 1
 mode = "normal"
 

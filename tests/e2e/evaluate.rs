@@ -34,6 +34,7 @@ feedback_gain = 1000.0
 name = "similar"
 about = "power mode"
 file = "{root}/configs/machines/xcav11.toml"
+simulator = "{root}/configs/machines/xcav11.sim.toml"
 tolerance_seed = 7
 mode = "power"
 

@@ -15,7 +15,7 @@ pub struct Drive {
 
 impl Drive {
     /// The plant of `cfg` (normal mode, seed 1) with its APRBS.
-    pub fn new(cfg: &MachineConfig) -> Result<Self, Box<dyn std::error::Error>> {
+    pub fn new(cfg: &SimulatedMachine) -> Result<Self, Box<dyn std::error::Error>> {
         let plant = Plant::new(cfg, Mode::Normal, 1)?;
         let exc = Excitation::new(
             &ExcitationConfig::Aprbs {

@@ -202,8 +202,7 @@ impl Kit {
         Stack::from_toml(&stack.to_toml()?, &label, Path::new("/"))?;
         // What the processes will load, as the launcher checks it (a model trained at another
         // period than --period-ms, say), once instead of in every run.
-        excavator::MachineConfig::load(&stack.plant.machine)
-            .with_context(|| format!("{label}: field `plant.machine`"))?;
+        crate::supervisor::preflight_machine(&stack, Path::new(&label))?;
         if stack.controller.is_some() {
             for c in 0..N_CYLINDERS {
                 xcav_controller::load_model(&stack, Path::new(&label), c)?;

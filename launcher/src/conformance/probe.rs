@@ -178,10 +178,12 @@ mod tests {
         let mut files = 0;
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
-            if path.extension().is_none_or(|e| e != "toml") {
+            // The simulator's parameters hold the dead bands.
+            if !path.to_string_lossy().ends_with(".sim.toml") {
                 continue;
             }
-            let m = excavator::MachineConfig::load(&path).unwrap();
+            let text = std::fs::read_to_string(&path).unwrap();
+            let m = excavator::SimulatorParams::from_toml_str(&text, "").unwrap();
             files += 1;
             for mode in [&m.modes.normal, &m.modes.power] {
                 let db = mode

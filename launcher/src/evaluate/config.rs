@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use excavator::{LoadSegment, MachineConfig, Mode, PlantParams, TaskConfig};
+use excavator::{LoadSegment, Mode, PlantParams, SimulatedMachine, TaskConfig};
 use serde::Deserialize;
 
 /// `configs/evaluate.toml`.
@@ -27,7 +27,8 @@ pub struct EvaluateConfig {
     pub bad_data: Vec<BadDataSpec>,
 }
 
-/// A machine: a machine file, one unit's tolerance draw and a mode.
+/// A machine: its description and the simulator's parameters, one unit's tolerance draw and a
+/// mode.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MachineSpec {
@@ -35,8 +36,10 @@ pub struct MachineSpec {
     pub name: String,
     /// One line on what it is.
     pub about: String,
-    /// Machine file.
+    /// Machine description.
     pub file: PathBuf,
+    /// The simulator's parameters of that machine.
+    pub simulator: PathBuf,
     /// Seed of the unit's production tolerances.
     pub tolerance_seed: u64,
     /// Hydraulic mode.
@@ -123,6 +126,7 @@ impl EvaluateConfig {
         abs(&mut cfg.stack);
         for m in &mut cfg.machine {
             abs(&mut m.file);
+            abs(&mut m.simulator);
         }
         cfg.check(&name)?;
         Ok((cfg, name))
@@ -146,8 +150,8 @@ impl EvaluateConfig {
                     m.name
                 );
             }
-            MachineConfig::load(&m.file)
-                .with_context(|| format!("{name}: machine[{i}].file {}", m.file.display()))?;
+            m.machine()
+                .with_context(|| format!("{name}: machine[{i}] (file, simulator)"))?;
         }
         for (i, b) in self.bad_data.iter().enumerate() {
             excavator::load::validate(&b.load)
@@ -193,9 +197,14 @@ impl EvaluateConfig {
 }
 
 impl MachineSpec {
+    /// The simulated machine: its description and the simulator's parameters.
+    pub fn machine(&self) -> Result<SimulatedMachine> {
+        Ok(SimulatedMachine::load(&self.file, &self.simulator)?)
+    }
+
     /// The unit's drawn parameters (dead bands, flows, payload), for the machines table.
     pub fn params(&self) -> Result<PlantParams> {
-        let cfg = MachineConfig::load(&self.file)?;
+        let cfg = self.machine()?;
         Ok(PlantParams::new(&cfg, self.mode, self.tolerance_seed, true))
     }
 }
@@ -217,9 +226,11 @@ mod tests {
             .load()
             .expect("collect stack");
         let golden = &cfg.machine[0];
-        assert_eq!(golden.tolerance_seed, collect.plant.tolerance_seed);
-        assert_eq!(golden.mode, collect.plant.mode);
+        let sim = collect.simulator().expect("collect runs the simulator");
+        assert_eq!(golden.tolerance_seed, sim.tolerance_seed);
+        assert_eq!(golden.mode, sim.mode);
         assert_eq!(golden.file, collect.plant.machine);
+        assert_eq!(golden.simulator, sim.parameters);
         assert!(cfg.machines(&["nope".into()]).is_err());
     }
 

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
-use excavator::{FeaturePipeline, MachineConfig, Plant};
+use excavator::{FeaturePipeline, Plant};
 use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_plot::{render_panels_png, render_png, Chart, Series, Style};
 
@@ -203,7 +203,7 @@ fn boom_inverse(e: &Evaluation) -> Result<Chart> {
 /// command [%]) points within the plotted speed range `lo..=hi` [m/s]. Inside the dead band it
 /// is a vertical line at 0.
 fn true_inverse(e: &Evaluation, c: usize, lo: f64, hi: f64) -> Result<Vec<(f64, f64)>> {
-    let machine = MachineConfig::load(&e.spec.file)?;
+    let machine = e.spec.machine()?;
     let plant = Plant::with_seeds(&machine, e.spec.mode, e.spec.tolerance_seed, 0, true)?;
     let truths = &e.learning_run.recording().truths;
     let pose: [f64; N_CYLINDERS] =

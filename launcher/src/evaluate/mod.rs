@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
-use excavator::{Kinematics, MachineConfig, Trajectory};
+use excavator::{Kinematics, Trajectory};
 use lomonet::Lmn;
 use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_stack::{Clock, Stack};
@@ -325,9 +325,13 @@ fn run_scenario(
     let source = cfg.stack.display().to_string();
     let (mut stack, _) = load(Some(&cfg.stack), EmbeddedStack::Leveling, &opts)?;
     stack.run.clock = Clock::Lockstep;
+    stack.plant.kind = xcav_stack::PlantKind::Simulator;
     stack.plant.machine = m.file.clone();
-    stack.plant.tolerance_seed = m.tolerance_seed;
-    stack.plant.mode = m.mode;
+    stack.plant.simulator = Some(xcav_stack::SimulatorSection {
+        parameters: m.simulator.clone(),
+        tolerance_seed: m.tolerance_seed,
+        mode: m.mode,
+    });
     stack.learner.enabled = sc.learning;
     // Every scenario starts from the given weights, not from a calibration.
     stack.learner.resume = false;
@@ -384,7 +388,7 @@ fn run_scenario(
 
 /// Length of the whole plan from the plant's initial pose [s].
 fn plan_duration(stack: &Stack, task: &excavator::TaskConfig) -> Result<f64> {
-    let machine = MachineConfig::load(&stack.plant.machine)?;
+    let machine = stack.machine()?;
     let kin = Kinematics::new(&machine);
     let start = stack.plant.initial.unwrap_or_else(|| {
         [0, 1, 2].map(|i| {

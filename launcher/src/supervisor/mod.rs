@@ -164,12 +164,22 @@ pub(crate) fn load(
 
 /// Checks everything the processes will load, before any of them starts (also `xcav check`).
 pub(crate) fn preflight(stack: &Stack, file: &Path) -> Result<()> {
-    excavator::MachineConfig::load(&stack.plant.machine)
-        .with_context(|| format!("{}: field `plant.machine`", file.display()))?;
+    preflight_machine(stack, file)?;
     if stack.controller.is_some() {
         for c in 0..shm_types::N_CYLINDERS {
             xcav_controller::load_model(stack, file, c)?;
         }
+    }
+    Ok(())
+}
+
+/// Checks the machine description the stack names and, for a simulated plant, the simulator's
+/// parameters with it.
+pub(crate) fn preflight_machine(stack: &Stack, file: &Path) -> Result<()> {
+    let name = file.display().to_string();
+    stack.machine().with_context(|| name.clone())?;
+    if stack.plant.kind == xcav_stack::PlantKind::Simulator {
+        stack.simulated_machine().with_context(|| name.clone())?;
     }
     Ok(())
 }

@@ -437,6 +437,8 @@ impl CylinderController {
             setpoint_tick: sp.map_or(TICK_NONE, |sp| sp.header.tick),
             saturated: u32::from(raw.abs() > 100.0 || !raw.is_finite()),
             input_faults,
+            // The safety envelope is applied after the step (`service.rs`).
+            ..Command::default()
         }
     }
 

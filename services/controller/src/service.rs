@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use lomonet::Lmn;
 use shm_types::*;
+use xcav_envelope::Envelope;
 use xcav_runtime::{
     CommonArgs, Domain, Executor, Publisher, ServiceQos, Subscriber, Task, TaskError, TickInfo,
 };
@@ -60,8 +61,9 @@ pub fn load_model(
         .get(cylinder)
         .context("cylinder index out of range")?;
     let name = cylinder_name(cylinder);
-    let machine = excavator::MachineConfig::load(&stack.plant.machine)
-        .with_context(|| format!("{}: field `plant.machine`", stack_file.display()))?;
+    let machine = stack
+        .machine()
+        .with_context(|| stack_file.display().to_string())?;
     let limits = InputLimits {
         ranges: excavator::SensorRanges::of(&machine),
         hold_ticks: stack.plant.stale_ticks,
@@ -91,14 +93,19 @@ pub fn load_model(
     })
 }
 
-/// The controller's tick: weights and setpoint between ticks, then the command.
+/// The controller's tick: weights and setpoint between ticks, then the command, inside the
+/// safety envelope.
 struct ControllerTask {
     ctrl: CylinderController,
+    cylinder: usize,
+    envelope: Envelope,
     setpoints: Subscriber<Setpoint>,
     weights: Subscriber<Weights>,
+    operator: Subscriber<Operator>,
     out: Publisher<Command>,
     setpoint: Option<Setpoint>,
     warned: bool,
+    warned_envelope: bool,
 }
 
 impl ControllerTask {
@@ -132,6 +139,24 @@ impl Task for ControllerTask {
     fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
         self.take_inputs(st.header.tick)?;
         let mut cmd = self.ctrl.step(st, self.setpoint.as_ref());
+        let now = xcav_runtime::clock::now_ns();
+        if let Some(op) = self.operator.latest()? {
+            self.envelope.offer_operator(&op, now);
+        }
+        let (u, flags) = self.envelope.apply(self.cylinder, st.s, cmd.u, now);
+        if flags != 0 {
+            cmd.u = u;
+            cmd.envelope = flags;
+            if !self.warned_envelope {
+                // Once: every command carries its flags, and the stop message the counts.
+                self.warned_envelope = true;
+                tracing::warn!(
+                    tick = st.header.tick,
+                    flags,
+                    "the safety envelope changed a command"
+                );
+            }
+        }
         if cmd.input_faults != 0 && !self.warned {
             // Once: the counts are in every command's flags and in the stop message.
             self.warned = true;
@@ -154,6 +179,14 @@ pub fn run(args: ControllerArgs) -> Result<()> {
     let stack = Stack::load(&args.common.stack)?;
     let ctrl = load_model(&stack, &args.common.stack, c)?;
     let settings = stack.task_settings(args.common.process.as_deref(), args.common.lockstep)?;
+    let machine = stack
+        .machine()
+        .with_context(|| args.common.stack.display().to_string())?;
+    let envelope = Envelope::new(
+        &machine,
+        stack.period_s(),
+        stack.operator.as_ref().map(|o| o.timeout_s()),
+    );
 
     let domain = Domain::new(&args.common.domain)?;
     let role = format!("ctrl-{}", cylinder_name(c));
@@ -163,14 +196,18 @@ pub fn run(args: ControllerArgs) -> Result<()> {
     let mut task = ControllerTask {
         setpoints: rt.polled_subscriber::<Setpoint>(SETPOINT, ServiceQos::SINGLE, 8)?,
         weights: rt.polled_subscriber::<Weights>(&weights_service(c), ServiceQos::SINGLE, 4)?,
+        operator: rt.polled_subscriber::<Operator>(OPERATOR, ServiceQos::SINGLE, 4)?,
         out: rt
             .publisher::<Command>(&command_service(c), ServiceQos::SINGLE)
             .with_context(|| {
                 format!("is another controller for `{}` running?", cylinder_name(c))
             })?,
         ctrl,
+        cylinder: c,
+        envelope,
         setpoint: None,
         warned: false,
+        warned_envelope: false,
     };
     exec.run(states, &mut task)?;
     let f = task.ctrl.input_faults();
@@ -182,6 +219,7 @@ pub fn run(args: ControllerArgs) -> Result<()> {
         refused_setpoints = f.setpoints,
         ticks_backwards = f.tick_backwards,
         tick_gaps = f.tick_gaps,
+        envelope = %task.envelope.summary(),
         "controller stopped"
     );
     Ok(())

@@ -32,7 +32,7 @@ fn model() -> Lmn {
 
 fn controller(kp: f64, settings: LoopSettings) -> CylinderController {
     let limits = InputLimits {
-        ranges: excavator::SensorRanges::of(&excavator::MachineConfig::default_machine()),
+        ranges: excavator::SensorRanges::of(&excavator::MachineDescription::default_machine()),
         hold_ticks: 5,
     };
     CylinderController::new(0, model(), kp, PERIOD, limits)

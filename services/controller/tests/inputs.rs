@@ -33,7 +33,7 @@ fn model() -> lomonet::Lmn {
 
 fn controller() -> CylinderController {
     let limits = InputLimits {
-        ranges: excavator::SensorRanges::of(&excavator::MachineConfig::default_machine()),
+        ranges: excavator::SensorRanges::of(&excavator::MachineDescription::default_machine()),
         hold_ticks: HOLD,
     };
     CylinderController::new(0, model(), 50.0, PERIOD, limits).expect("controller")

@@ -38,7 +38,7 @@ const PERIOD: f64 = 0.01;
 
 fn limits() -> InputLimits {
     InputLimits {
-        ranges: excavator::SensorRanges::of(&excavator::MachineConfig::default_machine()),
+        ranges: excavator::SensorRanges::of(&excavator::MachineDescription::default_machine()),
         hold_ticks: 5,
     }
 }

@@ -1,13 +1,16 @@
 //! `xcav exciter`: plays the stack's excitation programme on the three command topics, in place
-//! of the controllers, with the workspace guard keeping the cylinders off their end stops.
+//! of the controllers, with the workspace guard keeping the cylinders off their end stops and
+//! the safety envelope (its workspace shrunk by the guard margin, so the exciter stays inside
+//! it) on every command.
 
 #![warn(missing_docs)]
 
 use anyhow::{Context, Result};
-use excavator::{Excitation, Kinematics, MachineConfig, WorkspaceGuard};
+use excavator::{Excitation, Kinematics, WorkspaceGuard};
 use shm_types::*;
+use xcav_envelope::Envelope;
 use xcav_runtime::{
-    CommonArgs, Domain, Executor, Publisher, ServiceQos, Task, TaskError, TickInfo,
+    CommonArgs, Domain, Executor, Publisher, ServiceQos, Subscriber, Task, TaskError, TickInfo,
 };
 use xcav_stack::Stack;
 
@@ -27,8 +30,7 @@ pub fn run(args: ExciterArgs) -> Result<()> {
         .exciter
         .clone()
         .with_context(|| format!("{file}: the stack has no [exciter] section"))?;
-    let machine = MachineConfig::load(&stack.plant.machine)
-        .with_context(|| format!("loading machine file {}", stack.plant.machine.display()))?;
+    let machine = stack.machine().with_context(|| file.clone())?;
     let kin = Kinematics::new(&machine);
     let period = stack.period_s();
     let mut segments = Vec::with_capacity(section.segments.len());
@@ -44,6 +46,12 @@ pub fn run(args: ExciterArgs) -> Result<()> {
         segments.push((end, end - seg.duration_s, exc));
     }
     let guard = WorkspaceGuard::new(&kin, section.guard_margin_m);
+    let envelope = Envelope::new(
+        &machine,
+        period,
+        stack.operator.as_ref().map(|o| o.timeout_s()),
+    )
+    .with_margin(section.guard_margin_m);
 
     let settings = stack.task_settings(args.common.process.as_deref(), args.common.lockstep)?;
     let domain = Domain::new(&args.common.domain)?;
@@ -61,9 +69,15 @@ pub fn run(args: ExciterArgs) -> Result<()> {
         period,
         segments,
         guard,
+        envelope,
+        operator: rt.polled_subscriber::<Operator>(OPERATOR, ServiceQos::SINGLE, 4)?,
         outs,
     };
     exec.run(states, &mut task)?;
+    tracing::info!(
+        envelope = %task.envelope.summary(),
+        "exciter stopped"
+    );
     Ok(())
 }
 
@@ -73,6 +87,8 @@ struct ExciterTask {
     /// (end [s], start [s], signal) per segment.
     segments: Vec<(f64, f64, Excitation)>,
     guard: WorkspaceGuard,
+    envelope: Envelope,
+    operator: Subscriber<Operator>,
     outs: Vec<Publisher<Command>>,
 }
 
@@ -86,14 +102,21 @@ impl Task for ExciterTask {
             None => [0.0; N_CYLINDERS],
         };
         let u = self.guard.filter(st.s, raw);
+        let now = xcav_runtime::clock::now_ns();
+        if let Some(op) = self.operator.latest()? {
+            self.envelope.offer_operator(&op, now);
+        }
         for (c, out) in self.outs.iter_mut().enumerate() {
+            let (applied, envelope) = self.envelope.apply(c, st.s, u[c], now);
             out.publish(Command {
                 header: at.header(),
-                u: u[c],
+                // The guard's command unless the envelope changed it (then flagged).
+                u: if envelope != 0 { applied } else { u[c] },
                 u_ff: raw[c],
                 u_fb: u[c] - raw[c],
                 cylinder: c as u32,
                 setpoint_tick: TICK_NONE,
+                envelope,
                 ..Command::default()
             })?;
         }

@@ -205,5 +205,5 @@ fn after_a_stroke_end_stall_the_published_model_is_no_worse_than_golden() {
 }
 
 fn ranges() -> excavator::SensorRanges {
-    excavator::SensorRanges::of(&excavator::MachineConfig::default_machine())
+    excavator::SensorRanges::of(&excavator::MachineDescription::default_machine())
 }

@@ -112,5 +112,5 @@ fn a_model_without_its_feature_pipeline_is_refused_naming_the_key() {
 }
 
 fn ranges() -> excavator::SensorRanges {
-    excavator::SensorRanges::of(&excavator::MachineConfig::default_machine())
+    excavator::SensorRanges::of(&excavator::MachineDescription::default_machine())
 }

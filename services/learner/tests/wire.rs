@@ -9,7 +9,7 @@ use proptest::prelude::*;
 use xcav_learner::{CylinderLearner, Gate};
 
 fn learner() -> CylinderLearner {
-    let ranges = excavator::SensorRanges::of(&excavator::MachineConfig::default_machine());
+    let ranges = excavator::SensorRanges::of(&excavator::MachineDescription::default_machine());
     CylinderLearner::new(
         1,
         common::sweep_model(),
@@ -148,7 +148,7 @@ fn a_model_with_more_parameters_than_the_wire_carries_is_refused() {
         dp_sys_lowpass_hz: 1.0,
     }
     .stamp(&mut m);
-    let ranges = excavator::SensorRanges::of(&excavator::MachineConfig::default_machine());
+    let ranges = excavator::SensorRanges::of(&excavator::MachineDescription::default_machine());
     let e = match CylinderLearner::new(1, m, RlsConfig::default(), 0.01, ranges, true, false) {
         Ok(_) => panic!("a five-parameter model was taken"),
         Err(e) => e.to_string(),

@@ -8,8 +8,9 @@
 #![warn(missing_docs)]
 
 use anyhow::{Context, Result};
-use excavator::{Kinematics, MachineConfig, Phase, Reference, Trajectory};
+use excavator::{Kinematics, Phase, Reference, Trajectory};
 use shm_types::*;
+use xcav_envelope::{Violation, WorkspaceCheck};
 use xcav_runtime::{
     CommonArgs, Domain, Executor, Publisher, ServiceQos, Task, TaskError, TickInfo,
 };
@@ -62,6 +63,38 @@ pub fn next_reference(k: u64, k0: u64, period_s: f64) -> (u64, f64) {
     (next, next.saturating_sub(k0) as f64 * period_s)
 }
 
+/// Where a plan leaves the machine's workspace.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("the plan leaves the workspace at t = {t:.2} s ({phase:?}): {violation}")]
+pub struct PlanOutside {
+    /// Plan time [s].
+    pub t: f64,
+    /// The plan's phase there (the approach from the measured pose, or the task).
+    pub phase: Phase,
+    /// What it violates.
+    pub violation: Violation,
+}
+
+/// Checks every `period_s` of the plan, approach and task, against the workspace (strokes with
+/// their margin, ground, cab, reach): a plan that leaves it is refused before it starts.
+pub fn check_plan(
+    traj: &Trajectory,
+    ws: &WorkspaceCheck,
+    period_s: f64,
+) -> Result<(), PlanOutside> {
+    let n = (traj.duration() / period_s).ceil() as u64;
+    for k in 0..=n {
+        let t = (k as f64 * period_s).min(traj.duration());
+        let r = traj.sample(t);
+        ws.check_pose(r.s).map_err(|violation| PlanOutside {
+            t,
+            phase: r.phase,
+            violation,
+        })?;
+    }
+    Ok(())
+}
+
 /// The pose to plan from: the measured lengths, when every one is finite and inside its
 /// stroke (a plan from a bad reading would be wrong for the whole run).
 pub fn plannable(kin: &Kinematics, s: [f64; N_CYLINDERS]) -> bool {
@@ -72,6 +105,7 @@ pub fn plannable(kin: &Kinematics, s: [f64; N_CYLINDERS]) -> bool {
 struct PlannerTask {
     section: PlannerSection,
     kin: Kinematics,
+    workspace: WorkspaceCheck,
     period_s: f64,
     stack_file: std::path::PathBuf,
     out: Publisher<Setpoint>,
@@ -100,6 +134,13 @@ impl Task for PlannerTask {
                 Trajectory::plan(&self.section.task, &self.kin, st.s).with_context(|| {
                     format!("{}: planning [planner.task]", self.stack_file.display())
                 })?;
+            check_plan(&traj, &self.workspace, self.period_s).with_context(|| {
+                format!(
+                    "{}: [planner.task] from the measured pose {:?} m (plant.machine's [workspace])",
+                    self.stack_file.display(),
+                    st.s
+                )
+            })?;
             tracing::info!(
                 duration_s = traj.duration(),
                 "trajectory planned from the measured pose"
@@ -128,8 +169,9 @@ pub fn run(args: PlannerArgs) -> Result<()> {
             args.common.stack.display()
         )
     })?;
-    let machine = MachineConfig::load(&stack.plant.machine)
-        .with_context(|| format!("loading machine file {}", stack.plant.machine.display()))?;
+    let machine = stack
+        .machine()
+        .with_context(|| args.common.stack.display().to_string())?;
     let settings = stack.task_settings(args.common.process.as_deref(), args.common.lockstep)?;
 
     let domain = Domain::new(&args.common.domain)?;
@@ -138,6 +180,7 @@ pub fn run(args: PlannerArgs) -> Result<()> {
     let states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 8)?;
     let mut task = PlannerTask {
         kin: Kinematics::new(&machine),
+        workspace: WorkspaceCheck::new(&machine),
         period_s: stack.period_s(),
         stack_file: args.common.stack.clone(),
         out: rt.publisher::<Setpoint>(SETPOINT, ServiceQos::SINGLE)?,
@@ -166,7 +209,7 @@ mod tests {
 
     #[test]
     fn only_a_pose_inside_the_strokes_is_planned_from() {
-        let m = MachineConfig::default_machine();
+        let m = excavator::MachineDescription::default_machine();
         let kin = Kinematics::new(&m);
         let mid: [f64; 3] = std::array::from_fn(|i| {
             let (lo, hi) = kin.stroke(i);
@@ -177,9 +220,88 @@ mod tests {
         assert!(!plannable(&kin, [mid[0], 99.0, mid[2]]));
     }
 
+    /// The default leveling task with the workspace of a machine on the ground.
+    fn tight() -> excavator::MachineDescription {
+        let mut m = excavator::MachineDescription::default_machine();
+        m.workspace.ground_z_m = -1.9;
+        m.workspace.cab_x_m = [-3.0, 1.0];
+        m.workspace.cab_z_m = [-1.2, 2.5];
+        m
+    }
+
+    fn plan(
+        m: &excavator::MachineDescription,
+        task: &excavator::TaskConfig,
+        from: excavator::Pose,
+    ) -> Trajectory {
+        let kin = Kinematics::new(m);
+        Trajectory::plan(task, &kin, kin.inverse(from).unwrap()).expect("plans")
+    }
+
+    #[test]
+    fn a_plan_inside_the_workspace_passes() {
+        let m = tight();
+        let traj = plan(
+            &m,
+            &excavator::TaskConfig::default_leveling(),
+            excavator::Pose::new(5.5, -0.5, -0.6),
+        );
+        assert_eq!(check_plan(&traj, &WorkspaceCheck::new(&m), 0.01), Ok(()));
+    }
+
+    #[test]
+    fn a_setpoint_below_the_ground_plane_is_refused() {
+        let m = tight();
+        let mut task = excavator::TaskConfig::default_leveling();
+        // Level 10 cm below the ground plane.
+        let excavator::TaskConfig::Leveling { ref mut z, .. } = task else {
+            panic!("the default task levels")
+        };
+        *z = -2.0;
+        let traj = plan(&m, &task, excavator::Pose::new(5.5, -0.5, -0.6));
+        let e = check_plan(&traj, &WorkspaceCheck::new(&m), 0.01).unwrap_err();
+        assert!(matches!(e.violation, Violation::Ground { .. }), "{e}");
+        assert!(e.to_string().contains("workspace.ground_z_m"), "{e}");
+        // The approach from a pose below the ground is refused too, at its first instant.
+        let traj = plan(
+            &m,
+            &excavator::TaskConfig::default_leveling(),
+            excavator::Pose::new(5.5, -2.3, -0.6),
+        );
+        let e = check_plan(&traj, &WorkspaceCheck::new(&m), 0.01).unwrap_err();
+        assert_eq!((e.t, e.phase), (0.0, Phase::Approach), "{e}");
+    }
+
+    #[test]
+    fn a_plan_through_the_cab_is_refused() {
+        let mut m = tight();
+        let kin = Kinematics::new(&m);
+        // Start folded in (boom high, arm in): the approach to the task sweeps the bucket out.
+        // A cab box around the TCP's path a third into the approach (not at its start) is
+        // crossed by it.
+        let end = |i: usize, f: f64| {
+            let (lo, hi) = kin.stroke(i);
+            lo + f * (hi - lo)
+        };
+        let from = [end(0, 0.8), end(1, 0.9), end(2, 0.5)];
+        let traj = Trajectory::plan(&excavator::TaskConfig::default_leveling(), &kin, from)
+            .expect("plans");
+        assert_eq!(check_plan(&traj, &WorkspaceCheck::new(&m), 0.01), Ok(()));
+        let approach_end = traj.tracking_windows().next().expect("a stroke").0;
+        let start = traj.sample(0.0).tcp;
+        let later = traj.sample(approach_end / 3.0).tcp;
+        assert!((later.x - start.x).hypot(later.z - start.z) > 0.3, "the approach moves");
+        m.workspace.cab_x_m = [later.x - 0.05, later.x + 0.05];
+        m.workspace.cab_z_m = [later.z - 0.05, later.z + 0.05];
+        let e = check_plan(&traj, &WorkspaceCheck::new(&m), 0.01).unwrap_err();
+        assert!(matches!(e.violation, Violation::Cab { point: "TCP", .. }), "{e}");
+        assert_eq!(e.phase, Phase::Approach);
+        assert!(e.t > 0.0 && e.t < approach_end, "{e}");
+    }
+
     #[test]
     fn setpoints_stay_finite_at_any_time() {
-        let m = MachineConfig::default_machine();
+        let m = excavator::MachineDescription::default_machine();
         let kin = Kinematics::new(&m);
         let start = kin.inverse(excavator::Pose::new(5.5, -0.5, -0.6)).unwrap();
         let traj = Trajectory::plan(&excavator::TaskConfig::default_leveling(), &kin, start)

@@ -1,7 +1,7 @@
 //! The plant process: the model behind the runtime's plant loop.
 
 use anyhow::{bail, Context, Result};
-use excavator::{Kinematics, LoadSegment, MachineConfig, Mode, Plant};
+use excavator::{Kinematics, LoadSegment, Mode, Plant};
 use shm_types::*;
 use xcav_runtime::{
     CommonArgs, Domain, PlantRunner, PlantTask, PlantTick, Publisher, ServiceQos, TaskError,
@@ -93,17 +93,12 @@ fn inject(state: &mut PlantState, f: &SensorFault) {
 /// Runs the simulated plant for the stack's duration (or until SIGINT/SIGTERM).
 pub fn run(args: PlantArgs) -> Result<()> {
     let stack = Stack::load(&args.common.stack)?;
-    let machine = MachineConfig::load(&stack.plant.machine)
-        .with_context(|| format!("loading machine file {}", stack.plant.machine.display()))?;
-    let mut plant = Plant::with_seeds(
-        &machine,
-        stack.plant.mode,
-        stack.plant.tolerance_seed,
-        stack.run.seed,
-        true,
-    )
-    .context("building the plant model")?;
-    let kin = Kinematics::new(&machine);
+    let file = args.common.stack.display().to_string();
+    let machine = stack.simulated_machine().with_context(|| file.clone())?;
+    let sim = stack.simulator().with_context(|| file.clone())?;
+    let mut plant = Plant::with_seeds(&machine, sim.mode, sim.tolerance_seed, stack.run.seed, true)
+        .context("building the plant model")?;
+    let kin = Kinematics::new(&machine.description);
     let initial = stack.plant.initial.unwrap_or_else(|| {
         let mid = |i| {
             let (lo, hi) = kin.stroke(i);
@@ -112,7 +107,7 @@ pub fn run(args: PlantArgs) -> Result<()> {
         [mid(0), mid(1), mid(2)]
     });
     plant.set_initial_lengths(initial);
-    let mode = match stack.plant.mode {
+    let mode = match sim.mode {
         Mode::Normal => MODE_NORMAL,
         Mode::Power => MODE_POWER,
     };

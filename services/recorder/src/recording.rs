@@ -57,6 +57,8 @@ pub struct Recording {
     pub statuses: Vec<Status>,
     /// `xcav/sys/control`: the launcher's run start and stop.
     pub controls: Vec<RunControl>,
+    /// `xcav/operator`: the operator's enable heartbeats and emergency stop.
+    pub operators: Vec<Operator>,
     /// Number of messages per topic.
     pub counts: BTreeMap<String, usize>,
     /// Samples the recorder lost per topic (from the `xcav.drops` metadata); `None` when the
@@ -184,6 +186,9 @@ impl Recording {
                 RUN_CONTROL => rec
                     .controls
                     .push(serde_json::from_slice(data).map_err(de_err)?),
+                OPERATOR => rec
+                    .operators
+                    .push(serde_json::from_slice(data).map_err(de_err)?),
                 t => {
                     for c in 0..N_CYLINDERS {
                         if t == command_service(c) {
@@ -273,6 +278,7 @@ impl Recording {
             acks: keep(&self.acks, &ticks),
             statuses: self.statuses.clone(),
             controls: self.controls.clone(),
+            operators: self.operators.clone(),
             counts: self.counts.clone(),
             drops: self.drops.clone(),
             truncated: self.truncated.clone(),

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-pub use excavator::{ExcitationConfig, Mode, TaskConfig};
+pub use excavator::{ExcitationConfig, MachineDescription, Mode, SimulatedMachine, TaskConfig};
 pub use lomonet::RlsConfig;
 pub use xcav_runtime::{PlantSettings, RealtimeSettings, SchedPolicy, TaskSettings, WaitStrategy};
 
@@ -50,6 +50,14 @@ pub enum StackError {
         field: String,
         /// What is wrong.
         reason: String,
+    },
+    /// The machine description or the simulator's parameters the stack names did not load.
+    #[error("field `{field}`: {source}")]
+    Machine {
+        /// The stack's key that names the file.
+        field: &'static str,
+        /// Why the file did not load (names the file and the key in it).
+        source: excavator::MachineError,
     },
     /// The stack could not be written back as TOML (for the children of a launcher).
     #[error("writing the stack as TOML: {message}")]
@@ -121,32 +129,42 @@ fn default_barrier_timeout() -> f64 {
     10.0
 }
 
+/// Which kind of plant a stack runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlantKind {
+    /// The simulated machine (`xcav plant-sim`): reads `[plant.simulator]`.
+    Simulator,
+    /// A process outside the project that keeps the plant's duties of the wire contract: a real
+    /// machine, a HIL bench or another simulator. Only the machine description is read.
+    External,
+}
+
 /// `[plant]`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantSection {
-    /// Machine file (relative to the stack file).
+    /// Simulated or external.
+    pub kind: PlantKind,
+    /// Machine description (relative to the stack file): geometry, strokes, sensor ranges,
+    /// workspace and command limits, read by every process.
     pub machine: PathBuf,
-    /// Which unit of that machine type: its production tolerances (flow gains, dead bands,
-    /// spool time constants, payload) are drawn from this seed. A machine is the file plus this
-    /// draw, so the golden sample and a similar machine are named explicitly; the run's
-    /// `seed` only drives the sensor noise.
-    pub tolerance_seed: u64,
-    /// Hydraulic mode.
-    pub mode: Mode,
-    /// Initial cylinder lengths [m]; default: mid-stroke.
-    #[serde(default)]
-    pub initial: Option<[f64; 3]>,
+    /// The simulator's settings; required for `kind = "simulator"`, refused otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub simulator: Option<SimulatorSection>,
     /// A cylinder whose newest command is older than this many ticks gets the safe command 0.
     #[serde(default = "default_stale_ticks")]
     pub stale_ticks: u64,
-    /// External loads scheduled on the simulated machine (`[[plant.load]]`: digging soil, a
-    /// stall, a payload change); none by default. A hardware plant ignores them.
+    /// Simulator only: initial cylinder lengths [m]; default: mid-stroke.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial: Option<[f64; 3]>,
+    /// Simulator only: external loads scheduled on the simulated machine (`[[plant.load]]`:
+    /// digging soil, a stall, a payload change); none by default.
     #[serde(default, rename = "load", skip_serializing_if = "Vec::is_empty")]
     pub loads: Vec<excavator::LoadSegment>,
-    /// Sensor faults the simulator injects into its published states (`[[plant.sensor_fault]]`),
-    /// to test what the stack does with bad readings; none by default. A hardware plant
-    /// ignores them.
+    /// Simulator only: sensor faults the simulator injects into its published states
+    /// (`[[plant.sensor_fault]]`), to test what the stack does with bad readings; none by
+    /// default.
     #[serde(
         default,
         rename = "sensor_fault",
@@ -157,6 +175,22 @@ pub struct PlantSection {
     /// Without this, the launcher refuses a stack that leaves a cylinder without a commander.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub uncommanded: Vec<String>,
+}
+
+/// `[plant.simulator]`: what only the simulated plant reads.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulatorSection {
+    /// The simulator's parameters of the machine (relative to the stack file): masses,
+    /// cylinders, hydraulics, modes, noise, tolerances.
+    pub parameters: PathBuf,
+    /// Which unit of that machine type: its production tolerances (flow gains, dead bands,
+    /// spool time constants, payload) are drawn from this seed. A machine is the files plus this
+    /// draw, so the golden sample and a similar machine are named explicitly; the run's
+    /// `seed` only drives the sensor noise.
+    pub tolerance_seed: u64,
+    /// Hydraulic mode.
+    pub mode: Mode,
 }
 
 fn default_stale_ticks() -> u64 {
@@ -357,6 +391,33 @@ fn default_guard_margin() -> f64 {
     0.05
 }
 
+/// `[operator]`: the operator's enable, a dead-man every command publisher obeys, and the
+/// emergency stop (`xcav operator`). Required for an external plant.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorSection {
+    /// Commands go to 0 this long after the newest enable heartbeat [ms].
+    #[serde(default = "default_operator_timeout")]
+    pub timeout_ms: f64,
+    /// How often `xcav operator enable` sends its heartbeat [ms]; below `timeout_ms`.
+    #[serde(default = "default_heartbeat")]
+    pub heartbeat_ms: f64,
+}
+
+fn default_operator_timeout() -> f64 {
+    250.0
+}
+fn default_heartbeat() -> f64 {
+    50.0
+}
+
+impl OperatorSection {
+    /// The dead-man's timeout [s].
+    pub fn timeout_s(&self) -> f64 {
+        self.timeout_ms / 1000.0
+    }
+}
+
 /// Role of a process in the stack.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -436,6 +497,9 @@ pub struct Stack {
     /// `[exciter]`.
     #[serde(default)]
     pub exciter: Option<ExciterSection>,
+    /// `[operator]`; none: no enable required (a simulator stack only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub operator: Option<OperatorSection>,
     /// `[record]`.
     #[serde(default)]
     pub record: RecordSection,
@@ -516,6 +580,9 @@ impl Stack {
             }
         };
         abs(&inputs, &mut self.plant.machine);
+        if let Some(sim) = self.plant.simulator.as_mut() {
+            abs(&inputs, &mut sim.parameters);
+        }
         if let Some(c) = self.controller.as_mut() {
             for i in 0..3 {
                 if let Some(p) = c.models.get_mut(i) {
@@ -565,6 +632,27 @@ impl Stack {
                 return Err(bad(
                     f,
                     format!("must be in (0, {MAX_TIMEOUT_S}] s (a day), got {v}"),
+                ));
+            }
+        }
+        self.check_plant_kind(file)?;
+        if let Some(o) = &self.operator {
+            if !(o.timeout_ms.is_finite() && o.timeout_ms >= 10.0 && o.timeout_ms <= 10_000.0) {
+                return Err(bad(
+                    "operator.timeout_ms",
+                    format!("must be in [10, 10000] ms, got {}", o.timeout_ms),
+                ));
+            }
+            if !(o.heartbeat_ms.is_finite()
+                && o.heartbeat_ms >= 1.0
+                && o.heartbeat_ms < o.timeout_ms)
+            {
+                return Err(bad(
+                    "operator.heartbeat_ms",
+                    format!(
+                        "must be ≥ 1 ms and below operator.timeout_ms ({}), got {}",
+                        o.timeout_ms, o.heartbeat_ms
+                    ),
                 ));
             }
         }
@@ -726,6 +814,93 @@ impl Stack {
         Ok(())
     }
 
+    /// A simulated plant needs `[plant.simulator]`; an external one must name no simulator key
+    /// (it would be silently ignored).
+    fn check_plant_kind(&self, file: &str) -> Result<(), StackError> {
+        let bad = |field: &str, reason: &str| StackError::Invalid {
+            file: file.into(),
+            field: field.into(),
+            reason: reason.into(),
+        };
+        let p = &self.plant;
+        match p.kind {
+            PlantKind::Simulator if p.simulator.is_none() => Err(bad(
+                "plant.simulator",
+                "missing: a simulated plant needs its parameters file, tolerance_seed and mode",
+            )),
+            PlantKind::Simulator => Ok(()),
+            PlantKind::External if self.operator.is_none() => Err(bad(
+                "operator",
+                "missing: an external plant runs only with the operator's enable (add [operator] and run `xcav operator enable`)",
+            )),
+            PlantKind::External => {
+                let simulator_only = [
+                    ("plant.simulator", p.simulator.is_some()),
+                    ("plant.initial", p.initial.is_some()),
+                    ("plant.load", !p.loads.is_empty()),
+                    ("plant.sensor_fault", !p.sensor_faults.is_empty()),
+                ];
+                match simulator_only.iter().find(|(_, set)| *set) {
+                    Some((key, _)) => Err(bad(
+                        key,
+                        "is a simulator key, but plant.kind = \"external\": an external plant never reads it (remove it, or run the simulator)",
+                    )),
+                    None => Ok(()),
+                }
+            }
+        }
+    }
+
+    /// The simulator's section, or an error naming it (for the simulated plant's processes).
+    pub fn simulator(&self) -> Result<&SimulatorSection, StackError> {
+        self.plant
+            .simulator
+            .as_ref()
+            .ok_or_else(|| StackError::Invalid {
+                file: "the stack".into(),
+                field: "plant.simulator".into(),
+                reason: format!(
+                    "the simulated plant needs it, but plant.kind = \"{}\"",
+                    match self.plant.kind {
+                        PlantKind::Simulator => "simulator",
+                        PlantKind::External => "external",
+                    }
+                ),
+            })
+    }
+
+    /// The machine description the stack names (`plant.machine`), read and checked; the error
+    /// names the key and the file.
+    pub fn machine(&self) -> Result<MachineDescription, StackError> {
+        MachineDescription::load(&self.plant.machine).map_err(|e| StackError::Machine {
+            field: "plant.machine",
+            source: e,
+        })
+    }
+
+    /// The simulated machine: the description and `plant.simulator.parameters`, read and checked
+    /// together; the error names the key and the file.
+    pub fn simulated_machine(&self) -> Result<SimulatedMachine, StackError> {
+        let params = &self.simulator()?.parameters;
+        SimulatedMachine::load(&self.plant.machine, params).map_err(|e| StackError::Machine {
+            field: match e {
+                excavator::MachineError::Invalid { ref origin, .. }
+                | excavator::MachineError::Parse { ref origin, .. }
+                    if origin.starts_with(&self.plant.machine.display().to_string()) =>
+                {
+                    "plant.machine"
+                }
+                excavator::MachineError::Io { ref path, .. }
+                    if *path == self.plant.machine.display().to_string() =>
+                {
+                    "plant.machine"
+                }
+                _ => "plant.simulator.parameters",
+            },
+            source: e,
+        })
+    }
+
     /// Control period [ns].
     pub fn period_ns(&self) -> u64 {
         (self.run.period_ms * 1e6).round() as u64
@@ -815,12 +990,133 @@ mod tests {
         let s = Stack::from_toml(DEFAULT_STACK, "leveling.toml", Path::new("."))
             .expect("default stack");
         assert_eq!(s.run.clock, Clock::Realtime);
-        assert_eq!(s.plant.mode, Mode::Power);
+        assert_eq!(s.simulator().unwrap().mode, Mode::Power);
         assert!(s.learner.enabled);
         let c =
             Stack::from_toml(COLLECT_STACK, "collect.toml", Path::new(".")).expect("collect stack");
-        assert_eq!(c.plant.mode, Mode::Normal);
+        assert_eq!(c.simulator().unwrap().mode, Mode::Normal);
         assert!(c.exciter.is_some());
+    }
+
+    /// The default stack as a stack for an external plant: `kind = "external"`, no
+    /// `[plant.simulator]`, with `extra` added to `[plant]` and `operator` before `[planner]`.
+    fn external(extra: &str, operator: &str) -> String {
+        let sim = "\n[plant.simulator]\nparameters = \"machines/xcav11.sim.toml\"\ntolerance_seed = 7\nmode = \"power\"\n";
+        assert!(DEFAULT_STACK.contains(sim));
+        DEFAULT_STACK
+            .replacen(sim, "", 1)
+            .replacen(
+                "kind = \"simulator\"",
+                &format!("kind = \"external\"{extra}"),
+                1,
+            )
+            .replacen("[planner]\n", &format!("{operator}[planner]\n"), 1)
+    }
+
+    fn invalid(text: &str) -> (String, String) {
+        match Stack::from_toml(text, "hw.toml", Path::new(".")) {
+            Err(e @ StackError::Invalid { .. }) => {
+                let StackError::Invalid { ref field, .. } = e else {
+                    unreachable!()
+                };
+                (field.clone(), e.to_string())
+            }
+            other => panic!("expected Invalid, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn an_external_plant_takes_no_simulator_key_and_needs_the_operator() {
+        let op = "[operator]\ntimeout_ms = 200.0\n\n";
+        let s = Stack::from_toml(&external("", op), "hw.toml", Path::new(".")).expect("external");
+        assert_eq!(s.plant.kind, PlantKind::External);
+        assert!(s.simulator().is_err());
+        // Without the operator's enable: refused, naming the key and the file.
+        let (field, msg) = invalid(&external("", ""));
+        assert_eq!(field, "operator");
+        assert!(msg.contains("hw.toml"), "{msg}");
+        // Each simulator key is refused by name.
+        for (extra, key) in [
+            ("\ninitial = [2.0, 2.3, 1.7]", "plant.initial"),
+            (
+                "\n[plant.simulator]\nparameters = \"x.sim.toml\"\ntolerance_seed = 1\nmode = \"normal\"",
+                "plant.simulator",
+            ),
+        ] {
+            let text = external("", op).replacen(
+                "machine = \"machines/xcav11.toml\"",
+                &format!("machine = \"machines/xcav11.toml\"{extra}"),
+                1,
+            );
+            let (field, msg) = invalid(&text);
+            assert_eq!(field, key);
+            assert!(msg.contains("hw.toml") && msg.contains("external"), "{msg}");
+        }
+        let load = external("", op).replacen(
+            "[planner]\n",
+            "[[plant.load]]\nstart_s = 1.0\nresist_kn = [0.0, 1.0, 0.0]\n\n[planner]\n",
+            1,
+        );
+        assert_eq!(invalid(&load).0, "plant.load");
+        let tolerance = external("\ntolerance_seed = 7", op);
+        let e = Stack::from_toml(&tolerance, "hw.toml", Path::new("."))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("tolerance_seed") && e.contains("hw.toml"), "{e}");
+        // The operator's timing is checked.
+        let bad = external(
+            "",
+            "[operator]\ntimeout_ms = 100.0\nheartbeat_ms = 100.0\n\n",
+        );
+        assert_eq!(invalid(&bad).0, "operator.heartbeat_ms");
+    }
+
+    #[test]
+    fn a_simulated_plant_needs_its_section_and_every_plant_a_description() {
+        let sim = "\n[plant.simulator]\nparameters = \"machines/xcav11.sim.toml\"\ntolerance_seed = 7\nmode = \"power\"\n";
+        let (field, msg) = invalid(&DEFAULT_STACK.replacen(sim, "", 1));
+        assert_eq!(field, "plant.simulator");
+        assert!(msg.contains("hw.toml"), "{msg}");
+        let e = Stack::from_toml(
+            &DEFAULT_STACK.replacen("machine = \"machines/xcav11.toml\"\n", "", 1),
+            "hw.toml",
+            Path::new("."),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("machine") && e.contains("hw.toml"), "{e}");
+        let e = Stack::from_toml(
+            &DEFAULT_STACK.replacen("kind = \"simulator\"\n", "", 1),
+            "hw.toml",
+            Path::new("."),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("kind") && e.contains("hw.toml"), "{e}");
+    }
+
+    /// `Stack::machine` and `Stack::simulated_machine` name the stack key of a file that does
+    /// not load (the launcher adds the stack file), and the file.
+    #[test]
+    fn machine_files_that_do_not_load_name_the_key_and_the_file() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+        let s = Stack::from_toml(DEFAULT_STACK, "leveling.toml", &dir).expect("stack");
+        assert_eq!(s.machine().unwrap().name, "xcav11");
+        assert_eq!(s.simulated_machine().unwrap().params.machine, "xcav11");
+        let mut bad = s.clone();
+        bad.plant.machine = dir.join("machines/none.toml");
+        let e = bad.machine().unwrap_err().to_string();
+        assert!(
+            e.contains("plant.machine") && e.contains("none.toml"),
+            "{e}"
+        );
+        let mut bad = s.clone();
+        bad.plant.simulator.as_mut().unwrap().parameters = dir.join("machines/xcav12.sim.toml");
+        let e = bad.simulated_machine().unwrap_err().to_string();
+        assert!(
+            e.contains("plant.simulator.parameters") && e.contains("xcav12.sim.toml"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -904,8 +1200,11 @@ mod tests {
             assert_ne!(t, COLLECT_STACK, "`{a}` not found");
             t
         };
-        let initial = "mode = \"power\"\ninitial = [2.0, nan, 1.7]";
-        assert_eq!(field(lev("mode = \"power\"", initial)), "plant.initial");
+        let initial = "stale_ticks = 5\ninitial = [2.0, nan, 1.7]";
+        assert_eq!(
+            field(lev("[plant]\n", &format!("[plant]\n{initial}\n"))),
+            "plant.initial"
+        );
         assert_eq!(field(lev("z = -1.6", "z = nan")), "planner.task.z");
         assert_eq!(
             field(lev("speed = 0.3", "speed = -0.3")),

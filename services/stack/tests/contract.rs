@@ -33,7 +33,11 @@ fn every_key_the_contract_names_is_in_the_stack_file() {
         "run.clock",
         "run.period_ms",
         "plant.stale_ticks",
+        "plant.kind",
+        "plant.machine",
+        "plant.simulator",
         "plant.initial",
+        "plant.sensor_fault",
     ] {
         assert!(
             keys.iter().any(|c| c == k),
@@ -49,6 +53,12 @@ fn every_key_the_contract_names_is_in_the_stack_file() {
         duration_s: None,
         resist_kn: [0.0; 3],
         payload_kg: None,
+    });
+    stack.plant.sensor_faults.push(xcav_stack::SensorFault {
+        field: "s[0]".into(),
+        from_tick: 1,
+        ticks: 1,
+        value: 0.0,
     });
     let value: toml::Value = toml::from_str(&stack.to_toml().expect("toml")).expect("parses");
     for key in &keys {
