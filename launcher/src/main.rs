@@ -17,6 +17,7 @@ mod embedded;
 mod evaluate;
 mod inverse;
 mod latency;
+mod operator;
 mod process_tree;
 mod report;
 mod supervisor;
@@ -90,6 +91,9 @@ enum Cmd {
     Echo(tools::EchoArgs),
     /// Measure the publish rate of a topic of a running stack.
     Hz(tools::HzArgs),
+    /// The operator's enable (held while it runs: a dead-man) or emergency stop, for a stack
+    /// with [operator] (every external plant's).
+    Operator(operator::OperatorArgs),
     /// The launcher's warden (started by every launch): stops the stack's process groups if the
     /// launcher dies.
     #[command(hide = true)]
@@ -165,6 +169,7 @@ fn main() -> ExitCode {
         Cmd::Topics(a) => tools::topics(a).map(|_| ExitCode::SUCCESS),
         Cmd::Echo(a) => tools::echo(a).map(|_| ExitCode::SUCCESS),
         Cmd::Hz(a) => tools::hz(a).map(|_| ExitCode::SUCCESS),
+        Cmd::Operator(a) => operator::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::PlantSim(a) => xcav_plant_sim::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Planner(a) => xcav_planner::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Controller(a) => xcav_controller::run(a).map(|_| ExitCode::SUCCESS),

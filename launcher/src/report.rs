@@ -30,6 +30,8 @@ pub struct CylinderSummary {
     pub applied_version: u64,
     /// Commands whose inputs were implausible (`input_faults` ≠ 0).
     pub flagged_inputs: usize,
+    /// Commands the safety envelope changed (`envelope` ≠ 0), per `ENVELOPE_*` bit.
+    pub envelope: [usize; xcav_envelope::ENVELOPE_BIT_COUNT],
     /// Speed tracking over the tracking phase: RMSE(v_R − v) / max|v_R| [%] and R²
     /// (`None` without a tracking phase).
     pub speed: Option<(f64, f64)>,
@@ -100,6 +102,11 @@ impl Summary {
                 .iter()
                 .filter(|m| m.input_faults != 0)
                 .count();
+            for m in &rec.commands[c] {
+                for (bit, n) in cs.envelope.iter_mut().enumerate() {
+                    *n += usize::from(m.envelope & (1 << bit) != 0);
+                }
+            }
             cs.weights_published = rec.weights[c].len();
             cs.newest_version = rec.weights[c].iter().map(|w| w.version).max().unwrap_or(0);
             cs.applied_version = rec.commands[c]
@@ -208,6 +215,23 @@ impl fmt::Display for Summary {
                     String::new()
                 },
             )?;
+        }
+        // Only when the envelope acted: a run inside it reads as before.
+        for (c, cs) in self.cylinders.iter().enumerate() {
+            let acted: Vec<String> = xcav_envelope::ENVELOPE_BIT_NAMES
+                .iter()
+                .zip(&cs.envelope)
+                .filter(|(_, n)| **n > 0)
+                .map(|(name, n)| format!("{name} {n}"))
+                .collect();
+            if !acted.is_empty() {
+                writeln!(
+                    f,
+                    "{:<6} safety envelope changed commands: {}",
+                    cylinder_name(c),
+                    acted.join(", ")
+                )?;
+            }
         }
         writeln!(
             f,

@@ -86,7 +86,7 @@ fn seconds_in(lo: f64, hi: f64) -> impl Fn(&str) -> Result<f64, String> + Clone 
 }
 
 impl DomainArg {
-    fn resolve(&self) -> Result<Domain> {
+    pub(crate) fn resolve(&self) -> Result<Domain> {
         let name = match &self.domain {
             Some(d) => d.clone(),
             None => {

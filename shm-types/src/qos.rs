@@ -181,7 +181,8 @@ pub fn services() -> Vec<ServiceSpec> {
         ),
         ServiceSpec::of::<Operator>(
             OPERATOR,
-            Q::SINGLE,
+            // Several: the enable's holder and an emergency-stop button.
+            Q::SHARED,
             "`xcav operator` (the operator's enable and emergency stop)",
             "a heartbeat at least every `operator.heartbeat_ms` while it runs; read by every \
              command publisher",

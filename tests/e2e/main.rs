@@ -11,6 +11,7 @@ mod bad_data;
 mod bench_ipc;
 mod conformance;
 mod domains;
+mod envelope;
 mod evaluate;
 mod examples;
 mod faults;

@@ -196,7 +196,7 @@ pub fn run(args: ControllerArgs) -> Result<()> {
     let mut task = ControllerTask {
         setpoints: rt.polled_subscriber::<Setpoint>(SETPOINT, ServiceQos::SINGLE, 8)?,
         weights: rt.polled_subscriber::<Weights>(&weights_service(c), ServiceQos::SINGLE, 4)?,
-        operator: rt.polled_subscriber::<Operator>(OPERATOR, ServiceQos::SINGLE, 4)?,
+        operator: rt.polled_subscriber::<Operator>(OPERATOR, ServiceQos::SHARED, 4)?,
         out: rt
             .publisher::<Command>(&command_service(c), ServiceQos::SINGLE)
             .with_context(|| {

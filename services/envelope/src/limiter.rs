@@ -25,7 +25,9 @@ pub struct OperatorGate {
     timeout_ns: Option<u64>,
     /// Receive time [ns, CLOCK_MONOTONIC] and `enable` of the newest message.
     last: Option<(u64, bool)>,
-    last_seq: Option<u64>,
+    /// (`header.seq`, `header.t_pub_ns`) of the newest message: its identity, whichever of
+    /// several publishers sent it.
+    last_id: Option<(u64, u64)>,
     estop: bool,
 }
 
@@ -36,21 +38,22 @@ impl OperatorGate {
         OperatorGate {
             timeout_ns: timeout_s.map(|t| (t * 1e9).round() as u64),
             last: None,
-            last_seq: None,
+            last_id: None,
             estop: false,
         }
     }
 
     /// Takes in the newest operator message, if any (`now_ns`: when it was received). A message
-    /// repeated (same `header.seq` as the last one taken) does not refresh the heartbeat.
+    /// taken in again (the same `header.seq` and `t_pub_ns`) does not refresh the heartbeat.
     pub fn offer(&mut self, msg: &Operator, now_ns: u64) {
         if msg.estop != 0 {
             self.estop = true;
         }
-        if self.last_seq == Some(msg.header.seq) {
+        let id = (msg.header.seq, msg.header.t_pub_ns);
+        if self.last_id == Some(id) {
             return;
         }
-        self.last_seq = Some(msg.header.seq);
+        self.last_id = Some(id);
         self.last = Some((now_ns, msg.enable != 0));
     }
 

@@ -316,10 +316,22 @@ mod tests {
         // A cab whose front face is 0.1 m ahead of the pin, the TCP outside it.
         m.workspace.cab_x_m = [pin.0 - 2.0, pin.0 + 0.1];
         m.workspace.cab_z_m = [pin.1 - 0.5, pin.1 + 2.0];
-        assert!(pose.x > pin.0 + 0.1 || pose.z < pin.1 - 0.5, "TCP {pose:?} outside");
+        assert!(
+            pose.x > pin.0 + 0.1 || pose.z < pin.1 - 0.5,
+            "TCP {pose:?} outside"
+        );
         let w = WorkspaceCheck::new(&m);
         let e = w.check_pose(s).unwrap_err();
-        assert!(matches!(e, Violation::Cab { point: "bucket pin", .. }), "{e}");
+        assert!(
+            matches!(
+                e,
+                Violation::Cab {
+                    point: "bucket pin",
+                    ..
+                }
+            ),
+            "{e}"
+        );
         // Nearest is the front face (inward: −x): the command directions that move the pin
         // toward −x are blocked, the others pass.
         let j = kin.cylinder_jacobian(s).unwrap();
@@ -328,7 +340,11 @@ mod tests {
             let dx = j[(0, i)] + l3 * pose.phi.sin() * j[(2, i)];
             for u in [40.0, -40.0] {
                 let deeper = dx * u < 0.0;
-                assert_eq!(w.blocks(s, i, u) & ENVELOPE_CAB != 0, deeper, "cylinder {i}, u {u}");
+                assert_eq!(
+                    w.blocks(s, i, u) & ENVELOPE_CAB != 0,
+                    deeper,
+                    "cylinder {i}, u {u}"
+                );
                 blocked += usize::from(deeper);
             }
         }
@@ -352,10 +368,16 @@ mod tests {
                 ..
             })
         ));
-        assert_eq!(w.blocks(near_lo, 1, -20.0) & ENVELOPE_STROKE, ENVELOPE_STROKE);
+        assert_eq!(
+            w.blocks(near_lo, 1, -20.0) & ENVELOPE_STROKE,
+            ENVELOPE_STROKE
+        );
         assert_eq!(w.blocks(near_lo, 1, 20.0) & ENVELOPE_STROKE, 0);
         let near_hi = [mid[0], hi - 0.01, mid[2]];
-        assert_eq!(w.blocks(near_hi, 1, 20.0) & ENVELOPE_STROKE, ENVELOPE_STROKE);
+        assert_eq!(
+            w.blocks(near_hi, 1, 20.0) & ENVELOPE_STROKE,
+            ENVELOPE_STROKE
+        );
         assert_eq!(w.blocks(near_hi, 1, -20.0) & ENVELOPE_STROKE, 0);
         // Beyond the reach: the arm pushing out (retracting) goes further.
         let far = at(&kin, 7.3, -1.0, -0.8);

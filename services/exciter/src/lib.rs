@@ -70,7 +70,7 @@ pub fn run(args: ExciterArgs) -> Result<()> {
         segments,
         guard,
         envelope,
-        operator: rt.polled_subscriber::<Operator>(OPERATOR, ServiceQos::SINGLE, 4)?,
+        operator: rt.polled_subscriber::<Operator>(OPERATOR, ServiceQos::SHARED, 4)?,
         outs,
     };
     exec.run(states, &mut task)?;

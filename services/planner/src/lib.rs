@@ -290,11 +290,17 @@ mod tests {
         let approach_end = traj.tracking_windows().next().expect("a stroke").0;
         let start = traj.sample(0.0).tcp;
         let later = traj.sample(approach_end / 3.0).tcp;
-        assert!((later.x - start.x).hypot(later.z - start.z) > 0.3, "the approach moves");
+        assert!(
+            (later.x - start.x).hypot(later.z - start.z) > 0.3,
+            "the approach moves"
+        );
         m.workspace.cab_x_m = [later.x - 0.05, later.x + 0.05];
         m.workspace.cab_z_m = [later.z - 0.05, later.z + 0.05];
         let e = check_plan(&traj, &WorkspaceCheck::new(&m), 0.01).unwrap_err();
-        assert!(matches!(e.violation, Violation::Cab { point: "TCP", .. }), "{e}");
+        assert!(
+            matches!(e.violation, Violation::Cab { point: "TCP", .. }),
+            "{e}"
+        );
         assert_eq!(e.phase, Phase::Approach);
         assert!(e.t > 0.0 && e.t < approach_end, "{e}");
     }

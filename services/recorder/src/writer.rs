@@ -160,7 +160,7 @@ pub fn run(args: RecorderArgs) -> Result<()> {
     tap::<TickDone>(rt, TICK_DONE, ServiceQos::SHARED, &mut taps, &mut infos)?;
     tap::<Status>(rt, STATUS, ServiceQos::LIFECYCLE, &mut taps, &mut infos)?;
     tap::<RunControl>(rt, RUN_CONTROL, ServiceQos::SINGLE, &mut taps, &mut infos)?;
-    tap::<Operator>(rt, OPERATOR, ServiceQos::SINGLE, &mut taps, &mut infos)?;
+    tap::<Operator>(rt, OPERATOR, ServiceQos::SHARED, &mut taps, &mut infos)?;
 
     // The writer thread gets its own handle; ours keeps the lock until the file is installed.
     let file = part
