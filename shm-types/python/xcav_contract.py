@@ -95,7 +95,7 @@ SERVICES = {
     "xcav/sys/done": ("xcav.v4.TickDone", 16, 1),
     "xcav/sys/status": ("xcav.v4.Status", 16, 4),
     "xcav/sys/control": ("xcav.v4.RunControl", 1, 1),
-    "xcav/operator": ("xcav.v4.Operator", 1, 1),
+    "xcav/operator": ("xcav.v4.Operator", 16, 1),
 }
 
 # Settings of every publish-subscribe service (max_publishers and history_size: per service)

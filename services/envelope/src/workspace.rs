@@ -186,16 +186,19 @@ impl WorkspaceCheck {
             Some(p) => p,
             None => return flags | ENVELOPE_STROKE,
         };
-        if tcp.z < self.ws.ground_z_m + self.margin && tcp.d[i][1] * dir < 0.0 {
+        // A contribution below this [m per m of stroke] is none (the bucket cylinder does not
+        // move its own pin; rounding leaves ±1e-17).
+        const NONE: f64 = 1e-9;
+        if tcp.z < self.ws.ground_z_m + self.margin && tcp.d[i][1] * dir < -NONE {
             flags |= ENVELOPE_GROUND;
         }
-        if tcp.x > self.ws.reach_max_m - self.margin && tcp.d[i][0] * dir > 0.0 {
+        if tcp.x > self.ws.reach_max_m - self.margin && tcp.d[i][0] * dir > NONE {
             flags |= ENVELOPE_REACH;
         }
         for p in [&tcp, &pin] {
             if let Some(inward) = self.cab_face(p) {
                 let deeper = (p.d[i][0] * inward[0] + p.d[i][1] * inward[1]) * dir;
-                if deeper > 0.0 {
+                if deeper > NONE {
                     flags |= ENVELOPE_CAB;
                 }
             }
@@ -339,7 +342,7 @@ mod tests {
         for i in 0..3 {
             let dx = j[(0, i)] + l3 * pose.phi.sin() * j[(2, i)];
             for u in [40.0, -40.0] {
-                let deeper = dx * u < 0.0;
+                let deeper = dx * u < -1e-9;
                 assert_eq!(
                     w.blocks(s, i, u) & ENVELOPE_CAB != 0,
                     deeper,
@@ -348,7 +351,9 @@ mod tests {
                 blocked += usize::from(deeper);
             }
         }
-        assert_eq!(blocked, 3, "one direction of each cylinder goes deeper");
+        // The boom and the arm move the pin, one direction of each deeper in; the bucket
+        // cylinder does not move its own pin.
+        assert_eq!(blocked, 2);
     }
 
     #[test]

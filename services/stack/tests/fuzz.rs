@@ -33,15 +33,15 @@ const STACK_FILES: [&str; 3] = [
 ];
 
 /// The leveling stack with every optional section and key set: initial lengths, a load
-/// segment, a sensor fault and the collection stack's exciter.
+/// segment, a sensor fault, the operator's enable and the collection stack's exciter.
 fn full_stack_text() -> String {
     let leveling = read("configs/leveling.toml");
     let collect = read("configs/collect.toml");
     let exciter = &collect[collect.find("[exciter]").unwrap()..collect.find("[record]").unwrap()];
     let text = leveling
         .replacen(
-            "mode = \"power\"\n",
-            "mode = \"power\"\ninitial = [2.05, 2.37, 1.73]\n",
+            "[plant]\n",
+            "[plant]\ninitial = [2.05, 2.37, 1.73]\n",
             1,
         )
         .replacen(
@@ -49,7 +49,8 @@ fn full_stack_text() -> String {
             &format!(
                 "[[plant.load]]\nstart_s = 30.0\nduration_s = 3.0\nresist_kn = [600.0, 0.0, 0.0]\n\
                  payload_kg = 400.0\n\n[[plant.sensor_fault]]\nfield = \"s[1]\"\nfrom_tick = 100\n\
-                 ticks = 5\nvalue = nan\n\n{exciter}[planner]\n"
+                 ticks = 5\nvalue = nan\n\n[operator]\ntimeout_ms = 300.0\nheartbeat_ms = 40.0\n\n\
+                 {exciter}[planner]\n"
             ),
             1,
         );
