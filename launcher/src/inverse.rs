@@ -6,7 +6,7 @@
 
 use anyhow::{bail, Context, Result};
 use excavator::Smoother;
-use shm_types::N_CYLINDERS;
+use shm_types::{ENVELOPE_ZEROED, N_CYLINDERS};
 use xcav_recorder::Recording;
 
 /// Per-recording signals on a common tick grid.
@@ -113,8 +113,12 @@ pub fn signals(rec: &Recording, file: &str, features: Features) -> Result<(Signa
     }
     for c in 0..N_CYLINDERS {
         sig.u[c] = vec![None; n];
-        // A non-finite command is no command a plant applies (it applies 0 and flags it).
-        for cmd in rec.commands[c].iter().filter(|m| m.u.is_finite()) {
+        // A non-finite command is no command a plant applies (it applies 0 and flags it); one
+        // the safety envelope zeroed is a stop nobody chose (the learner skips it too).
+        for cmd in rec.commands[c]
+            .iter()
+            .filter(|m| m.u.is_finite() && m.envelope & ENVELOPE_ZEROED == 0)
+        {
             if let Some(i) = cmd
                 .header
                 .tick

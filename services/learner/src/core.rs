@@ -29,6 +29,9 @@ pub enum Gate {
     Disabled,
     /// Kept out of the update for the rollback guard's scoring.
     HeldOut,
+    /// The safety envelope replaced the command by 0 (`ENVELOPE_ZEROED`): an abrupt stop the
+    /// controller did not choose, whose transient the static inverse does not describe.
+    Envelope,
     /// A reading outside the machine's sensor ranges, a position that jumped faster than a
     /// cylinder moves (`sensors.max_speed_m_s`), or a tick that went backwards.
     Implausible,
@@ -57,6 +60,8 @@ pub struct CylinderLearner {
     n_features: usize,
     u_ring: [f64; HISTORY],
     tick_ring: [u64; HISTORY],
+    /// Whether the envelope zeroed the command of that tick.
+    zeroed_ring: [bool; HISTORY],
     align_ticks: u64,
     min_speed: f64,
     enabled: bool,
@@ -128,6 +133,7 @@ impl CylinderLearner {
             n_features,
             u_ring: [0.0; HISTORY],
             tick_ring: [u64::MAX; HISTORY],
+            zeroed_ring: [false; HISTORY],
             align_ticks: align as u64,
             min_speed: pipeline.min_speed,
             enabled,
@@ -144,6 +150,7 @@ impl CylinderLearner {
         let i = (cmd.header.tick % HISTORY as u64) as usize;
         self.u_ring[i] = cmd.u;
         self.tick_ring[i] = cmd.header.tick;
+        self.zeroed_ring[i] = cmd.envelope & shm_types::ENVELOPE_ZEROED != 0;
     }
 
     /// Processes the measurement of tick `tick`: smooths, aligns, gates and maybe updates. The
@@ -199,6 +206,9 @@ impl CylinderLearner {
         let ji = (j % HISTORY as u64) as usize;
         if self.tick_ring[ji] != j {
             return Gate::NoCommand;
+        }
+        if self.zeroed_ring[ji] {
+            return Gate::Envelope;
         }
         let u = self.u_ring[ji];
         if !(u.is_finite() && v.is_finite() && a.is_finite() && dp.is_finite()) {

@@ -112,5 +112,44 @@ fn a_model_without_its_feature_pipeline_is_refused_naming_the_key() {
 }
 
 fn ranges() -> excavator::SensorRanges {
-    excavator::SensorRanges::of(&excavator::MachineConfig::default_machine())
+    excavator::SensorRanges::of(&excavator::MachineDescription::default_machine())
+}
+
+#[test]
+fn commands_the_envelope_zeroed_are_not_learned_from() {
+    let mut l = CylinderLearner::new(
+        1,
+        common::sweep_model(),
+        RlsConfig::default(),
+        0.01,
+        ranges(),
+        true,
+        false,
+    )
+    .expect("learner");
+    let lag = l.align_ticks();
+    for k in 0..50u64 {
+        l.record_command(&command(k, 50.0));
+        l.step(k, 2.0 + 0.001 * k as f64, 20.0);
+    }
+    let before = l.updates();
+    assert!(before > 0, "moving with clean commands is learned from");
+    // The stroke margin zeroes ten commands: their aligned samples are refused, the rest learned.
+    let mut gates = Vec::new();
+    for k in 50..80u64 {
+        let mut cmd = command(k, 50.0);
+        if (50..60).contains(&k) {
+            cmd.u = 0.0;
+            cmd.envelope = shm_types::ENVELOPE_STROKE;
+        }
+        l.record_command(&cmd);
+        gates.push((k, l.step(k, 2.0 + 0.001 * k as f64, 20.0)));
+    }
+    for (k, g) in gates {
+        let zeroed = (50..60).contains(&(k - lag));
+        assert_eq!(g == Gate::Envelope, zeroed, "tick {k}: {g:?}");
+        if !zeroed {
+            assert_eq!(g, Gate::Learned, "tick {k}");
+        }
+    }
 }
