@@ -29,3 +29,84 @@ fn every_test_the_reliability_section_cites_exists() {
     }
     assert!(cited >= 15, "only {cited} tests cited");
 }
+
+/// The text between `<!-- NAME -->` and `<!-- /NAME -->` in `text`.
+fn block<'a>(text: &'a str, name: &str) -> &'a str {
+    let open = format!("<!-- {name} -->");
+    let start = text
+        .find(&open)
+        .unwrap_or_else(|| panic!("no `{open}` marker"))
+        + open.len();
+    let end = text[start..]
+        .find(&format!("<!-- /{name} -->"))
+        .unwrap_or_else(|| panic!("no closing marker of `{name}`"));
+    text[start..start + end].trim()
+}
+
+#[test]
+fn the_readme_targets_are_the_evaluation_reports() {
+    let readme = std::fs::read_to_string(common::root().join("README.md")).expect("README.md");
+    let report =
+        std::fs::read_to_string(common::root().join("docs/results.md")).expect("docs/results.md");
+    // docs/results.md is `xcav evaluate`'s report.md; its Targets table runs to the next
+    // heading or the end.
+    let at = report.find("## Targets").expect("a Targets section");
+    let table: String = report[at..]
+        .lines()
+        .skip(1)
+        .skip_while(|l| l.trim().is_empty())
+        .take_while(|l| l.starts_with('|'))
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert!(table.lines().count() > 4, "{table}");
+    assert_eq!(
+        block(&readme, "targets"),
+        table,
+        "README's Targets table differs from docs/results.md: copy it from there"
+    );
+}
+
+#[test]
+fn the_readme_states_what_the_shipped_models_and_stack_hold() {
+    let readme = std::fs::read_to_string(common::root().join("README.md")).expect("README.md");
+    let models: Vec<lomonet::Lmn> = ["boom", "arm", "bucket"]
+        .iter()
+        .map(|c| {
+            lomonet::Lmn::load(&common::root().join(format!("models/golden/{c}.json")))
+                .expect("a shipped model")
+        })
+        .collect();
+    let llms = format!(
+        "boom {}, arm {}, bucket {} LLMs",
+        models[0].n_models(),
+        models[1].n_models(),
+        models[2].n_models()
+    );
+    let rmse: Vec<String> = models
+        .iter()
+        .map(|m| {
+            format!(
+                "{:.1}",
+                m.train_summary().validation_rmse.expect("validated")
+            )
+        })
+        .collect();
+    let rmse = format!("excitation data {} %", rmse.join(" / "));
+    let delays: Vec<u64> = models
+        .iter()
+        .map(|m| m.metadata()["delay_ticks"].parse().expect("ticks"))
+        .collect();
+    let (lo, hi) = (delays.iter().min().unwrap(), delays.iter().max().unwrap());
+    let delay = format!("dead time found by correlation is {lo}–{hi} ticks");
+    let stack = xcav_stack::Stack::load(&common::root().join("configs/leveling.toml"))
+        .expect("the default stack");
+    let preview = format!(
+        "previews v_R, a_R by {} s",
+        stack.planner.expect("a planner").preview_s
+    );
+    // README lines wrap: compare with whitespace collapsed.
+    let flat = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+    for fact in [llms, rmse, delay, preview] {
+        assert!(flat.contains(&fact), "README.md should say `{fact}`");
+    }
+}

@@ -282,6 +282,7 @@ impl IpcArgs {
         WaitStrategy::Deadline {
             wake_early_us: self.wake_early_us,
             max_spin_us: self.max_spin_us,
+            yield_to_peers: false,
         }
     }
 }

@@ -106,6 +106,7 @@ pub fn echo<T: Message>(args: &PeerArgs) -> Result<(), BenchError> {
             xcav_runtime::WaitStrategy::Deadline {
                 wake_early_us: args.wake_early_us,
                 max_spin_us: args.max_spin_us,
+                yield_to_peers: false,
             },
             args.period_us * 1000,
             false,

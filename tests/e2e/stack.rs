@@ -274,6 +274,53 @@ fn realtime_run_keeps_its_deadline_grid_and_reports_what_the_recording_says() {
 }
 
 #[test]
+fn a_plant_clock_off_nominal_and_jittering_runs_on_its_own_grid_with_every_command_applied() {
+    // A plant whose period is 1 % long and whose sampling jitters by up to 2 ms: the
+    // controllers' deadline waits follow its schedule (`xcav_runtime::schedule`, whose unit
+    // tests bound the prediction), so every tick's commands still arrive in time.
+    let dir = TempDir::new("offclock");
+    let stack = leveling_stack(&dir, "realtime", 3.0);
+    let original = std::fs::read_to_string(&stack).expect("stack");
+    let edited = original.replacen(
+        "mode = \"power\"\n",
+        "mode = \"power\"\nclock_rate = 1.01\nsampling_jitter_us = 2000.0\n",
+        1,
+    );
+    assert_ne!(edited, original, "the stack has a simulator section");
+    std::fs::write(&stack, edited).expect("stack");
+    let d = domain("offclock");
+    let out = run_xcav(
+        &["run", stack.to_str().expect("utf8"), "--domain", &d],
+        LONG,
+    );
+    let log = text(&out);
+    assert!(out.status.success(), "realtime run failed:\n{log}");
+    let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
+    assert_eq!(rec.states.len(), 300, "3 s of ticks");
+    let period = 10_000_000f64 * 1.01;
+    let t0 = rec.states[0].t_deadline_ns - xcav_runtime::tick_jitter(0, 2_000_000);
+    let mut applied = 0;
+    for (k, s) in rec.states.iter().enumerate() {
+        let k = k as u64;
+        let due = t0 + (k as f64 * period) as u64 + xcav_runtime::tick_jitter(k, 2_000_000);
+        assert!(
+            s.t_deadline_ns.abs_diff(due) <= 1,
+            "tick {k}: deadline {} vs {due}",
+            s.t_deadline_ns
+        );
+        if k > 0 && s.cmd_tick_applied.iter().all(|t| *t == k - 1) {
+            applied += 1;
+        }
+    }
+    // Every tick after the first few (the planner's first setpoint) applied its own commands.
+    assert!(
+        applied >= 290,
+        "{applied} of 299 ticks applied their own commands:\n{log}"
+    );
+    assert_no_processes_left(&d);
+}
+
+#[test]
 fn two_stacks_in_different_domains_do_not_interfere() {
     let dirs = [TempDir::new("par_a"), TempDir::new("par_b")];
     let domains = [domain("par_a"), domain("par_b")];

@@ -335,6 +335,8 @@ fn run_scenario(
         parameters: m.simulator.clone(),
         tolerance_seed: m.tolerance_seed,
         mode: m.mode,
+        clock_rate: 1.0,
+        sampling_jitter_us: 0.0,
     });
     stack.learner.enabled = sc.learning;
     // Every scenario starts from the given weights, not from a calibration.

@@ -170,6 +170,9 @@ pub(crate) fn preflight(stack: &Stack, file: &Path) -> Result<()> {
             xcav_controller::load_model(stack, file, c)?;
         }
     }
+    for w in stack.cpu_contention() {
+        tracing::warn!("{}: {w}", file.display());
+    }
     Ok(())
 }
 

@@ -29,6 +29,7 @@ mod lifecycle;
 mod plant;
 mod ports;
 mod realtime;
+pub mod schedule;
 mod shutdown;
 pub mod stats;
 mod task;
@@ -46,7 +47,9 @@ pub use realtime::{remove_timer_slack, Granted, RealtimeSettings, SchedPolicy, M
 pub use shutdown::Shutdown;
 pub use stats::{LatencyHistogram, LatencySummary};
 pub use task::{Executor, Task, TaskError, TaskReport, TaskSettings, TickInfo};
-pub use tick::{Barrier, BarrierOutcome, PeriodicClock, MAX_PARTICIPANTS};
+pub use tick::{
+    tick_jitter, Barrier, BarrierOutcome, ClockImperfection, PeriodicClock, MAX_PARTICIPANTS,
+};
 pub use wait::{WaitCounts, WaitStrategy, Waiter};
 
 /// Errors of the runtime layer. Every variant names the service or node concerned.

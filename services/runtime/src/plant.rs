@@ -13,8 +13,8 @@ use shm_types::{
 
 use crate::task::TaskError;
 use crate::{
-    clock, Barrier, BarrierOutcome, Domain, LatencyHistogram, LatencySummary, Lifecycle,
-    PeriodicClock, Runtime, RuntimeError, ServiceQos, Subscriber, TaskSettings,
+    clock, Barrier, BarrierOutcome, ClockImperfection, Domain, LatencyHistogram, LatencySummary,
+    Lifecycle, PeriodicClock, Runtime, RuntimeError, ServiceQos, Subscriber, TaskSettings,
 };
 
 /// Chooses the command to apply for each cylinder from the newest received ones.
@@ -205,6 +205,9 @@ pub struct PlantSettings {
     pub command_deadline: f64,
     /// Lockstep: how long to wait for a participant's done report before dropping it.
     pub barrier_timeout: Duration,
+    /// Realtime: how the plant's clock differs from a metronome (a simulated plant's, for
+    /// testing; punctual by default).
+    pub clock: ClockImperfection,
 }
 
 /// What the plant loop measured.
@@ -335,7 +338,7 @@ impl PlantRunner {
             faults: 0,
         };
         let mut t_actuated = 0u64;
-        let clock_ = PeriodicClock::start(period);
+        let clock_ = PeriodicClock::start_imperfect(period, s.clock);
         tracing::info!(
             ticks = s.ticks,
             lockstep,

@@ -11,20 +11,66 @@ use crate::clock;
 pub struct PeriodicClock {
     t0_ns: u64,
     period_ns: u64,
+    imperfection: ClockImperfection,
+}
+
+/// How a plant's clock differs from a metronome, to test a stack against one: a real plant's
+/// period is off nominal (a crystal, a fieldbus master's cycle) and its sampling instants
+/// jitter. The default is punctual.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClockImperfection {
+    /// The period as a multiple of the nominal one (1.01: 1 % slow).
+    pub rate: f64,
+    /// Each tick starts up to this much [ns] late, deterministically per tick.
+    pub jitter_ns: u64,
+}
+
+impl Default for ClockImperfection {
+    fn default() -> Self {
+        ClockImperfection {
+            rate: 1.0,
+            jitter_ns: 0,
+        }
+    }
+}
+
+/// A deterministic pseudo-random value in `[0, max)` for tick `k` (splitmix64).
+pub fn tick_jitter(k: u64, max: u64) -> u64 {
+    if max == 0 {
+        return 0;
+    }
+    let mut z = k.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    (z ^ (z >> 31)) % max
 }
 
 impl PeriodicClock {
     /// A clock whose tick 0 starts one period from now.
     pub fn start(period_ns: u64) -> Self {
+        Self::start_imperfect(period_ns, ClockImperfection::default())
+    }
+
+    /// As [`start`](Self::start), with the period and jitter of `imperfection`.
+    pub fn start_imperfect(period_ns: u64, imperfection: ClockImperfection) -> Self {
         Self {
             t0_ns: clock::now_ns() + period_ns,
             period_ns,
+            imperfection,
         }
     }
 
     /// Start of tick `tick` [ns, CLOCK_MONOTONIC].
     pub fn deadline(&self, tick: u64) -> u64 {
-        self.t0_ns + tick * self.period_ns
+        let ClockImperfection { rate, jitter_ns } = self.imperfection;
+        let offset = if rate == 1.0 {
+            tick.saturating_mul(self.period_ns)
+        } else {
+            (tick as f64 * self.period_ns as f64 * rate) as u64
+        };
+        self.t0_ns
+            .saturating_add(offset)
+            .saturating_add(tick_jitter(tick, jitter_ns))
     }
 
     /// Sleeps until tick `tick` starts. Returns true when the tick started more than half a

@@ -20,6 +20,7 @@ use shm_types::{
     Message, WAIT_AFTER, WAIT_BLOCK, WAIT_DEADLINE, WAIT_NONE, WAIT_SPIN, WAIT_SPIN_YIELD,
 };
 
+use crate::schedule::Schedule;
 use crate::{clock, RuntimeError, Subscriber};
 
 fn default_max_spin_us() -> u64 {
@@ -64,6 +65,11 @@ pub enum WaitStrategy {
         /// Longest poll after waking [µs] (default 1000).
         #[serde(default = "default_max_spin_us")]
         max_spin_us: u64,
+        /// `sched_yield` between polls (default false), so processes of one FIFO priority
+        /// that share a CPU take turns: each does its deferred work and finds the state
+        /// while the others wait, instead of the first spinning until it has ticked.
+        #[serde(default)]
+        yield_to_peers: bool,
     },
     /// Sleep until `delay_us` after the next message is due, then take it (block if it is not
     /// there yet).
@@ -84,6 +90,19 @@ impl WaitStrategy {
             Self::Deadline { .. } => WAIT_DEADLINE,
             Self::After { .. } => WAIT_AFTER,
         }
+    }
+
+    /// True when it busy-polls without giving the CPU to peers of its priority (`spin`, and
+    /// `deadline` without `yield_to_peers`).
+    pub fn polls_without_yield(&self) -> bool {
+        matches!(
+            self,
+            Self::Spin { .. }
+                | Self::Deadline {
+                    yield_to_peers: false,
+                    ..
+                }
+        )
     }
 
     /// The stack-file name.
@@ -116,6 +135,7 @@ impl WaitStrategy {
             Self::Deadline {
                 wake_early_us,
                 max_spin_us,
+                ..
             } => (max_spin_us, wake_early_us),
         };
         // A spin longer than a second cannot be meant and would starve a small machine.
@@ -144,9 +164,8 @@ pub struct WaitCounts {
 #[derive(Debug, Clone)]
 pub struct Waiter {
     strategy: WaitStrategy,
-    period_ns: u64,
-    /// Estimated start of the publisher's schedule: tick k is due at `t0 + k·period`.
-    t0_ns: Option<u64>,
+    /// The publisher's schedule as seen: its period and earliest instants.
+    schedule: Schedule,
     expected_ns: Option<u64>,
     counts: WaitCounts,
 }
@@ -163,8 +182,7 @@ impl Waiter {
         };
         Self {
             strategy,
-            period_ns,
-            t0_ns: None,
+            schedule: Schedule::new(period_ns),
             expected_ns: None,
             counts: WaitCounts::default(),
         }
@@ -202,25 +220,10 @@ impl Waiter {
         Ok(msg)
     }
 
-    /// The instant tick `tick + 1` is due, after tick `tick` was sampled at `origin_ns`.
-    ///
-    /// A periodic publisher starts tick k at `t0 + k·period` or later, never earlier, so the
-    /// smallest `origin − k·period` seen is the best estimate of `t0`: one late tick does not
-    /// shift the prediction of the next (which would make the waiter sleep through an on-time
-    /// message). A jump by more than a period (the publisher restarted its schedule) resets it.
+    /// The instant tick `tick + 1` is due, after tick `tick` was sampled at `origin_ns`
+    /// ([`Schedule`]: the publisher's own period, the earliest instant every tick seen allows).
     fn predict(&mut self, tick: u64, origin_ns: u64) -> u64 {
-        let offset = tick.saturating_mul(self.period_ns);
-        let Some(base) = origin_ns.checked_sub(offset) else {
-            // Tick numbers that do not fit the clock: fall back to the last instant.
-            self.t0_ns = None;
-            return origin_ns.saturating_add(self.period_ns);
-        };
-        let t0 = match self.t0_ns {
-            Some(t0) if base >= t0 && base - t0 < self.period_ns => t0,
-            _ => base,
-        };
-        self.t0_ns = Some(t0);
-        t0.saturating_add(offset).saturating_add(self.period_ns)
+        self.schedule.observe(tick, origin_ns)
     }
 
     /// Waits until the absolute instant `until_ns` for the next message of `sub`, expecting it
@@ -247,6 +250,7 @@ impl Waiter {
             WaitStrategy::Deadline {
                 wake_early_us,
                 max_spin_us,
+                yield_to_peers,
             } => match expected_ns {
                 Some(expected) => {
                     let wake = expected.saturating_sub(wake_early_us * 1000);
@@ -254,7 +258,7 @@ impl Waiter {
                         clock::sleep_until_ns(wake.min(until_ns));
                     }
                     let start = clock::now_ns();
-                    poll(sub, start + max_spin_us * 1000, until_ns, false)?
+                    poll(sub, start + max_spin_us * 1000, until_ns, yield_to_peers)?
                 }
                 None => None,
             },
@@ -319,7 +323,14 @@ impl Waiter {
             // A signal may end the sleep early; the caller checks its shutdown flag.
             return;
         }
-        let yield_between = matches!(self.strategy, WaitStrategy::SpinYield { .. });
+        let yield_between = matches!(
+            self.strategy,
+            WaitStrategy::SpinYield { .. }
+                | WaitStrategy::Deadline {
+                    yield_to_peers: true,
+                    ..
+                }
+        );
         while clock::now_ns() < deadline_ns {
             relax(yield_between);
         }
@@ -386,7 +397,16 @@ mod tests {
             parse(r#"wait = { strategy = "deadline" }"#).ok(),
             Some(WaitStrategy::Deadline {
                 wake_early_us: 200,
-                max_spin_us: 1000
+                max_spin_us: 1000,
+                yield_to_peers: false,
+            })
+        );
+        assert_eq!(
+            parse(r#"wait = { strategy = "deadline", yield_to_peers = true }"#).ok(),
+            Some(WaitStrategy::Deadline {
+                wake_early_us: 200,
+                max_spin_us: 1000,
+                yield_to_peers: true,
             })
         );
         assert_eq!(
@@ -405,7 +425,8 @@ mod tests {
         assert!(WaitStrategy::Spin { max_spin_us: 0 }.validate().is_err());
         assert!(WaitStrategy::Deadline {
             wake_early_us: 2_000_000,
-            max_spin_us: 10
+            max_spin_us: 10,
+            yield_to_peers: false,
         }
         .validate()
         .is_err());
@@ -417,6 +438,7 @@ mod tests {
         let d = WaitStrategy::Deadline {
             wake_early_us: 100,
             max_spin_us: 100,
+            yield_to_peers: false,
         };
         let a = WaitStrategy::After { delay_us: 500 };
         for s in [d, a] {
@@ -432,21 +454,6 @@ mod tests {
     }
 
     #[test]
-    fn a_late_tick_does_not_shift_the_prediction() {
-        let p = 10_000;
-        let mut w = Waiter::new(WaitStrategy::Block, p, false);
-        assert_eq!(w.predict(0, 1_000), 1_000 + p);
-        // Tick 1 is 3000 ns late: tick 2 is still due on the schedule.
-        assert_eq!(w.predict(1, 1_000 + p + 3_000), 1_000 + 2 * p);
-        // An earlier-than-estimated tick refines the schedule.
-        assert_eq!(w.predict(2, 900 + 2 * p), 900 + 3 * p);
-        // A restart of the schedule (more than a period later) resets it.
-        assert_eq!(w.predict(3, 900 + 3 * p + 5 * p), 900 + 3 * p + 5 * p + p);
-        // Tick numbers larger than the clock can hold: the last instant plus a period.
-        assert_eq!(w.predict(u64::MAX, 5), 5 + p);
-    }
-
-    #[test]
     fn sleep_until_reaches_the_deadline_with_every_strategy() {
         for s in [
             WaitStrategy::Block,
@@ -455,6 +462,7 @@ mod tests {
             WaitStrategy::Deadline {
                 wake_early_us: 300,
                 max_spin_us: 300,
+                yield_to_peers: false,
             },
         ] {
             let w = Waiter::new(s, 1_000_000, false);

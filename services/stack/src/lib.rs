@@ -191,6 +191,19 @@ pub struct SimulatorSection {
     pub tolerance_seed: u64,
     /// Hydraulic mode.
     pub mode: Mode,
+    /// Realtime: the simulated plant's period as a multiple of `run.period_ms` (default 1,
+    /// punctual), to test the stack against a plant clock that runs off nominal, as a real
+    /// one's does (by up to about 1 %).
+    #[serde(default = "default_clock_rate")]
+    pub clock_rate: f64,
+    /// Realtime: each sampling instant of the simulated plant is up to this much [µs] late,
+    /// deterministically per tick (default 0), as a real plant's jitters.
+    #[serde(default)]
+    pub sampling_jitter_us: f64,
+}
+
+fn default_clock_rate() -> f64 {
+    1.0
 }
 
 fn default_stale_ticks() -> u64 {
@@ -549,6 +562,44 @@ impl Stack {
         Ok(stack)
     }
 
+    /// Realtime processes that busy-poll at one FIFO priority on a shared CPU without yielding,
+    /// one message per pair: the first to wake holds the CPU until it has ticked, and the other
+    /// waits its turn. Empty in lockstep runs and for processes not pinned to CPUs.
+    pub fn cpu_contention(&self) -> Vec<String> {
+        if self.run.clock != Clock::Realtime {
+            return Vec::new();
+        }
+        let spinners: Vec<&ProcessSpec> = self
+            .processes
+            .iter()
+            .filter(|p| p.realtime.policy == SchedPolicy::Fifo && p.wait.polls_without_yield())
+            .collect();
+        let mut out = Vec::new();
+        for (i, a) in spinners.iter().enumerate() {
+            for b in &spinners[i + 1..] {
+                let shared: Vec<String> = a
+                    .realtime
+                    .cpus
+                    .iter()
+                    .filter(|c| b.realtime.cpus.contains(c))
+                    .map(|c| c.to_string())
+                    .collect();
+                if a.realtime.priority == b.realtime.priority && !shared.is_empty() {
+                    out.push(format!(
+                        "processes `{}` and `{}` poll at FIFO priority {} on CPU {} without \
+                         yielding: whichever wakes first holds the CPU until it has ticked \
+                         (set `yield_to_peers = true` in their deadline waits)",
+                        a.name,
+                        b.name,
+                        a.realtime.priority,
+                        shared.join(", ")
+                    ));
+                }
+            }
+        }
+        out
+    }
+
     /// Reads a stack file; relative paths are resolved against its directory.
     pub fn load(path: &Path) -> Result<Self, StackError> {
         let file = path.display().to_string();
@@ -855,7 +906,28 @@ impl Stack {
                 "plant.simulator",
                 "missing: a simulated plant needs its parameters file, tolerance_seed and mode",
             )),
-            PlantKind::Simulator => Ok(()),
+            PlantKind::Simulator => {
+                let sim = p.simulator.as_ref().expect("checked above");
+                let half_period_us = self.run.period_ms * 500.0;
+                if !(sim.clock_rate.is_finite() && (0.9..=1.1).contains(&sim.clock_rate)) {
+                    Err(bad(
+                        "plant.simulator.clock_rate",
+                        &format!("must be in [0.9, 1.1], got {}", sim.clock_rate),
+                    ))
+                } else if !(sim.sampling_jitter_us.is_finite()
+                    && (0.0..=half_period_us).contains(&sim.sampling_jitter_us))
+                {
+                    Err(bad(
+                        "plant.simulator.sampling_jitter_us",
+                        &format!(
+                            "must be in [0, {half_period_us}] (half the period), got {}",
+                            sim.sampling_jitter_us
+                        ),
+                    ))
+                } else {
+                    Ok(())
+                }
+            }
             PlantKind::External if self.operator.is_none() => Err(bad(
                 "operator",
                 "missing: an external plant runs only with the operator's enable (add [operator] and run `xcav operator enable`)",
@@ -975,6 +1047,15 @@ impl Stack {
             stale_ticks: self.plant.stale_ticks,
             command_deadline,
             barrier_timeout: std::time::Duration::from_secs_f64(self.run.barrier_timeout_s),
+            clock: self
+                .plant
+                .simulator
+                .as_ref()
+                .map(|sim| xcav_runtime::ClockImperfection {
+                    rate: sim.clock_rate,
+                    jitter_ns: (sim.sampling_jitter_us * 1e3) as u64,
+                })
+                .unwrap_or_default(),
         })
     }
 
@@ -1023,6 +1104,71 @@ mod tests {
             Stack::from_toml(COLLECT_STACK, "collect.toml", Path::new(".")).expect("collect stack");
         assert_eq!(c.simulator().unwrap().mode, Mode::Normal);
         assert!(c.exciter.is_some());
+    }
+
+    #[test]
+    fn controllers_polling_on_one_cpu_without_yielding_are_named() {
+        let wait = |y: bool| {
+            format!(
+                "wait = {{ strategy = \"deadline\", wake_early_us = 200, max_spin_us = 1000, \
+                 yield_to_peers = {y} }}\nrealtime = {{ policy = \"fifo\", priority = 80, cpus = [0]"
+            )
+        };
+        let mut text = DEFAULT_STACK.to_string();
+        for name in ["ctrl-boom", "ctrl-arm", "ctrl-bucket"] {
+            let at = text.find(&format!("name = \"{name}\"")).expect(name);
+            let w = at + text[at..].find("wait = ").unwrap();
+            let end = w + text[w..].find("cpus = [0]").expect("pinned to CPU 0") + 10;
+            text.replace_range(w..end, &wait(false));
+        }
+        let s = Stack::from_toml(&text, "s.toml", Path::new(".")).expect("stack");
+        let found = s.cpu_contention();
+        assert_eq!(found.len(), 3, "{found:?}");
+        assert!(
+            found[0].contains("`ctrl-boom` and `ctrl-arm`") && found[0].contains("CPU 0"),
+            "{found:?}"
+        );
+        // Yielding, or lockstep (nothing spins), is no contention.
+        let yielding = text.replace(&wait(false), &wait(true));
+        let s = Stack::from_toml(&yielding, "s.toml", Path::new(".")).expect("stack");
+        assert_eq!(s.cpu_contention(), Vec::<String>::new());
+        let lockstep = text.replace("clock = \"realtime\"", "clock = \"lockstep\"");
+        let s = Stack::from_toml(&lockstep, "s.toml", Path::new(".")).expect("stack");
+        assert_eq!(s.cpu_contention(), Vec::<String>::new());
+    }
+
+    #[test]
+    fn a_simulated_clock_off_nominal_is_bounded() {
+        let with = |extra: &str| {
+            DEFAULT_STACK.replacen(
+                "mode = \"power\"\n",
+                &format!("mode = \"power\"\n{extra}\n"),
+                1,
+            )
+        };
+        let s = Stack::from_toml(
+            &with("clock_rate = 1.01\nsampling_jitter_us = 2000.0"),
+            "s.toml",
+            Path::new("."),
+        )
+        .expect("1 % slow with 2 ms of jitter");
+        let clock = s.plant_settings(None, 0.9).unwrap().clock;
+        assert_eq!((clock.rate, clock.jitter_ns), (1.01, 2_000_000));
+        for (extra, key) in [
+            ("clock_rate = 1.5", "plant.simulator.clock_rate"),
+            ("clock_rate = nan", "plant.simulator.clock_rate"),
+            (
+                "sampling_jitter_us = 6000.0",
+                "plant.simulator.sampling_jitter_us",
+            ),
+            (
+                "sampling_jitter_us = -1.0",
+                "plant.simulator.sampling_jitter_us",
+            ),
+        ] {
+            let (field, _) = invalid(&with(extra));
+            assert_eq!(field, key, "{extra}");
+        }
     }
 
     /// The default stack as a stack for an external plant: `kind = "external"`, no

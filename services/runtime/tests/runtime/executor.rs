@@ -177,6 +177,7 @@ fn deadline_delivers_every_tick_allocating_only_in_iceoryx2_loans() {
         WaitStrategy::Deadline {
             wake_early_us: 200,
             max_spin_us: 500,
+            yield_to_peers: true,
         },
         "deadline",
     );

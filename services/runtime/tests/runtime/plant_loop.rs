@@ -64,6 +64,7 @@ fn run(lockstep: bool, tag: &str) {
         stale_ticks: 5,
         command_deadline: 0.9,
         barrier_timeout: Duration::from_secs(10),
+        clock: Default::default(),
     };
     let runner = PlantRunner::new(&domain, "plant", settings).expect("plant");
     let allocations = Arc::new(Mutex::new(None));
