@@ -222,8 +222,10 @@ fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
     let ours = std::fs::read_to_string(&stack)
         .unwrap()
         .replace("/machines/xcav11.toml\"", "/machines/xcav12.toml\"")
+        .replace("/machines/xcav11.sim.toml\"", "/machines/xcav12.sim.toml\"")
         .replace("[plant]\n", "[plant]\nstale_ticks = 8\n");
     assert!(ours.contains("/machines/xcav12.toml\"") && ours.contains("stale_ticks = 8\n"));
+    assert!(ours.contains("/machines/xcav12.sim.toml\""), "{ours}");
     // Without a recorder: the kit adds its own.
     let recorder = ours.find("name = \"recorder\"").expect("a recorder");
     let from = ours[..recorder].rfind("[[process]]").unwrap();

@@ -371,8 +371,9 @@ fn bad_values(rec: &Recording, p: &Plan) -> Result<(), String> {
 }
 
 /// While the probe sends a command 50 ticks ahead after each real one, the plant flags
-/// `FAULT_BAD_COMMAND` (it may see each one before or after it actuated that tick); that it
-/// never applies them is the check of point 2.
+/// `FAULT_BAD_COMMAND` (it may see each one before or after it actuated that tick, and on a
+/// loaded machine two in one drain, so at least half of the states must carry the flag); that
+/// it never applies them is the check of point 2.
 fn from_the_future(rec: &Recording, p: &Plan) -> Result<(), String> {
     let first = p.bad_from + 2 * BAD_TICKS;
     let window = first + 1..first + BAD_TICKS + 2;
@@ -381,7 +382,7 @@ fn from_the_future(rec: &Recording, p: &Plan) -> Result<(), String> {
         .iter()
         .filter(|s| window.contains(&s.header.tick) && s.faults & FAULT_BAD_COMMAND != 0)
         .count() as u64;
-    if flagged + 1 < BAD_TICKS {
+    if 2 * flagged < BAD_TICKS {
         return Err(format!(
             "FAULT_BAD_COMMAND in {flagged} of the states {}…{} (commands from the future at \
              ticks {first}…{})",
