@@ -75,6 +75,34 @@ fn harmonics(f_min: f64, f_max: f64, period: f64) -> (usize, usize) {
 }
 
 impl ExcitationConfig {
+    /// The largest |command| the signal reaches [%]: its `amplitude` (the APRBS levels' bound,
+    /// the multisine's peak, the staircase's last level).
+    pub fn amplitude(&self) -> f64 {
+        match self {
+            ExcitationConfig::Aprbs { amplitude, .. }
+            | ExcitationConfig::Multisine { amplitude, .. }
+            | ExcitationConfig::Staircase { amplitude, .. } => *amplitude,
+        }
+    }
+
+    /// The cylinders it excites (0 boom, 1 arm, 2 bucket), as written.
+    pub fn cylinder_list(&self) -> &[usize] {
+        match self {
+            ExcitationConfig::Aprbs { cylinders, .. }
+            | ExcitationConfig::Multisine { cylinders, .. }
+            | ExcitationConfig::Staircase { cylinders, .. } => cylinders,
+        }
+    }
+
+    /// The signal's kind as written in a stack file (`aprbs`, `multisine`, `staircase`).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            ExcitationConfig::Aprbs { .. } => "aprbs",
+            ExcitationConfig::Multisine { .. } => "multisine",
+            ExcitationConfig::Staircase { .. } => "staircase",
+        }
+    }
+
     /// Checks the settings for sample period `dt` without building the signal (what
     /// [`Excitation::new`] refuses, this refuses).
     pub fn validate(&self, dt: f64) -> Result<(), ExcitationError> {
@@ -561,6 +589,32 @@ mod tests {
         assert!((15..=60).contains(&switches), "{switches}");
         // Rewinding regenerates the same signal.
         assert_eq!(a.sample(0.5), xs[50]);
+    }
+
+    #[test]
+    fn the_accessors_say_what_the_stack_file_says() {
+        let a = aprbs();
+        assert_eq!(
+            (a.amplitude(), a.cylinder_list(), a.kind()),
+            (100.0, &[0, 2][..], "aprbs")
+        );
+        let m = ExcitationConfig::Multisine {
+            f_min: 0.1,
+            f_max: 1.0,
+            period: 20.0,
+            amplitude: 35.0,
+            cylinders: vec![1],
+        };
+        assert_eq!(
+            (m.amplitude(), m.cylinder_list(), m.kind()),
+            (35.0, &[1][..], "multisine")
+        );
+        // The peak the signal reaches is the amplitude.
+        let mut e = Excitation::new(&m, 0, 0.01).unwrap();
+        let peak = (0..2000)
+            .map(|k| e.sample(k as f64 * 0.01)[1].abs())
+            .fold(0.0, f64::max);
+        assert!((peak - m.amplitude()).abs() < 1e-9, "{peak}");
     }
 
     #[test]

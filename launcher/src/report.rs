@@ -14,6 +14,11 @@ use xcav_recorder::Recording;
 pub struct ReportArgs {
     /// The MCAP recording.
     pub recording: std::path::PathBuf,
+    /// The machine description of the run (`plant.machine`): for a recording without the
+    /// true state (an external plant), speed tracking and height error come from the measured
+    /// lengths through its kinematics.
+    #[arg(long)]
+    pub machine: Option<std::path::PathBuf>,
     /// Print JSON instead of the summary's text.
     #[arg(long)]
     pub json: bool,
@@ -22,7 +27,12 @@ pub struct ReportArgs {
 /// Prints the summary of a recording.
 pub fn print(a: &ReportArgs) -> Result<()> {
     use std::io::Write;
-    let s = Summary::of(&a.recording)?;
+    let s = match &a.machine {
+        Some(m) => {
+            Summary::of_with_machine(&a.recording, &excavator::MachineDescription::load(m)?)?
+        }
+        None => Summary::of(&a.recording)?,
+    };
     let mut out = std::io::stdout();
     // A closed pipe (e.g. `| head`) is not an error worth a panic.
     let _ = if a.json {
@@ -80,7 +90,14 @@ pub struct Summary {
     pub height_thirds: Option<(f64, f64)>,
     /// Per-hop latency from the recorded stamps (the same table as `xcav latency`).
     pub latency: LatencyReport,
+    /// Speed tracking and height error come from the measured lengths (no true state was
+    /// recorded: an external plant), not from `xcav/plant/truth`.
+    pub measured: bool,
 }
+
+/// Half-window of the centred difference that turns measured lengths into speeds [ticks]:
+/// v(k) = (s(k + w) − s(k − w)) / (2 w dt).
+pub const MEASURED_SPEED_HALF_WINDOW: usize = 2;
 
 impl Summary {
     /// Reads a recording and computes its summary.
@@ -89,6 +106,75 @@ impl Summary {
             &Recording::open(path)?,
             &path.display().to_string(),
         ))
+    }
+
+    /// Reads a recording and computes its summary; without a true state in it, speed tracking
+    /// and height error are computed from the measured lengths with `machine`'s kinematics.
+    pub fn of_with_machine(path: &Path, machine: &excavator::MachineDescription) -> Result<Self> {
+        let rec = Recording::open(path)?;
+        let file = path.display().to_string();
+        if rec.truths.is_empty() {
+            Ok(Self::of_measured(&rec, &file, machine))
+        } else {
+            Ok(Self::of_recording(&rec, &file))
+        }
+    }
+
+    /// The summary of a recording without a true state: the tracking figures from the
+    /// measured lengths — speeds by a centred difference over ±[`MEASURED_SPEED_HALF_WINDOW`]
+    /// ticks, the TCP by `machine`'s forward kinematics — against the setpoint of the same tick.
+    pub fn of_measured(
+        rec: &Recording,
+        file: &str,
+        machine: &excavator::MachineDescription,
+    ) -> Self {
+        let kin = excavator::Kinematics::new(machine);
+        let w = MEASURED_SPEED_HALF_WINDOW as u64;
+        let by_tick: std::collections::BTreeMap<u64, &shm_types::PlantState> =
+            rec.states.iter().map(|s| (s.header.tick, s)).collect();
+        let period = rec
+            .states
+            .windows(2)
+            .next()
+            .map_or(0.01, |w| (w[1].time_s - w[0].time_s).max(1e-6));
+        let mut truths = Vec::new();
+        for (&k, st) in &by_tick {
+            let (Some(before), Some(after)) = (
+                k.checked_sub(w).and_then(|j| by_tick.get(&j)),
+                by_tick.get(&(k + w)),
+            ) else {
+                continue;
+            };
+            let Ok(pose) = kin.forward(st.s) else {
+                continue;
+            };
+            let mut t = shm_types::PlantTruth {
+                header: st.header,
+                s: st.s,
+                tcp: [pose.x, pose.z, pose.phi],
+                ..Default::default()
+            };
+            for c in 0..N_CYLINDERS {
+                t.v[c] = (after.s[c] - before.s[c]) / (2.0 * w as f64 * period);
+            }
+            truths.push(t);
+        }
+        let mut with = Recording {
+            truths,
+            ..Recording::default()
+        };
+        with.states.clone_from(&rec.states);
+        with.setpoints.clone_from(&rec.setpoints);
+        let mut s = Self::of_recording(&with, file);
+        // Everything but the tracking figures from the recording itself.
+        let whole = Self::of_recording(rec, file);
+        s.cylinders = std::array::from_fn(|c| CylinderSummary {
+            speed: s.cylinders[c].speed,
+            ..whole.cylinders[c].clone()
+        });
+        s.latency = whole.latency;
+        s.measured = s.height.is_some();
+        s
     }
 
     /// The summary of an opened recording named `file`.
@@ -111,6 +197,7 @@ impl Summary {
             height: None,
             height_thirds: None,
             latency: LatencyReport::of(rec),
+            measured: false,
         };
         for (c, cs) in s.cylinders.iter_mut().enumerate() {
             cs.commands = rec.commands[c].len();
@@ -224,6 +311,7 @@ impl Summary {
                 "dropped_bytes": r.dropped_bytes,
             })),
             "bad_commands": self.bad_commands,
+            "tracking_from": if self.measured { "measured lengths" } else { "true state" },
             "cylinders": cylinders,
             "height_error": self.height.as_ref().map(|h| json!({
                 "rmse_cm": num(h.rmse_cm),
@@ -321,6 +409,13 @@ impl fmt::Display for Summary {
                 "no height error: the recording has no true TCP (`xcav/plant/truth`, simulator only) or no tracking phase"
             );
         };
+        if self.measured {
+            writeln!(
+                f,
+                "no true state recorded: speed tracking and height error from the measured lengths \
+                 (centred difference over ±{MEASURED_SPEED_HALF_WINDOW} ticks, the machine's kinematics)"
+            )?;
+        }
         for (c, cs) in self.cylinders.iter().enumerate() {
             if let Some((rmse, r2)) = cs.speed {
                 writeln!(
@@ -353,6 +448,62 @@ impl fmt::Display for Summary {
 mod tests {
     use super::*;
     use shm_types::{PlantState, PlantTruth, Setpoint};
+
+    /// Without a true state, the tracking figures come from the measured lengths: a plant that
+    /// follows the setpoint's speed exactly 1 cm below its TCP path scores ~0 % and 1 cm.
+    #[test]
+    fn a_recording_without_truth_is_scored_from_the_measured_lengths() {
+        let machine = excavator::MachineDescription::default_machine();
+        let kin = excavator::Kinematics::new(&machine);
+        let dt = 0.01;
+        let at = |k: u64| {
+            let x = 6.0 - 0.2 * (k as f64 * dt) - 0.05 * (k as f64 * dt).powi(2);
+            let s = kin
+                .inverse(excavator::Pose::new(x, -1.61, -0.8))
+                .expect("reachable");
+            (x, s)
+        };
+        let mut rec = Recording::default();
+        for k in 0..300u64 {
+            let mut st = PlantState::default();
+            st.header.tick = k;
+            st.time_s = k as f64 * dt;
+            st.s = at(k).1;
+            rec.states.push(st);
+            if (20..280).contains(&k) {
+                let mut sp = Setpoint::default();
+                sp.header.tick = k;
+                sp.phase = PHASE_TRACKING;
+                let (x, _) = at(k);
+                let (a, b) = (at(k - 1).1, at(k + 1).1);
+                sp.v = std::array::from_fn(|c| (b[c] - a[c]) / (2.0 * dt));
+                sp.tcp = [x, -1.6, -0.8];
+                rec.setpoints.push(sp);
+            }
+        }
+        assert!(
+            Summary::of_recording(&rec, "r").height.is_none(),
+            "no truth"
+        );
+        let s = Summary::of_measured(&rec, "r", &machine);
+        assert!(s.measured);
+        let h = s.height.expect("height error");
+        assert_eq!(h.samples, 260);
+        assert!((h.max_abs_cm - 1.0).abs() < 1e-6, "{h:?}");
+        for (c, cs) in s.cylinders.iter().enumerate() {
+            let (rmse, _) = cs.speed.expect("speed tracking");
+            assert!(rmse < 0.5, "cylinder {c}: {rmse} %");
+        }
+        let text = s.to_string();
+        assert!(text.contains("from the measured lengths"), "{text}");
+        assert_eq!(s.to_json()["tracking_from"], "measured lengths");
+        // A plant standing still does not track.
+        for st in &mut rec.states {
+            st.s = at(0).1;
+        }
+        let still = Summary::of_measured(&rec, "r", &machine);
+        assert!(still.cylinders.iter().all(|c| c.speed.unwrap().0 > 50.0));
+    }
 
     /// Tracked setpoints at ticks 100..160, stored out of order: `tick - t0` with t0 = the
     /// first one stored underflowed (a panic with overflow checks, times near 1.8e17 s

@@ -62,8 +62,52 @@ pub fn training_windows() -> [usize; N_CYLINDERS] {
 
 /// Cylinder `c`'s training and validation samples of the recordings' signals, and the dead
 /// time they are paired with [ticks].
+#[cfg(test)]
 pub fn samples(sigs: &[Signals], c: usize, min_speed: f64) -> Result<(Dataset, Dataset, usize)> {
     let names: Vec<String> = table1(c).0.iter().map(|s| s.to_string()).collect();
+    samples_of(sigs, c, &names, min_speed)
+}
+
+/// Cylinder `c`'s Table 1 inputs that vary in the recordings' usable samples, and those that do
+/// not, with their value: a reading that is constant (a machine without that sensor, a pump
+/// whose margin never moves) says nothing the model could learn, and cannot be partitioned.
+pub fn usable_inputs(
+    sigs: &[Signals],
+    c: usize,
+    min_speed: f64,
+) -> Result<(Vec<String>, Vec<(String, f64)>)> {
+    let names: Vec<String> = table1(c).0.iter().map(|s| s.to_string()).collect();
+    let d = delay_ticks(sigs, c, min_speed);
+    let mut range = vec![(f64::INFINITY, f64::NEG_INFINITY); names.len()];
+    for sig in sigs {
+        for_each_sample(sig, c, &names, d, min_speed, |_, x, _| {
+            for (r, v) in range.iter_mut().zip(x) {
+                *r = (r.0.min(*v), r.1.max(*v));
+            }
+            Ok::<_, anyhow::Error>(())
+        })?;
+    }
+    let (mut varying, mut constant) = (Vec::new(), Vec::new());
+    for (name, (lo, hi)) in names.into_iter().zip(range) {
+        // Speed is what the inverse is of: it is always an input.
+        if name != "speed" && lo.is_finite() && hi - lo <= 1e-9 * lo.abs().max(1.0) {
+            constant.push((name, lo));
+        } else {
+            varying.push(name);
+        }
+    }
+    Ok((varying, constant))
+}
+
+/// Cylinder `c`'s training and validation samples with the inputs `names`, and the dead time
+/// they are paired with [ticks].
+pub fn samples_of(
+    sigs: &[Signals],
+    c: usize,
+    names: &[String],
+    min_speed: f64,
+) -> Result<(Dataset, Dataset, usize)> {
+    let names: Vec<String> = names.to_vec();
     let d = delay_ticks(sigs, c, min_speed);
     let mut train = Dataset::new(names.clone(), "u".into());
     let mut val = Dataset::new(names.clone(), "u".into());
@@ -95,11 +139,16 @@ pub fn run(a: TrainArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out_dir)
         .with_context(|| format!("creating {}", a.out_dir.display()))?;
     for c in 0..N_CYLINDERS {
-        let (inputs, models, smoothness) = table1(c);
+        let (_, models, smoothness) = table1(c);
         let max_models = ((models as f64 * a.size_factor).round() as usize).max(1);
-        let names: Vec<String> = inputs.iter().map(|s| s.to_string()).collect();
-        let (train, val, d) = samples(&sigs, c, a.min_speed)?;
         let name = cylinder_name(c);
+        let (names, constant) = usable_inputs(&sigs, c, a.min_speed)?;
+        for (input, value) in &constant {
+            println!(
+                "{name}: `{input}` is constant in the data ({value:.3}): left out of the model's inputs"
+            );
+        }
+        let (train, val, d) = samples_of(&sigs, c, &names, a.min_speed)?;
         if train.len() < 1000 {
             bail!(
                 "cylinder `{name}`: only {} usable samples (|v| ≥ {} m/s); collect longer",
@@ -191,4 +240,53 @@ pub fn run(a: TrainArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::inverse::{signals, Features};
+    use shm_types::{Command, PlantState, PlantTruth};
+
+    /// The boom moving back and forth at Δp_sys `dp(k)`, commanded k / 10 %.
+    fn recording(dp: impl Fn(usize) -> f64) -> Recording {
+        let mut rec = Recording::default();
+        for k in 0..400 {
+            let mut st = PlantState::default();
+            st.header.tick = k as u64;
+            st.time_s = k as f64 * 0.01;
+            st.dp_sys = dp(k);
+            rec.states.push(st);
+            let mut tr = PlantTruth::default();
+            tr.header.tick = k as u64;
+            tr.v = [0.05 * (k as f64 / 20.0).sin(), 0.0, 0.0];
+            tr.a = [0.1 * (k as f64 / 20.0).cos(), 0.0, 0.0];
+            tr.dp_sys = st.dp_sys;
+            rec.truths.push(tr);
+            let mut cmd = Command::default();
+            cmd.header.tick = k as u64;
+            cmd.u = k as f64 / 10.0;
+            rec.commands[0].push(cmd);
+        }
+        rec
+    }
+
+    /// Found bringing up the Rust example plant (its pump margin is a constant 25 bar): the
+    /// boom's Δp_sys input could not be partitioned and training failed; a constant input is
+    /// left out, named with its value, and the others stay.
+    #[test]
+    fn a_constant_input_is_left_out_and_named() {
+        let (sig, _) = signals(&recording(|_| 25.0), "r", Features::Truth).unwrap();
+        let (varying, constant) = usable_inputs(&[sig], 0, 0.004).unwrap();
+        assert_eq!(varying, ["speed", "acceleration"]);
+        assert_eq!(constant, [("dp_sys".to_string(), 25.0)]);
+        let (sig, _) =
+            signals(&recording(|k| 20.0 + k as f64 / 50.0), "r", Features::Truth).unwrap();
+        let (varying, constant) = usable_inputs(std::slice::from_ref(&sig), 0, 0.004).unwrap();
+        assert_eq!(varying, ["speed", "acceleration", "dp_sys"]);
+        assert!(constant.is_empty());
+        // The samples carry exactly the inputs asked for.
+        let (train, _, _) = samples_of(&[sig], 0, &varying[..2], 0.004).unwrap();
+        assert_eq!(train.row(0).len(), 2);
+    }
 }

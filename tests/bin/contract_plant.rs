@@ -2,9 +2,12 @@
 //! first-order velocity lags, v̇ = (k·u − v)/τ, on the runtime's ports. It keeps every cylinder's
 //! last command forever (no staleness handling), reports no applied command ticks and never
 //! flags a lost participant; `--break gap` also skips tick 100, `--break ready` never reports
-//! READY. `xcav conformance` must reject each, naming the contract point.
+//! READY. `--break coast` reports what it applied and goes "safe" by the book (no command
+//! within 5 ticks: `cmd_tick_applied` none, `FAULT_STALE_COMMANDS`) but its cylinders coast on
+//! at the last command: a plant that keeps moving after stop. `xcav conformance` must reject
+//! each, naming the contract point.
 //!
-//! Usage: `xcav-contract-plant --ticks N [--break gap|ready]` (domain from XCAV_DOMAIN).
+//! Usage: `xcav-contract-plant --ticks N [--break gap|ready|coast]` (domain from XCAV_DOMAIN).
 
 use std::time::Duration;
 
@@ -51,6 +54,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut s = [1.9, 2.3, 1.7];
     let mut v = [0.0; N_CYLINDERS];
     let mut u = [0.0; N_CYLINDERS];
+    // `--break coast`: the newest command's tick per cylinder, what the next state reports
+    // applied, and its faults.
+    const STALE: u64 = 5;
+    let coast = broken == "coast";
+    let mut newest: [Option<u64>; N_CYLINDERS] = [None; N_CYLINDERS];
+    let mut applied = [TICK_NONE; N_CYLINDERS];
+    let mut faults = 0;
     for tick in 0..ticks {
         if rt.shutdown().requested() {
             break;
@@ -71,7 +81,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             dp_sys: 25.0,
             time_s: tick as f64 * dt,
             mode: MODE_UNKNOWN,
-            cmd_tick_applied: [TICK_NONE; N_CYLINDERS],
+            cmd_tick_applied: applied,
+            faults,
             ..PlantState::default()
         })?;
         if participants > 0 {
@@ -89,13 +100,39 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         } else {
             periodic.wait_within(tick, 0.9);
         }
+        faults = 0;
         for (c, sub) in cmds.iter_mut().enumerate() {
-            if let Some(cmd) = sub.latest()? {
+            let cmd = if coast {
+                // The newest command that answers a published state.
+                let mut found = None;
+                while let Some(cmd) = sub.try_recv()? {
+                    if cmd.header.tick <= tick {
+                        found = Some(cmd);
+                    }
+                }
+                found
+            } else {
+                sub.latest()?
+            };
+            if let Some(cmd) = cmd {
                 u[c] = if cmd.u.is_finite() {
                     cmd.u.clamp(-100.0, 100.0)
                 } else {
                     0.0
                 };
+                newest[c] = Some(cmd.header.tick);
+            }
+            if coast {
+                // Reported by the book; the valve, though, keeps the last opening (`u`).
+                match newest[c] {
+                    Some(j) if j + STALE >= tick => applied[c] = j,
+                    _ => {
+                        applied[c] = TICK_NONE;
+                        if tick >= STALE {
+                            faults |= FAULT_STALE_COMMANDS;
+                        }
+                    }
+                }
             }
             v[c] += dt / tau * (gain * u[c] - v[c]);
             s[c] += dt * v[c];

@@ -35,7 +35,14 @@ fn conformance_with(options: &[&str], plant: &[&str]) -> (bool, String) {
 fn broken(mode: &str) -> Vec<&'static str> {
     let mut v = vec![env!("CARGO_BIN_EXE_xcav-contract-plant"), "--ticks", TICKS];
     if !mode.is_empty() {
-        v.extend(["--break", if mode == "gap" { "gap" } else { "ready" }]);
+        v.extend([
+            "--break",
+            match mode {
+                "gap" => "gap",
+                "coast" => "coast",
+                _ => "ready",
+            },
+        ]);
     }
     v
 }
@@ -49,6 +56,7 @@ fn the_simulator_passes_every_point_in_both_clock_modes() {
     for mode in ["lockstep", "realtime"] {
         for point in [
             "3. a cylinder without commands goes safe and is flagged",
+            "3. a cylinder without commands stops moving (zero flow, not only reported safe)",
             "3. a non-finite or out-of-range command is applied as 0 and flagged",
             "3. a command for a tick not yet published is ignored and flagged",
             "4. status life cycle: STARTING, READY, DONE in order, pid, lockstep = 0",
@@ -59,7 +67,7 @@ fn the_simulator_passes_every_point_in_both_clock_modes() {
             assert!(log.contains(&line), "missing `{line}`:\n{log}");
         }
     }
-    assert!(log.contains("all 24 checks passed"), "{log}");
+    assert!(log.contains("all 26 checks passed"), "{log}");
     for line in [
         "✓ lockstep 5. lockstep: a participant that leaves is dropped and flagged",
         "✓ lockstep 5. lockstep: tick k+1 only after every ack of tick k",
@@ -90,6 +98,36 @@ fn a_plant_without_staleness_handling_is_rejected_at_point_3() {
     // It also never reports which command it applied, nor a lost participant.
     assert!(
         log.contains("✗ lockstep 2.") && log.contains("✗ lockstep 5."),
+        "{log}"
+    );
+}
+
+/// A plant that reports the safe state by the book but whose cylinder coasts on at its last
+/// command: the kit drives the bucket, withholds its commands and names the motion.
+#[test]
+fn a_plant_that_keeps_moving_after_stop_is_named_at_point_3() {
+    let (ok, log) = conformance_with(&["--clock", "lockstep"], &broken("coast"));
+    assert!(!ok, "{log}");
+    // What it reports is right: it goes "safe" and flags it.
+    for point in [
+        "✓ lockstep 2. the newest command applied and reported",
+        "✓ lockstep 3. a cylinder without commands goes safe and is flagged",
+    ] {
+        assert!(
+            log.contains(point),
+            "missing `{point}`:
+{log}"
+        );
+    }
+    let line = "✗ lockstep 3. a cylinder without commands stops moving (zero flow, not only \
+                reported safe): the bucket cylinder kept moving after stop:";
+    assert!(
+        log.contains(line),
+        "missing `{line}`:
+{log}"
+    );
+    assert!(
+        log.contains("its actuator did not go to zero flow"),
         "{log}"
     );
 }
@@ -170,9 +208,11 @@ fn no_motion_on_the_simulator_sends_only_tiny_commands_and_names_what_it_skipped
         skipped,
         [
             "lockstep 3. a cylinder without commands goes safe and is flagged",
+            "lockstep 3. a cylinder without commands stops moving (zero flow, not only reported safe)",
             "lockstep 3. a non-finite or out-of-range command is applied as 0 and flagged",
             "lockstep 5. lockstep: a participant that leaves is dropped and flagged",
             "realtime 3. a cylinder without commands goes safe and is flagged",
+            "realtime 3. a cylinder without commands stops moving (zero flow, not only reported safe)",
             "realtime 3. a non-finite or out-of-range command is applied as 0 and flagged",
         ],
         "{r:#}"
@@ -187,7 +227,7 @@ fn no_motion_on_the_simulator_sends_only_tiny_commands_and_names_what_it_skipped
         (r["passed"].as_u64(), r["failed"].as_u64()),
         (Some(19), Some(0))
     );
-    assert_eq!(r["skipped"].as_u64(), Some(5));
+    assert_eq!(r["skipped"].as_u64(), Some(7));
 
     for mode in ["lockstep", "realtime"] {
         let rec = xcav_recorder::Recording::open(&keep.join(format!("{mode}.mcap")))
@@ -242,7 +282,7 @@ fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
             "--clock",
             "lockstep",
             "--ticks",
-            "200",
+            "250",
             "--barrier-timeout",
             BARRIER_TIMEOUT,
             "--keep",
@@ -257,7 +297,7 @@ fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
         stack.display()
     );
     assert!(log.contains(&header), "missing `{header}`:\n{log}");
-    assert!(log.contains("all 13 checks passed\n"), "{log}");
+    assert!(log.contains("all 14 checks passed\n"), "{log}");
     // The kit ran their stack, with the probe in place of the bucket's controller.
     let ran = std::fs::read_to_string(keep.join("lockstep.toml")).unwrap();
     for line in [

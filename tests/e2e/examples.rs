@@ -252,7 +252,7 @@ fn the_python_plant_passes_the_conformance_kit_and_runs_its_stack() {
     );
     let log = text(&out);
     assert!(out.status.success(), "{log}");
-    assert!(log.contains("all 24 checks passed"), "{log}");
+    assert!(log.contains("all 26 checks passed"), "{log}");
     // The example's own stack, as its README runs it.
     let (_, _, domain) = run_example_stack("examples/python-plant/stack.toml", "ex_py_plant");
     common::assert_no_processes_left(&domain);
@@ -391,7 +391,7 @@ fn the_rust_plant_passes_the_conformance_kit_and_runs_its_stack() {
         )),
         "{log}"
     );
-    assert!(log.contains("all 24 checks passed\n"), "{log}");
+    assert!(log.contains("all 26 checks passed\n"), "{log}");
 
     // A short leveling run on its stack (5 s of lockstep), as its README runs it.
     let (log, rec, domain) = run_example_stack("examples/rust-plant/stack.toml", "ex_rust_plant");

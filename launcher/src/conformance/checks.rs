@@ -3,7 +3,7 @@
 use shm_types::*;
 use xcav_recorder::Recording;
 
-use super::probe::{bad_at, Bad, BAD_TICKS};
+use super::probe::{bad_at, Bad, BAD_TICKS, DRIVE_PERCENT};
 
 /// One point of the checklist: the contract duty it belongs to, what was checked, and what was
 /// found.
@@ -54,11 +54,22 @@ pub const NO_WITHHOLDING: &str =
 /// The no-motion profile sends no NaN or out-of-range command.
 pub const NO_BAD_VALUES: &str = "the no-motion profile sends no NaN or out-of-range command";
 
+/// How long the probe's cylinder may take to stop once the plant went safe for it (its valves
+/// closing, the commands still in transit dropped) [s]; after that it must stand still.
+pub const STOP_WITHIN_S: f64 = 0.3;
+/// Ticks over which a stopped cylinder's standing still is checked (after [`STOP_WITHIN_S`]).
+pub const STILL_TICKS: u64 = 20;
+/// How far a stopped cylinder may seem to move [m]: sensor noise and quantisation, not motion
+/// (the mean of the last 5 readings against that of the first 5).
+pub const STILL_TOLERANCE_M: f64 = 0.002;
+
 /// What the kit did during the run.
 #[derive(Debug, Clone, Copy)]
 pub struct Plan {
     /// Ticks the run lasts.
     pub ticks: u64,
+    /// The control period [s].
+    pub period_s: f64,
     /// Lockstep or realtime.
     pub lockstep: bool,
     /// `plant.stale_ticks`.
@@ -67,6 +78,9 @@ pub struct Plan {
     pub probe: usize,
     /// Ticks without a probe command (none in the no-motion profile).
     pub withhold: Option<(u64, u64)>,
+    /// First tick of the probe's drive (±`DRIVE_PERCENT`), which ends where the withheld
+    /// window starts.
+    pub drive_from: u64,
     /// Tick at which the probe left (lockstep).
     pub exit_at: Option<u64>,
     /// First tick of the probe's bad commands.
@@ -143,6 +157,11 @@ pub fn run_checks(rec: &Recording, p: &Plan) -> Vec<Check> {
     let what = "a cylinder without commands goes safe and is flagged";
     out.push(match p.withhold {
         Some(w) => check(3, what, staleness(rec, p, w)),
+        None => skipped(3, what, NO_WITHHOLDING),
+    });
+    let what = "a cylinder without commands stops moving (zero flow, not only reported safe)";
+    out.push(match p.withhold {
+        Some(w) => check(3, what, stands_still(rec, p, w)),
         None => skipped(3, what, NO_WITHHOLDING),
     });
     let what = "a non-finite or out-of-range command is applied as 0 and flagged";
@@ -313,6 +332,69 @@ fn staleness(rec: &Recording, p: &Plan, (w, end): (u64, u64)) -> Result<(), Stri
         )),
         _ => Ok(()),
     }
+}
+
+/// Ticks after the plant went safe for a withheld cylinder until it must stand still.
+pub fn stop_ticks(period_s: f64) -> u64 {
+    (STOP_WITHIN_S / period_s).ceil() as u64
+}
+
+/// Once the plant went safe for the probe's cylinder (`stale_ticks` after its last command) and
+/// [`STOP_WITHIN_S`] more have passed, its measured length stands still until the commands come
+/// again: a plant whose actuators keep moving after stop (it reports the safe state, but the
+/// valve stays open, or the commands in transit play out) is named here. The withheld window
+/// is sized for it ([`STILL_TICKS`]).
+fn stands_still(rec: &Recording, p: &Plan, (w, end): (u64, u64)) -> Result<(), String> {
+    let c = p.probe;
+    let safe_from = w - 1 + p.stale_ticks + 2;
+    let from = safe_from + stop_ticks(p.period_s);
+    let s: Vec<(u64, f64)> = rec
+        .states
+        .iter()
+        .filter(|st| (from..end).contains(&st.header.tick))
+        .map(|st| (st.header.tick, st.s[c]))
+        .collect();
+    if s.len() < 10 {
+        return Err(format!(
+            "only {} states between tick {from} and the end of the withheld window ({end})",
+            s.len()
+        ));
+    }
+    let mean = |x: &[(u64, f64)]| x.iter().map(|(_, v)| v).sum::<f64>() / x.len() as f64;
+    // It was moving when the commands stopped, or standing still proves nothing.
+    let length = |k: u64| {
+        rec.states
+            .iter()
+            .find(|st| st.header.tick == k)
+            .map(|st| st.s[c])
+    };
+    let driven = match (length(p.drive_from), length(w)) {
+        (Some(a), Some(b)) => (b - a).abs(),
+        _ => 0.0,
+    };
+    if !(driven > 2.0 * STILL_TOLERANCE_M) {
+        return Err(format!(
+            "the probe's ±{DRIVE_PERCENT} % from tick {} moved the {} cylinder only {:.1} mm by \
+             tick {w}: it was not moving when the commands stopped, so stopping cannot be checked",
+            p.drive_from,
+            cylinder_name(c),
+            driven * 1000.0
+        ));
+    }
+    let moved = mean(&s[s.len() - 5..]) - mean(&s[..5]);
+    if !moved.is_finite() || moved.abs() > STILL_TOLERANCE_M {
+        let (a, b) = (s[0].0, s[s.len() - 1].0);
+        return Err(format!(
+            "the {} cylinder kept moving after stop: {:.1} mm between ticks {a} and {b} \
+             ({:.2} s), from {STOP_WITHIN_S} s after the plant went safe for it (tick \
+             {safe_from}); its actuator did not go to zero flow (at most {:.0} mm allowed)",
+            cylinder_name(c),
+            moved * 1000.0,
+            (b - a) as f64 * p.period_s,
+            STILL_TOLERANCE_M * 1000.0
+        ));
+    }
+    Ok(())
 }
 
 /// The plant sampled tick 0 after the launcher's RUN_START.

@@ -323,9 +323,29 @@ fn stack_for(
     plant_process(&mut stack)?.command = kit.plant.clone();
     let no_motion = a.profile == Profile::NoMotion;
     let w = ticks / 3;
-    let silent = 3 * stack.plant.stale_ticks + 20;
+    // Long enough to go safe, stop and be seen standing still (checks::stands_still).
+    let stale = stack.plant.stale_ticks;
+    let silent = (3 * stale + 20)
+        .max(stale + 3 + checks::stop_ticks(stack.period_s()) + checks::STILL_TICKS);
     let exit_at = (lockstep && !no_motion).then_some(ticks * 3 / 4);
+    // The withheld window and the commands resuming after it, before the probe leaves.
+    if let Some(x) = exit_at {
+        let needed = w + silent + stack.plant.stale_ticks + 3;
+        if needed >= x {
+            bail!(
+                "--ticks {ticks}: too few for this stack's plant.stale_ticks ({}) at {} ms: the \
+                 withheld window and the probe's exit need about {} ticks",
+                stack.plant.stale_ticks,
+                stack.run.period_ms,
+                (needed - w) * 12 / 5 + 1
+            );
+        }
+    }
     let bad_from = ticks / 6;
+    // The probe drives its cylinder up to the withheld window, after its bad commands.
+    let drive_from = (w.saturating_sub(checks::stop_ticks(stack.period_s())))
+        .max(bad_from + 3 * probe::BAD_TICKS + 1)
+        .min(w);
     let probe_command = |c: usize| {
         let mut cmd: Vec<String> = vec![
             "{xcav}".into(),
@@ -347,6 +367,14 @@ fn stack_for(
             "--withhold-ticks".into(),
             n.to_string(),
         ]);
+        if n > 0 {
+            cmd.extend([
+                "--drive-from".into(),
+                drive_from.to_string(),
+                "--drive-ticks".into(),
+                (w - drive_from).to_string(),
+            ]);
+        }
         if c == PROBE_CYLINDER {
             cmd.extend(["--bad-from".into(), bad_from.to_string()]);
             if let Some(x) = exit_at {
@@ -396,10 +424,12 @@ fn stack_for(
     }
     let plan = Plan {
         ticks,
+        period_s: stack.period_s(),
         lockstep,
         stale_ticks: stack.plant.stale_ticks,
         probe: PROBE_CYLINDER,
         withhold: (!no_motion).then_some((w, w + silent)),
+        drive_from,
         exit_at,
         bad_from,
         bad_values: !no_motion,

@@ -1,6 +1,7 @@
 //! The conformance kit's probe: stands in for one cylinder's controller, publishes a command
-//! (0 %, the safe value) every tick except in a window where it withholds them (the plant must
-//! go safe and flag it) and in a window of bad commands (the plant must refuse and flag them),
+//! (0 %, the safe value) every tick except in a window where it drives the cylinder
+//! (±[`DRIVE_PERCENT`] toward mid-stroke), then one where it withholds them (the plant must go
+//! safe, flag it and stop the cylinder) and in a window of bad commands (the plant must refuse and flag them),
 //! and in lockstep runs may leave the run at a tick (the plant must drop it from its barrier).
 //!
 //! With `--no-motion` it sends only commands a machine on its tracks can take: 0 and
@@ -36,6 +37,13 @@ pub struct ProbeArgs {
     /// a command for a tick 50 ticks ahead after the real one.
     #[arg(long)]
     pub bad_from: Option<u64>,
+    /// First tick of the drive: ±`DRIVE_PERCENT` toward mid-stroke, so that the cylinder moves
+    /// when the commands are withheld (the plant must stop it).
+    #[arg(long)]
+    pub drive_from: Option<u64>,
+    /// How many ticks it drives.
+    #[arg(long, default_value_t = 0)]
+    pub drive_ticks: u64,
     /// Only 0 and ±`NO_MOTION_MAX_PERCENT` commands, never NaN or out of range (the no-motion
     /// profile; `--withhold-ticks` must then be 0 and `--exit-at` absent).
     #[arg(long)]
@@ -60,6 +68,9 @@ pub fn no_motion_u(k: u64) -> f64 {
         _ => 0.0,
     }
 }
+
+/// The probe's command in its drive window [%]: beyond every dead band, toward mid-stroke.
+pub const DRIVE_PERCENT: f64 = 40.0;
 
 /// Ticks of each kind of bad command.
 pub const BAD_TICKS: u64 = 4;
@@ -94,6 +105,10 @@ struct Probe {
     exit_at: Option<u64>,
     bad_from: Option<u64>,
     no_motion: bool,
+    drive: std::ops::Range<u64>,
+    /// Mid-stroke of the cylinder [m], and the drive's direction once chosen.
+    mid: f64,
+    drive_sign: Option<f64>,
 }
 
 impl Task for Probe {
@@ -108,7 +123,18 @@ impl Task for Probe {
         if self.withhold.contains(&k) {
             return Ok(());
         }
-        let safe = if self.no_motion { no_motion_u(k) } else { 0.0 };
+        let safe = if self.no_motion {
+            no_motion_u(k)
+        } else if self.drive.contains(&k) {
+            let s = st.s[self.cylinder as usize];
+            let mid = self.mid;
+            *self
+                .drive_sign
+                .get_or_insert(if s < mid { 1.0 } else { -1.0 })
+                * DRIVE_PERCENT
+        } else {
+            0.0
+        };
         let command = Command {
             header: at.header(),
             u: safe,
@@ -137,10 +163,14 @@ impl Task for Probe {
 pub fn run(a: ProbeArgs) -> Result<()> {
     let c = cylinder_index(&a.cylinder)
         .with_context(|| format!("--cylinder `{}`: expected boom, arm or bucket", a.cylinder))?;
-    if a.no_motion && (a.withhold_ticks > 0 || a.exit_at.is_some()) {
-        bail!("--no-motion: the probe withholds no commands (--withhold-ticks 0, no --exit-at)");
+    if a.no_motion && (a.withhold_ticks > 0 || a.exit_at.is_some() || a.drive_ticks > 0) {
+        bail!(
+            "--no-motion: the probe withholds no commands and drives nothing (--withhold-ticks \
+             0, --drive-ticks 0, no --exit-at)"
+        );
     }
     let stack = Stack::load(&a.common.stack)?;
+    let (lo, hi) = excavator::Kinematics::new(&stack.machine()?).stroke(c);
     let settings = stack.task_settings(a.common.process.as_deref(), a.common.lockstep)?;
     let domain = Domain::new(&a.common.domain)?;
     let exec = Executor::new(&domain, &format!("probe-{}", cylinder_name(c)), settings)?;
@@ -153,6 +183,11 @@ pub fn run(a: ProbeArgs) -> Result<()> {
         exit_at: a.exit_at,
         bad_from: a.bad_from,
         no_motion: a.no_motion,
+        drive: a
+            .drive_from
+            .map_or(0..0, |d| d..d.saturating_add(a.drive_ticks)),
+        mid: 0.5 * (lo + hi),
+        drive_sign: None,
     };
     exec.run(states, &mut task)?;
     Ok(())

@@ -173,11 +173,13 @@ pub(crate) fn preflight(stack: &Stack, file: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Checks the machine description the stack names and, for a simulated plant, the simulator's
-/// parameters with it.
+/// Checks the machine description the stack names (and the excitation against it) and, for a
+/// simulated plant, the simulator's parameters with it.
 pub(crate) fn preflight_machine(stack: &Stack, file: &Path) -> Result<()> {
     let name = file.display().to_string();
-    stack.machine().with_context(|| name.clone())?;
+    let machine = stack.machine().with_context(|| name.clone())?;
+    // The excitation against the machine it drives (its amplitudes within the command limit).
+    stack.check_exciter(&machine, &name)?;
     if stack.plant.kind == xcav_stack::PlantKind::Simulator {
         stack.simulated_machine().with_context(|| name.clone())?;
     }
@@ -313,7 +315,13 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
     };
     if !o.quiet {
         if let Some(rec) = stack.record.path.as_deref().filter(|p| p.exists()) {
-            match crate::report::Summary::of(rec) {
+            // The machine's kinematics give the tracking figures of a plant without a true
+            // state (an external one); a recording with one is summarised from it.
+            let summary = match stack.machine() {
+                Ok(m) => crate::report::Summary::of_with_machine(rec, &m),
+                Err(_) => crate::report::Summary::of(rec),
+            };
+            match summary {
                 Ok(s) => println!("{s}"),
                 Err(e) => eprintln!("xcav: cannot summarise {}: {e:#}", rec.display()),
             }

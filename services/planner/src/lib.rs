@@ -130,13 +130,17 @@ impl Task for PlannerTask {
             return Ok(());
         }
         if self.plan.is_none() {
-            let traj =
-                Trajectory::plan(&self.section.task, &self.kin, st.s).with_context(|| {
-                    format!("{}: planning [planner.task]", self.stack_file.display())
-                })?;
-            check_plan(&traj, &self.workspace, self.period_s).with_context(|| {
-                format!(
-                    "{}: [planner.task] from the measured pose {:?} m (plant.machine's [workspace])",
+            let traj = Trajectory::plan(&self.section.task, &self.kin, st.s).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: planning [planner.task]: {e}",
+                    self.stack_file.display()
+                )
+            })?;
+            // The violation in the message itself: a task's error shows only its outermost text.
+            check_plan(&traj, &self.workspace, self.period_s).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: [planner.task] from the measured pose {:?} m (plant.machine's \
+                     [workspace]): {e}",
                     self.stack_file.display(),
                     st.s
                 )

@@ -387,9 +387,24 @@ impl Default for LearnerSection {
 pub struct ExciterSection {
     /// Excitation signal segments, played one after another.
     pub segments: Vec<ExcitationSegment>,
-    /// Keep the cylinders this far from their end stops [m].
+    /// Keep the cylinders this far from their end stops [m]; with `abort_on_envelope`, also
+    /// this far inside the rest of the machine's workspace (ground, cab, reach) and beyond
+    /// `workspace.stroke_margin_m`.
     #[serde(default = "default_guard_margin")]
     pub guard_margin_m: f64,
+    /// Each segment's amplitude rises linearly from 0 over this time after the segment starts
+    /// [s] (0: at once), so that no segment starts with a full step.
+    #[serde(default)]
+    pub ramp_in_s: f64,
+    /// For a real machine: the exciter stays inside the machine's safety envelope by itself
+    /// (the guard above turns it back `guard_margin_m` inside the workspace, its commands rise
+    /// no faster than `limits.slew_max_percent_per_s`), and the first command the envelope
+    /// still has to change (a workspace bound reached, a command or slew limit, the emergency
+    /// stop; not the operator's enable, which only pauses it) stops the excitation: every
+    /// command is 0 from that tick on and the exciter fails, naming the violation, so the run
+    /// fails with it.
+    #[serde(default)]
+    pub abort_on_envelope: bool,
 }
 
 /// One segment of an excitation programme.
@@ -738,11 +753,33 @@ impl Stack {
                     format!("must be finite and ≥ 0, got {}", x.guard_margin_m),
                 ));
             }
+            if !(x.ramp_in_s.is_finite() && x.ramp_in_s >= 0.0) {
+                return Err(bad(
+                    "exciter.ramp_in_s",
+                    format!("must be finite and ≥ 0, got {}", x.ramp_in_s),
+                ));
+            }
+            if x.segments.is_empty() {
+                return Err(bad(
+                    "exciter.segments",
+                    "must have at least one segment".into(),
+                ));
+            }
             for (i, seg) in x.segments.iter().enumerate() {
                 if !(seg.duration_s.is_finite() && seg.duration_s > 0.0) {
                     return Err(bad(
                         &format!("exciter.segments[{i}].duration_s"),
                         format!("must be > 0, got {}", seg.duration_s),
+                    ));
+                }
+                if x.ramp_in_s > seg.duration_s {
+                    return Err(bad(
+                        "exciter.ramp_in_s",
+                        format!(
+                            "{} s is longer than exciter.segments[{i}].duration_s ({} s): the \
+                             segment would never reach its amplitude",
+                            x.ramp_in_s, seg.duration_s
+                        ),
                     ));
                 }
                 seg.signal.validate(self.period_s()).map_err(|e| {
@@ -903,6 +940,34 @@ impl Stack {
             field: "plant.machine",
             source: e,
         })
+    }
+
+    /// Checks the `[exciter]` (if any) against the machine description it drives: no segment
+    /// may ask for more than `limits.command_max_percent` (the envelope would clip it, and with
+    /// `exciter.abort_on_envelope` stop the run at its first command). `file` names the stack.
+    pub fn check_exciter(
+        &self,
+        machine: &MachineDescription,
+        file: &str,
+    ) -> Result<(), StackError> {
+        let Some(x) = &self.exciter else {
+            return Ok(());
+        };
+        let max = machine.limits.command_max_percent;
+        for (i, seg) in x.segments.iter().enumerate() {
+            let a = seg.signal.amplitude();
+            if a > max {
+                return Err(StackError::Invalid {
+                    file: file.into(),
+                    field: format!("exciter.segments[{i}].signal.amplitude"),
+                    reason: format!(
+                        "{a} % is beyond the machine's limits.command_max_percent ({max} %, {})",
+                        self.plant.machine.display()
+                    ),
+                });
+            }
+        }
+        Ok(())
     }
 
     /// The simulated machine: the description and `plant.simulator.parameters`, read and checked
@@ -1255,5 +1320,66 @@ mod tests {
             field(col("period = 40.0", "period = 1e308")),
             "exciter.segments[6].signal.period"
         );
+    }
+
+    /// The safe excitation's keys: ramp-in and abort default off (the golden collection is
+    /// unchanged), are checked naming the key, and an amplitude beyond the machine's command
+    /// limit is refused naming the segment.
+    #[test]
+    fn the_exciters_safety_keys_are_checked() {
+        let col = |a: &str, b: &str| {
+            let t = COLLECT_STACK.replacen(a, b, 1);
+            assert_ne!(t, COLLECT_STACK, "`{a}` not found");
+            Stack::from_toml(&t, "c.toml", Path::new("../../configs"))
+        };
+        let s = col("[exciter]", "[exciter]").expect("collect.toml");
+        let x = s.exciter.clone().expect("exciter");
+        assert_eq!((x.ramp_in_s, x.abort_on_envelope), (0.0, false));
+        let field = |r: Result<Stack, StackError>| match r {
+            Err(StackError::Invalid { field, reason, .. }) => (field, reason),
+            other => panic!("expected Invalid, got {other:?}"),
+        };
+        let on = "[exciter]\nramp_in_s = 2.5\nabort_on_envelope = true";
+        let s = col("[exciter]", on).expect("valid");
+        let x = s.exciter.clone().expect("exciter");
+        assert_eq!((x.ramp_in_s, x.abort_on_envelope), (2.5, true));
+        // Survives the launcher's round trip to its children.
+        let again = Stack::from_toml(&s.to_toml().unwrap(), "again", Path::new(".")).unwrap();
+        assert!(again.exciter.unwrap().abort_on_envelope);
+        for v in ["nan", "-1.0", "inf"] {
+            let (f, _) = field(col("[exciter]", &format!("[exciter]\nramp_in_s = {v}")));
+            assert_eq!(f, "exciter.ramp_in_s");
+        }
+        let (f, why) = field(col("[exciter]", "[exciter]\nramp_in_s = 121.0"));
+        assert_eq!(f, "exciter.ramp_in_s");
+        assert!(why.contains("exciter.segments[0].duration_s"), "{why}");
+        let e = col("[exciter]", "[exciter]\nabort_on_envelope = 1")
+            .expect_err("not a bool")
+            .to_string();
+        assert!(e.contains("abort_on_envelope"), "{e}");
+
+        // Against the machine: xcav11 allows 100 %, a machine limited to 40 % refuses the
+        // golden programme's first segment.
+        let s = col("[exciter]", "[exciter]").unwrap();
+        let mut machine = s.machine().expect("xcav11");
+        s.check_exciter(&machine, "c.toml")
+            .expect("100 % on xcav11");
+        machine.limits.command_max_percent = 40.0;
+        match s.check_exciter(&machine, "c.toml") {
+            Err(StackError::Invalid {
+                file,
+                field,
+                reason,
+            }) => {
+                assert_eq!(file, "c.toml");
+                assert_eq!(field, "exciter.segments[0].signal.amplitude");
+                assert!(
+                    reason.contains("100 %") && reason.contains("40 %"),
+                    "{reason}"
+                );
+                assert!(reason.contains("xcav11.toml"), "{reason}");
+            }
+            other => panic!("expected Invalid, got {other:?}"),
+        }
     }
 }
