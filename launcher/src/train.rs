@@ -43,6 +43,27 @@ pub struct TrainArgs {
     /// over both directions, as in the paper.
     #[arg(long, value_delimiter = ',', default_values_t = ["boom".to_string(), "arm".to_string(), "bucket".to_string()])]
     pub direction_split: Vec<String>,
+    /// Recordings of the same machine kept out of training (another excitation run, e.g.
+    /// `xcav collect --seed N`): each model is scored on them too (RMSE, R²), with the dead
+    /// time and inputs found on the training recordings.
+    #[arg(long, num_args = 1..)]
+    pub held_out: Vec<PathBuf>,
+}
+
+/// Cylinder `c`'s samples of `sigs` with the inputs `names` paired at dead time `d` [ticks]:
+/// the held-out data of a model trained with them.
+fn held_out_samples(
+    sigs: &[Signals],
+    c: usize,
+    names: &[String],
+    d: usize,
+    min_speed: f64,
+) -> Result<Dataset> {
+    let mut out = Dataset::new(names.to_vec(), "u".into());
+    for sig in sigs {
+        for_each_sample(sig, c, names, d, min_speed, |_, x, u| out.push(x, u))?;
+    }
+    Ok(out)
 }
 
 /// Paper Table 1: inputs, number of local models and smoothness per cylinder.
@@ -135,6 +156,20 @@ pub fn run(a: TrainArgs) -> Result<()> {
         let (s, d) = signals(&rec, &file, Features::Smoothed(training_windows()))?;
         sigs.push(s);
         dt = d;
+    }
+    let mut held = Vec::new();
+    for p in &a.held_out {
+        let file = p.display().to_string();
+        let rec = Recording::open(p)?;
+        let (s, d) = signals(&rec, &file, Features::Smoothed(training_windows()))?;
+        if (d - dt).abs() > 1e-9 {
+            bail!(
+                "{file}: recorded at {} ms, the training recordings at {} ms",
+                d * 1e3,
+                dt * 1e3
+            );
+        }
+        held.push(s);
     }
     std::fs::create_dir_all(&a.out_dir)
         .with_context(|| format!("creating {}", a.out_dir.display()))?;
@@ -238,6 +273,22 @@ pub fn run(a: TrainArgs) -> Result<()> {
             val.len(),
             path.display()
         );
+        if !held.is_empty() {
+            let data = held_out_samples(&held, c, &names, d, a.min_speed)?;
+            if data.is_empty() {
+                bail!(
+                    "cylinder `{name}`: no usable samples (|v| ≥ {} m/s) in the held-out recordings",
+                    a.min_speed
+                );
+            }
+            let pred = model.predict_batch(&data);
+            println!(
+                "{name}: held out: {} samples, RMSE {:.2} %, R² {:.3}",
+                data.len(),
+                excavator::metrics::rmse(&data.y, &pred),
+                excavator::metrics::r2(&data.y, &pred)
+            );
+        }
     }
     Ok(())
 }

@@ -9,6 +9,7 @@ mod common;
 mod anywhere;
 mod bad_data;
 mod bench_ipc;
+mod bringup;
 mod conformance;
 mod domains;
 mod envelope;

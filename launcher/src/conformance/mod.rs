@@ -341,9 +341,11 @@ fn stack_for(
             );
         }
     }
-    let bad_from = ticks / 6;
-    // The probe drives its cylinder up to the withheld window, after its bad commands.
-    let drive_from = (w.saturating_sub(checks::stop_ticks(stack.period_s())))
+    let bad_from = ticks / 10;
+    // The probe drives its cylinder up to the withheld window (up to `DRIVE_S`), after its bad
+    // commands.
+    let drive_ticks = (probe::DRIVE_S / stack.period_s()).ceil() as u64;
+    let drive_from = (w.saturating_sub(drive_ticks))
         .max(bad_from + 3 * probe::BAD_TICKS + 1)
         .min(w);
     let probe_command = |c: usize| {
