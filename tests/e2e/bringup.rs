@@ -6,9 +6,11 @@
 //! (`examples/rust-plant/level.toml`, shortened to two strokes, one each way) without and with
 //! learning. Lockstep throughout, so it runs as fast as the CPUs allow and every run is the same.
 //!
-//! Measured on a 2-core machine (three runs, identical): golden models, fixed, with feedback:
-//! speed tracking 25.1 / 6.6 / 7.3 %, height max 4.5 cm; brought-up, fixed: see the numbers
-//! printed below, which the assertions leave a margin of a few times their spread to.
+//! Measured on a 2-core machine (three runs, identical to the last digit; the table of
+//! docs/hardware.md, which this test checks): speed tracking boom / arm / bucket and max |height
+//! error| with feedback — golden models 25.1 / 6.6 / 7.2 %, 4.5 cm; brought up, fixed 1.9 / 1.5
+//! / 1.6 %, 0.3 cm; brought up, learning 3.5 / 1.4 / 1.5 %, 0.9 cm — and feed-forward only with
+//! learning 4.2 / 3.1 / 3.4 %. The test takes 7–11 s.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -294,5 +296,41 @@ fn a_machine_is_brought_up_through_the_hardware_interface_and_levels_within_2_cm
         learning.height_max_cm < 2.0,
         "with learning and feedback: {learning:?}"
     );
+    // docs/hardware.md quotes these numbers: they hold (to the rounding of a few runs).
+    let guide = std::fs::read_to_string(root().join("docs/hardware.md")).expect("the guide");
+    for (row, s, height) in [
+        ("| golden sample (shipped) | no | yes |", golden, true),
+        ("| brought up | no | yes |", fixed, true),
+        ("| brought up | yes | yes |", learning, true),
+        (
+            "| brought up | yes | no (feed-forward only) |",
+            feed_forward,
+            false,
+        ),
+    ] {
+        let line = guide
+            .lines()
+            .find(|l| l.starts_with(row))
+            .unwrap_or_else(|| panic!("docs/hardware.md has no row `{row}`"));
+        let cells: Vec<&str> = line[row.len()..].split('|').map(str::trim).collect();
+        let quoted: Vec<f64> = cells[0]
+            .trim_end_matches('%')
+            .split('/')
+            .map(|x| x.trim().parse().expect("a number"))
+            .collect();
+        for c in 0..3 {
+            assert!(
+                (quoted[c] - s.tracking[c]).abs() <= 0.3,
+                "docs/hardware.md `{row}` says {quoted:?}, measured {s:?}"
+            );
+        }
+        if height {
+            let h: f64 = cells[1].split_whitespace().next().unwrap().parse().unwrap();
+            assert!(
+                (h - s.height_max_cm).abs() <= 0.3,
+                "docs/hardware.md `{row}` says {h} cm, measured {s:?}"
+            );
+        }
+    }
     eprintln!("bring-up: {:.1} s", t0.elapsed().as_secs_f64());
 }
