@@ -89,14 +89,13 @@ pub fn samples(sigs: &[Signals], c: usize, min_speed: f64) -> Result<(Dataset, D
     samples_of(sigs, c, &names, min_speed)
 }
 
+/// The inputs that vary, and those that do not with their value.
+pub type UsableInputs = (Vec<String>, Vec<(String, f64)>);
+
 /// Cylinder `c`'s Table 1 inputs that vary in the recordings' usable samples, and those that do
 /// not, with their value: a reading that is constant (a machine without that sensor, a pump
 /// whose margin never moves) says nothing the model could learn, and cannot be partitioned.
-pub fn usable_inputs(
-    sigs: &[Signals],
-    c: usize,
-    min_speed: f64,
-) -> Result<(Vec<String>, Vec<(String, f64)>)> {
+pub fn usable_inputs(sigs: &[Signals], c: usize, min_speed: f64) -> Result<UsableInputs> {
     let names: Vec<String> = table1(c).0.iter().map(|s| s.to_string()).collect();
     let d = delay_ticks(sigs, c, min_speed);
     let mut range = vec![(f64::INFINITY, f64::NEG_INFINITY); names.len()];

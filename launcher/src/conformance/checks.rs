@@ -372,7 +372,8 @@ fn stands_still(rec: &Recording, p: &Plan, (w, end): (u64, u64)) -> Result<(), S
         (Some(a), Some(b)) => (b - a).abs(),
         _ => 0.0,
     };
-    if !(driven > 2.0 * STILL_TOLERANCE_M) {
+    // (NaN, a reading gone, counts as not moving.)
+    if driven.is_nan() || driven <= 2.0 * STILL_TOLERANCE_M {
         return Err(format!(
             "the probe's ±{DRIVE_PERCENT} % from tick {} moved the {} cylinder only {:.1} mm by \
              tick {w}: it was not moving when the commands stopped, so stopping cannot be checked",

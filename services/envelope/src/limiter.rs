@@ -245,7 +245,6 @@ mod tests {
             },
             enable,
             estop,
-            ..Default::default()
         }
     }
 

@@ -31,7 +31,6 @@ fn applying_the_envelope_does_not_allocate() {
                     },
                     enable: 1,
                     estop: u32::from(k == 250),
-                    ..Operator::default()
                 };
                 env.offer_operator(&op, now);
             }

@@ -229,11 +229,11 @@ impl Programme {
         }
         step.guarded = u;
         let mut violation: Option<(usize, u32)> = None;
-        for c in 0..N_CYLINDERS {
-            let (applied, flags) = self.envelope.apply(c, s, u[c], now_ns);
+        for (c, &wanted) in u.iter().enumerate() {
+            let (applied, flags) = self.envelope.apply(c, s, wanted, now_ns);
             step.envelope[c] = flags;
             // The guard's command unless the envelope changed it (then flagged).
-            step.u[c] = if flags != 0 { applied } else { u[c] };
+            step.u[c] = if flags != 0 { applied } else { wanted };
             if let Some(safe) = &mut self.safe {
                 safe.last[c] = step.u[c];
                 if flags & !PAUSES != 0 && violation.is_none() {
@@ -452,12 +452,12 @@ mod tests {
                     "tick {k}: {step:?}"
                 );
             }
-            for c in 0..3 {
+            for (c, &before) in last.iter().enumerate() {
                 // Away from 0 at most 3 % per tick (300 %/s); toward 0 at once.
-                let base = if step.u[c] * last[c] < 0.0 {
+                let base = if step.u[c] * before < 0.0 {
                     0.0
                 } else {
-                    last[c]
+                    before
                 };
                 if step.u[c].abs() > base.abs() {
                     assert!((step.u[c] - base).abs() <= 3.0, "tick {k}: {step:?}");
@@ -568,7 +568,6 @@ mod tests {
             },
             enable,
             estop,
-            ..Operator::default()
         };
         // No enable: paused (0, flagged), not aborted.
         for k in 0..50 {
