@@ -1328,8 +1328,8 @@ mod tests {
     #[test]
     fn the_exciters_safety_keys_are_checked() {
         let col = |a: &str, b: &str| {
+            assert!(COLLECT_STACK.contains(a), "`{a}` not found");
             let t = COLLECT_STACK.replacen(a, b, 1);
-            assert_ne!(t, COLLECT_STACK, "`{a}` not found");
             Stack::from_toml(&t, "c.toml", Path::new("../../configs"))
         };
         let s = col("[exciter]", "[exciter]").expect("collect.toml");
