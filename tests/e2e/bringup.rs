@@ -314,7 +314,9 @@ fn a_machine_is_brought_up_through_the_hardware_interface_and_levels_within_2_cm
             .unwrap_or_else(|| panic!("docs/hardware.md has no row `{row}`"));
         let cells: Vec<&str> = line[row.len()..].split('|').map(str::trim).collect();
         let quoted: Vec<f64> = cells[0]
-            .trim_end_matches('%')
+            .split('%')
+            .next()
+            .unwrap_or_default()
             .split('/')
             .map(|x| x.trim().parse().expect("a number"))
             .collect();

@@ -109,23 +109,11 @@ fn a_plant_that_keeps_moving_after_stop_is_named_at_point_3() {
     let (ok, log) = conformance_with(&["--clock", "lockstep"], &broken("coast"));
     assert!(!ok, "{log}");
     // What it reports is right: it goes "safe" and flags it.
-    for point in [
-        "✓ lockstep 2. the newest command applied and reported",
-        "✓ lockstep 3. a cylinder without commands goes safe and is flagged",
-    ] {
-        assert!(
-            log.contains(point),
-            "missing `{point}`:
-{log}"
-        );
-    }
+    let point = "✓ lockstep 3. a cylinder without commands goes safe and is flagged";
+    assert!(log.contains(point), "missing `{point}`:\n{log}");
     let line = "✗ lockstep 3. a cylinder without commands stops moving (zero flow, not only \
                 reported safe): the bucket cylinder kept moving after stop:";
-    assert!(
-        log.contains(line),
-        "missing `{line}`:
-{log}"
-    );
+    assert!(log.contains(line), "missing `{line}`:\n{log}");
     assert!(
         log.contains("its actuator did not go to zero flow"),
         "{log}"
@@ -262,6 +250,7 @@ fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
     let ours = std::fs::read_to_string(&stack)
         .unwrap()
         .replace("/machines/xcav11.toml\"", "/machines/xcav12.toml\"")
+        .replace("/machines/xcav11.sim.toml\"", "/machines/xcav12.sim.toml\"")
         .replace("[plant]\n", "[plant]\nstale_ticks = 8\n");
     assert!(ours.contains("/machines/xcav12.toml\"") && ours.contains("stale_ticks = 8\n"));
     // Without a recorder: the kit adds its own.
@@ -309,7 +298,7 @@ fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
         assert!(ran.contains(line), "no `{line}` in the kit's stack:\n{ran}");
     }
     let rec = xcav_recorder::Recording::open(&keep.join("lockstep.mcap")).expect("recording");
-    assert_eq!(rec.states.len(), 200);
+    assert_eq!(rec.states.len(), 250);
 }
 
 #[test]

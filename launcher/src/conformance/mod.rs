@@ -197,9 +197,23 @@ impl Kit {
         };
         // Every change the kit makes, checked as the launcher will check it: a bad
         // --period-ms or a stack the kit cannot use fails here, before anything starts.
-        let (stack, _) = stack_for(a, &kit, true, a.ticks, Path::new("/dev/null"))?;
+        let (stack, plan) = stack_for(a, &kit, true, a.ticks, Path::new("/dev/null"))?;
         let label = format!("{} as the kit runs it", kit.source);
         Stack::from_toml(&stack.to_toml()?, &label, Path::new("/"))?;
+        // The withheld window and the commands resuming after it, before the probe leaves.
+        if let (Some((w, end)), Some(x)) = (plan.withhold, plan.exit_at) {
+            let needed = end + plan.stale_ticks + 3;
+            if needed >= x {
+                bail!(
+                    "--ticks {}: too few for this stack's plant.stale_ticks ({}) at {} ms: the \
+                     withheld window and the probe's exit need about {} ticks",
+                    a.ticks,
+                    plan.stale_ticks,
+                    stack.run.period_ms,
+                    (needed - w) * 12 / 5 + 1
+                );
+            }
+        }
         // What the processes will load, as the launcher checks it (a model trained at another
         // period than --period-ms, say), once instead of in every run.
         crate::supervisor::preflight_machine(&stack, Path::new(&label))?;
@@ -328,19 +342,6 @@ fn stack_for(
     let silent = (3 * stale + 20)
         .max(stale + 3 + checks::stop_ticks(stack.period_s()) + checks::STILL_TICKS);
     let exit_at = (lockstep && !no_motion).then_some(ticks * 3 / 4);
-    // The withheld window and the commands resuming after it, before the probe leaves.
-    if let Some(x) = exit_at {
-        let needed = w + silent + stack.plant.stale_ticks + 3;
-        if needed >= x {
-            bail!(
-                "--ticks {ticks}: too few for this stack's plant.stale_ticks ({}) at {} ms: the \
-                 withheld window and the probe's exit need about {} ticks",
-                stack.plant.stale_ticks,
-                stack.run.period_ms,
-                (needed - w) * 12 / 5 + 1
-            );
-        }
-    }
     let bad_from = ticks / 10;
     // The probe drives its cylinder up to the withheld window (up to `DRIVE_S`), after its bad
     // commands.

@@ -70,7 +70,7 @@ pub fn no_motion_u(k: u64) -> f64 {
 }
 
 /// The probe's command in its drive window [%]: beyond every dead band, toward mid-stroke.
-pub const DRIVE_PERCENT: f64 = 40.0;
+pub const DRIVE_PERCENT: f64 = 60.0;
 /// The longest drive before the withheld window [s]: the simulator's bucket starts to move
 /// only after its 0.17 s dead time.
 pub const DRIVE_S: f64 = 0.6;
