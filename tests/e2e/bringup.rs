@@ -336,3 +336,93 @@ fn a_machine_is_brought_up_through_the_hardware_interface_and_levels_within_2_cm
     }
     eprintln!("bring-up: {:.1} s", t0.elapsed().as_secs_f64());
 }
+
+/// The safe excitation refuses what would hurt the machine: an amplitude beyond the machine's
+/// command limit fails before anything starts, naming the segment; a machine outside its
+/// workspace (here the ground put above where the plant stands) stops the excitation at once —
+/// every command 0 — and the run fails naming the violation.
+#[test]
+fn the_excitation_refuses_an_amplitude_beyond_the_limit_and_aborts_outside_the_workspace() {
+    let dir = TempDir::new("bringup-abort");
+    let record = dir.path("abort.mcap");
+    let redirect = (
+        "path = \"../../runs/bringup/excite.mcap\"",
+        format!("path = {:?}", record.display().to_string()),
+    );
+    let too_much = stack(
+        &dir,
+        "excite.toml",
+        "too-much",
+        &[
+            (redirect.0, &redirect.1),
+            (
+                "amplitude = 35.0, cylinders = [1]",
+                "amplitude = 95.0, cylinders = [1]",
+            ),
+        ],
+    );
+    let out = run_xcav(
+        &["check", too_much.to_str().unwrap()],
+        Duration::from_secs(30),
+    );
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert!(
+        log.contains("field `exciter.segments[1].signal.amplitude`: 95 % is beyond the machine's limits.command_max_percent (80 %"),
+        "{log}"
+    );
+
+    // The machine's description with the ground 1.9 m below the boom foot: the plant starts
+    // with its TCP at z = −3.1 m, below it.
+    let machine = std::fs::read_to_string(root().join("examples/rust-plant/machine.toml"))
+        .expect("machine.toml")
+        .replace("ground_z_m = -4.2 ", "ground_z_m = -1.9 ");
+    assert!(machine.contains("ground_z_m = -1.9 "));
+    let machine_file = dir.path("machine.toml");
+    std::fs::write(&machine_file, machine).unwrap();
+    let outside = stack(&dir, "excite.toml", "outside", &[(redirect.0, &redirect.1)]);
+    let text_of = std::fs::read_to_string(&outside).unwrap().replace(
+        &format!(
+            "{:?}",
+            root()
+                .join("examples/rust-plant/machine.toml")
+                .display()
+                .to_string()
+        ),
+        &format!("{:?}", machine_file.display().to_string()),
+    );
+    std::fs::write(&outside, text_of).unwrap();
+    let d = domain("bringup_abort");
+    let out = run_xcav(
+        &[
+            "collect",
+            outside.to_str().unwrap(),
+            "--domain",
+            &d,
+            "--quiet",
+        ],
+        Duration::from_secs(120),
+    );
+    let log = text(&out);
+    assert!(!out.status.success(), "{log}");
+    assert_no_processes_left(&d);
+    for line in [
+        "xcav exciter: error: excitation aborted at t = 0.00 s (tick 0, segment 1 of 9: aprbs on boom): the machine left its workspace: the TCP at z = -3.095 m is below the ground plane z = -1.900 m (workspace.ground_z_m). Every command is 0 from this tick on",
+        "critical process `exciter` exited",
+    ] {
+        assert!(log.contains(line), "missing `{line}`:\n{log}");
+    }
+    // docs/hardware.md shows this very message.
+    let guide = std::fs::read_to_string(root().join("docs/hardware.md")).expect("the guide");
+    assert!(guide.contains("[exciter] xcav exciter: error: excitation aborted at t = 0.00 s (tick 0, segment 1 of 9: aprbs on boom): the machine left its workspace: the TCP at z = -3.095 m is below the ground plane z = -1.900 m"));
+    let rec = xcav_recorder::Recording::open(&record).expect("what was recorded");
+    for c in 0..3 {
+        assert!(!rec.commands[c].is_empty(), "cylinder {c}: no command");
+        assert!(
+            rec.commands[c].iter().all(|m| m.u == 0.0),
+            "cylinder {c}: moved after the abort"
+        );
+    }
+    // The plant never moved.
+    assert!(rec.states.windows(2).all(|w| w[0].s == w[1].s));
+}
