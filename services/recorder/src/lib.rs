@@ -32,6 +32,7 @@ pub fn topics() -> Vec<String> {
         shm_types::TICK_DONE.to_string(),
         shm_types::STATUS.to_string(),
         shm_types::RUN_CONTROL.to_string(),
+        shm_types::OPERATOR.to_string(),
     ]);
     t
 }
