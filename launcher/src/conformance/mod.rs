@@ -197,9 +197,23 @@ impl Kit {
         };
         // Every change the kit makes, checked as the launcher will check it: a bad
         // --period-ms or a stack the kit cannot use fails here, before anything starts.
-        let (stack, _) = stack_for(a, &kit, true, a.ticks, Path::new("/dev/null"))?;
+        let (stack, plan) = stack_for(a, &kit, true, a.ticks, Path::new("/dev/null"))?;
         let label = format!("{} as the kit runs it", kit.source);
         Stack::from_toml(&stack.to_toml()?, &label, Path::new("/"))?;
+        // The withheld window and the commands resuming after it, before the probe leaves.
+        if let (Some((w, end)), Some(x)) = (plan.withhold, plan.exit_at) {
+            let needed = end + plan.stale_ticks + 3;
+            if needed >= x {
+                bail!(
+                    "--ticks {}: too few for this stack's plant.stale_ticks ({}) at {} ms: the \
+                     withheld window and the probe's exit need about {} ticks",
+                    a.ticks,
+                    plan.stale_ticks,
+                    stack.run.period_ms,
+                    (needed - w) * 12 / 5 + 1
+                );
+            }
+        }
         // What the processes will load, as the launcher checks it (a model trained at another
         // period than --period-ms, say), once instead of in every run.
         crate::supervisor::preflight_machine(&stack, Path::new(&label))?;
@@ -323,9 +337,18 @@ fn stack_for(
     plant_process(&mut stack)?.command = kit.plant.clone();
     let no_motion = a.profile == Profile::NoMotion;
     let w = ticks / 3;
-    let silent = 3 * stack.plant.stale_ticks + 20;
+    // Long enough to go safe, stop and be seen standing still (checks::stands_still).
+    let stale = stack.plant.stale_ticks;
+    let silent = (3 * stale + 20)
+        .max(stale + 3 + checks::stop_ticks(stack.period_s()) + checks::STILL_TICKS);
     let exit_at = (lockstep && !no_motion).then_some(ticks * 3 / 4);
-    let bad_from = ticks / 6;
+    let bad_from = ticks / 10;
+    // The probe drives its cylinder up to the withheld window (up to `DRIVE_S`), after its bad
+    // commands.
+    let drive_ticks = (probe::DRIVE_S / stack.period_s()).ceil() as u64;
+    let drive_from = (w.saturating_sub(drive_ticks))
+        .max(bad_from + 3 * probe::BAD_TICKS + 1)
+        .min(w);
     let probe_command = |c: usize| {
         let mut cmd: Vec<String> = vec![
             "{xcav}".into(),
@@ -347,6 +370,14 @@ fn stack_for(
             "--withhold-ticks".into(),
             n.to_string(),
         ]);
+        if n > 0 {
+            cmd.extend([
+                "--drive-from".into(),
+                drive_from.to_string(),
+                "--drive-ticks".into(),
+                (w - drive_from).to_string(),
+            ]);
+        }
         if c == PROBE_CYLINDER {
             cmd.extend(["--bad-from".into(), bad_from.to_string()]);
             if let Some(x) = exit_at {
@@ -396,10 +427,12 @@ fn stack_for(
     }
     let plan = Plan {
         ticks,
+        period_s: stack.period_s(),
         lockstep,
         stale_ticks: stack.plant.stale_ticks,
         probe: PROBE_CYLINDER,
         withhold: (!no_motion).then_some((w, w + silent)),
+        drive_from,
         exit_at,
         bad_from,
         bad_values: !no_motion,
