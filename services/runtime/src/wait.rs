@@ -65,9 +65,9 @@ pub enum WaitStrategy {
         /// Longest poll after waking [µs] (default 1000).
         #[serde(default = "default_max_spin_us")]
         max_spin_us: u64,
-        /// `sched_yield` between polls (default false), so processes of one FIFO priority
-        /// that share a CPU take turns: each does its deferred work and finds the state
-        /// while the others wait, instead of the first spinning until it has ticked.
+        /// `sched_yield` between polls until the message is due (default false), so processes
+        /// of one FIFO priority that share a CPU take turns and each does its deferred work
+        /// before it comes, instead of the first holding the CPU until it has ticked.
         #[serde(default)]
         yield_to_peers: bool,
     },
@@ -241,11 +241,9 @@ impl Waiter {
         let now = clock::now_ns();
         let polled = match self.strategy {
             WaitStrategy::Block => None,
-            WaitStrategy::Spin { max_spin_us } => {
-                poll(sub, now + max_spin_us * 1000, until_ns, false)?
-            }
+            WaitStrategy::Spin { max_spin_us } => poll(sub, now + max_spin_us * 1000, until_ns, 0)?,
             WaitStrategy::SpinYield { max_spin_us } => {
-                poll(sub, now + max_spin_us * 1000, until_ns, true)?
+                poll(sub, now + max_spin_us * 1000, until_ns, u64::MAX)?
             }
             WaitStrategy::Deadline {
                 wake_early_us,
@@ -258,7 +256,10 @@ impl Waiter {
                         clock::sleep_until_ns(wake.min(until_ns));
                     }
                     let start = clock::now_ns();
-                    poll(sub, start + max_spin_us * 1000, until_ns, yield_to_peers)?
+                    // Peers take turns until the message is due (each does its deferred work
+                    // and is ready), then whoever runs spins for it.
+                    let yield_until = if yield_to_peers { expected } else { 0 };
+                    poll(sub, start + max_spin_us * 1000, until_ns, yield_until)?
                 }
                 None => None,
             },
@@ -355,22 +356,24 @@ fn relax(yield_between: bool) {
     }
 }
 
-/// Polls `sub` until `spin_end_ns` (bounded by `until_ns`) or shutdown.
+/// Polls `sub` until `spin_end_ns` (bounded by `until_ns`) or shutdown, with `sched_yield`
+/// between polls until `yield_until_ns` (0: never; `u64::MAX`: always).
 fn poll<T: Message>(
     sub: &mut Subscriber<T>,
     spin_end_ns: u64,
     until_ns: u64,
-    yield_between: bool,
+    yield_until_ns: u64,
 ) -> Result<Option<T>, RuntimeError> {
     let end = spin_end_ns.min(until_ns);
     loop {
         if let Some(m) = sub.try_recv()? {
             return Ok(Some(m));
         }
-        if clock::now_ns() >= end || sub.shutdown_requested() {
+        let now = clock::now_ns();
+        if now >= end || sub.shutdown_requested() {
             return Ok(None);
         }
-        relax(yield_between);
+        relax(now < yield_until_ns);
     }
 }
 
