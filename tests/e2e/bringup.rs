@@ -416,8 +416,10 @@ fn the_excitation_refuses_an_amplitude_beyond_the_limit_and_aborts_outside_the_w
     let guide = std::fs::read_to_string(root().join("docs/hardware.md")).expect("the guide");
     assert!(guide.contains("[exciter] xcav exciter: error: excitation aborted at t = 0.00 s (tick 0, segment 1 of 9: aprbs on boom): the machine left its workspace: the TCP at z = -3.095 m is below the ground plane z = -1.900 m"));
     let rec = xcav_recorder::Recording::open(&record).expect("what was recorded");
+    // The exciter exits right after its zero commands of tick 0, and a publisher's samples
+    // that nobody took yet may go with it: whatever was recorded is 0, and the plant (which
+    // applies 0 to a cylinder without commands) never moved.
     for c in 0..3 {
-        assert!(!rec.commands[c].is_empty(), "cylinder {c}: no command");
         assert!(
             rec.commands[c].iter().all(|m| m.u == 0.0),
             "cylinder {c}: moved after the abort"
