@@ -198,18 +198,28 @@ fn lockstep_runs_are_deterministic_learner_included() {
     }
 }
 
-#[test]
-fn realtime_run_keeps_its_deadline_grid_and_reports_what_the_recording_says() {
-    let dir = TempDir::new("realtime");
+/// A 3 s realtime run of the default stack, its text passed through `edit` first; the
+/// recording, the log, and no process left behind.
+fn realtime_run(tag: &str, edit: impl Fn(&str) -> String) -> (TempDir, Recording, String) {
+    let dir = TempDir::new(tag);
     let stack = leveling_stack(&dir, "realtime", 3.0);
-    let d = domain("realtime");
+    let original = std::fs::read_to_string(&stack).expect("stack");
+    std::fs::write(&stack, edit(&original)).expect("stack");
+    let d = domain(tag);
     let out = run_xcav(
         &["run", stack.to_str().expect("utf8"), "--domain", &d],
         LONG,
     );
     let log = text(&out);
     assert!(out.status.success(), "realtime run failed:\n{log}");
+    assert_no_processes_left(&d);
     let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
+    (dir, rec, log)
+}
+
+#[test]
+fn realtime_run_keeps_its_deadline_grid_and_reports_what_the_recording_says() {
+    let (_dir, rec, log) = realtime_run("realtime", str::to_string);
     assert_eq!(rec.states.len(), 300, "3 s at 100 Hz");
     // The deadlines are computed (one period apart); what is measured is when each tick was
     // sampled (`t_origin_ns`) and which command each tick applied, and the counters the
@@ -270,7 +280,6 @@ fn realtime_run_keeps_its_deadline_grid_and_reports_what_the_recording_says() {
         last.late_commands, last.overruns
     );
     assert_eq!(line.trim(), expected);
-    assert_no_processes_left(&d);
 }
 
 #[test]
@@ -278,24 +287,15 @@ fn a_plant_clock_off_nominal_and_jittering_runs_on_its_own_grid_with_every_comma
     // A plant whose period is 1 % long and whose sampling jitters by up to 2 ms: the
     // controllers' deadline waits follow its schedule (`xcav_runtime::schedule`, whose unit
     // tests bound the prediction), so every tick's commands still arrive in time.
-    let dir = TempDir::new("offclock");
-    let stack = leveling_stack(&dir, "realtime", 3.0);
-    let original = std::fs::read_to_string(&stack).expect("stack");
-    let edited = original.replacen(
-        "mode = \"power\"\n",
-        "mode = \"power\"\nclock_rate = 1.01\nsampling_jitter_us = 2000.0\n",
-        1,
-    );
-    assert_ne!(edited, original, "the stack has a simulator section");
-    std::fs::write(&stack, edited).expect("stack");
-    let d = domain("offclock");
-    let out = run_xcav(
-        &["run", stack.to_str().expect("utf8"), "--domain", &d],
-        LONG,
-    );
-    let log = text(&out);
-    assert!(out.status.success(), "realtime run failed:\n{log}");
-    let rec = Recording::open(&dir.path("run.mcap")).expect("recording");
+    let (_dir, rec, log) = realtime_run("offclock", |original| {
+        let edited = original.replacen(
+            "mode = \"power\"\n",
+            "mode = \"power\"\nclock_rate = 1.01\nsampling_jitter_us = 2000.0\n",
+            1,
+        );
+        assert_ne!(edited, original, "the stack has a simulator section");
+        edited
+    });
     assert_eq!(rec.states.len(), 300, "3 s of ticks");
     let period = 10_000_000f64 * 1.01;
     let t0 = rec.states[0].t_deadline_ns - xcav_runtime::tick_jitter(0, 2_000_000);
@@ -317,7 +317,6 @@ fn a_plant_clock_off_nominal_and_jittering_runs_on_its_own_grid_with_every_comma
         applied >= 290,
         "{applied} of 299 ticks applied their own commands:\n{log}"
     );
-    assert_no_processes_left(&d);
 }
 
 #[test]

@@ -42,22 +42,7 @@ fn controller(kp: f64, settings: LoopSettings) -> CylinderController {
 
 /// The command for the reference speed `v` at length 2.0 m, the boom measured at `s`.
 fn command(ctrl: &mut CylinderController, v: f64, s: f64) -> shm_types::Command {
-    let state = PlantState {
-        header: Header {
-            tick: 1,
-            ..Header::default()
-        },
-        s: [s, 2.3, 1.7],
-        ..PlantState::default()
-    };
-    let sp = Setpoint {
-        s: [2.0, 2.3, 1.7],
-        v: [v, 0.0, 0.0],
-        v_preview: [v, 0.0, 0.0],
-        phase: PHASE_TRACKING,
-        ..Setpoint::default()
-    };
-    ctrl.step(&state, Some(&sp))
+    tick(ctrl, 1, v, s, 0.0)
 }
 
 #[test]

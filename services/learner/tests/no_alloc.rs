@@ -65,20 +65,7 @@ fn learner_step_does_not_allocate_and_gates_bad_samples() {
 
 #[test]
 fn non_finite_measurements_are_refused_not_learned() {
-    let mut l = CylinderLearner::new(
-        1,
-        common::sweep_model(),
-        RlsConfig::default(),
-        0.01,
-        ranges(),
-        true,
-        false,
-    )
-    .expect("learner");
-    for k in 0..50u64 {
-        l.record_command(&command(k, 50.0));
-        l.step(k, 2.0 + 0.001 * k as f64, 20.0);
-    }
+    let mut l = moving_learner();
     let before = l.updates();
     for k in 50..60u64 {
         l.record_command(&command(k, 50.0));
@@ -111,12 +98,8 @@ fn a_model_without_its_feature_pipeline_is_refused_naming_the_key() {
     assert!(e.contains("metadata.delay_ticks"), "{e}");
 }
 
-fn ranges() -> excavator::SensorRanges {
-    excavator::SensorRanges::of(&excavator::MachineDescription::default_machine())
-}
-
-#[test]
-fn commands_the_envelope_zeroed_are_not_learned_from() {
+/// A learner without guard that has learned from 50 ticks of clean motion (ticks 0..50).
+fn moving_learner() -> CylinderLearner {
     let mut l = CylinderLearner::new(
         1,
         common::sweep_model(),
@@ -127,11 +110,21 @@ fn commands_the_envelope_zeroed_are_not_learned_from() {
         false,
     )
     .expect("learner");
-    let lag = l.align_ticks();
     for k in 0..50u64 {
         l.record_command(&command(k, 50.0));
         l.step(k, 2.0 + 0.001 * k as f64, 20.0);
     }
+    l
+}
+
+fn ranges() -> excavator::SensorRanges {
+    excavator::SensorRanges::of(&excavator::MachineDescription::default_machine())
+}
+
+#[test]
+fn commands_the_envelope_zeroed_are_not_learned_from() {
+    let mut l = moving_learner();
+    let lag = l.align_ticks();
     let before = l.updates();
     assert!(before > 0, "moving with clean commands is learned from");
     // The stroke margin zeroes ten commands: their aligned samples are refused, the rest learned.

@@ -166,6 +166,8 @@ pub struct Waiter {
     strategy: WaitStrategy,
     /// The publisher's schedule as seen: its period and earliest instants.
     schedule: Schedule,
+    /// The last message's (tick, sampling instant), not yet in `schedule`.
+    seen: Option<(u64, u64)>,
     expected_ns: Option<u64>,
     counts: WaitCounts,
 }
@@ -183,6 +185,7 @@ impl Waiter {
         Self {
             strategy,
             schedule: Schedule::new(period_ns),
+            seen: None,
             expected_ns: None,
             counts: WaitCounts::default(),
         }
@@ -206,6 +209,7 @@ impl Waiter {
         sub: &mut Subscriber<T>,
         timeout: Duration,
     ) -> Result<Option<T>, RuntimeError> {
+        self.settle();
         let until = clock::now_ns().saturating_add(timeout.as_nanos() as u64);
         let msg = self.next_until(sub, self.expected_ns, until)?;
         if let Some(m) = &msg {
@@ -215,15 +219,19 @@ impl Waiter {
             } else {
                 clock::now_ns()
             };
-            self.expected_ns = Some(self.predict(h.tick, origin));
+            // Taken into the schedule before the next wait, not here: the caller's tick comes
+            // first.
+            self.seen = Some((h.tick, origin));
         }
         Ok(msg)
     }
 
-    /// The instant tick `tick + 1` is due, after tick `tick` was sampled at `origin_ns`
-    /// ([`Schedule`]: the publisher's own period, the earliest instant every tick seen allows).
-    fn predict(&mut self, tick: u64, origin_ns: u64) -> u64 {
-        self.schedule.observe(tick, origin_ns)
+    /// Takes the last message's tick into the publisher's schedule ([`Schedule`]: its own
+    /// period, the earliest instant every tick seen allows) and predicts the next.
+    fn settle(&mut self) {
+        if let Some((tick, origin)) = self.seen.take() {
+            self.expected_ns = Some(self.schedule.observe(tick, origin));
+        }
     }
 
     /// Waits until the absolute instant `until_ns` for the next message of `sub`, expecting it
@@ -289,7 +297,8 @@ impl Waiter {
     /// Sleeps until the strategy's wake instant for the next message (`deadline`: `wake_early_us`
     /// before it is due; `after`: `delay_us` after), so the caller can do deferred work before
     /// [`next`](Self::next) polls. No-op for the other strategies or without a prediction.
-    pub fn doze(&self) {
+    pub fn doze(&mut self) {
+        self.settle();
         let Some(expected) = self.expected_ns else {
             return;
         };
