@@ -59,8 +59,28 @@ pub struct CylinderSummary {
     /// Commands the safety envelope changed (`envelope` ≠ 0), per `ENVELOPE_*` bit.
     pub envelope: [usize; xcav_envelope::ENVELOPE_BIT_COUNT],
     /// Speed tracking over the tracking phase: RMSE(v_R − v) / max|v_R| [%] and R²
-    /// (`None` without a tracking phase).
+    /// (`None` without a tracking phase), leaving out the ticks a zeroed command shaped
+    /// ([`overridden_ticks`]).
     pub speed: Option<(f64, f64)>,
+}
+
+/// Ticks after a command the safety envelope zeroed (`ENVELOPE_ZEROED`, any cylinder) over
+/// which the plant's motion is still the envelope's, not the controller's: the dead time, the
+/// spool and the pump settling [ticks].
+pub const OVERRIDE_SETTLE_TICKS: u64 = 50;
+
+/// The plant ticks whose motion a command the safety envelope zeroed shaped: tick j of such a
+/// command to j + [`OVERRIDE_SETTLE_TICKS`]. Speed tracking judges the controller's inverse, so
+/// it leaves them out (and says how many); the height error, the tool's result, keeps them.
+pub fn overridden_ticks(rec: &Recording) -> std::collections::BTreeSet<u64> {
+    let mut out = std::collections::BTreeSet::new();
+    for m in rec.commands.iter().flatten() {
+        if m.envelope & shm_types::ENVELOPE_ZEROED != 0 {
+            let j = m.header.tick;
+            out.extend(j..=j.saturating_add(OVERRIDE_SETTLE_TICKS));
+        }
+    }
+    out
 }
 
 /// The summary of one run.
@@ -93,6 +113,9 @@ pub struct Summary {
     /// Speed tracking and height error come from the measured lengths (no true state was
     /// recorded: an external plant), not from `xcav/plant/truth`.
     pub measured: bool,
+    /// Tracking-phase ticks left out of speed tracking because the safety envelope had zeroed
+    /// a command that shaped them ([`overridden_ticks`]).
+    pub speed_left_out: usize,
 }
 
 /// Half-window of the centred difference that turns measured lengths into speeds [ticks]:
@@ -165,6 +188,7 @@ impl Summary {
         };
         with.states.clone_from(&rec.states);
         with.setpoints.clone_from(&rec.setpoints);
+        with.commands.clone_from(&rec.commands);
         let mut s = Self::of_recording(&with, file);
         // Everything but the tracking figures from the recording itself.
         let whole = Self::of_recording(rec, file);
@@ -198,6 +222,7 @@ impl Summary {
             height_thirds: None,
             latency: LatencyReport::of(rec),
             measured: false,
+            speed_left_out: 0,
         };
         for (c, cs) in s.cylinders.iter_mut().enumerate() {
             cs.commands = rec.commands[c].len();
@@ -233,10 +258,17 @@ impl Summary {
         let Some(first) = tracked.first() else {
             return s;
         };
+        let overridden = overridden_ticks(rec);
+        let judged: Vec<_> = tracked
+            .iter()
+            .filter(|(sp, _)| !overridden.contains(&sp.header.tick))
+            .collect();
+        s.speed_left_out = tracked.len() - judged.len();
         for (c, cs) in s.cylinders.iter_mut().enumerate() {
-            let v_ref: Vec<f64> = tracked.iter().map(|(sp, _)| sp.v[c]).collect();
-            let v: Vec<f64> = tracked.iter().map(|(_, t)| t.v[c]).collect();
-            cs.speed = Some((metrics::rmse_percent(&v_ref, &v), metrics::r2(&v_ref, &v)));
+            let v_ref: Vec<f64> = judged.iter().map(|(sp, _)| sp.v[c]).collect();
+            let v: Vec<f64> = judged.iter().map(|(_, t)| t.v[c]).collect();
+            cs.speed = (!judged.is_empty())
+                .then(|| (metrics::rmse_percent(&v_ref, &v), metrics::r2(&v_ref, &v)));
         }
         let period = rec
             .states
@@ -312,6 +344,7 @@ impl Summary {
             })),
             "bad_commands": self.bad_commands,
             "tracking_from": if self.measured { "measured lengths" } else { "true state" },
+            "speed_tracking_left_out_ticks": self.speed_left_out,
             "cylinders": cylinders,
             "height_error": self.height.as_ref().map(|h| json!({
                 "rmse_cm": num(h.rmse_cm),
@@ -416,6 +449,13 @@ impl fmt::Display for Summary {
                  (centred difference over ±{MEASURED_SPEED_HALF_WINDOW} ticks, the machine's kinematics)"
             )?;
         }
+        if self.speed_left_out > 0 {
+            writeln!(
+                f,
+                "speed tracking leaves out {} ticks the safety envelope shaped (a zeroed command and {OVERRIDE_SETTLE_TICKS} ticks after it)",
+                self.speed_left_out
+            )?;
+        }
         for (c, cs) in self.cylinders.iter().enumerate() {
             if let Some((rmse, r2)) = cs.speed {
                 writeln!(
@@ -503,6 +543,53 @@ mod tests {
         }
         let still = Summary::of_measured(&rec, "r", &machine);
         assert!(still.cylinders.iter().all(|c| c.speed.unwrap().0 > 50.0));
+    }
+
+    /// A plant the envelope stopped for ticks 100..110 of 0..300: speed tracking leaves those
+    /// and the settling after them out (and counts them), the height error keeps them.
+    #[test]
+    fn speed_tracking_leaves_out_what_a_zeroed_command_shaped() {
+        let mut rec = Recording::default();
+        for k in 0..300u64 {
+            let mut st = PlantState::default();
+            st.header.tick = k;
+            st.time_s = k as f64 * 0.01;
+            rec.states.push(st);
+            let mut sp = Setpoint::default();
+            sp.header.tick = k;
+            sp.phase = PHASE_TRACKING;
+            sp.v = [0.1; N_CYLINDERS];
+            sp.tcp = [5.0, -1.6, 0.0];
+            rec.setpoints.push(sp);
+            let stopped = (100..=110 + OVERRIDE_SETTLE_TICKS).contains(&k);
+            let mut tr = PlantTruth::default();
+            tr.header.tick = k;
+            tr.v = [if stopped { 0.0 } else { 0.1 }; N_CYLINDERS];
+            tr.tcp = [5.0, if stopped { -1.55 } else { -1.6 }, 0.0];
+            rec.truths.push(tr);
+            let mut cmd = shm_types::Command::default();
+            cmd.header.tick = k;
+            if (100..=110).contains(&k) {
+                cmd.envelope = shm_types::ENVELOPE_STROKE;
+            }
+            rec.commands[1].push(cmd);
+        }
+        let s = Summary::of_recording(&rec, "synthetic");
+        assert_eq!(s.speed_left_out, 11 + OVERRIDE_SETTLE_TICKS as usize);
+        for cs in &s.cylinders {
+            assert!(cs.speed.expect("speed tracking").0 < 1e-9, "{cs:?}");
+        }
+        assert!((s.height.expect("height").max_abs_cm - 5.0).abs() < 1e-6);
+        assert!(s.to_string().contains("leaves out 61 ticks"), "{s}");
+        // A clip (not a zeroing) is the controller's own command: nothing is left out.
+        for m in &mut rec.commands[1] {
+            if m.envelope != 0 {
+                m.envelope = shm_types::ENVELOPE_SLEW;
+            }
+        }
+        let clipped = Summary::of_recording(&rec, "synthetic");
+        assert_eq!(clipped.speed_left_out, 0);
+        assert!(clipped.cylinders[0].speed.unwrap().0 > 10.0);
     }
 
     /// Tracked setpoints at ticks 100..160, stored out of order: `tick - t0` with t0 = the

@@ -54,6 +54,19 @@ pub struct Traces {
     pub v: [Vec<f64>; N_CYLINDERS],
     /// Height error z_TCP − z_ref [m].
     pub e_z: Vec<f64>,
+    /// Whether the sample judges the controller: false where the safety envelope had zeroed a
+    /// command that shaped it (`report::overridden_ticks`); speed tracking leaves those out.
+    pub judged: Vec<bool>,
+}
+
+impl Traces {
+    /// Time and v_R − v of cylinder `c` over `range`, the samples speed tracking judges.
+    fn judged_errors(&self, c: usize, range: std::ops::Range<usize>) -> (Vec<f64>, Vec<f64>) {
+        range
+            .filter(|&i| self.judged[i])
+            .map(|i| (self.t[i], self.v_ref[c][i] - self.v[c][i]))
+            .unzip()
+    }
 }
 
 impl Scored {
@@ -177,6 +190,7 @@ impl Scored {
     /// Tracking-phase traces (setpoint k against truth k).
     pub fn traces(&self) -> Traces {
         let truths: BTreeMap<u64, _> = self.rec.truths.iter().map(|t| (t.header.tick, t)).collect();
+        let overridden = crate::report::overridden_ticks(&self.rec);
         let mut tr = Traces::default();
         for sp in self
             .rec
@@ -195,6 +209,7 @@ impl Scored {
                 tr.v[c].push(truth.v[c]);
             }
             tr.e_z.push(truth.tcp[1] - sp.tcp[1]);
+            tr.judged.push(!overridden.contains(&sp.header.tick));
         }
         tr
     }
@@ -205,13 +220,9 @@ impl Scored {
 pub fn convergence(scored: &Scored, traces: &Traces) -> [Option<f64>; N_CYLINDERS] {
     let first = scored.first_update_s();
     std::array::from_fn(|c| {
-        let err: Vec<f64> = traces.v_ref[c]
-            .iter()
-            .zip(&traces.v[c])
-            .map(|(r, v)| r - v)
-            .collect();
+        let (t, err) = traces.judged_errors(c, 0..traces.t.len());
         metrics::convergence_time(
-            &traces.t,
+            &t,
             &err,
             CONVERGENCE_WINDOW_S,
             CONVERGENCE_FACTOR,
@@ -284,7 +295,10 @@ impl FirstStroke {
         let r = first_stroke(traces);
         FirstStroke {
             tracking: std::array::from_fn(|c| {
-                metrics::rmse_percent(&traces.v_ref[c][r.clone()], &traces.v[c][r.clone()])
+                let judged: Vec<usize> = r.clone().filter(|&i| traces.judged[i]).collect();
+                let v_ref: Vec<f64> = judged.iter().map(|&i| traces.v_ref[c][i]).collect();
+                let v: Vec<f64> = judged.iter().map(|&i| traces.v[c][i]).collect();
+                metrics::rmse_percent(&v_ref, &v)
             }),
             height_max_cm: if r.is_empty() {
                 f64::NAN

@@ -286,6 +286,7 @@ pub fn report(
         }
     }
     writeln!(s)?;
+    writeln!(s, "{}\n", left_out_note(cfg, machines, evals))?;
     writeln!(
         s,
         "The first stroke alone (feed-forward, learning; RMSE(v_R − v) in % of the stroke's max \
@@ -585,6 +586,49 @@ fn targets(
     Ok(s)
 }
 
+/// Which feed-forward runs speed tracking left ticks out of, and how many (worst seed): the
+/// ticks a command the safety envelope zeroed shaped (`report::overridden_ticks`).
+fn left_out_note(cfg: &EvaluateConfig, machines: &[&MachineSpec], evals: &[Evaluation]) -> String {
+    let mut parts = Vec::new();
+    for m in machines {
+        let es = of(evals, m);
+        let mut runs: Vec<(String, Vec<&RunResult>)> = vec![
+            (
+                "golden sample".into(),
+                es.iter().map(|e| &e.fixed).collect(),
+            ),
+            ("learning".into(), es.iter().map(|e| &e.learning).collect()),
+        ];
+        for (i, h) in cfg.held_out.iter().enumerate() {
+            runs.push((
+                format!("held out: {}", h.name),
+                es.iter().map(|e| &e.held_out[i]).collect(),
+            ));
+        }
+        for (name, rs) in runs {
+            let worst = rs
+                .iter()
+                .map(|r| r.summary.speed_left_out)
+                .max()
+                .unwrap_or(0);
+            if worst > 0 {
+                parts.push(format!("{} {name}: {worst}", m.name));
+            }
+        }
+    }
+    let what = format!(
+        "Speed tracking judges the controller's inverse, so it leaves out the ticks the safety \
+         envelope shaped: a command it zeroed (a feed-forward-only run's position drifts, and can \
+         reach a stroke end) and {} ticks after it. The height error keeps them.",
+        crate::report::OVERRIDE_SETTLE_TICKS
+    );
+    if parts.is_empty() {
+        format!("{what} No run had such ticks.")
+    } else {
+        format!("{what} Ticks left out (worst seed): {}.", parts.join("; "))
+    }
+}
+
 /// The measurements as JSON (`report.json`): per machine and seed, model accuracy rows
 /// (weights, data, scoring, RMSE and R² per cylinder), speed tracking, convergence and height
 /// error. Non-finite values are written as `null`.
@@ -600,6 +644,7 @@ pub fn json(cfg: &EvaluateConfig, evals: &[Evaluation]) -> serde_json::Value {
             "height_rmse_cm": r.summary.height.map_or(Value::Null, |h| num(h.rmse_cm)),
             "first_stroke_speed_rmse_percent": r.first_stroke.tracking.iter().map(|x| num(*x)).collect::<Vec<_>>(),
             "first_stroke_height_max_abs_cm": num(r.first_stroke.height_max_cm),
+            "speed_tracking_left_out_ticks": r.summary.speed_left_out,
         })
     };
     let rows = accuracy_rows(cfg);
