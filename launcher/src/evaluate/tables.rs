@@ -605,6 +605,12 @@ fn left_out_note(cfg: &EvaluateConfig, machines: &[&MachineSpec], evals: &[Evalu
                 es.iter().map(|e| &e.held_out[i]).collect(),
             ));
         }
+        for (i, b) in cfg.bad_data.iter().enumerate() {
+            runs.push((
+                format!("{} (learning through bad data)", b.name),
+                es.iter().map(|e| &e.bad_data[i].learning).collect(),
+            ));
+        }
         for (name, rs) in runs {
             let worst = rs
                 .iter()
