@@ -123,18 +123,28 @@ fn cache_root() -> PathBuf {
 }
 
 /// The folder holding the embedded defaults, written on first use (complete or not at all: a
-/// temporary folder renamed into place) and rewritten if a file in it was changed.
+/// temporary folder renamed into place) and rewritten if a file in it was changed. Safe when
+/// several launchers (or threads) get there at once: a complete folder is never removed, and
+/// a changed one is renamed away before it is removed.
 pub fn defaults_dir() -> Result<PathBuf> {
-    let root = cache_root();
+    defaults_dir_in(&cache_root())
+}
+
+/// [`defaults_dir`] under `root`.
+fn defaults_dir_in(root: &Path) -> Result<PathBuf> {
+    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let dir = root.join(format!("defaults-{:016x}", content_hash()));
     if is_complete(&dir) {
         return Ok(dir);
     }
-    let tmp = root.join(format!(
-        ".defaults-{}-{}",
+    // Unique per process and call: threads of one process must not share it either.
+    let unique = format!(
+        "{}-{}-{:016x}",
         std::process::id(),
+        CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
         content_hash()
-    ));
+    );
+    let tmp = root.join(format!(".defaults-{unique}"));
     let _ = std::fs::remove_dir_all(&tmp);
     for a in ASSETS {
         let path = tmp.join(a.path);
@@ -144,9 +154,17 @@ pub fn defaults_dir() -> Result<PathBuf> {
         }
         std::fs::write(&path, a.bytes).with_context(|| format!("writing {}", path.display()))?;
     }
+    if is_complete(&dir) {
+        // Another launcher got there first with the same contents.
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Ok(dir);
+    }
     if dir.exists() {
-        // Changed by hand: replace it.
-        std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
+        // Changed by hand: moved away whole (one rename), then removed.
+        let stale = root.join(format!(".stale-{unique}"));
+        if std::fs::rename(&dir, &stale).is_ok() {
+            let _ = std::fs::remove_dir_all(&stale);
+        }
     }
     match std::fs::rename(&tmp, &dir) {
         Ok(()) => Ok(dir),
@@ -222,6 +240,34 @@ mod tests {
         assert!(err.contains("configs/leveling.toml"), "{err}");
         assert_eq!(std::fs::read_to_string(&edited).unwrap(), "# mine\n");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Launchers starting at once each get a complete folder, and none removes what another
+    /// is using (seen: "removing …/defaults-…: Directory not empty" when two test threads
+    /// wrote it at once). A folder changed by hand is replaced.
+    #[test]
+    fn the_defaults_folder_is_safe_to_create_from_many_threads_at_once() {
+        let root = std::env::temp_dir().join(format!("xcav-cache-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let dirs: Vec<PathBuf> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..8)
+                .map(|_| s.spawn(|| defaults_dir_in(&root).expect("the defaults")))
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        assert!(dirs.iter().all(|d| d == &dirs[0] && is_complete(d)));
+        let first = dirs[0].join(ASSETS[0].path);
+        std::fs::write(&first, b"edited").unwrap();
+        assert!(!is_complete(&dirs[0]));
+        assert_eq!(defaults_dir_in(&root).unwrap(), dirs[0]);
+        assert!(is_complete(&dirs[0]));
+        let leftovers: Vec<_> = std::fs::read_dir(&root)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+            .collect();
+        assert!(leftovers.is_empty(), "{leftovers:?}");
+        std::fs::remove_dir_all(&root).unwrap();
     }
 
     #[test]

@@ -44,6 +44,10 @@ pub struct MachineSpec {
     pub tolerance_seed: u64,
     /// Hydraulic mode.
     pub mode: Mode,
+    /// Kept out of every tuning decision: the targets report it apart, as the confirmation of
+    /// what was decided on the others.
+    #[serde(default)]
+    pub held_out: bool,
 }
 
 /// A held-out run: another task, another noise seed, or both.

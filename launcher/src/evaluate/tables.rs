@@ -446,55 +446,98 @@ fn bad_data(
     Ok(s)
 }
 
-/// The targets, each with the worst measured value.
+/// The Targets table: each target's worst value over the tuning machines, and apart from them
+/// over the machines held out of every tuning decision (`held_out = true`).
 fn targets(
     cfg: &EvaluateConfig,
     machines: &[&MachineSpec],
     evals: &[Evaluation],
 ) -> Result<String> {
+    let tuning: Vec<&MachineSpec> = machines.iter().copied().filter(|m| !m.held_out).collect();
+    let held_out: Vec<&MachineSpec> = machines.iter().copied().filter(|m| m.held_out).collect();
+    let (a, b) = (
+        target_values(cfg, &tuning, evals),
+        target_values(cfg, &held_out, evals),
+    );
     let mut s = String::new();
     writeln!(
         s,
-        "## Targets (smoothed features; worst machine, seed and cylinder)\n"
+        "## Targets (smoothed features; worst machine, seed and cylinder)\n\n\
+         Decided on the tuning machines ({}); confirmed on the machines held out of every tuning \
+         decision ({}).\n",
+        names(&tuning),
+        if held_out.is_empty() {
+            "none".to_string()
+        } else {
+            names(&held_out)
+        }
     )?;
-    writeln!(s, "| target | worst measured | where | met |")?;
-    writeln!(s, "| --- | --- | --- | --- |")?;
-    // A target is met only by measured values: no values, or a NaN among them, is not met.
-    // `strict`: the value must stay below the limit (the "< 2 cm" target), else at or below.
-    let mut row =
-        |name: &str, limit: f64, strict: bool, values: Vec<(f64, String)>| -> Result<()> {
-            if values.is_empty() {
-                writeln!(s, "| {name} | no measurement | | **no** |")?;
-                return Ok(());
-            }
-            if let Some((_, at)) = values.iter().find(|(v, _)| v.is_nan()) {
-                writeln!(s, "| {name} | NaN | {at} | **no** |")?;
-                return Ok(());
-            }
-            let worst = values
-                .iter()
-                .cloned()
-                .fold((f64::NEG_INFINITY, String::new()), |a, b| {
-                    if b.0 > a.0 {
-                        b
-                    } else {
-                        a
-                    }
-                });
-            let met = if strict {
-                worst.0 < limit
-            } else {
-                worst.0 <= limit
-            };
-            writeln!(
-                s,
-                "| {name} | {:.2} | {} | {} |",
-                worst.0,
-                worst.1,
-                if met { "yes" } else { "**no**" }
-            )?;
-            Ok(())
+    writeln!(
+        s,
+        "| target | tuning: worst | where | met | held out: worst | where | met |"
+    )?;
+    writeln!(s, "| --- | --- | --- | --- | --- | --- | --- |")?;
+    for ((t, va), (_, vb)) in a.iter().zip(&b) {
+        if t.optional && va.is_empty() && vb.is_empty() {
+            continue;
+        }
+        writeln!(s, "| {} | {} | {} |", t.name, t.cell(va), t.cell(vb))?;
+    }
+    Ok(s)
+}
+
+/// Machine names, comma separated.
+fn names(machines: &[&MachineSpec]) -> String {
+    machines
+        .iter()
+        .map(|m| m.name.as_str())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// One row of the Targets table.
+struct Target {
+    name: String,
+    limit: f64,
+    /// The value must stay below the limit (the "< 2 cm" target), else at or below.
+    strict: bool,
+    /// Left out of the table when no machine has a value (the bad-data rows).
+    optional: bool,
+}
+
+impl Target {
+    /// "worst | where | met" of `values`. A target is met only by measured values: none, or a
+    /// NaN among them, is not met.
+    fn cell(&self, values: &[(f64, String)]) -> String {
+        if values.is_empty() {
+            return "no measurement | | **no**".to_string();
+        }
+        if let Some((_, at)) = values.iter().find(|(v, _)| v.is_nan()) {
+            return format!("NaN | {at} | **no**");
+        }
+        let worst = values
+            .iter()
+            .fold(&values[0], |a, b| if b.0 > a.0 { b } else { a });
+        let met = if self.strict {
+            worst.0 < self.limit
+        } else {
+            worst.0 <= self.limit
         };
+        format!(
+            "{:.2} | {} | {}",
+            worst.0,
+            worst.1,
+            if met { "yes" } else { "**no**" }
+        )
+    }
+}
+
+/// Every target with its values (value, where) over `machines`.
+fn target_values(
+    cfg: &EvaluateConfig,
+    machines: &[&MachineSpec],
+    evals: &[Evaluation],
+) -> Vec<(Target, Vec<(f64, String)>)> {
     let mut in_sample = Vec::new();
     let mut held = Vec::new();
     let mut height = Vec::new();
@@ -533,57 +576,76 @@ fn targets(
             }
         }
     }
-    row(
-        &format!("adapted model RMSE in-sample ≤ {TARGET_IN_SAMPLE} %"),
-        TARGET_IN_SAMPLE,
-        false,
-        in_sample,
-    )?;
-    row(
-        &format!("adapted model RMSE held out ≤ {TARGET_HELD_OUT} %"),
-        TARGET_HELD_OUT,
-        false,
-        held,
-    )?;
-    row(
-        &format!("learning + feedback: max \\|height error\\| < {TARGET_HEIGHT_CM} cm"),
-        TARGET_HEIGHT_CM,
-        true,
-        height,
-    )?;
-    row(
-        &format!("feed-forward, learning: speed tracking ≤ {TARGET_TRACKING} %"),
-        TARGET_TRACKING,
-        false,
-        track,
-    )?;
-    row(
-        &format!("converged within {TARGET_CONVERGENCE_S:.0} s of the first update"),
-        TARGET_CONVERGENCE_S,
-        false,
-        conv,
-    )?;
-    row(
-        "adapted inverse through the dead band: wrong-sign or falling commands = 0",
-        0.0,
-        false,
-        dead_band,
-    )?;
-    if !worse.is_empty() {
-        row(
-            "after bad data: published RMSE − golden RMSE ≤ 0 (percentage points)",
-            0.0,
-            false,
+    let t = |name: String, limit: f64, strict: bool, optional: bool| Target {
+        name,
+        limit,
+        strict,
+        optional,
+    };
+    vec![
+        (
+            t(format!("adapted model RMSE in-sample ≤ {TARGET_IN_SAMPLE} %"), TARGET_IN_SAMPLE, false, false),
+            in_sample,
+        ),
+        (
+            t(format!("adapted model RMSE held out ≤ {TARGET_HELD_OUT} %"), TARGET_HELD_OUT, false, false),
+            held,
+        ),
+        (
+            t(
+                format!("learning + feedback: max \\|height error\\| < {TARGET_HEIGHT_CM} cm"),
+                TARGET_HEIGHT_CM,
+                true,
+                false,
+            ),
+            height,
+        ),
+        (
+            t(
+                format!("feed-forward, learning: speed tracking ≤ {TARGET_TRACKING} %"),
+                TARGET_TRACKING,
+                false,
+                false,
+            ),
+            track,
+        ),
+        (
+            t(
+                format!("converged within {TARGET_CONVERGENCE_S:.0} s of the first update"),
+                TARGET_CONVERGENCE_S,
+                false,
+                false,
+            ),
+            conv,
+        ),
+        (
+            t(
+                "adapted inverse through the dead band: wrong-sign or falling commands = 0".into(),
+                0.0,
+                false,
+                false,
+            ),
+            dead_band,
+        ),
+        (
+            t(
+                "after bad data: published RMSE − golden RMSE ≤ 0 (percentage points)".into(),
+                0.0,
+                false,
+                true,
+            ),
             worse,
-        )?;
-        row(
-            &format!("after bad data: published RMSE − RMSE adapted on clean data ≤ {TARGET_BAD_DATA_COST} (percentage points)"),
-            TARGET_BAD_DATA_COST,
-            false,
+        ),
+        (
+            t(
+                format!("after bad data: published RMSE − RMSE adapted on clean data ≤ {TARGET_BAD_DATA_COST} (percentage points)"),
+                TARGET_BAD_DATA_COST,
+                false,
+                true,
+            ),
             cost,
-        )?;
-    }
-    Ok(s)
+        ),
+    ]
 }
 
 /// Which feed-forward runs speed tracking left ticks out of, and how many (worst seed): the
