@@ -48,13 +48,13 @@ fn the_readme_targets_are_the_evaluation_reports() {
     let readme = std::fs::read_to_string(common::root().join("README.md")).expect("README.md");
     let report =
         std::fs::read_to_string(common::root().join("docs/results.md")).expect("docs/results.md");
-    // docs/results.md is `xcav evaluate`'s report.md; its Targets table runs to the next
-    // heading or the end.
+    // docs/results.md is `xcav evaluate`'s report.md; its Targets table is the first table
+    // after the heading.
     let at = report.find("## Targets").expect("a Targets section");
     let table: String = report[at..]
         .lines()
         .skip(1)
-        .skip_while(|l| l.trim().is_empty())
+        .skip_while(|l| !l.starts_with('|'))
         .take_while(|l| l.starts_with('|'))
         .collect::<Vec<_>>()
         .join("\n");
