@@ -1,5 +1,6 @@
-//! docs/reliability.md names the test behind every fault it lists: each `path.rs::name` it
-//! cites must exist, so it cannot point at a test that is gone; the README links to it.
+//! What the README and docs/ state about the code, checked: the tests docs/reliability.md
+//! cites exist, the README's targets and model facts are the reports' and files', and the
+//! commands it shows are the CLI's.
 
 mod common;
 
@@ -109,4 +110,164 @@ fn the_readme_states_what_the_shipped_models_and_stack_hold() {
     for fact in [llms, rmse, delay, preview] {
         assert!(flat.contains(&fact), "README.md should say `{fact}`");
     }
+}
+
+/// `xcav ARGS… --help`'s text, if it succeeds.
+fn try_help(args: &[&str]) -> Option<String> {
+    let out = std::process::Command::new(common::xcav())
+        .args(args)
+        .arg("--help")
+        .output()
+        .expect("xcav runs");
+    out.status
+        .success()
+        .then(|| String::from_utf8(out.stdout).expect("UTF-8 help"))
+}
+
+/// `xcav ARGS… --help`'s text.
+fn help(args: &[&str]) -> String {
+    try_help(args).unwrap_or_else(|| panic!("`xcav {} --help` fails", args.join(" ")))
+}
+
+/// The subcommands a help text lists (its `Commands:` section, `help` left out).
+fn listed_commands(help: &str) -> Vec<String> {
+    let Some(at) = help.find("Commands:") else {
+        return Vec::new();
+    };
+    help[at..]
+        .lines()
+        .skip(1)
+        .take_while(|l| l.starts_with("  "))
+        .filter(|l| !l.starts_with("   ")) // continuation lines of a wrapped description
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|name| *name != "help")
+        .map(str::to_string)
+        .collect()
+}
+
+/// The long options a help text documents (`--name` at the start of an option line).
+fn listed_options(help: &str) -> Vec<String> {
+    help.lines()
+        .map(str::trim_start)
+        .filter(|l| l.starts_with('-'))
+        .flat_map(|l| {
+            l.split(|c: char| c.is_whitespace() || c == ',' || c == '=' || c == '[')
+                .filter_map(|w| w.strip_prefix("--"))
+                .map(|w| {
+                    w.trim_end_matches(|c: char| !c.is_ascii_alphanumeric())
+                        .to_string()
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// Every `xcav SUB…` (or `cargo run --release -- SUB…`) the README shows, in its code blocks
+/// and inline code: the words after `xcav` up to a comment or the end of the span.
+fn readme_commands(readme: &str) -> Vec<Vec<String>> {
+    let mut spans: Vec<String> = Vec::new();
+    let mut prose = String::new();
+    let mut in_block = false;
+    for line in readme.lines() {
+        if line.starts_with("```") {
+            in_block = !in_block;
+        } else if in_block {
+            spans.push(line.split(" #").next().unwrap_or("").to_string());
+        } else {
+            // Inline code may wrap onto the next line.
+            prose.push_str(line);
+            prose.push(' ');
+        }
+    }
+    spans.extend(prose.split('`').skip(1).step_by(2).map(str::to_string));
+    let mut out = Vec::new();
+    for span in spans {
+        let words: Vec<&str> = span.split_whitespace().collect();
+        for (i, w) in words.iter().enumerate() {
+            let rest = if *w == "xcav" {
+                &words[i + 1..]
+            } else if words[i..].starts_with(&["cargo", "run", "--release", "--"]) {
+                &words[i + 4..]
+            } else {
+                continue;
+            };
+            if rest
+                .first()
+                .is_some_and(|s| s.chars().all(|c| c.is_ascii_lowercase() || c == '-'))
+            {
+                out.push(rest.iter().map(|s| s.to_string()).collect());
+            }
+        }
+    }
+    out
+}
+
+/// The README's commands are the CLI's: each `xcav SUB` it shows exists with every option it
+/// uses there, each subcommand `xcav --help` lists is named in the README, and `xcav --help`
+/// fits one screen.
+#[test]
+fn the_readme_commands_are_the_clis() {
+    let readme = std::fs::read_to_string(common::root().join("README.md")).expect("README.md");
+    let top = help(&[]);
+    let lines = top.lines().count();
+    assert!(
+        lines <= 40,
+        "`xcav --help` has {lines} lines (one screen: 40):\n{top}"
+    );
+    let widest = top.lines().map(|l| l.chars().count()).max().unwrap_or(0);
+    assert!(
+        widest <= 100,
+        "`xcav --help` has a line of {widest} characters:\n{top}"
+    );
+    let commands = listed_commands(&top);
+    assert!(commands.len() >= 10, "{commands:?}\n{top}");
+    let shown = readme_commands(&readme);
+    for c in &commands {
+        assert!(
+            shown.iter().any(|s| s[0] == *c),
+            "the README names no `xcav {c}` (listed by `xcav --help`)"
+        );
+    }
+    let mut checked = 0;
+    for words in &shown {
+        // The subcommand path: words while each is a subcommand of the one before.
+        let mut path: Vec<&str> = Vec::new();
+        let mut text = top.clone();
+        for w in words {
+            let mut next = path.clone();
+            next.push(w);
+            if listed_commands(&text).iter().any(|c| c == w) {
+                text = help(&next);
+            } else if let Some(hidden) = path.is_empty().then(|| try_help(&next)).flatten() {
+                // A service the launcher starts (hidden from `xcav --help`).
+                text = hidden;
+            } else {
+                break;
+            }
+            path = next;
+        }
+        assert!(
+            !path.is_empty(),
+            "the README shows `xcav {}`, and `xcav --help` lists no `{}`",
+            words.join(" "),
+            words[0]
+        );
+        let options = listed_options(&text);
+        for w in words
+            .iter()
+            .map(|w| w.trim_start_matches('['))
+            .filter(|w| w.starts_with("--") && w.len() > 2)
+        {
+            let name = w.trim_start_matches('-');
+            let name = name.split(['=', ']']).next().unwrap_or(name);
+            assert!(
+                options.iter().any(|o| o == name),
+                "the README shows `xcav {}`: `xcav {} --help` has no --{name}",
+                words.join(" "),
+                path.join(" ")
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 10, "only {checked} options checked");
 }

@@ -10,9 +10,8 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use excavator::Kinematics;
 use shm_types::{PlantState, FAULT_END_STOP, MODE_UNKNOWN, N_CYLINDERS, PLANT_STATE, TICK_NONE};
-use xcav_runtime::{
-    CommonArgs, Domain, PlantRunner, PlantTask, PlantTick, Publisher, ServiceQos, TaskError,
-};
+use xcav_cli::CommonArgs;
+use xcav_runtime::{Domain, PlantRunner, PlantTask, PlantTick, Publisher, ServiceQos, TaskError};
 use xcav_stack::Stack;
 
 /// Ticks from a command to its valve (ECU, CAN bus, pilot stage): a transport delay.

@@ -36,51 +36,55 @@ use clap::{Parser, Subcommand};
     name = "xcav",
     version,
     about = "Learned, self-calibrating cylinder-velocity control for excavators",
-    after_help = "Hidden: the services (plant-sim, planner, controller, learner, exciter, recorder, \
-                  foxglove-bridge), which the launcher starts from a stack's [[process]] commands, \
-                  and its helpers conformance-probe and warden; `xcav <name> --help` shows each."
+    after_help = "Hidden: the services a stack's [[process]] commands start (plant-sim, planner,\n\
+                  controller, learner, exciter, recorder, foxglove-bridge) and the launcher's\n\
+                  helpers conformance-probe and warden; `xcav <name> --help` shows each."
 )]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
+    #[command(flatten)]
+    verbosity: xcav_cli::Verbosity,
 }
 
 #[derive(Subcommand)]
 enum Cmd {
     /// Run a stack (default: the embedded leveling stack).
     Run(supervisor::RunArgs),
-    /// Golden-sample excitation run in normal mode → MCAP (default: the embedded collection
-    /// stack).
+    /// Record golden-sample excitation data (default: the embedded collection stack).
+    ///
+    /// A run in normal mode whose exciter moves every cylinder; the recording is what `xcav
+    /// train` fits the models from.
     Collect(supervisor::CollectArgs),
-    /// Validate a stack as `xcav run` would and print it resolved (every default) as TOML.
+    /// Validate a stack as `xcav run` would; print it resolved (every default) as TOML.
     Check(check::CheckArgs),
-    /// Write the embedded defaults (stacks, machine files, models) into a folder to edit them.
+    /// Write the embedded defaults (stacks, machines, models) into a folder to edit.
     Init {
         /// The folder (created; files already in it are never overwritten).
         dir: PathBuf,
     },
     /// Fit the three cylinder models from recordings (paper Table 1 settings).
     Train(train::TrainArgs),
-    /// The paper's experiment: normal/power mode × fixed/learning, speed tracking and height error.
+    /// The paper's experiment on five machines: accuracy, tracking, height error, targets.
     Evaluate(evaluate::EvaluateArgs),
-    /// Summarise a recording: ticks, late commands, weights, latency, speed tracking, height
-    /// error.
+    /// Summarise a recording: ticks, late commands, weights, latency, tracking, height.
     Report(report::ReportArgs),
     /// Per-hop latency of a recording: a table, JSON, and a PNG of the distributions.
     Latency(latency::LatencyArgs),
-    /// Finish the recording a killed recorder left as `FILE.part`: keep every complete chunk,
-    /// end the file there and install it as FILE (a recording already at FILE is kept as
-    /// FILE's `<stem>.<n>.<ext>`).
+    /// Finish the recording a killed recorder left as `FILE.part`.
+    ///
+    /// Keeps every complete chunk, ends the file there and installs it as FILE (a recording
+    /// already at FILE is kept as FILE's `<stem>.<n>.<ext>`).
     Recover {
         /// The recording (`x.mcap` or `x.mcap.part`).
         recording: PathBuf,
     },
-    /// The hardware conformance kit: run the stack on a plant command and check the contract.
+    /// The hardware conformance kit: run a stack on a plant and check the contract.
     Conformance(conformance::ConformanceArgs),
     /// The kit's probe (started by `xcav conformance`).
     #[command(hide = true)]
     ConformanceProbe(conformance::ProbeArgs),
-    /// The domains (stacks) on this machine, with their services and live nodes.
+    /// The domains (stacks) on this machine: their services and live nodes.
     Domains(tools::DomainsArgs),
     /// The services of a running stack: type, size, publishers, subscribers.
     Topics(tools::TopicsArgs),
@@ -88,8 +92,9 @@ enum Cmd {
     Echo(tools::EchoArgs),
     /// Measure the publish rate of a topic of a running stack.
     Hz(tools::HzArgs),
-    /// The operator's enable (held while it runs: a dead-man) or emergency stop, for a stack
-    /// with [operator] (every external plant's).
+    /// The operator's enable (a dead-man, held while it runs) or emergency stop.
+    ///
+    /// For a stack with an `[operator]` section (every external plant's).
     Operator(operator::OperatorArgs),
     /// The launcher's warden (started by every launch): stops the stack's process groups if the
     /// launcher dies.
@@ -116,9 +121,17 @@ enum Cmd {
     /// Service: serve every topic to Foxglove over WebSocket (`xcav run --foxglove`).
     #[command(hide = true)]
     FoxgloveBridge(xcav_foxglove::BridgeArgs),
-    /// Benchmarks: `xcav bench ipc` measures IPC latency between two processes.
+    /// Benchmarks: IPC latency between two processes, the timer's wake-up.
     #[command(subcommand)]
     Bench(xcav_bench::BenchCmd),
+    /// Print a shell completion script.
+    ///
+    /// For bash: `xcav completions bash > ~/.local/share/bash-completion/completions/xcav`.
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
 }
 
 fn main() -> ExitCode {
@@ -134,10 +147,22 @@ fn main() -> ExitCode {
         Cmd::ConformanceProbe(_) => "probe",
         _ => "xcav",
     };
-    xcav_runtime::init_logging(role);
+    let filter = cli.verbosity.filter();
+    if let Some(f) = filter {
+        // Before any thread exists: the processes a launcher starts inherit the level.
+        std::env::set_var("RUST_LOG", f);
+    }
+    xcav_cli::init_logging(role, filter);
+    let quiet = cli.verbosity.is_quiet();
     let result: Result<ExitCode> = match cli.cmd {
-        Cmd::Run(a) => supervisor::run(a),
-        Cmd::Collect(a) => supervisor::collect(a),
+        Cmd::Run(mut a) => {
+            a.common.quiet = quiet;
+            supervisor::run(a)
+        }
+        Cmd::Collect(mut a) => {
+            a.common.quiet = quiet;
+            supervisor::collect(a)
+        }
         Cmd::Check(a) => check::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Init { dir } => embedded::write_defaults(&dir).map(|files| {
             for f in &files {
@@ -175,6 +200,15 @@ fn main() -> ExitCode {
         Cmd::Recorder(a) => xcav_recorder::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::FoxgloveBridge(a) => xcav_foxglove::run(a).map(|_| ExitCode::SUCCESS),
         Cmd::Bench(c) => c.run().map(|_| ExitCode::SUCCESS),
+        Cmd::Completions { shell } => {
+            clap_complete::generate(
+                shell,
+                &mut <Cli as clap::CommandFactory>::command(),
+                "xcav",
+                &mut std::io::stdout(),
+            );
+            Ok(ExitCode::SUCCESS)
+        }
     };
     match result {
         Ok(code) => code,
@@ -271,6 +305,99 @@ mod tests {
         assert!(parse(&["collect", "--stack", "my.toml"]).is_err());
     }
 
+    /// One grammar for the stack: positional wherever a subcommand runs one.
+    #[test]
+    fn conformance_takes_its_stack_as_run_does() {
+        let Cmd::Conformance(a) = parse(&["conformance", "my.toml", "--", "plant", "--x"])
+            .unwrap()
+            .cmd
+        else {
+            panic!("not conformance");
+        };
+        assert_eq!(a.stack.as_deref(), Some(std::path::Path::new("my.toml")));
+        assert_eq!(a.plant, ["plant", "--x"]);
+        let Cmd::Conformance(a) = parse(&["conformance", "--", "plant"]).unwrap().cmd else {
+            panic!("not conformance");
+        };
+        assert_eq!(a.stack, None);
+        assert!(parse(&["conformance", "--stack", "my.toml"]).is_err());
+        for sub in ["run", "collect", "check", "conformance"] {
+            let cmd = Cli::command();
+            let sub = cmd.find_subcommand(sub).unwrap();
+            let stack = sub
+                .get_arguments()
+                .find(|a| a.get_id() == "stack")
+                .unwrap_or_else(|| panic!("{} has no stack", sub.get_name()));
+            assert!(stack.is_positional(), "{}: --stack", sub.get_name());
+        }
+    }
+
+    /// Closed sets are value enums: a typo is refused naming the choices.
+    #[test]
+    fn closed_sets_refuse_a_typo_with_the_choices() {
+        for (args, choices) in [
+            (&["run", "--clock", "lockstp"][..], "realtime, lockstep"),
+            (
+                &["run", "--wait", "spinn"][..],
+                "block, spin, spin-yield, deadline, after",
+            ),
+            (
+                &["conformance", "--clock", "al"][..],
+                "both, lockstep, realtime",
+            ),
+            (
+                &["train", "x.mcap", "--direction-split", "boom,stik"][..],
+                "boom, arm, bucket",
+            ),
+            (&["completions", "tcsh"][..], "bash"),
+        ] {
+            let e = parse(args).err().expect("refused");
+            assert_eq!(e.kind(), clap::error::ErrorKind::InvalidValue, "{args:?}");
+            assert!(e.to_string().contains(choices), "{args:?}: {e}");
+        }
+        let Cmd::Run(a) = parse(&["run", "--wait", "deadline", "--clock", "lockstep"])
+            .unwrap()
+            .cmd
+        else {
+            panic!("not run");
+        };
+        assert_eq!(a.common.clock, Some(supervisor::ClockArg::Lockstep));
+        assert_eq!(
+            a.common.wait.map(|w| w.strategy().code()),
+            Some(shm_types::WAIT_DEADLINE)
+        );
+    }
+
+    /// `-v` / `-q` anywhere on the line; `-q` also drops the run summary.
+    #[test]
+    fn verbosity_is_global() {
+        let cli = parse(&["run", "my.toml", "-vv"]).unwrap();
+        assert_eq!(cli.verbosity.filter(), Some("trace"));
+        let cli = parse(&["-q", "collect"]).unwrap();
+        assert!(cli.verbosity.is_quiet());
+        assert_eq!(cli.verbosity.filter(), Some("warn"));
+        assert_eq!(
+            parse(&["report", "r.mcap"]).unwrap().verbosity.filter(),
+            None
+        );
+    }
+
+    #[test]
+    fn completions_name_every_visible_subcommand() {
+        let mut out = Vec::new();
+        clap_complete::generate(
+            clap_complete::Shell::Bash,
+            &mut Cli::command(),
+            "xcav",
+            &mut out,
+        );
+        let script = String::from_utf8(out).unwrap();
+        for sub in ["run", "conformance", "evaluate", "completions"] {
+            assert!(script.contains(sub), "{sub}");
+        }
+        assert!(script.contains("--profile"), "options too");
+    }
+
     #[test]
     fn a_cylinder_typo_is_refused_with_the_choices() {
         let e = parse(&[
@@ -329,6 +456,7 @@ mod tests {
             "train",
             "evaluate",
             "conformance",
+            "completions",
         ] {
             assert!(listed.contains(&shown), "{shown} missing:\n{help}");
         }

@@ -41,8 +41,8 @@ pub struct TrainArgs {
     /// Cylinders whose model is one network per direction of motion, joined with a crisp cut
     /// at speed 0 (the inverse jumps across the dead band there); the others get one network
     /// over both directions, as in the paper.
-    #[arg(long, value_delimiter = ',', default_values_t = ["boom".to_string(), "arm".to_string(), "bucket".to_string()])]
-    pub direction_split: Vec<String>,
+    #[arg(long, value_enum, value_delimiter = ',', default_values = ["boom", "arm", "bucket"])]
+    pub direction_split: Vec<xcav_controller::Cylinder>,
     /// Recordings of the same machine kept out of training (another excitation run, e.g.
     /// `xcav collect --seed N`): each model is scored on them too (RMSE, R²), with the dead
     /// time and inputs found on the training recordings.
@@ -227,7 +227,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
             })
             .with_context(|| format!("training the `{name}` model"))
         };
-        let mut model = if a.direction_split.iter().any(|n| n == name) {
+        let mut model = if a.direction_split.iter().any(|s| s.index() == c) {
             // One network per direction; the local-model budget is shared by sample count.
             let speed = names
                 .iter()

@@ -267,7 +267,6 @@ fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
     let out = run_xcav(
         &[
             "conformance",
-            "--stack",
             stack.to_str().unwrap(),
             "--clock",
             "lockstep",
@@ -306,13 +305,13 @@ fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
 fn a_bad_stack_or_period_is_named_before_anything_starts() {
     let missing = common::root().join("no-such-dir/stack.toml");
     let out = run_xcav(
-        &["conformance", "--stack", missing.to_str().unwrap()],
+        &["conformance", missing.to_str().unwrap()],
         Duration::from_secs(30),
     );
     let log = text(&out);
     assert!(!out.status.success(), "{log}");
     assert!(
-        log.contains(&format!("--stack {}", missing.display())),
+        log.contains(&format!("stack {}", missing.display())),
         "{log}"
     );
     assert!(log.contains("No such file"), "{log}");
@@ -358,7 +357,7 @@ fn a_bad_stack_or_period_is_named_before_anything_starts() {
     // The full profile needs a bucket controller to stand in for; a collection stack has none.
     let collect = common::root().join("configs/collect.toml");
     let out = run_xcav(
-        &["conformance", "--stack", collect.to_str().unwrap()],
+        &["conformance", collect.to_str().unwrap()],
         Duration::from_secs(30),
     );
     let log = text(&out);

@@ -374,7 +374,6 @@ fn the_rust_plant_passes_the_conformance_kit_and_runs_its_stack() {
     let out = run_xcav(
         &[
             "conformance",
-            "--stack",
             "examples/rust-plant/stack.toml",
             "--ticks",
             "300",

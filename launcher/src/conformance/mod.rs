@@ -1,8 +1,8 @@
-//! `xcav conformance [--stack STACK] [--profile no-motion|full] [-- PLANT COMMAND…]`: the
-//! hardware conformance kit.
+//! `xcav conformance [STACK] [--profile no-motion|full] [-- PLANT COMMAND…]`: the hardware
+//! conformance kit.
 //!
 //! It runs a stack against the plant, once per clock mode: the embedded leveling stack, or the
-//! user's (`--stack`: their period, machine file and plant process). In the `full` profile the
+//! user's (`STACK`: their period, machine file and plant process). In the `full` profile the
 //! bucket's controller is replaced by a probe that withholds its commands for a while (the plant
 //! must go safe and flag it), sends bad ones and, in lockstep, leaves the run near the end (the
 //! plant must drop it from its barrier). In the `no-motion` profile, for a machine on its tracks,
@@ -50,6 +50,17 @@ impl Profile {
     }
 }
 
+/// `--clock`: the clock modes the kit checks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ClockModes {
+    /// Lockstep, then realtime.
+    Both,
+    /// Lockstep only.
+    Lockstep,
+    /// Realtime only.
+    Realtime,
+}
+
 /// `xcav conformance`.
 #[derive(Debug, clap::Args)]
 pub struct ConformanceArgs {
@@ -57,8 +68,8 @@ pub struct ConformanceArgs {
     #[arg(long, default_value_t = 600)]
     pub ticks: u64,
     /// Clock modes to check.
-    #[arg(long, default_value = "both", value_parser = ["both", "lockstep", "realtime"])]
-    pub clock: String,
+    #[arg(long, value_enum, default_value_t = ClockModes::Both)]
+    pub clock: ClockModes,
     /// Lockstep: how long the plant waits for the probe after it left before dropping it [s]
     /// (`run.barrier_timeout_s`; default: the stack's).
     #[arg(long)]
@@ -72,7 +83,6 @@ pub struct ConformanceArgs {
     pub keep: Option<PathBuf>,
     /// The stack to run instead of the embedded leveling stack: its period, machine file,
     /// timeouts and `role = "plant"` process (whose command is used unless one follows `--`).
-    #[arg(long)]
     pub stack: Option<PathBuf>,
     /// Control period [ms], overriding `run.period_ms`.
     #[arg(long)]
@@ -85,7 +95,7 @@ pub struct ConformanceArgs {
     #[arg(long)]
     pub json: bool,
     /// The plant's command line (`{xcav}` is this executable), after `--`; default: the
-    /// `--stack`'s plant process.
+    /// STACK's plant process.
     #[arg(last = true)]
     pub plant: Vec<String>,
 }
@@ -120,10 +130,10 @@ pub fn run(a: ConformanceArgs) -> Result<ExitCode> {
         None => std::env::temp_dir().join(format!("xcav-conformance-{}", std::process::id())),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let modes: Vec<bool> = match a.clock.as_str() {
-        "lockstep" => vec![true],
-        "realtime" => vec![false],
-        _ => vec![true, false],
+    let modes: Vec<bool> = match a.clock {
+        ClockModes::Lockstep => vec![true],
+        ClockModes::Realtime => vec![false],
+        ClockModes::Both => vec![true, false],
     };
     let mut all: Vec<(String, Check)> = Vec::new();
     for lockstep in modes {
@@ -170,7 +180,7 @@ impl Kit {
         let (mut base, source) = match &a.stack {
             Some(path) => {
                 let stack =
-                    Stack::load(path).with_context(|| format!("--stack {}", path.display()))?;
+                    Stack::load(path).with_context(|| format!("stack {}", path.display()))?;
                 (stack, path.display().to_string())
             }
             None => (leveling.clone(), EmbeddedStack::Leveling.name()),
@@ -186,7 +196,7 @@ impl Kit {
         } else {
             bail!(
                 "no plant to check: give its command after `--` (`xcav conformance -- \
-                 /path/to/plant --its args`), or --stack with a role = \"plant\" process"
+                 /path/to/plant --its args`), or a STACK with a role = \"plant\" process"
             );
         };
         let kit = Self {
@@ -462,8 +472,7 @@ fn start(stack: &Stack, dir: &Path, name: &str, domain: &str) -> Result<std::pro
             &file.display().to_string(),
             "--domain",
             domain,
-            "--quiet",
-            // The kit's folder holds its latest runs.
+            // The kit's folder holds its latest runs (the summary goes to /dev/null).
             "--replace",
         ])
         .stdout(Stdio::null())

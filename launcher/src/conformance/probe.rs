@@ -8,11 +8,10 @@
 //! ±[`NO_MOTION_MAX_PERCENT`], every tick, and of the bad commands only those for a future tick
 //! (valid values for a wrong tick).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use shm_types::*;
-use xcav_runtime::{
-    CommonArgs, Domain, Executor, Publisher, ServiceQos, Task, TaskError, TickInfo,
-};
+use xcav_cli::CommonArgs;
+use xcav_runtime::{Domain, Executor, Publisher, ServiceQos, Task, TaskError, TickInfo};
 use xcav_stack::Stack;
 
 /// `xcav conformance-probe` (started by `xcav conformance`, not by hand).
@@ -22,8 +21,8 @@ pub struct ProbeArgs {
     #[command(flatten)]
     pub common: CommonArgs,
     /// The cylinder it commands.
-    #[arg(long)]
-    pub cylinder: String,
+    #[arg(long, value_enum)]
+    pub cylinder: xcav_controller::Cylinder,
     /// First tick without a command.
     #[arg(long)]
     pub withhold_from: u64,
@@ -164,8 +163,7 @@ impl Task for Probe {
 
 /// Runs the probe until the stack ends.
 pub fn run(a: ProbeArgs) -> Result<()> {
-    let c = cylinder_index(&a.cylinder)
-        .with_context(|| format!("--cylinder `{}`: expected boom, arm or bucket", a.cylinder))?;
+    let c = a.cylinder.index();
     if a.no_motion && (a.withhold_ticks > 0 || a.exit_at.is_some() || a.drive_ticks > 0) {
         bail!(
             "--no-motion: the probe withholds no commands and drives nothing (--withhold-ticks \

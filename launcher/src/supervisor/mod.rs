@@ -57,8 +57,8 @@ pub struct LaunchOptions {
     #[arg(long)]
     pub duration: Option<f64>,
     /// Clock mode, overriding `run.clock`.
-    #[arg(long, value_parser = ["realtime", "lockstep"])]
-    pub clock: Option<String>,
+    #[arg(long, value_enum)]
+    pub clock: Option<ClockArg>,
     /// Seed, overriding `run.seed`.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -67,13 +67,13 @@ pub struct LaunchOptions {
     pub period_ms: Option<f64>,
     /// Wait strategy for every process, overriding each `[[process]]`'s `wait` (with the
     /// strategy's default parameters).
-    #[arg(long, value_parser = ["block", "spin", "spin-yield", "deadline", "after"])]
-    pub wait: Option<String>,
+    #[arg(long, value_enum)]
+    pub wait: Option<WaitArg>,
     /// Ask for no realtime settings (drops every `[[process]]`'s `realtime`).
     #[arg(long)]
     pub no_realtime: bool,
-    /// Do not print the summary.
-    #[arg(long)]
+    /// No summary at the end: the global `-q` (set by `main`).
+    #[arg(skip)]
     pub quiet: bool,
     /// Serve the stack's topics live to Foxglove over WebSocket (a process of its own, off the
     /// control path): `--foxglove` at 127.0.0.1:8765, `--foxglove=HOST:PORT` elsewhere (the
@@ -86,6 +86,55 @@ pub struct LaunchOptions {
         default_missing_value = "127.0.0.1:8765"
     )]
     pub foxglove: Option<String>,
+}
+
+/// `--clock`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ClockArg {
+    /// Absolute CLOCK_MONOTONIC deadlines.
+    Realtime,
+    /// Tick k+1 once every participant acknowledged tick k.
+    Lockstep,
+}
+
+impl ClockArg {
+    /// The stack's clock mode.
+    pub fn clock(self) -> Clock {
+        match self {
+            ClockArg::Realtime => Clock::Realtime,
+            ClockArg::Lockstep => Clock::Lockstep,
+        }
+    }
+}
+
+/// `--wait`: a strategy with its default parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum WaitArg {
+    /// Sleep on the event listener.
+    Block,
+    /// Busy-poll, then sleep on the listener.
+    Spin,
+    /// Poll with `sched_yield` between polls, then the listener.
+    SpinYield,
+    /// Sleep until just before the next message is due, then poll.
+    Deadline,
+    /// Sleep until just after the next message is due, then take it.
+    After,
+}
+
+impl WaitArg {
+    /// The strategy with its default parameters (as a stack file naming only it).
+    pub fn strategy(self) -> xcav_stack::WaitStrategy {
+        use shm_types::{WAIT_AFTER, WAIT_BLOCK, WAIT_DEADLINE, WAIT_SPIN, WAIT_SPIN_YIELD};
+        let code = match self {
+            WaitArg::Block => WAIT_BLOCK,
+            WaitArg::Spin => WAIT_SPIN,
+            WaitArg::SpinYield => WAIT_SPIN_YIELD,
+            WaitArg::Deadline => WAIT_DEADLINE,
+            WaitArg::After => WAIT_AFTER,
+        };
+        xcav_stack::WaitStrategy::with_defaults(code).expect("every WAIT_* code has a strategy")
+    }
 }
 
 /// Runs a stack.
@@ -117,12 +166,8 @@ pub(crate) fn load(
     if let Some(d) = o.duration {
         stack.run.duration_s = d;
     }
-    if let Some(c) = &o.clock {
-        stack.run.clock = if c == "lockstep" {
-            Clock::Lockstep
-        } else {
-            Clock::Realtime
-        };
+    if let Some(c) = o.clock {
+        stack.run.clock = c.clock();
     }
     if let Some(s) = o.seed {
         stack.run.seed = s;
@@ -133,13 +178,8 @@ pub(crate) fn load(
     if let Some(r) = &o.record {
         stack.record.path = Some(r.clone());
     }
-    if let Some(w) = &o.wait {
-        // The strategy's defaults, through the same parser as the stack file.
-        let mut table = toml::Table::new();
-        table.insert("strategy".into(), toml::Value::String(w.clone()));
-        let wait: xcav_stack::WaitStrategy = toml::Value::Table(table)
-            .try_into()
-            .with_context(|| format!("--wait {w}"))?;
+    if let Some(w) = o.wait {
+        let wait = w.strategy();
         for p in &mut stack.processes {
             p.wait = wait;
         }

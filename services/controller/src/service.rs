@@ -3,9 +3,10 @@
 use anyhow::{Context, Result};
 use lomonet::Lmn;
 use shm_types::*;
+use xcav_cli::CommonArgs;
 use xcav_envelope::Envelope;
 use xcav_runtime::{
-    CommonArgs, Domain, Executor, Publisher, ServiceQos, Subscriber, Task, TaskError, TickInfo,
+    Domain, Executor, Publisher, ServiceQos, Subscriber, Task, TaskError, TickInfo,
 };
 use xcav_stack::Stack;
 

@@ -23,9 +23,10 @@
 use anyhow::{Context, Result};
 use excavator::{Excitation, Kinematics, MachineDescription, WorkspaceGuard};
 use shm_types::*;
+use xcav_cli::CommonArgs;
 use xcav_envelope::{Envelope, WorkspaceCheck, ENVELOPE_BIT_NAMES};
 use xcav_runtime::{
-    CommonArgs, Domain, Executor, Publisher, ServiceQos, Subscriber, Task, TaskError, TickInfo,
+    Domain, Executor, Publisher, ServiceQos, Subscriber, Task, TaskError, TickInfo,
 };
 use xcav_stack::{ExciterSection, Stack};
 

@@ -15,9 +15,8 @@ use anyhow::{Context, Result};
 use foxglove::{ChannelBuilder, RawChannel, Schema, WebSocketServer};
 use shm_types::qos::{services, ServiceSpec};
 use shm_types::{ForMessage, Message, PlantState, PLANT_STATE};
-use xcav_runtime::{
-    CommonArgs, Domain, Executor, Runtime, ServiceQos, Subscriber, Task, TaskError, TickInfo,
-};
+use xcav_cli::CommonArgs;
+use xcav_runtime::{Domain, Executor, Runtime, ServiceQos, Subscriber, Task, TaskError, TickInfo};
 use xcav_stack::Stack;
 
 /// Command line of `xcav foxglove-bridge`.

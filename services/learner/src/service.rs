@@ -2,9 +2,9 @@
 
 use anyhow::{Context, Result};
 use shm_types::*;
+use xcav_cli::CommonArgs;
 use xcav_runtime::{
-    CommonArgs, Domain, Executor, Publisher, ServiceQos, Subscriber, Task, TaskError, TaskReport,
-    TickInfo,
+    Domain, Executor, Publisher, ServiceQos, Subscriber, Task, TaskError, TaskReport, TickInfo,
 };
 use xcav_stack::{LearnerSection, Stack};
 

@@ -10,10 +10,9 @@
 use anyhow::{Context, Result};
 use excavator::{Kinematics, Phase, Reference, Trajectory};
 use shm_types::*;
+use xcav_cli::CommonArgs;
 use xcav_envelope::{Violation, WorkspaceCheck};
-use xcav_runtime::{
-    CommonArgs, Domain, Executor, Publisher, ServiceQos, Task, TaskError, TickInfo,
-};
+use xcav_runtime::{Domain, Executor, Publisher, ServiceQos, Task, TaskError, TickInfo};
 use xcav_stack::{PlannerSection, Stack};
 
 /// Command line of `xcav planner`.

@@ -3,9 +3,8 @@
 use anyhow::{bail, Context, Result};
 use excavator::{Kinematics, LoadSegment, Mode, Plant};
 use shm_types::*;
-use xcav_runtime::{
-    CommonArgs, Domain, PlantRunner, PlantTask, PlantTick, Publisher, ServiceQos, TaskError,
-};
+use xcav_cli::CommonArgs;
+use xcav_runtime::{Domain, PlantRunner, PlantTask, PlantTick, Publisher, ServiceQos, TaskError};
 use xcav_stack::{SensorFault, Stack};
 
 /// Command line of `xcav plant-sim`.

@@ -11,9 +11,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use shm_types::*;
+use xcav_cli::CommonArgs;
 use xcav_runtime::{
-    CommonArgs, Domain, Executor, Runtime, ServiceQos, Subscriber, Task, TaskError, TaskReport,
-    TickInfo,
+    Domain, Executor, Runtime, ServiceQos, Subscriber, Task, TaskError, TaskReport, TickInfo,
 };
 use xcav_stack::Stack;
 

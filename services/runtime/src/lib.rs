@@ -91,36 +91,3 @@ pub enum RuntimeError {
     #[error("{0}")]
     Task(TaskError),
 }
-
-/// Initialises `tracing` for a process: human-readable lines on stderr, prefixed with the role,
-/// filtered by `RUST_LOG` (default `info`).
-pub fn init_logging(role: &str) {
-    use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_target(false)
-        .without_time()
-        .try_init();
-    tracing::debug!(role, "logging initialised");
-}
-
-/// Command-line arguments every stack process takes (the launcher passes them as environment).
-#[derive(Debug, Clone, clap::Args)]
-pub struct CommonArgs {
-    /// The (resolved) stack file.
-    #[arg(long, env = shm_types::ENV_STACK)]
-    pub stack: std::path::PathBuf,
-    /// iceoryx2 domain of the stack.
-    #[arg(long, env = shm_types::ENV_DOMAIN)]
-    pub domain: String,
-    /// Acknowledge every tick on `xcav/sys/done` (lockstep mode).
-    #[arg(long, env = shm_types::ENV_LOCKSTEP, default_value_t = false)]
-    pub lockstep: bool,
-    /// This process's `[[process]]` name in the stack (its wait strategy and realtime
-    /// settings); without it the process blocks and asks for no realtime settings.
-    #[arg(long, env = shm_types::ENV_PROCESS)]
-    pub process: Option<String>,
-}

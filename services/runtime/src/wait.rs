@@ -81,6 +81,29 @@ pub enum WaitStrategy {
 }
 
 impl WaitStrategy {
+    /// The strategy of wire value `code` (`WAIT_*`) with its default parameters, as a stack
+    /// file naming only the strategy gets it; `None` for `WAIT_NONE` or an unknown code.
+    pub fn with_defaults(code: u32) -> Option<Self> {
+        Some(match code {
+            WAIT_BLOCK => Self::Block,
+            WAIT_SPIN => Self::Spin {
+                max_spin_us: default_long_spin_us(),
+            },
+            WAIT_SPIN_YIELD => Self::SpinYield {
+                max_spin_us: default_long_spin_us(),
+            },
+            WAIT_DEADLINE => Self::Deadline {
+                wake_early_us: default_wake_early_us(),
+                max_spin_us: default_max_spin_us(),
+                yield_to_peers: false,
+            },
+            WAIT_AFTER => Self::After {
+                delay_us: default_delay_us(),
+            },
+            _ => return None,
+        })
+    }
+
     /// The wire value (`WAIT_*`) reported in `Status`.
     pub fn code(&self) -> u32 {
         match self {
@@ -397,6 +420,24 @@ mod tests {
 
     fn parse(s: &str) -> Result<WaitStrategy, toml::de::Error> {
         toml::from_str::<Holder>(s).map(|h| h.wait)
+    }
+
+    /// `--wait NAME` means what a stack file naming only the strategy means.
+    #[test]
+    fn with_defaults_is_the_stack_files_strategy_without_parameters() {
+        for code in [
+            WAIT_BLOCK,
+            WAIT_SPIN,
+            WAIT_SPIN_YIELD,
+            WAIT_DEADLINE,
+            WAIT_AFTER,
+        ] {
+            let name = WaitStrategy::name_of_code(code);
+            let parsed = parse(&format!("wait = {{ strategy = \"{name}\" }}")).unwrap();
+            assert_eq!(WaitStrategy::with_defaults(code), Some(parsed), "{name}");
+            assert_eq!(parsed.code(), code);
+        }
+        assert_eq!(WaitStrategy::with_defaults(WAIT_NONE), None);
     }
 
     #[test]
