@@ -209,7 +209,7 @@ impl Kit {
         // --period-ms or a stack the kit cannot use fails here, before anything starts.
         let (stack, plan) = stack_for(a, &kit, true, a.ticks, Path::new("/dev/null"))?;
         let label = format!("{} as the kit runs it", kit.source);
-        Stack::from_toml(&stack.to_toml()?, &label, Path::new("/"))?;
+        stack.validate(&label)?;
         // The withheld window and the commands resuming after it, before the probe leaves.
         if let (Some((w, end)), Some(x)) = (plan.withhold, plan.exit_at) {
             let needed = end + plan.stale_ticks + 3;
@@ -244,19 +244,14 @@ fn plant_process(stack: &mut Stack) -> Result<&mut xcav_stack::ProcessSpec> {
         .context("the stack has no role = \"plant\" process")
 }
 
-/// True when `p` is `xcav controller` for cylinder `c` (or the leveling stack's name for it).
+/// True when `p` is cylinder `c`'s controller (its role).
 fn commands_cylinder(p: &xcav_stack::ProcessSpec, c: usize) -> bool {
-    let name = shm_types::cylinder_name(c);
-    let cmd = &p.command;
-    let is_controller = cmd.iter().any(|x| x == "controller");
-    let for_c = cmd.windows(2).any(|w| w[0] == "--cylinder" && w[1] == name)
-        || cmd.iter().any(|x| *x == format!("--cylinder={name}"));
-    p.name == format!("ctrl-{name}") || (is_controller && for_c)
+    Role::controller(c) == Some(p.role)
 }
 
-/// True when `p` runs the recorder.
+/// True when `p` is the recorder (its role).
 fn is_recorder(p: &xcav_stack::ProcessSpec) -> bool {
-    p.command.iter().any(|x| x == "recorder")
+    p.role == Role::Recorder
 }
 
 fn print_checklist(a: &ConformanceArgs, kit: &Kit, all: &[(String, Check)]) {
@@ -408,7 +403,8 @@ fn stack_for(
         stack.controller = None;
         stack.exciter = None;
         for c in 0..N_CYLINDERS {
-            let mut probe = kit_process(kit, &format!("ctrl-{}", shm_types::cylinder_name(c)))?;
+            let role = Role::controller(c).context("a cylinder index")?;
+            let mut probe = kit_process(kit, role)?;
             probe.name = format!("probe-{}", shm_types::cylinder_name(c));
             probe.command = probe_command(c);
             probe.critical = false;
@@ -421,19 +417,19 @@ fn stack_for(
             .find(|p| commands_cylinder(p, PROBE_CYLINDER))
             .with_context(|| {
                 format!(
-                    "{}: the full profile replaces the {} controller (a [[process]] running \
-                     `{{xcav}} controller --cylinder {}`) by its probe, and the stack has none; \
-                     use a leveling stack, or --profile no-motion",
+                    "{}: the full profile replaces the {} controller (the [[process]] with \
+                     role = \"{}\") by its probe, and the stack has none; use a leveling \
+                     stack, or --profile no-motion",
                     kit.source,
                     shm_types::cylinder_name(PROBE_CYLINDER),
-                    shm_types::cylinder_name(PROBE_CYLINDER)
+                    Role::controller(PROBE_CYLINDER).map_or("?", Role::name)
                 )
             })?;
         probe.command = probe_command(PROBE_CYLINDER);
         probe.critical = false;
     }
     if !stack.processes.iter().any(is_recorder) {
-        stack.processes.push(kit_process(kit, "recorder")?);
+        stack.processes.push(kit_process(kit, Role::Recorder)?);
     }
     let plan = Plan {
         ticks,
@@ -450,14 +446,14 @@ fn stack_for(
     Ok((stack, plan))
 }
 
-/// The embedded leveling stack's `[[process]]` named `name` (the kit's recorder and probes).
-fn kit_process(kit: &Kit, name: &str) -> Result<xcav_stack::ProcessSpec> {
+/// The embedded leveling stack's `[[process]]` with `role` (the kit's recorder and probes).
+fn kit_process(kit: &Kit, role: Role) -> Result<xcav_stack::ProcessSpec> {
     kit.leveling
         .processes
         .iter()
-        .find(|p| p.name == name)
+        .find(|p| p.role == role)
         .cloned()
-        .with_context(|| format!("the embedded leveling stack has no process {name}"))
+        .with_context(|| format!("the embedded leveling stack has no {} process", role.name()))
 }
 
 /// Starts `xcav run` on `stack` in domain `domain`, logging to `log`.

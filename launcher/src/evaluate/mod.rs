@@ -81,8 +81,8 @@ pub struct Evaluation {
     pub fixed_fb: RunResult,
     /// Feedback, learning.
     pub learning_fb: RunResult,
-    /// Model accuracy: `[scoring][row][cylinder]`, rows as in [`tables::ACCURACY_ROWS`].
-    pub accuracy: [Vec<[Fit; N_CYLINDERS]>; 2],
+    /// Model accuracy: each set of weights on each run's data.
+    pub accuracy: ByScoring<Accuracy>,
     /// Held-out runs (frozen adapted weights), in the file's order.
     pub held_out: Vec<RunResult>,
     /// The models (golden, adapted) for the figures.
@@ -102,9 +102,112 @@ pub struct BadDataResult {
     pub learning: RunResult,
     /// The published weights, frozen, on the clean run.
     pub clean: RunResult,
-    /// Model accuracy on the clean run, `[scoring][weights][cylinder]`, weights as in
-    /// [`tables::BAD_DATA_WEIGHTS`].
-    pub accuracy: [Vec<[Fit; N_CYLINDERS]>; 2],
+    /// Model accuracy of the golden, the cleanly adapted and the published weights on the
+    /// clean run.
+    pub accuracy: ByScoring<BadDataFits>,
+}
+
+/// One set of weights scored on one run: a fit per cylinder.
+pub type Fits = [Fit; N_CYLINDERS];
+
+/// A measurement made on smoothed features (what a real machine allows) and on the
+/// simulator's true features.
+pub struct ByScoring<T> {
+    /// On features smoothed from the sensors with each model's own pipeline.
+    pub smoothed: T,
+    /// On the simulator's true features.
+    pub truth: T,
+}
+
+impl<T> ByScoring<T> {
+    /// Measures with each scoring.
+    fn measure(mut f: impl FnMut(Scoring) -> Result<T>) -> Result<Self> {
+        Ok(Self {
+            smoothed: f(Scoring::Smoothed)?,
+            truth: f(Scoring::Truth)?,
+        })
+    }
+
+    /// Both, with their names in the JSON report (`smoothed` first).
+    pub fn each(&self) -> [(&'static str, &T); 2] {
+        [("smoothed", &self.smoothed), ("truth", &self.truth)]
+    }
+}
+
+/// The models scored on one machine and seed's runs.
+pub struct Accuracy {
+    /// The golden weights on the fixed run.
+    pub golden_fixed: Fits,
+    /// The adapted weights on their own learning run (in-sample).
+    pub adapted_in_sample: Fits,
+    /// The golden and the frozen adapted weights on each held-out run, in the file's order.
+    pub held_out: Vec<HeldOutFits>,
+}
+
+/// The golden and the frozen adapted weights on one held-out run.
+pub struct HeldOutFits {
+    /// The golden weights.
+    pub golden: Fits,
+    /// The adapted weights, frozen.
+    pub adapted: Fits,
+}
+
+impl Accuracy {
+    /// The fits in the accuracy tables' row order (`tables::accuracy_rows`): golden on the
+    /// fixed run, adapted in-sample, then golden and adapted on each held-out run.
+    pub fn rows(&self) -> Vec<&Fits> {
+        let mut rows = vec![&self.golden_fixed, &self.adapted_in_sample];
+        for h in &self.held_out {
+            rows.extend([&h.golden, &h.adapted]);
+        }
+        rows
+    }
+}
+
+/// The weights scored on a bad-data scenario's clean run.
+pub struct BadDataFits {
+    /// The golden weights.
+    pub golden: Fits,
+    /// The weights adapted on clean data (the learning run).
+    pub clean: Fits,
+    /// The weights the learner published after the fault.
+    pub published: Fits,
+}
+
+/// Which weights of a bad-data scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BadDataWeights {
+    /// The golden weights.
+    Golden,
+    /// Adapted on clean data.
+    Clean,
+    /// Published after the fault.
+    Published,
+}
+
+impl BadDataWeights {
+    /// Each, in the tables' order.
+    pub const ALL: [Self; 3] = [Self::Golden, Self::Clean, Self::Published];
+
+    /// The name in the tables and the JSON report.
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Golden => "golden sample",
+            Self::Clean => "adapted on clean data",
+            Self::Published => "published after the fault",
+        }
+    }
+}
+
+impl BadDataFits {
+    /// The fits of weights `w`.
+    pub fn get(&self, w: BadDataWeights) -> &Fits {
+        match w {
+            BadDataWeights::Golden => &self.golden,
+            BadDataWeights::Clean => &self.clean,
+            BadDataWeights::Published => &self.published,
+        }
+    }
 }
 
 /// Runs the evaluation and prints the tables.
@@ -194,7 +297,6 @@ fn evaluate_one(
     // The adapted weights, frozen: model files the held-out runs' controllers load.
     let adapted_files = save_models(&adapted, &dir.join("adapted"))?;
 
-    let mut accuracy: [Vec<[Fit; N_CYLINDERS]>; 2] = [Vec::new(), Vec::new()];
     let mut held_out = Vec::new();
     let mut held_scored = Vec::new();
     for (i, h) in cfg.held_out.iter().enumerate() {
@@ -211,16 +313,21 @@ fn evaluate_one(
         held_out.push(res);
         held_scored.push(scored);
     }
-    for (s, scoring) in [Scoring::Smoothed, Scoring::Truth].into_iter().enumerate() {
-        // Rows: golden on the fixed run, adapted in-sample, then golden and adapted on each
-        // held-out run.
-        accuracy[s].push(fixed_sc.fits(&golden, scoring)?);
-        accuracy[s].push(learn_sc.fits(&adapted, scoring)?);
-        for sc in &held_scored {
-            accuracy[s].push(sc.fits(&golden, scoring)?);
-            accuracy[s].push(sc.fits(&adapted, scoring)?);
-        }
-    }
+    let accuracy = ByScoring::measure(|scoring| {
+        Ok(Accuracy {
+            golden_fixed: fixed_sc.fits(&golden, scoring)?,
+            adapted_in_sample: learn_sc.fits(&adapted, scoring)?,
+            held_out: held_scored
+                .iter()
+                .map(|sc| {
+                    Ok(HeldOutFits {
+                        golden: sc.fits(&golden, scoring)?,
+                        adapted: sc.fits(&adapted, scoring)?,
+                    })
+                })
+                .collect::<Result<_>>()?,
+        })
+    })?;
     let mut bad_data = Vec::new();
     for (i, b) in cfg.bad_data.iter().enumerate() {
         let faulty = Scenario {
@@ -245,12 +352,13 @@ fn evaluate_one(
             loads: Some(b.lasting_loads()),
         };
         let (clean_sc, clean) = run_scenario(cfg, m, &dir, clean)?;
-        let mut accuracy: [Vec<[Fit; N_CYLINDERS]>; 2] = [Vec::new(), Vec::new()];
-        for (s, scoring) in [Scoring::Smoothed, Scoring::Truth].into_iter().enumerate() {
-            for models in [&golden, &adapted, &published] {
-                accuracy[s].push(clean_sc.fits(models, scoring)?);
-            }
-        }
+        let accuracy = ByScoring::measure(|scoring| {
+            Ok(BadDataFits {
+                golden: clean_sc.fits(&golden, scoring)?,
+                clean: clean_sc.fits(&adapted, scoring)?,
+                published: clean_sc.fits(&published, scoring)?,
+            })
+        })?;
         bad_data.push(BadDataResult {
             learning,
             clean,

@@ -7,7 +7,7 @@ use shm_types::{cylinder_name, N_CYLINDERS};
 
 use super::config::{EvaluateConfig, MachineSpec};
 use super::score::{Fit, CONVERGENCE_FACTOR, CONVERGENCE_WINDOW_S};
-use super::{Evaluation, RunResult};
+use super::{Accuracy, BadDataWeights, Evaluation, RunResult};
 
 /// Targets of the evaluation (see the README).
 pub const TARGET_IN_SAMPLE: f64 = 1.5;
@@ -28,13 +28,6 @@ pub const PAPER_ACCURACY: &str =
     "For comparison, the paper (on its real machine, Tables 2 and 3): golden-sample \
      models 4.0–4.8 % in normal mode and 4.6–6.5 % in power mode, adapted 1.4–3.2 %. Its \
      similar machine is closest to `similar-normal` here; `similar` (power mode) is harsher.";
-
-/// The weights scored on each bad-data scenario's clean run, in [`super::BadDataResult`] order.
-pub const BAD_DATA_WEIGHTS: [&str; 3] = [
-    "golden sample",
-    "adapted on clean data",
-    "published after the fault",
-];
 
 /// A table's header and rule: three leading columns, one per cylinder, perhaps one more.
 fn head(leading: &str, last: Option<&str>) -> String {
@@ -142,8 +135,20 @@ pub fn report(
         cfg.stack.file_name().map_or_else(|| cfg.stack.display().to_string(), |f| f.to_string_lossy().into_owned()),
         1.0 / period_s
     )?;
-    let smoothers = smoother_caption(period_s)?;
+    s.push_str(&machines_table(cfg, machines)?);
+    s.push_str(&accuracy_tables(cfg, machines, evals, period_s)?);
+    s.push_str(&tracking_tables(cfg, machines, evals)?);
+    s.push_str(&leveling_table(cfg, machines, evals)?);
+    if !cfg.bad_data.is_empty() {
+        s.push_str(&bad_data(cfg, machines, evals)?);
+    }
+    s.push_str(&targets(cfg, machines, evals)?);
+    Ok(s)
+}
 
+/// The machines and the held-out runs.
+fn machines_table(cfg: &EvaluateConfig, machines: &[&MachineSpec]) -> Result<String> {
+    let mut s = String::new();
     writeln!(s, "## Machines\n")?;
     writeln!(s, "| machine | file | tolerance seed | mode | dead band boom / arm / bucket | payload | what |")?;
     writeln!(s, "| --- | --- | --- | --- | --- | --- | --- |")?;
@@ -176,27 +181,39 @@ pub fn report(
         }
         writeln!(s)?;
     }
+    Ok(s)
+}
 
+/// Model accuracy on smoothed and on true features (paper Tables 2 and 3).
+fn accuracy_tables(
+    cfg: &EvaluateConfig,
+    machines: &[&MachineSpec],
+    evals: &[Evaluation],
+    period_s: f64,
+) -> Result<String> {
+    let mut s = String::new();
+    let smoothers = smoother_caption(period_s)?;
     let smoothed = format!(
         "Each cylinder's inverse model predicts the recorded command u(k − d) from the speed, \
          acceleration and Δp_sys of tick k, estimated from the sensors with the model's own \
          centred smoother ({smoothers}; `excavator::features`); tracking phase, |v| ≥ 4 mm/s. \
          RMSE in % of full deflection / R²."
     );
-    for (i, (title, what)) in [
+    let smoothed_of: fn(&Evaluation) -> &Accuracy = |e| &e.accuracy.smoothed;
+    let truth_of: fn(&Evaluation) -> &Accuracy = |e| &e.accuracy.truth;
+    for (title, what, accuracy_of) in [
         (
             "Model accuracy, smoothed features (paper Tables 2 and 3)",
             smoothed.as_str(),
+            smoothed_of,
         ),
         (
             "Model accuracy, true features (simulator only)",
             "The same, on the simulator's true speed, acceleration and Δp_sys (hidden from the \
              stack): what the models are worth without estimation noise.",
+            truth_of,
         ),
-    ]
-    .into_iter()
-    .enumerate()
-    {
+    ] {
         writeln!(s, "## {title}\n\n{what}\n")?;
         writeln!(s, "{}", head("| machine | weights | data |", None))?;
         for m in machines {
@@ -204,18 +221,27 @@ pub fn report(
             for (r, (weights, data)) in accuracy_rows(cfg).iter().enumerate() {
                 let mut line = format!("| {} | {weights} | {data} |", m.name);
                 for c in 0..N_CYLINDERS {
-                    let fits: Vec<Fit> = es.iter().map(|e| e.accuracy[i][r][c]).collect();
+                    let fits: Vec<Fit> = es.iter().map(|e| accuracy_of(e).rows()[r][c]).collect();
                     write!(line, " {} |", fit_cell(&fits))?;
                 }
                 writeln!(s, "{line}")?;
             }
         }
         writeln!(s)?;
-        if i == 0 {
+        if title.contains("smoothed") {
             writeln!(s, "{PAPER_ACCURACY}\n")?;
         }
     }
+    Ok(s)
+}
 
+/// Speed tracking, feed-forward only, with convergence; the first stroke alone.
+fn tracking_tables(
+    cfg: &EvaluateConfig,
+    machines: &[&MachineSpec],
+    evals: &[Evaluation],
+) -> Result<String> {
+    let mut s = String::new();
     writeln!(
         s,
         "## Speed tracking, feed-forward only (the paper's validation setting)\n\n\
@@ -306,7 +332,16 @@ pub fn report(
         writeln!(s, "{line}")?;
     }
     writeln!(s)?;
+    Ok(s)
+}
 
+/// Leveling with position feedback: the height error.
+fn leveling_table(
+    cfg: &EvaluateConfig,
+    machines: &[&MachineSpec],
+    evals: &[Evaluation],
+) -> Result<String> {
+    let mut s = String::new();
     let ctrl = xcav_stack::Stack::load(&cfg.stack)?.controller;
     let speed_loop = ctrl.as_ref().filter(|c| c.speed_feedback).map_or_else(
         || format!("{:.0} % per m", cfg.feedback_gain),
@@ -342,17 +377,10 @@ pub fn report(
     writeln!(s, "| --- | --- | --- | --- | --- | --- |")?;
     for m in machines {
         let es = of(evals, m);
-        for (label, pick) in [("golden sample", 0usize), ("learning", 1usize)] {
-            let runs: Vec<&RunResult> = es
-                .iter()
-                .map(|e| {
-                    if pick == 0 {
-                        &e.fixed_fb
-                    } else {
-                        &e.learning_fb
-                    }
-                })
-                .collect();
+        let fixed_fb: fn(&Evaluation) -> &RunResult = |e| &e.fixed_fb;
+        let learning_fb: fn(&Evaluation) -> &RunResult = |e| &e.learning_fb;
+        for (label, run_of) in [("golden sample", fixed_fb), ("learning", learning_fb)] {
+            let runs: Vec<&RunResult> = es.iter().map(|e| run_of(e)).collect();
             let h: Vec<_> = runs.iter().filter_map(|r| r.summary.height).collect();
             let (rmse, rmse_w) = mean_max(&h.iter().map(|h| h.rmse_cm).collect::<Vec<_>>());
             let (mx, mx_w) = mean_max(&h.iter().map(|h| h.max_abs_cm).collect::<Vec<_>>());
@@ -371,10 +399,6 @@ pub fn report(
         }
     }
     writeln!(s)?;
-    if !cfg.bad_data.is_empty() {
-        s.push_str(&bad_data(cfg, machines, evals)?);
-    }
-    s.push_str(&targets(cfg, machines, evals)?);
     Ok(s)
 }
 
@@ -412,14 +436,16 @@ fn bad_data(
     for m in machines {
         let es = of(evals, m);
         for (i, b) in cfg.bad_data.iter().enumerate() {
-            for (w, weights) in BAD_DATA_WEIGHTS.iter().enumerate() {
-                let mut line = format!("| {} | {} | {weights} |", m.name, b.name);
+            for w in BadDataWeights::ALL {
+                let mut line = format!("| {} | {} | {} |", m.name, b.name, w.label());
                 for c in 0..N_CYLINDERS {
-                    let fits: Vec<Fit> =
-                        es.iter().map(|e| e.bad_data[i].accuracy[0][w][c]).collect();
+                    let fits: Vec<Fit> = es
+                        .iter()
+                        .map(|e| e.bad_data[i].accuracy.smoothed.get(w)[c])
+                        .collect();
                     write!(line, " {} |", fit_cell(&fits))?;
                 }
-                if w == 2 {
+                if w == BadDataWeights::Published {
                     let cells: Vec<String> = (0..N_CYLINDERS)
                         .map(|c| {
                             let v: Vec<Option<f64>> = es
@@ -502,17 +528,14 @@ fn targets(
     let mut worse = Vec::new();
     let mut cost = Vec::new();
     let mut dead_band = Vec::new();
-    let held_rows = cfg.held_out.len();
     for m in machines {
         for e in of(evals, m) {
             let at = |c: usize| format!("{} seed {} {}", e.machine, e.seed, cylinder_name(c));
             for c in 0..N_CYLINDERS {
-                in_sample.push((e.accuracy[0][1][c].rmse, at(c)));
-                for i in 0..held_rows {
-                    held.push((
-                        e.accuracy[0][3 + 2 * i][c].rmse,
-                        format!("{} ({})", at(c), cfg.held_out[i].name),
-                    ));
+                let accuracy = &e.accuracy.smoothed;
+                in_sample.push((accuracy.adapted_in_sample[c].rmse, at(c)));
+                for (h, fits) in cfg.held_out.iter().zip(&accuracy.held_out) {
+                    held.push((fits.adapted[c].rmse, format!("{} ({})", at(c), h.name)));
                 }
                 if let Some((v, _)) = e.learning.summary.cylinders[c].speed {
                     track.push((v, at(c)));
@@ -522,7 +545,12 @@ fn targets(
             }
             for (b, r) in cfg.bad_data.iter().zip(&e.bad_data) {
                 for c in 0..N_CYLINDERS {
-                    let [golden, clean, published] = [0, 1, 2].map(|w| r.accuracy[0][w][c].rmse);
+                    let fits = &r.accuracy.smoothed;
+                    let (golden, clean, published) = (
+                        fits.golden[c].rmse,
+                        fits.clean[c].rmse,
+                        fits.published[c].rmse,
+                    );
                     worse.push((published - golden, format!("{} ({})", at(c), b.name)));
                     cost.push((published - clean, format!("{} ({})", at(c), b.name)));
                 }
@@ -607,9 +635,8 @@ pub fn json(cfg: &EvaluateConfig, evals: &[Evaluation]) -> serde_json::Value {
         .iter()
         .map(|e| {
             let mut accuracy = Vec::new();
-            for (s, scoring) in ["smoothed", "truth"].iter().enumerate() {
-                for (r, (weights, data)) in rows.iter().enumerate() {
-                    let fits = &e.accuracy[s][r];
+            for (scoring, fits_of) in e.accuracy.each() {
+                for ((weights, data), fits) in rows.iter().zip(fits_of.rows()) {
                     accuracy.push(json!({
                         "scoring": scoring,
                         "weights": weights,
@@ -635,9 +662,9 @@ pub fn json(cfg: &EvaluateConfig, evals: &[Evaluation]) -> serde_json::Value {
                     v
                 }).collect::<Vec<_>>(),
                 "bad_data": cfg.bad_data.iter().zip(&e.bad_data).map(|(b, r)| {
-                    let accuracy: Vec<Value> = ["smoothed", "truth"].iter().enumerate().flat_map(|(s, scoring)| {
-                        BAD_DATA_WEIGHTS.iter().enumerate().map(move |(w, weights)| {
-                            let fits = &r.accuracy[s][w];
+                    let accuracy: Vec<Value> = r.accuracy.each().into_iter().flat_map(|(scoring, fits_of)| {
+                        BadDataWeights::ALL.into_iter().map(move |w| {
+                            let (weights, fits) = (w.label(), fits_of.get(w));
                             json!({
                                 "scoring": scoring,
                                 "weights": weights,

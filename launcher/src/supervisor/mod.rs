@@ -1,141 +1,36 @@
-//! Starting, supervising and stopping a stack: the launch sequence (this file), the child
-//! processes ([`process`]: spawn, reap, stop), readiness and supervision ([`supervise`]) and the
-//! summary's process table ([`table`]).
+//! Starting, supervising and stopping a stack: the launch sequence (this file), the command
+//! line ([`args`]), the stack as the overrides leave it ([`resolve`]), the child processes
+//! ([`process`]: spawn, reap, stop), readiness and supervision ([`supervise`], its decisions in
+//! [`decide`], READY matched to a process in [`ready`]) and the summary's process table ([`table`]).
 
+mod args;
+mod decide;
 mod process;
+mod ready;
+mod resolve;
 mod supervise;
 mod table;
+
+#[cfg(test)]
+pub use args::{ClockArg, WaitArg};
+pub use args::{CollectArgs, LaunchOptions, RunArgs};
+pub(crate) use resolve::{load, preflight, preflight_machine};
 
 use process::{spawn, stop_all, Running};
 use supervise::{supervise, Outcome};
 use table::ProcessTable;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use shm_types::{RunControl, Status, RUN_CONTROL, STATUS};
 use xcav_runtime::{Domain, Runtime, ServiceQos};
-use xcav_stack::{Clock, ProcessSpec, Stack};
+use xcav_stack::Stack;
 
 use crate::embedded::EmbeddedStack;
 use crate::process_tree;
-
-/// `xcav run`.
-#[derive(Debug, clap::Args)]
-pub struct RunArgs {
-    /// Stack file; default: the embedded leveling stack (it writes to `./runs/`).
-    pub stack: Option<PathBuf>,
-    #[command(flatten)]
-    pub common: LaunchOptions,
-}
-
-/// `xcav collect`.
-#[derive(Debug, clap::Args)]
-pub struct CollectArgs {
-    /// Stack file; default: the embedded golden-sample collection stack.
-    pub stack: Option<PathBuf>,
-    #[command(flatten)]
-    pub common: LaunchOptions,
-}
-
-/// Options shared by `run` and `collect`.
-#[derive(Debug, Default, clap::Args)]
-pub struct LaunchOptions {
-    /// iceoryx2 domain (default: one of its own per launcher).
-    #[arg(long)]
-    pub domain: Option<String>,
-    /// Record to this MCAP file instead of the stack's `[record] path`.
-    #[arg(long, alias = "out")]
-    pub record: Option<PathBuf>,
-    /// Replace a finished recording at the recording path (default: it is kept as
-    /// `<stem>.<n>.<ext>`, the next free number).
-    #[arg(long)]
-    pub replace: bool,
-    /// Run length [s], overriding `run.duration_s`.
-    #[arg(long)]
-    pub duration: Option<f64>,
-    /// Clock mode, overriding `run.clock`.
-    #[arg(long, value_enum)]
-    pub clock: Option<ClockArg>,
-    /// Seed, overriding `run.seed`.
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Control period [ms], overriding `run.period_ms`.
-    #[arg(long)]
-    pub period_ms: Option<f64>,
-    /// Wait strategy for every process, overriding each `[[process]]`'s `wait` (with the
-    /// strategy's default parameters).
-    #[arg(long, value_enum)]
-    pub wait: Option<WaitArg>,
-    /// Ask for no realtime settings (drops every `[[process]]`'s `realtime`).
-    #[arg(long)]
-    pub no_realtime: bool,
-    /// No summary at the end: the global `-q` (set by `main`).
-    #[arg(skip)]
-    pub quiet: bool,
-    /// Serve the stack's topics live to Foxglove over WebSocket (a process of its own, off the
-    /// control path): `--foxglove` at 127.0.0.1:8765, `--foxglove=HOST:PORT` elsewhere (the
-    /// address needs the `=`, so `--foxglove STACK` still reads STACK as the stack).
-    #[arg(
-        long,
-        value_name = "HOST:PORT",
-        num_args = 0..=1,
-        require_equals = true,
-        default_missing_value = "127.0.0.1:8765"
-    )]
-    pub foxglove: Option<String>,
-}
-
-/// `--clock`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ClockArg {
-    /// Absolute CLOCK_MONOTONIC deadlines.
-    Realtime,
-    /// Tick k+1 once every participant acknowledged tick k.
-    Lockstep,
-}
-
-impl ClockArg {
-    /// The stack's clock mode.
-    pub fn clock(self) -> Clock {
-        match self {
-            ClockArg::Realtime => Clock::Realtime,
-            ClockArg::Lockstep => Clock::Lockstep,
-        }
-    }
-}
-
-/// `--wait`: a strategy with its default parameters.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum WaitArg {
-    /// Sleep on the event listener.
-    Block,
-    /// Busy-poll, then sleep on the listener.
-    Spin,
-    /// Poll with `sched_yield` between polls, then the listener.
-    SpinYield,
-    /// Sleep until just before the next message is due, then poll.
-    Deadline,
-    /// Sleep until just after the next message is due, then take it.
-    After,
-}
-
-impl WaitArg {
-    /// The strategy with its default parameters (as a stack file naming only it).
-    pub fn strategy(self) -> xcav_stack::WaitStrategy {
-        use shm_types::{WAIT_AFTER, WAIT_BLOCK, WAIT_DEADLINE, WAIT_SPIN, WAIT_SPIN_YIELD};
-        let code = match self {
-            WaitArg::Block => WAIT_BLOCK,
-            WaitArg::Spin => WAIT_SPIN,
-            WaitArg::SpinYield => WAIT_SPIN_YIELD,
-            WaitArg::Deadline => WAIT_DEADLINE,
-            WaitArg::After => WAIT_AFTER,
-        };
-        xcav_stack::WaitStrategy::with_defaults(code).expect("every WAIT_* code has a strategy")
-    }
-}
 
 /// Runs a stack.
 pub fn run(a: RunArgs) -> Result<ExitCode> {
@@ -150,83 +45,6 @@ pub fn collect(a: CollectArgs) -> Result<ExitCode> {
         bail!("{source}: the collection stack has no [exciter] section");
     }
     launch(stack, &source, &a.common)
-}
-
-/// Reads a stack file (or the embedded one) and applies the command-line overrides; returns the
-/// stack and the name to use for it in messages.
-pub(crate) fn load(
-    path: Option<&Path>,
-    embedded: EmbeddedStack,
-    o: &LaunchOptions,
-) -> Result<(Stack, String)> {
-    let (mut stack, source) = match path {
-        Some(p) => (Stack::load(p)?, p.display().to_string()),
-        None => (embedded.load()?, embedded.name()),
-    };
-    if let Some(d) = o.duration {
-        stack.run.duration_s = d;
-    }
-    if let Some(c) = o.clock {
-        stack.run.clock = c.clock();
-    }
-    if let Some(s) = o.seed {
-        stack.run.seed = s;
-    }
-    if let Some(p) = o.period_ms {
-        stack.run.period_ms = p;
-    }
-    if let Some(r) = &o.record {
-        stack.record.path = Some(r.clone());
-    }
-    if let Some(w) = o.wait {
-        let wait = w.strategy();
-        for p in &mut stack.processes {
-            p.wait = wait;
-        }
-    }
-    if o.no_realtime {
-        for p in &mut stack.processes {
-            p.realtime = Default::default();
-        }
-    }
-    if let Some(addr) = &o.foxglove {
-        let spec: ProcessSpec = toml::from_str(&format!(
-            "name = \"foxglove\"\ncritical = false\nlockstep = false\n\
-             command = [\"{{xcav}}\", \"foxglove-bridge\", \"--listen\", {addr:?}]\n"
-        ))
-        .with_context(|| format!("--foxglove {addr}"))?;
-        stack.processes.push(spec);
-    }
-    // Re-check the overridden values through the same validation as a file.
-    let text = stack.to_toml()?;
-    Ok((Stack::from_toml(&text, &source, Path::new("."))?, source))
-}
-
-/// Checks everything the processes will load, before any of them starts (also `xcav check`).
-pub(crate) fn preflight(stack: &Stack, file: &Path) -> Result<()> {
-    preflight_machine(stack, file)?;
-    if stack.controller.is_some() {
-        for c in 0..shm_types::N_CYLINDERS {
-            xcav_controller::load_model(stack, file, c)?;
-        }
-    }
-    for w in stack.cpu_contention() {
-        tracing::warn!("{}: {w}", file.display());
-    }
-    Ok(())
-}
-
-/// Checks the machine description the stack names (and the excitation against it) and, for a
-/// simulated plant, the simulator's parameters with it.
-pub(crate) fn preflight_machine(stack: &Stack, file: &Path) -> Result<()> {
-    let name = file.display().to_string();
-    let machine = stack.machine().with_context(|| name.clone())?;
-    // The excitation against the machine it drives (its amplitudes within the command limit).
-    stack.check_exciter(&machine, &name)?;
-    if stack.plant.kind == xcav_stack::PlantKind::Simulator {
-        stack.simulated_machine().with_context(|| name.clone())?;
-    }
-    Ok(())
 }
 
 /// Runs `stack` (read from `source`, named in errors) until it ends.

@@ -11,6 +11,7 @@ use shm_types::Status;
 use xcav_runtime::Domain;
 use xcav_stack::{Clock, ProcessSpec, Role, Stack};
 
+use super::decide::{decide, Decision, Event, Member, Phase};
 use crate::process_tree;
 
 pub(super) struct Running {
@@ -25,6 +26,15 @@ pub(super) struct Running {
 }
 
 impl Running {
+    /// The process as the supervise loop's decisions see it.
+    pub(super) fn member(&self) -> Member<'_> {
+        Member {
+            name: &self.spec.name,
+            role: self.spec.role,
+            critical: self.spec.critical,
+        }
+    }
+
     /// Reaps the child if it exited (`block`: waits for it), recording its exit status and the
     /// CPU time the OS accounted to it (`wait4`; std's `try_wait` does not report usage).
     pub(super) fn reap(
@@ -147,7 +157,7 @@ fn signal(child: &Child, sig: libc::c_int) {
 /// Stops every process still running: SIGTERM, then SIGKILL after a grace period. Recorders stop
 /// last so they capture the others' final messages.
 pub(super) fn stop_all(procs: &mut [Running], warden: &process_tree::Warden) {
-    let is_recorder = |p: &Running| p.spec.command.iter().any(|c| c == "recorder");
+    let is_recorder = |p: &Running| p.spec.role == Role::Recorder;
     for pass in [false, true] {
         let deadline = Instant::now() + process_tree::STOP_GRACE;
         for p in procs
@@ -197,9 +207,9 @@ pub(super) fn stop_all(procs: &mut [Running], warden: &process_tree::Warden) {
     }
 }
 
-/// Reaps exited children. Returns true when the plant has finished successfully. A critical
-/// process that exits otherwise is an error naming it.
-pub(super) fn check_children(procs: &mut [Running], starting: bool) -> Result<bool> {
+/// Reaps exited children and decides on each exit ([`decide`]). Returns true when the plant
+/// has finished the run; a critical process that exits otherwise is an error naming it.
+pub(super) fn check_children(procs: &mut [Running], phase: Phase) -> Result<bool> {
     let mut plant_done = false;
     for p in procs.iter_mut() {
         if p.exit.is_some() {
@@ -209,17 +219,16 @@ pub(super) fn check_children(procs: &mut [Running], starting: bool) -> Result<bo
             .reap(false)
             .with_context(|| format!("waiting for `{}`", p.spec.name))?
         {
-            let is_plant = p.spec.role == Role::Plant;
-            if is_plant && st.success() && !starting {
-                plant_done = true;
-            } else if p.spec.critical {
-                bail!(
-                    "critical process `{}` exited ({st}){}",
-                    p.spec.name,
-                    if starting { " during start-up" } else { "" }
-                );
-            } else {
-                tracing::warn!(process = %p.spec.name, %st, "non-critical process exited; the stack continues");
+            let status = st.to_string();
+            let event = Event::Exited {
+                who: p.member(),
+                success: st.success(),
+                status: &status,
+            };
+            match decide(phase, &event) {
+                Decision::Finished => plant_done = true,
+                Decision::Fail(why) => bail!("{why}"),
+                Decision::Warn(why) => tracing::warn!("{why}"),
             }
         }
     }

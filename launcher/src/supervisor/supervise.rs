@@ -11,7 +11,9 @@ use shm_types::{
 use xcav_runtime::{Domain, Runtime, ServiceQos};
 use xcav_stack::{Clock, Role, Stack};
 
+use super::decide::{decide, Decision, Event, Phase};
 use super::process::{check_children, Running};
+use super::ready::{ready_match, Candidate};
 use crate::process_tree;
 use crate::watchdog::{self, Hang, Watchdog};
 
@@ -66,40 +68,41 @@ pub(super) fn supervise(
         if rt.shutdown().requested() {
             return Ok(Outcome::Interrupted);
         }
-        check_children(procs, true)?;
+        check_children(procs, Phase::Starting)?;
         if Instant::now() > deadline {
             let waiting: Vec<&str> = procs
                 .iter()
                 .filter(|p| p.ready.is_none())
                 .map(|p| p.spec.name.as_str())
                 .collect();
-            let strays = if unmatched.is_empty() {
-                String::new()
-            } else {
-                format!(
-                    "; READY came from {}, which is none of the stack's processes nor in their \
-                     process groups (a plant started through a wrapper that starts a new \
-                     session or runs elsewhere must report role `plant`)",
-                    unmatched.join(", ")
-                )
+            let event = Event::ReadyTimeout {
+                timeout_s: stack.run.ready_timeout_s,
+                waiting: &waiting,
+                strays: &unmatched,
             };
-            bail!(
-                "processes not ready after {} s (`run.ready_timeout_s`): {}{strays}",
-                stack.run.ready_timeout_s,
-                waiting.join(", ")
-            );
+            if let Decision::Fail(why) = decide(Phase::Starting, &event) {
+                bail!("{why}");
+            }
         }
         while let Some(st) = statuses.recv_timeout(Duration::from_millis(20))? {
             if st.state == STATE_READY {
-                match ready_match(procs, &st) {
+                let candidates: Vec<Candidate> = procs
+                    .iter()
+                    .map(|p| Candidate {
+                        pid: p.child.id(),
+                        ready: p.ready.is_some(),
+                        role: p.spec.role,
+                    })
+                    .collect();
+                let group = process_tree::group_of(st.pid);
+                match ready_match(&candidates, st.pid, group, st.role.as_str()) {
                     Some(i) => procs[i].ready = Some(st),
                     None => {
                         let stray = format!(
                             "pid {} (role `{}`, process group {})",
                             st.pid,
                             st.role.as_str(),
-                            process_tree::group_of(st.pid)
-                                .map_or("unknown".to_string(), |g| g.to_string())
+                            group.map_or("unknown".to_string(), |g| g.to_string())
                         );
                         if !unmatched.contains(&stray) {
                             tracing::warn!("a READY matched no process of the stack: {stray}");
@@ -142,7 +145,7 @@ pub(super) fn supervise(
         if rt.shutdown().requested() {
             return Ok(Outcome::Interrupted);
         }
-        if check_children(procs, false)? {
+        if check_children(procs, Phase::Running)? {
             return Ok(Outcome::Finished);
         }
         for p in procs.iter().filter(|p| p.exit.is_some()) {
@@ -208,47 +211,17 @@ pub(super) fn supervise(
             let pid = p.map_or(String::new(), |p| format!(" (pid {})", p.child.id()));
             // The process's name in the stack file (its role may differ).
             let name = p.map_or(name, |p| p.spec.name.clone());
-            if p.is_none_or(|p| p.spec.critical) {
-                bail!("process `{name}`{pid} stopped responding: {what}{os}");
+            let what = format!("process `{name}`{pid} stopped responding: {what}{os}");
+            let event = Event::Hang {
+                who: p.map(Running::member),
+                what: &what,
+            };
+            match decide(Phase::Running, &event) {
+                Decision::Fail(why) => bail!("{why}"),
+                Decision::Warn(why) => tracing::warn!("{why}"),
+                _ => {}
             }
-            tracing::warn!(
-                "non-critical process `{name}`{pid} stopped responding: {what}{os}; the stack continues"
-            );
         }
         std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// The process (not yet ready) a READY status belongs to: the launcher's child itself, else
-/// the one whose process group the reporter is in (a wrapper that forked), else — for a
-/// reporter the launcher cannot see (a container, `sudo` with a terminal, a remote shell) — the
-/// only unready plant, when the status says role `plant` (a domain has one plant).
-fn ready_match(procs: &[Running], st: &Status) -> Option<usize> {
-    let unready = |p: &&Running| p.ready.is_none();
-    let index = |pred: &dyn Fn(&Running) -> bool| {
-        procs
-            .iter()
-            .enumerate()
-            .filter(|(_, p)| unready(p))
-            .find(|(_, p)| pred(p))
-            .map(|(i, _)| i)
-    };
-    if let Some(i) = index(&|p| p.child.id() == st.pid) {
-        return Some(i);
-    }
-    if let Some(group) = process_tree::group_of(st.pid) {
-        if let Some(i) = index(&|p| p.child.id() == group) {
-            return Some(i);
-        }
-    }
-    let plants: Vec<usize> = procs
-        .iter()
-        .enumerate()
-        .filter(|(_, p)| p.ready.is_none() && p.spec.role == Role::Plant)
-        .map(|(i, _)| i)
-        .collect();
-    match plants.as_slice() {
-        [only] if st.role.as_str() == "plant" => Some(*only),
-        _ => None,
     }
 }

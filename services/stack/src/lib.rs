@@ -461,7 +461,8 @@ impl OperatorSection {
     }
 }
 
-/// Role of a process in the stack.
+/// Role of a process in the stack: how the launcher and the conformance kit tell its
+/// processes apart (never by their command line).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Role {
@@ -469,6 +470,39 @@ pub enum Role {
     Plant,
     /// Any other process.
     Participant,
+    /// The recorder: stopped last, so that it captures the others' final messages.
+    Recorder,
+    /// The boom's controller (the conformance kit's full profile may stand in for it).
+    ControllerBoom,
+    /// The arm's controller.
+    ControllerArm,
+    /// The bucket's controller.
+    ControllerBucket,
+}
+
+impl Role {
+    /// The controller role of cylinder `c` (`shm_types::CYLINDER_NAMES` order).
+    pub fn controller(c: usize) -> Option<Role> {
+        [
+            Role::ControllerBoom,
+            Role::ControllerArm,
+            Role::ControllerBucket,
+        ]
+        .get(c)
+        .copied()
+    }
+
+    /// Its name in a stack file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Role::Plant => "plant",
+            Role::Participant => "participant",
+            Role::Recorder => "recorder",
+            Role::ControllerBoom => "controller-boom",
+            Role::ControllerArm => "controller-arm",
+            Role::ControllerBucket => "controller-bucket",
+        }
+    }
 }
 
 /// One `[[process]]`.
@@ -676,6 +710,23 @@ impl Stack {
         }
         if let Some(p) = self.record.path.as_mut() {
             abs(&outputs, p);
+        }
+    }
+
+    /// Checks every field as a stack file's are checked (`file` names the stack in errors):
+    /// for a stack changed after it was read, such as by command-line overrides.
+    pub fn validate(&self, file: &str) -> Result<(), StackError> {
+        self.check(file)
+    }
+
+    /// `p` as a path the run writes that was given on the command line: absolute against the
+    /// current directory, `.` and `..` taken out, as the stack file's own output paths are.
+    pub fn output_path(p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            normalize(p)
+        } else {
+            let cwd = std::env::current_dir().unwrap_or_else(|_| PathBuf::from("."));
+            normalize(&cwd.join(p))
         }
     }
 
@@ -909,9 +960,21 @@ impl Stack {
             ));
         }
         let mut names = std::collections::BTreeSet::new();
+        let mut roles: BTreeMap<&'static str, &str> = BTreeMap::new();
         for (i, p) in self.processes.iter().enumerate() {
             if p.command.is_empty() {
                 return Err(bad(&format!("process[{i}].command"), "is empty".into()));
+            }
+            if p.role != Role::Participant {
+                if let Some(first) = roles.insert(p.role.name(), &p.name) {
+                    return Err(bad(
+                        &format!("process[{i}].role"),
+                        format!(
+                            "`{}` is `{first}`'s role already: a stack has one of each",
+                            p.role.name()
+                        ),
+                    ));
+                }
             }
             if !names.insert(p.name.as_str()) {
                 return Err(bad(
@@ -1157,6 +1220,60 @@ fn normalize(p: &Path) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The default stacks say which process is which by role: the recorder and each
+    /// cylinder's controller.
+    #[test]
+    fn the_default_stacks_name_their_recorder_and_controllers_by_role() {
+        let s = Stack::from_toml(DEFAULT_STACK, "leveling.toml", Path::new(".")).unwrap();
+        let named = |role: Role| {
+            s.processes
+                .iter()
+                .find(|p| p.role == role)
+                .map(|p| p.name.as_str())
+        };
+        assert_eq!(named(Role::Recorder), Some("recorder"));
+        for (c, name) in ["ctrl-boom", "ctrl-arm", "ctrl-bucket"].iter().enumerate() {
+            assert_eq!(named(Role::controller(c).unwrap()), Some(*name));
+        }
+        assert_eq!(Role::controller(3), None);
+        let s = Stack::from_toml(COLLECT_STACK, "collect.toml", Path::new(".")).unwrap();
+        assert!(s.processes.iter().any(|p| p.role == Role::Recorder));
+    }
+
+    #[test]
+    fn a_role_given_twice_is_refused_naming_both() {
+        let text = DEFAULT_STACK.replacen(
+            "name = \"learner\"\n",
+            "name = \"learner\"\nrole = \"controller-arm\"\n",
+            1,
+        );
+        assert_ne!(text, DEFAULT_STACK);
+        let e = Stack::from_toml(&text, "s.toml", Path::new("."))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(".role") && e.contains("`controller-arm` is `ctrl-arm`'s role already"),
+            "{e}"
+        );
+    }
+
+    /// An override applied to the typed stack is checked as the file's fields are.
+    #[test]
+    fn validate_checks_a_changed_stack_as_a_file() {
+        let mut s = Stack::from_toml(DEFAULT_STACK, "leveling.toml", Path::new(".")).unwrap();
+        s.validate("leveling.toml").unwrap();
+        s.run.period_ms = 0.5;
+        let e = s.validate("leveling.toml").unwrap_err().to_string();
+        assert!(e.contains("run.period_ms"), "{e}");
+        let out = Stack::output_path(Path::new("a/../b.mcap"));
+        assert!(
+            out.is_absolute() && out.ends_with("b.mcap"),
+            "{}",
+            out.display()
+        );
+        assert!(!out.to_string_lossy().contains(".."));
+    }
 
     #[test]
     fn embedded_stacks_parse() {
