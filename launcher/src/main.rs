@@ -2,12 +2,14 @@
 //!
 //! `xcav run [STACK]` starts a stack (its embedded default: leveling in power mode with online
 //! learning, realtime, shipped models), `xcav collect [STACK]` records golden-sample excitation
-//! data, `xcav check [STACK]` validates a stack and prints it resolved, `xcav train` fits the
-//! three cylinder models, `xcav report` summarises a recording. The service subcommands
-//! (`plant-sim`, `planner`, `controller`, `learner`, `exciter`, `recorder`, `foxglove-bridge`)
-//! are what the launcher spawns from a stack's `[[process]]` commands, hidden from `--help`
-//! with the launcher's helpers (`warden`, `conformance-probe`); a stack file may name any other
-//! executable instead.
+//! data, `xcav check [STACK]` validates a stack and prints it resolved, `xcav conformance
+//! [STACK]` checks a plant against the contract, `xcav train` fits the three cylinder models,
+//! `xcav report` summarises a recording; `-v` / `-q` set the log level of the launcher and the
+//! processes it starts, `xcav completions SHELL` prints a completion script. The service
+//! subcommands (`plant-sim`, `planner`, `controller`, `learner`, `exciter`, `recorder`,
+//! `foxglove-bridge`) are what the launcher spawns from a stack's `[[process]]` commands, hidden
+//! from `--help` with the launcher's helpers (`warden`, `conformance-probe`); a stack file may
+//! name any other executable instead.
 
 mod check;
 mod conformance;
