@@ -1,7 +1,6 @@
 //! Accuracy on the LMN-Tool demo processes (`lomonet/README.md`). Thresholds sit just above the
 //! measured values (see README); the printed numbers are the measurements.
-mod common;
-use common::*;
+use crate::common::*;
 use lomonet::{train, Dataset, TrainConfig};
 
 fn cfg(x: &[&str], max_models: usize, smoothness: f64) -> TrainConfig {

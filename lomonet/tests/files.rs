@@ -1,6 +1,5 @@
 //! Model and weights files: round trip, determinism, validation errors, fingerprint checks.
-mod common;
-use common::*;
+use crate::common::*;
 use lomonet::{train, Lmn, LmnError, WeightsFile};
 
 fn tmpdir(name: &str) -> std::path::PathBuf {

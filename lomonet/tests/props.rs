@@ -1,6 +1,5 @@
 //! Property tests: partition of unity, consistency of predict/validities/gradient, clamping.
-mod common;
-use common::*;
+use crate::common::*;
 use proptest::prelude::*;
 use std::sync::OnceLock;
 

@@ -1,8 +1,7 @@
 //! Online adaptation: convergence to batch WLS, tracking a changed process, no drift of
 //! unvisited models, bounded covariance under low excitation, rejection of bad samples.
 #![allow(clippy::needless_range_loop)]
-mod common;
-use common::*;
+use crate::common::*;
 use lomonet::wls::WlsAccumulator;
 use lomonet::{LocalRls, RlsConfig};
 

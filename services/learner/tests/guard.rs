@@ -2,8 +2,7 @@
 //! falls back to the golden sample when it predicts better, and after an injected fault the
 //! published weights predict normal data no worse than the golden ones.
 
-mod common;
-
+use crate::common;
 use lomonet::{LocalRls, RlsConfig};
 use xcav_learner::{CylinderLearner, RollbackGuard, Verdict};
 

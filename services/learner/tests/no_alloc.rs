@@ -1,8 +1,7 @@
 //! The learner's per-tick step allocates nothing, and it learns only from good samples.
 
-mod common;
-
-use common::command;
+use crate::common;
+use crate::common::command;
 use lomonet::RlsConfig;
 use xcav_learner::{CylinderLearner, Gate};
 

@@ -1,9 +1,8 @@
 //! Readings outside the machine's sensor ranges, ticks that go backwards and commands no
 //! plant applies are never learned from; whatever arrives, the weights stay finite.
 
-mod common;
-
-use common::command;
+use crate::common;
+use crate::common::command;
 use lomonet::RlsConfig;
 use proptest::prelude::*;
 use xcav_learner::{CylinderLearner, Gate};
