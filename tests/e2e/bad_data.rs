@@ -3,6 +3,20 @@
 //! learner that learns the fault shows), then scores the weights the learner published on a
 //! clean run. Faults: soil resisting arm and bucket into the stall band, a boom stalled at
 //! relief, a faster task that saturates the pump, and a lasting payload change.
+//!
+//! What protects the weights here is the learner's gating, not its rollback guard: in every
+//! faulted learning run the guard publishes every candidate (its `rollback guard … kept=0
+//! fallbacks=0` lines, measured 2026-12-17), and with `[learner] rollback_guard = false` the
+//! published weights end within +0.26 percentage points of the cleanly adapted ones, inside
+//! the bounds below. So this test passes without the guard, and cannot be made to fail
+//! without it at this length: the guard refuses a candidate only when it predicts its
+//! held-out ring worse than the golden weights (4–5 % here against the adapted 1 %) or more
+//! than 10 % worse than the last published weights, and a drift published every 10 ticks
+//! never moves 10 % between two publishes; during a fault the ring holds the faulted samples
+//! too, and the run ends about 3 s after the last fault. Even soil deep in the stall band
+//! (250–280 kN on the arm) was published unchanged (arm +0.56 points unguarded, +0.61
+//! guarded). The guard's own test, which fails without it, is
+//! `services/learner/tests/guard.rs` (20 s of digging, then 40 s of normal work).
 
 use crate::common;
 
@@ -104,9 +118,9 @@ load = [{{ start_s = 19.7, resist_kn = [0.0, 0.0, 0.0], payload_kg = 400.0 }}]
         let golden = rmse("golden sample");
         let clean = rmse("adapted on clean data");
         let published = rmse("published after the fault");
-        // Measured: published ≤ 0.62 × golden (the saturated bucket) and at most +0.29
-        // percentage points against the weights adapted on clean data (the saturated arm; the
-        // learner without its rollback guard: +0.50).
+        // Measured (2026-12-17): published ≤ 0.49 × golden (the payload's arm) and at most
+        // +0.22 percentage points against the weights adapted on clean data (the saturated
+        // bucket); without the rollback guard ≤ 0.48 × golden and +0.26 (the saturated arm).
         for c in 0..3 {
             assert!(
                 published[c] <= 0.7 * golden[c],

@@ -134,8 +134,9 @@ fn a_plant_that_skips_a_tick_is_rejected_at_point_1() {
 
 #[test]
 fn a_plant_that_never_reports_ready_is_rejected_at_point_4() {
-    // The launcher gives up on it after the ready timeout (the stack's 20 s, four times over).
-    let (ok, log) = conformance_with(&["--ready-timeout", "4"], &broken("ready"));
+    // The launcher gives up on it after the ready timeout (the stack's 20 s, four times over;
+    // 2 s here: the kit waits it out in each of its four runs).
+    let (ok, log) = conformance_with(&["--ready-timeout", "2"], &broken("ready"));
     assert!(!ok, "{log}");
     assert!(
         log.contains("✗ lockstep 4. the stack runs on the plant to its end"),
@@ -143,7 +144,7 @@ fn a_plant_that_never_reports_ready_is_rejected_at_point_4() {
     );
     assert!(log.contains("✗ realtime 4. stops cleanly"), "{log}");
     assert!(
-        log.contains("processes not ready after 4 s (`run.ready_timeout_s`): plant"),
+        log.contains("processes not ready after 2 s (`run.ready_timeout_s`): plant"),
         "the launcher names the plant it waited for:\n{log}"
     );
 }
