@@ -214,6 +214,42 @@ pub fn wait_for_process(domain: &str, name: &str) -> u32 {
     }
 }
 
+/// Waits (up to 30 s) until the stack in `domain` runs: the plant publishes its state and the
+/// six processes that read it (planner, three controllers, learner, recorder) subscribe to
+/// it. Returns `xcav topics --json`'s lines from that moment. A process that is up is not yet
+/// a stack that ticks: on a loaded machine the gap is seconds.
+pub fn wait_until_running(domain: &str) -> Vec<serde_json::Value> {
+    let started = Instant::now();
+    loop {
+        let out = run_xcav(
+            &["topics", "--domain", domain, "--json"],
+            Duration::from_secs(30),
+        );
+        let topics: Vec<serde_json::Value> = if out.status.success() {
+            String::from_utf8_lossy(&out.stdout)
+                .lines()
+                .filter_map(|l| serde_json::from_str(l).ok())
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let running = topics.iter().any(|t| {
+            t["topic"] == shm_types::PLANT_STATE
+                && t["publishers"] == 1
+                && t["subscribers"].as_u64().is_some_and(|n| n >= 6)
+        });
+        if running {
+            return topics;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "the stack in {domain} never ran: the plant's state has no publisher or fewer \
+             than its six subscribers"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
 /// Waits until no process of `domain` is left (children exit asynchronously after the launcher).
 pub fn assert_no_processes_left(domain: &str) {
     let start = Instant::now();

@@ -50,7 +50,8 @@ fn assert_recorded_until(rec: &Recording, killed_ns: u64) {
 }
 
 /// A realtime leveling stack of `duration_s` in its own domain, started, with every process
-/// up; `signal` goes to process `name` `after` the learner (the last process) started.
+/// up; `signal` goes to process `name` `after` the stack runs (the plant publishes and every
+/// reader subscribes: `common::wait_until_running`).
 fn realtime_run_with(
     tag: &str,
     duration_s: f64,
@@ -64,6 +65,7 @@ fn realtime_run_with(
     let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
     wait_for_process(&d, "learner");
     let pid = wait_for_process(&d, name);
+    wait_until_running(&d);
     std::thread::sleep(after);
     // SAFETY: signalling a process this test started.
     unsafe { libc::kill(pid as i32, signal) };

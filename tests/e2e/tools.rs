@@ -4,7 +4,7 @@
 
 use crate::common;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use crate::common::{run_xcav, text, Launcher, TempDir};
 use shm_types::{Message, PlantState, PLANT_STATE};
@@ -25,27 +25,10 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
     let launcher = Launcher::start(&["run", &stack, "--domain", &domain, "--quiet"]);
     let quick = Duration::from_secs(30);
 
-    // Wait until the plant publishes (the launcher created the services before that).
-    let started = Instant::now();
-    let topics = loop {
-        let out = run_xcav(&["topics", "--domain", &domain, "--json"], quick);
-        let topics = if out.status.success() {
-            json_lines(&out)
-        } else {
-            Vec::new()
-        };
-        let plant_up = topics
-            .iter()
-            .any(|t| t["topic"] == PLANT_STATE && t["publishers"] == 1);
-        if plant_up {
-            break topics;
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(20),
-            "the plant never published"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    // Wait until the stack runs: the plant publishes and its readers subscribe (the launcher
+    // created the services before that; under load the readers join seconds after the plant
+    // publishes).
+    let topics = common::wait_until_running(&domain);
     // Every service of the contract, with its event service.
     for s in shm_types::qos::services() {
         for name in [s.name.clone(), s.event_service()] {
@@ -58,8 +41,8 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
     let state = topics.iter().find(|t| t["topic"] == PLANT_STATE).unwrap();
     assert_eq!(state["type"], PlantState::TYPE_NAME);
     assert_eq!(state["payload_size"], std::mem::size_of::<PlantState>());
-    // Planner, three controllers, learner and recorder subscribe to the state.
-    assert!(state["subscribers"].as_u64().unwrap() >= 6, "{state}");
+    // Planner, three controllers, learner and recorder subscribe to the state
+    // (`wait_until_running` fails after 30 s without them).
 
     let out = run_xcav(&["domains", "--json"], quick);
     assert!(out.status.success(), "{}", text(&out));
