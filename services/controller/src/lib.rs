@@ -19,4 +19,4 @@ pub use crate::core::{
     speed_loop_gain, CylinderController, Feature, InputFaultCounts, InputLimits, LoopSettings,
     ModelCheckError, WEIGHT_LIMIT_FACTOR,
 };
-pub use service::{load_model, run, ControllerArgs, Cylinder};
+pub use service::{guarded_command, load_model, run, ControllerArgs, Cylinder};

@@ -96,11 +96,34 @@ pub fn load_model(
     })
 }
 
+/// The command of one tick as the controller process computes it: the controller's step for
+/// `state` and the newest setpoint, then the safety envelope (after taking in the newest
+/// operator message, received at `now_ns`), its bits in `envelope`. Allocation free; what the
+/// tick benchmark (`benches/tick.rs`) measures.
+pub fn guarded_command(
+    ctrl: &mut CylinderController,
+    envelope: &mut Envelope,
+    state: &PlantState,
+    setpoint: Option<&Setpoint>,
+    operator: Option<&Operator>,
+    now_ns: u64,
+) -> Command {
+    let mut cmd = ctrl.step(state, setpoint);
+    if let Some(op) = operator {
+        envelope.offer_operator(op, now_ns);
+    }
+    let (u, flags) = envelope.apply(cmd.cylinder as usize, state.s, cmd.u, now_ns);
+    if flags != 0 {
+        cmd.u = u;
+        cmd.envelope = flags;
+    }
+    cmd
+}
+
 /// The controller's tick: weights and setpoint between ticks, then the command, inside the
 /// safety envelope.
 struct ControllerTask {
     ctrl: CylinderController,
-    cylinder: usize,
     envelope: Envelope,
     setpoints: Subscriber<Setpoint>,
     weights: Subscriber<Weights>,
@@ -141,24 +164,24 @@ impl Task for ControllerTask {
 
     fn tick(&mut self, st: &PlantState, at: &TickInfo) -> Result<(), TaskError> {
         self.take_inputs(st.header.tick)?;
-        let mut cmd = self.ctrl.step(st, self.setpoint.as_ref());
         let now = xcav_runtime::clock::now_ns();
-        if let Some(op) = self.operator.latest()? {
-            self.envelope.offer_operator(&op, now);
-        }
-        let (u, flags) = self.envelope.apply(self.cylinder, st.s, cmd.u, now);
-        if flags != 0 {
-            cmd.u = u;
-            cmd.envelope = flags;
-            if !self.warned_envelope {
-                // Once: every command carries its flags, and the stop message the counts.
-                self.warned_envelope = true;
-                tracing::warn!(
-                    tick = st.header.tick,
-                    flags,
-                    "the safety envelope changed a command"
-                );
-            }
+        let op = self.operator.latest()?;
+        let mut cmd = guarded_command(
+            &mut self.ctrl,
+            &mut self.envelope,
+            st,
+            self.setpoint.as_ref(),
+            op.as_ref(),
+            now,
+        );
+        if cmd.envelope != 0 && !self.warned_envelope {
+            // Once: every command carries its flags, and the stop message the counts.
+            self.warned_envelope = true;
+            tracing::warn!(
+                tick = st.header.tick,
+                flags = cmd.envelope,
+                "the safety envelope changed a command"
+            );
         }
         if cmd.input_faults != 0 && !self.warned {
             // Once: the counts are in every command's flags and in the stop message.
@@ -206,7 +229,6 @@ pub fn run(args: ControllerArgs) -> Result<()> {
                 format!("is another controller for `{}` running?", cylinder_name(c))
             })?,
         ctrl,
-        cylinder: c,
         envelope,
         setpoint: None,
         warned: false,

@@ -2,7 +2,7 @@
 
 use lomonet::{Dataset, Lmn, TrainConfig};
 use shm_types::{Header, PlantState, Setpoint, Weights, PHASE_TRACKING};
-use xcav_controller::{CylinderController, InputLimits, LoopSettings};
+use xcav_controller::{guarded_command, CylinderController, InputLimits, LoopSettings};
 
 #[global_allocator]
 static ALLOC: testkit::CountingAllocator = testkit::CountingAllocator;
@@ -75,6 +75,8 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
         ..Setpoint::default()
     };
 
+    let machine = excavator::MachineDescription::default_machine();
+    let mut envelope = xcav_envelope::Envelope::new(&machine, PERIOD, None);
     let (sum, allocations) = testkit::count_allocations(|| {
         let mut sum = 0.0;
         for k in 0..1000 {
@@ -83,7 +85,8 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
                 assert!(ctrl.offer_weights(&w));
             }
             state.header.tick = k;
-            let cmd = ctrl.step(&state, Some(&sp));
+            // The step inside the safety envelope, as the process computes it.
+            let cmd = guarded_command(&mut ctrl, &mut envelope, &state, Some(&sp), None, 0);
             assert_eq!(cmd.input_faults, 0, "plausible inputs flagged");
             sum += cmd.u;
         }
