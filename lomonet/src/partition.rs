@@ -215,25 +215,6 @@ impl Partition {
     /// their minimum. Allocation-free; monomorphised on the z count so the inner loop unrolls.
     #[inline]
     pub(crate) fn exponents(&self, zs: &[f64], q: &mut [f64; MAX_MODELS]) -> f64 {
-        let qmin = self.exponents_all(zs, q);
-        let Some(cut) = self.cut else {
-            return qmin;
-        };
-        // Leaves across the cut get no validity: an infinite exponent (e^−708 after the shift,
-        // negligible against the own side's largest term e^0).
-        let above = zs[cut.dim] >= cut.at;
-        let mut min = f64::INFINITY;
-        for (qi, &a) in q[..self.n_leaves()].iter_mut().zip(&self.above) {
-            if a != above {
-                *qi = f64::INFINITY;
-            }
-            min = min.min(*qi);
-        }
-        min
-    }
-
-    #[inline]
-    fn exponents_all(&self, zs: &[f64], q: &mut [f64; MAX_MODELS]) -> f64 {
         match self.nz {
             0 => {
                 q[0] = 0.0;
@@ -264,7 +245,23 @@ impl Partition {
                 *qi += t * t * hi;
             }
         }
-        q.iter().fold(f64::INFINITY, |a, &b| a.min(b))
+        // A select, not `f64::min`, so the loop vectorises; the exponents are sums of squares
+        // (never −0), and a NaN is passed over as `min` does.
+        let smaller = |a: f64, b: f64| if b < a { b } else { a };
+        let Some(cut) = self.cut else {
+            return q.iter().fold(f64::INFINITY, |a, &b| smaller(a, b));
+        };
+        // Leaves across the cut get no validity: an infinite exponent (e^−708 after the shift,
+        // negligible against the own side's largest term e^0).
+        let above = zs[cut.dim] >= cut.at;
+        let mut min = f64::INFINITY;
+        for (qi, &a) in q.iter_mut().zip(&self.above) {
+            if a != above {
+                *qi = f64::INFINITY;
+            }
+            min = smaller(min, *qi);
+        }
+        min
     }
 
     /// Writes `Φ_i(zs)` for all leaves into `out[..n_leaves]`; `zs` are scaled, clamped z values.

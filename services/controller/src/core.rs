@@ -281,6 +281,16 @@ impl CylinderController {
         }
     }
 
+    /// [`inverse`](Self::inverse) at `x` and at `y`, which differ only in the speed: inside the
+    /// dead band's gap the network's edges are read once for both
+    /// ([`DeadBandGap::command_pair`]).
+    fn inverse_pair(&self, x: &[f64], y: &[f64]) -> (f64, f64) {
+        match &self.gap {
+            Some(g) => g.command_pair(&self.model, x, y),
+            None => (self.model.predict(x), self.model.predict(y)),
+        }
+    }
+
     /// Checks the readings of `state` this controller uses against the machine's sensor
     /// ranges, the last plausible reading and the tick sequence; returns the `INPUT_*` bits and
     /// this cylinder's length to use (`None`: nothing plausible within the hold time).
@@ -427,14 +437,14 @@ impl CylinderController {
                     // cylinder; the proportional hold stays inside the dead band.
                     _ if standing => (0.0, self.kp * e),
                     Some(k) => {
-                        let ff = self.inverse(&x[..n]);
                         let mut xc = x;
                         for (xi, f) in xc.iter_mut().zip(&self.features[..n]) {
                             if *f == Feature::Speed {
                                 *xi += k * e;
                             }
                         }
-                        (ff, self.inverse(&xc[..n]) - ff)
+                        let (ff, fc) = self.inverse_pair(&x[..n], &xc[..n]);
+                        (ff, fc - ff)
                     }
                     None => (self.inverse(&x[..n]), self.kp * e),
                 }

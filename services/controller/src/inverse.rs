@@ -31,22 +31,66 @@ pub struct DeadBandGap {
     pub half_width: f64,
 }
 
+/// Where a feature vector's speed lies relative to the gap.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Where {
+    /// Outside the gap (or no gap): the network itself.
+    Outside,
+    /// Exactly v = 0: command 0.
+    Zero,
+    /// Inside the gap on this side (±1).
+    Inside(f64),
+}
+
 impl DeadBandGap {
     /// The command for features `x` (speed at `speed_index`). Allocation free.
     pub fn command(&self, model: &Lmn, x: &[f64]) -> f64 {
+        match self.place(x) {
+            Where::Outside => model.predict(x),
+            Where::Zero => 0.0,
+            Where::Inside(side) => {
+                let (u_g, u_2g) = self.edges(model, x, side);
+                self.bridge(x[self.speed_index], side, u_g, u_2g)
+            }
+        }
+    }
+
+    /// [`command`](Self::command) at `x` and at `y`, two feature vectors that differ only in
+    /// their speed (the feed-forward and the speed loop's corrected reference): when both lie
+    /// inside the gap on one side, the network is read at its edges once for both. The same
+    /// values as two calls, bit for bit. Allocation free.
+    pub fn command_pair(&self, model: &Lmn, x: &[f64], y: &[f64]) -> (f64, f64) {
+        match (self.place(x), self.place(y)) {
+            (Where::Inside(a), Where::Inside(b)) if a == b => {
+                let (u_g, u_2g) = self.edges(model, x, a);
+                let i = self.speed_index;
+                (
+                    self.bridge(x[i], a, u_g, u_2g),
+                    self.bridge(y[i], a, u_g, u_2g),
+                )
+            }
+            _ => (self.command(model, x), self.command(model, y)),
+        }
+    }
+
+    fn place(&self, x: &[f64]) -> Where {
         let g = self.half_width;
         let v = x[self.speed_index];
         let outside = g.is_nan() || g <= 0.0 || !v.is_finite() || v.abs() >= g;
         if outside {
-            return model.predict(x);
-        }
-        let side = if v > 0.0 {
-            1.0
+            Where::Outside
+        } else if v > 0.0 {
+            Where::Inside(1.0)
         } else if v < 0.0 {
-            -1.0
+            Where::Inside(-1.0)
         } else {
-            return 0.0;
-        };
+            Where::Zero
+        }
+    }
+
+    /// The network at the gap's edge ±g and at ±2g on `side`, the other features as in `x`.
+    fn edges(&self, model: &Lmn, x: &[f64], side: f64) -> (f64, f64) {
+        let g = self.half_width;
         let mut at = [0.0; MAX_FEATURES];
         let n = x.len().min(MAX_FEATURES);
         at[..n].copy_from_slice(&x[..n]);
@@ -54,6 +98,12 @@ impl DeadBandGap {
         let u_g = model.predict(&at[..n]);
         at[self.speed_index] = side * 2.0 * g;
         let u_2g = model.predict(&at[..n]);
+        (u_g, u_2g)
+    }
+
+    /// The bridged command at speed `v` inside the gap on `side`, from the network's edges.
+    fn bridge(&self, v: f64, side: f64, u_g: f64, u_2g: f64) -> f64 {
+        let g = self.half_width;
         let u_g_side = (side * u_g).max(0.0);
         let u0_side = (side * (2.0 * u_g - u_2g)).clamp(0.0, u_g_side);
         let m = v.abs();
@@ -116,5 +166,55 @@ mod tests {
             0
         );
         assert_eq!(violations(&[(1.0, f64::NAN)]), 1);
+    }
+
+    /// A small network with a dead band: u jumps by ±20 % at v = 0.
+    fn model() -> Lmn {
+        let names = vec!["speed".to_string(), "dp_sys".to_string()];
+        let mut d = lomonet::Dataset::new(names.clone(), "u".into());
+        for i in 0..1500 {
+            let v = (i as f64 * 0.37).sin() * 0.2;
+            if v.abs() < 0.004 {
+                continue;
+            }
+            let dp = 10.0 + 15.0 * ((i as f64 * 0.07).sin() + 1.0) / 2.0;
+            d.push(&[v, dp], 300.0 * v + 20.0 * v.signum() - 0.3 * dp)
+                .expect("finite sample");
+        }
+        let cfg = lomonet::TrainConfig {
+            x_inputs: names.clone(),
+            z_inputs: names,
+            max_models: 6,
+            ..lomonet::TrainConfig::default()
+        };
+        lomonet::train(&d, None, &cfg, &mut |_| {}).expect("trains")
+    }
+
+    #[test]
+    fn a_pair_is_two_commands_bit_for_bit() {
+        let m = model();
+        let gap = DeadBandGap {
+            speed_index: 0,
+            half_width: 0.004,
+        };
+        let speeds = [
+            -0.01, -0.004, -0.003, -0.0005, -1e-6, 0.0, 1e-6, 0.0005, 0.002, 0.004, 0.02,
+        ];
+        let mut shared = 0;
+        for &a in &speeds {
+            for &b in &speeds {
+                let (x, y) = ([a, 17.0], [b, 17.0]);
+                let (ua, ub) = gap.command_pair(&m, &x, &y);
+                assert_eq!(ua.to_bits(), gap.command(&m, &x).to_bits(), "{a} with {b}");
+                assert_eq!(ub.to_bits(), gap.command(&m, &y).to_bits(), "{b} with {a}");
+                shared += usize::from(
+                    gap.place(&x) == gap.place(&y)
+                        && gap.place(&x) != Where::Outside
+                        && gap.place(&x) != Where::Zero,
+                );
+            }
+        }
+        // Both inside on one side: 3 × 3 per side.
+        assert_eq!(shared, 18);
     }
 }
