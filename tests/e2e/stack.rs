@@ -615,14 +615,9 @@ fn a_restarted_stack_resumes_the_learned_calibration() {
             .expect("checkpoint written");
         assert!(w.updates > 0, "{c}: the checkpoint holds adapted weights");
     }
+    // Not quiet: the resume is an INFO line of the learner's log.
     let out = run_xcav(
-        &[
-            "run",
-            stack.to_str().expect("utf8"),
-            "--domain",
-            &d,
-            "--quiet",
-        ],
+        &["run", stack.to_str().expect("utf8"), "--domain", &d],
         LONG,
     );
     let log = text(&out);
