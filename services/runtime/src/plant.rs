@@ -247,20 +247,9 @@ impl PlantRunner {
         let rt = Runtime::new(domain, role)?;
         // The plant is never a lockstep participant itself.
         let life = Lifecycle::new(&rt, false)?;
-        // The plant waits for a tick's commands less than a period, and within
-        // `LISTENER_TIMEOUT_SLACK` of its deadline a wait polls instead of sleeping on the
-        // listener (its timeout would overshoot). Up to that period the plant never sleeps on
-        // the commands' listeners: without them, the controllers' notifications cost no
-        // system call (measured in docs/latency.md), nor the plant's clean-up of them.
-        let listen = Duration::from_nanos(settings.task.period_ns) > crate::LISTENER_TIMEOUT_SLACK;
         let mut commands = Vec::with_capacity(N_CYLINDERS);
         for c in 0..N_CYLINDERS {
-            let name = command_service(c);
-            commands.push(if listen {
-                rt.subscriber::<Command>(&name, ServiceQos::SINGLE, 8)?
-            } else {
-                rt.polled_subscriber::<Command>(&name, ServiceQos::SINGLE, 8)?
-            });
+            commands.push(rt.subscriber::<Command>(&command_service(c), ServiceQos::SINGLE, 8)?);
         }
         let acks = if settings.task.lockstep {
             Some(rt.subscriber::<TickDone>(TICK_DONE, ServiceQos::SHARED, 64)?)
@@ -483,32 +472,6 @@ impl Drop for PlantRunner {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The plant never sleeps on the commands' listeners at periods within the listener's
-    /// timeout slack, so it has none there: the controllers' notifications cost no system
-    /// call. At longer periods it can sleep on them, and has them.
-    #[test]
-    fn the_plant_listens_for_commands_only_at_periods_it_can_sleep_through() {
-        for (period_ms, listens) in [(10, false), (2, false), (20, true)] {
-            let domain =
-                Domain::new(&format!("pll{}_{period_ms}", std::process::id())).expect("domain");
-            let settings = PlantSettings {
-                task: TaskSettings {
-                    period_ns: period_ms * 1_000_000,
-                    ..TaskSettings::default()
-                },
-                ticks: 1,
-                stale_ticks: 5,
-                command_deadline: 0.9,
-                barrier_timeout: Duration::from_secs(1),
-                clock: ClockImperfection::default(),
-            };
-            let runner = PlantRunner::new(&domain, "plant", settings).expect("plant");
-            for sub in &runner.commands {
-                assert_eq!(sub.listens(), listens, "{period_ms} ms: {}", sub.service());
-            }
-        }
-    }
     use shm_types::Header;
 
     fn cmd(tick: u64, u: f64) -> Command {

@@ -361,7 +361,7 @@ const POLL_SLICE: Duration = Duration::from_millis(1);
 /// How late an iceoryx2 listener's timed wait may return: it is a socket receive timeout
 /// (`SO_RCVTIMEO`), which Linux counts in jiffies — 4 ms at CONFIG_HZ=250, 10 ms at 100. A
 /// 9 ms wait measured 12 ms here. Within this much of the deadline, the wait polls instead.
-pub const LISTENER_TIMEOUT_SLACK: Duration = Duration::from_millis(10);
+const LISTENER_TIMEOUT_SLACK: Duration = Duration::from_millis(10);
 /// Poll step of that last stretch (a precise sleep where the timer slack was removed).
 const DEADLINE_POLL: Duration = Duration::from_micros(100);
 
@@ -433,16 +433,15 @@ impl<T: Message> Subscriber<T> {
             }
             let left = Duration::from_nanos(until_ns - now);
             let slice = left.min(WAIT_SLICE);
-            if left <= LISTENER_TIMEOUT_SLACK {
-                // The listener's timeout would overshoot the deadline by up to a jiffy; without
-                // a listener, the last stretch is polled as finely.
-                std::thread::sleep(left.min(DEADLINE_POLL));
-                continue;
-            }
             let Some(listener) = &self.listener else {
                 std::thread::sleep(slice.min(POLL_SLICE));
                 continue;
             };
+            if left <= LISTENER_TIMEOUT_SLACK {
+                // The listener's timeout would overshoot the deadline by up to a jiffy.
+                std::thread::sleep(left.min(DEADLINE_POLL));
+                continue;
+            }
             let slice = slice.min(left - LISTENER_TIMEOUT_SLACK);
             match listener.timed_wait(|_| {}, slice) {
                 Ok(_) => {}
@@ -473,12 +472,6 @@ impl<T: Message> Subscriber<T> {
                 reason: format!("{e:?}"),
             }),
         }
-    }
-
-    /// True when it has a listener to sleep on (its publishers' notifications reach it);
-    /// false for a [polled](Runtime::polled_subscriber) one.
-    pub fn listens(&self) -> bool {
-        self.listener.is_some()
     }
 
     /// True once shutdown was requested for this process.
