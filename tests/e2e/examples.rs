@@ -302,7 +302,8 @@ fn the_python_mcap_reader_reads_what_a_killed_recorder_left() {
     let stack = common::leveling_stack(&dir, "realtime", 30.0);
     let run = Launcher::start(&["run", stack.to_str().unwrap(), "--domain", &domain]);
     let pid = common::wait_for_process(&domain, "recorder");
-    common::wait_for_process(&domain, "learner");
+    // Running, not only started: on a loaded machine the gap is seconds.
+    common::wait_until_running(&domain);
     std::thread::sleep(Duration::from_secs(2));
     // SAFETY: signalling a process this test started.
     unsafe { libc::kill(pid as i32, libc::SIGKILL) };
