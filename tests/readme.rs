@@ -271,3 +271,11 @@ fn the_readme_commands_are_the_clis() {
     }
     assert!(checked >= 10, "only {checked} options checked");
 }
+
+/// The README leads and links out: it fits in 200 lines.
+#[test]
+fn the_readme_fits_in_200_lines() {
+    let readme = std::fs::read_to_string(common::root().join("README.md")).expect("README.md");
+    let n = readme.lines().count();
+    assert!(n <= 200, "README.md has {n} lines: move detail into docs/");
+}
