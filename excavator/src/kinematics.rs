@@ -367,6 +367,14 @@ impl Kinematics {
         self.l
     }
 
+    /// Every cylinder at the middle of its stroke [m]: where a plant starts without a pose.
+    pub fn mid_strokes(&self) -> [f64; 3] {
+        [0, 1, 2].map(|i| {
+            let (lo, hi) = self.stroke(i);
+            0.5 * (lo + hi)
+        })
+    }
+
     /// Stroke (min, max) length of cylinder `i` [m].
     pub fn stroke(&self, i: usize) -> (f64, f64) {
         match i {

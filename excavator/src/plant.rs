@@ -381,10 +381,7 @@ impl Plant {
         cfg.validate(&cfg.description.name)?;
         let p = PlantParams::new(cfg, mode, machine_seed, randomise);
         let kin = Kinematics::new(&cfg.description).with_masses(&cfg.params.masses);
-        let mid = [0, 1, 2].map(|i| {
-            let (lo, hi) = kin.stroke(i);
-            0.5 * (lo + hi)
-        });
+        let mid = kin.mid_strokes();
         let substeps = match &p.cylinder {
             CylinderModel::Lag { .. } => 1,
             CylinderModel::Compressible(c) => substeps_for(c, &kin),

@@ -504,12 +504,7 @@ fn run_scenario(
 fn plan_duration(stack: &Stack, task: &excavator::TaskConfig) -> Result<f64> {
     let machine = stack.machine()?;
     let kin = Kinematics::new(&machine);
-    let start = stack.plant.initial.unwrap_or_else(|| {
-        [0, 1, 2].map(|i| {
-            let (lo, hi) = kin.stroke(i);
-            0.5 * (lo + hi)
-        })
-    });
+    let start = stack.plant.initial.unwrap_or_else(|| kin.mid_strokes());
     Ok(Trajectory::plan(task, &kin, start)
         .context("planning the evaluation task")?
         .duration())

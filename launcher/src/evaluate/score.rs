@@ -60,12 +60,9 @@ pub struct Traces {
 }
 
 impl Traces {
-    /// Time and v_R − v of cylinder `c` over `range`, the samples speed tracking judges.
-    fn judged_errors(&self, c: usize, range: std::ops::Range<usize>) -> (Vec<f64>, Vec<f64>) {
-        range
-            .filter(|&i| self.judged[i])
-            .map(|i| (self.t[i], self.v_ref[c][i] - self.v[c][i]))
-            .unzip()
+    /// The samples of `range` that speed tracking judges.
+    fn judged(&self, range: std::ops::Range<usize>) -> impl Iterator<Item = usize> + '_ {
+        range.filter(|&i| self.judged[i])
     }
 }
 
@@ -220,7 +217,10 @@ impl Scored {
 pub fn convergence(scored: &Scored, traces: &Traces) -> [Option<f64>; N_CYLINDERS] {
     let first = scored.first_update_s();
     std::array::from_fn(|c| {
-        let (t, err) = traces.judged_errors(c, 0..traces.t.len());
+        let (t, err): (Vec<f64>, Vec<f64>) = traces
+            .judged(0..traces.t.len())
+            .map(|i| (traces.t[i], traces.v_ref[c][i] - traces.v[c][i]))
+            .unzip();
         metrics::convergence_time(
             &t,
             &err,
@@ -295,9 +295,10 @@ impl FirstStroke {
         let r = first_stroke(traces);
         FirstStroke {
             tracking: std::array::from_fn(|c| {
-                let judged: Vec<usize> = r.clone().filter(|&i| traces.judged[i]).collect();
-                let v_ref: Vec<f64> = judged.iter().map(|&i| traces.v_ref[c][i]).collect();
-                let v: Vec<f64> = judged.iter().map(|&i| traces.v[c][i]).collect();
+                let (v_ref, v): (Vec<f64>, Vec<f64>) = traces
+                    .judged(r.clone())
+                    .map(|i| (traces.v_ref[c][i], traces.v[c][i]))
+                    .unzip();
                 metrics::rmse_percent(&v_ref, &v)
             }),
             height_max_cm: if r.is_empty() {

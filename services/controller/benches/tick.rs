@@ -13,7 +13,7 @@
 use std::path::Path;
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use excavator::{Kinematics, Plant, Trajectory};
+use excavator::{Kinematics, Trajectory};
 use shm_types::{Header, PlantState, Setpoint, CYLINDER_NAMES, N_CYLINDERS};
 use xcav_controller::{guarded_command, load_model, CylinderController};
 use xcav_envelope::Envelope;
@@ -60,41 +60,28 @@ impl Fixture {
 /// The whole leveling task on the simulated plant with the three controllers: every tick's
 /// state and setpoint (the planner's setpoint of tick k is used at tick k, as in lockstep).
 fn closed_loop(stack: &Stack, file: &Path) -> Vec<Input> {
-    let machine = stack.simulated_machine().expect("simulated machine");
-    let sim = stack.simulator().expect("simulator section");
-    let mut plant = Plant::with_seeds(&machine, sim.mode, sim.tolerance_seed, stack.run.seed, true)
-        .expect("plant");
-    let kin = Kinematics::new(&machine.description);
-    let mid: [f64; 3] = std::array::from_fn(|i| {
-        let (lo, hi) = kin.stroke(i);
-        0.5 * (lo + hi)
-    });
-    plant.set_initial_lengths(stack.plant.initial.unwrap_or(mid));
+    let mut plant = xcav_plant_sim::simulated_plant(stack).expect("the simulated plant");
+    let machine = stack.machine().expect("machine");
+    let kin = Kinematics::new(&machine);
     let planner = stack.planner.as_ref().expect("planner section");
     let period = stack.period_s();
     let mut ctrls: Vec<CylinderController> = (0..N_CYLINDERS)
         .map(|c| load_model(stack, file, c).expect("model"))
         .collect();
-    let mut envelope = Envelope::new(&machine.description, period, None);
-    let first = plant.measure();
+    let mut envelope = Envelope::new(&machine, period, None);
+    let first = xcav_plant_sim::measured_state(&mut plant);
     let traj = Trajectory::plan(&planner.task, &kin, first.s).expect("the task plans");
     let ticks = (traj.duration() / period).ceil() as u64 + 100;
     let mut inputs = Vec::with_capacity(ticks as usize);
     for k in 0..ticks {
-        let m = if k == 0 { first } else { plant.measure() };
-        let state = PlantState {
-            header: Header {
-                tick: k,
-                ..Header::default()
-            },
-            s: m.s,
-            p_a: m.p_a,
-            p_b: m.p_b,
-            p_pump: m.p_pump,
-            p_ls: m.p_ls,
-            dp_sys: m.dp_sys,
-            time_s: plant.time(),
-            ..PlantState::default()
+        let mut state = if k == 0 {
+            first
+        } else {
+            xcav_plant_sim::measured_state(&mut plant)
+        };
+        state.header = Header {
+            tick: k,
+            ..Header::default()
         };
         let setpoint = xcav_planner::setpoint(&traj, k, k as f64 * period, planner.preview_s);
         let u: [f64; 3] = std::array::from_fn(|c| {

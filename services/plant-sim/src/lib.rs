@@ -10,4 +10,4 @@
 
 mod service;
 
-pub use service::{run, PlantArgs};
+pub use service::{measured_state, run, simulated_plant, PlantArgs};

@@ -31,18 +31,10 @@ struct SimPlant {
 
 impl PlantTask for SimPlant {
     fn sample(&mut self, tick: &PlantTick, faults: u32) -> Result<(), TaskError> {
-        let m = self.plant.measure();
         let mut state = PlantState {
-            s: m.s,
-            p_a: m.p_a,
-            p_b: m.p_b,
-            p_pump: m.p_pump,
-            p_ls: m.p_ls,
-            dp_sys: m.dp_sys,
-            time_s: self.plant.time(),
             mode: self.mode,
             faults,
-            ..PlantState::default()
+            ..measured_state(&mut self.plant)
         };
         tick.stamp(&mut state);
         for f in self.sensor_faults.iter().filter(|f| f.active(tick.tick)) {
@@ -73,6 +65,33 @@ impl PlantTask for SimPlant {
     }
 }
 
+/// The stack's simulated plant (`[plant.simulator]`: machine, mode, tolerance draw; the run's
+/// noise seed) at its initial pose: `[plant] initial`, or mid-stroke.
+pub fn simulated_plant(stack: &Stack) -> Result<Plant> {
+    let machine = stack.simulated_machine()?;
+    let sim = stack.simulator()?;
+    let mut plant = Plant::with_seeds(&machine, sim.mode, sim.tolerance_seed, stack.run.seed, true)
+        .context("building the plant model")?;
+    let kin = Kinematics::new(&machine.description);
+    plant.set_initial_lengths(stack.plant.initial.unwrap_or_else(|| kin.mid_strokes()));
+    Ok(plant)
+}
+
+/// The plant's sensor readings now as a `PlantState` (header, mode and faults left default).
+pub fn measured_state(plant: &mut Plant) -> PlantState {
+    let m = plant.measure();
+    PlantState {
+        s: m.s,
+        p_a: m.p_a,
+        p_b: m.p_b,
+        p_pump: m.p_pump,
+        p_ls: m.p_ls,
+        dp_sys: m.dp_sys,
+        time_s: plant.time(),
+        ..PlantState::default()
+    }
+}
+
 /// Overwrites the faulty reading (field names checked when the stack was loaded).
 fn inject(state: &mut PlantState, f: &SensorFault) {
     let slot = match f.field.as_bytes() {
@@ -93,19 +112,8 @@ fn inject(state: &mut PlantState, f: &SensorFault) {
 pub fn run(args: PlantArgs) -> Result<()> {
     let stack = Stack::load(&args.common.stack)?;
     let file = args.common.stack.display().to_string();
-    let machine = stack.simulated_machine().with_context(|| file.clone())?;
+    let plant = simulated_plant(&stack).with_context(|| file.clone())?;
     let sim = stack.simulator().with_context(|| file.clone())?;
-    let mut plant = Plant::with_seeds(&machine, sim.mode, sim.tolerance_seed, stack.run.seed, true)
-        .context("building the plant model")?;
-    let kin = Kinematics::new(&machine.description);
-    let initial = stack.plant.initial.unwrap_or_else(|| {
-        let mid = |i| {
-            let (lo, hi) = kin.stroke(i);
-            0.5 * (lo + hi)
-        };
-        [mid(0), mid(1), mid(2)]
-    });
-    plant.set_initial_lengths(initial);
     let mode = match sim.mode {
         Mode::Normal => MODE_NORMAL,
         Mode::Power => MODE_POWER,
