@@ -15,9 +15,11 @@
 //! | `stack-poll` | the stack's ports: `Publisher::publish` / `Subscriber::try_recv` polling |
 //! | `stack-deadline` | the stack's ports with `Waiter` and `WaitStrategy::Deadline`, pinged periodically |
 //! | `uds`, `tcp`, `pipe` | Unix stream socket, loopback TCP (`TCP_NODELAY`), a pipe pair; blocking |
+//! | `zenoh` | the stack's ports, bridged: `xcav-bridge` → Zenoh (loopback TCP) → `xcav-bridge`, each way |
 
 #![warn(missing_docs)]
 
+mod bridged;
 mod error;
 mod frame;
 mod iox;
@@ -92,11 +94,13 @@ pub enum Transport {
     Tcp,
     /// A pipe pair.
     Pipe,
+    /// The stack's ports through two `xcav-bridge` processes and Zenoh (loopback TCP).
+    Zenoh,
 }
 
 impl Transport {
     /// Every transport, in table order.
-    pub const ALL: [Transport; 8] = [
+    pub const ALL: [Transport; 9] = [
         Transport::IoxPoll,
         Transport::IoxEvent,
         Transport::IoxDeadline,
@@ -105,6 +109,7 @@ impl Transport {
         Transport::Uds,
         Transport::Tcp,
         Transport::Pipe,
+        Transport::Zenoh,
     ];
 
     /// The command-line and table name.
@@ -118,6 +123,7 @@ impl Transport {
             Transport::Uds => "uds",
             Transport::Tcp => "tcp",
             Transport::Pipe => "pipe",
+            Transport::Zenoh => "zenoh",
         }
     }
 
@@ -138,13 +144,17 @@ impl Transport {
             Transport::Uds => "Unix domain stream socket, blocking",
             Transport::Tcp => "TCP over loopback, TCP_NODELAY, blocking",
             Transport::Pipe => "pipe pair, blocking",
+            Transport::Zenoh => {
+                "the stack's ports through xcav-bridge, Zenoh over loopback TCP and xcav-bridge \
+                 (a bridged hop each way; event-driven)"
+            }
         }
     }
 
     /// The payloads it is measured with (the stack's ports carry only stack messages).
     pub fn payloads(self) -> &'static [Payload] {
         match self {
-            Transport::StackPoll | Transport::StackDeadline => {
+            Transport::StackPoll | Transport::StackDeadline | Transport::Zenoh => {
                 &[Payload::PlantState, Payload::Weights]
             }
             _ => &Payload::ALL,
@@ -260,11 +270,16 @@ impl IpcArgs {
         Ok(())
     }
 
-    /// The transports to run, in table order, each once.
+    /// The transports to run, in table order, each once. Without a list, `zenoh` only when
+    /// `xcav-bridge` was built (asked for by name, a missing bridge is an error).
     pub fn selected(&self) -> Vec<Transport> {
+        let bridge = bridged::bridge_exe().is_some();
         Transport::ALL
             .into_iter()
-            .filter(|t| self.transports.is_empty() || self.transports.contains(t))
+            .filter(|t| match self.transports.is_empty() {
+                true => *t != Transport::Zenoh || bridge,
+                false => self.transports.contains(t),
+            })
             .collect()
     }
 
@@ -472,6 +487,12 @@ pub fn run_ipc(args: IpcArgs) -> anyhow::Result<()> {
         rt: &rt,
         tmp: tmp.path(),
     };
+    if args.transports.is_empty() && bridged::bridge_exe().is_none() {
+        eprintln!(
+            "bench: zenoh not measured: xcav-bridge is not beside xcav (cargo build --release -p \
+             xcav-bridge)"
+        );
+    }
     let mut rows = Vec::new();
     let result = (|| -> anyhow::Result<()> {
         for t in args.selected() {
@@ -547,6 +568,13 @@ fn run_cell(
             ))),
         },
         Transport::Uds | Transport::Tcp | Transport::Pipe => stream::drive(ctx, t, p, n),
+        Transport::Zenoh => match p {
+            Payload::PlantState => bridged::drive::<shm_types::PlantState>(ctx, p, n),
+            Payload::Weights => bridged::drive::<shm_types::Weights>(ctx, p, n),
+            _ => Err(BenchError::Args(
+                "zenoh carries only PlantState and Weights".into(),
+            )),
+        },
     }
 }
 
@@ -572,6 +600,14 @@ pub fn run_peer(args: PeerArgs) -> anyhow::Result<()> {
             ))),
         },
         Transport::Uds | Transport::Tcp | Transport::Pipe => stream::echo(&args),
+        Transport::Zenoh => match args.payload {
+            Payload::PlantState => bridged::echo::<shm_types::PlantState>(&args),
+            Payload::Weights => bridged::echo::<shm_types::Weights>(&args),
+            p => Err(BenchError::Args(format!(
+                "zenoh carries only PlantState and Weights, not {}",
+                p.label()
+            ))),
+        },
     };
     r.with_context(|| what)
 }
@@ -606,7 +642,11 @@ mod tests {
             panic!("ipc expected")
         };
         a.validate().expect("defaults valid");
-        assert_eq!(a.selected(), Transport::ALL.to_vec());
+        let mut all = Transport::ALL.to_vec();
+        if bridged::bridge_exe().is_none() {
+            all.retain(|t| *t != Transport::Zenoh);
+        }
+        assert_eq!(a.selected(), all);
         assert_eq!(a.samples_for(Transport::IoxPoll), 5000);
         assert_eq!(a.samples_for(Transport::IoxDeadline), 1000);
         let few = IpcArgs {
@@ -713,7 +753,8 @@ mod tests {
         for t in Transport::ALL {
             let p = t.payloads();
             assert!(p.contains(&Payload::PlantState) && p.contains(&Payload::Weights));
-            assert_eq!(p.len() == 2, t.name().starts_with("stack"), "{t:?}");
+            let stack_messages = t.name().starts_with("stack") || t == Transport::Zenoh;
+            assert_eq!(p.len() == 2, stack_messages, "{t:?}");
         }
     }
 }

@@ -114,25 +114,32 @@ pub fn services_md() -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| service | payload `type_name` | size | publishers | `max_publishers` | `history_size` | notes |"
+        "| service | payload `type_name` | size | publishers | `max_publishers` | `history_size` | actuating | notes |"
     );
-    let _ = writeln!(s, "| --- | --- | ---: | --- | ---: | ---: | --- |");
+    let _ = writeln!(s, "| --- | --- | ---: | --- | ---: | ---: | --- | --- |");
     for x in services() {
         let _ = writeln!(
             s,
-            "| `{}` | `{}` | {} | {} | {} | {} | {} |",
+            "| `{}` | `{}` | {} | {} | {} | {} | {} | {} |",
             x.name,
             x.payload,
             x.payload_size,
             x.publishers,
             x.qos.max_publishers,
             x.qos.history_size,
+            if x.actuating { "yes" } else { "no" },
             x.notes
         );
     }
     let _ = writeln!(
         s,
-        "\nEvery publish-subscribe service is created with these settings (iceoryx2 \
+        "\n*Actuating*: what arrives on it can move the machine. A bridge to another host \
+         (`xcav-bridge`) imports such a topic only when its configuration names it under \
+         `import_actuating`; the others may be imported under `import`.\n"
+    );
+    let _ = writeln!(
+        s,
+        "Every publish-subscribe service is created with these settings (iceoryx2 \
          `service_builder(name).publish_subscribe::<T>()`); `max_publishers` and `history_size` \
          are per service, as listed above:\n"
     );

@@ -93,6 +93,10 @@ pub struct ServiceSpec {
     pub qos: ServiceQos,
     /// Who publishes.
     pub publishers: &'static str,
+    /// Whether what arrives on it can move the machine (commands, setpoints, weights, run
+    /// control, the operator's enable, the lockstep barrier): a bridge imports such a topic from
+    /// a network only when it is named for that (`import_actuating`), never by default.
+    pub actuating: bool,
     /// What it carries and when.
     pub notes: &'static str,
 }
@@ -110,14 +114,26 @@ impl ServiceSpec {
             payload_size: core::mem::size_of::<T>(),
             qos,
             publishers,
+            actuating: true,
             notes,
         }
+    }
+
+    /// Marks a topic whose messages cannot move the machine (a measurement or a report).
+    fn observed(mut self) -> Self {
+        self.actuating = false;
+        self
     }
 
     /// Its event service.
     pub fn event_service(&self) -> String {
         format!("{}{EVENT_SUFFIX}", self.name)
     }
+}
+
+/// The service named `name`, if the contract has one.
+pub fn service(name: &str) -> Option<ServiceSpec> {
+    services().into_iter().find(|s| s.name == name)
 }
 
 /// Every service of a stack, in the order the contract lists them.
@@ -129,13 +145,15 @@ pub fn services() -> Vec<ServiceSpec> {
             Q::SINGLE,
             "the plant",
             "one per tick, from tick 0",
-        ),
+        )
+        .observed(),
         ServiceSpec::of::<PlantTruth>(
             PLANT_TRUTH,
             Q::SINGLE,
             "a simulated plant",
             "the true state, same tick as the state; evaluation only",
-        ),
+        )
+        .observed(),
         ServiceSpec::of::<Setpoint>(
             SETPOINT,
             Q::SINGLE,
@@ -172,7 +190,8 @@ pub fn services() -> Vec<ServiceSpec> {
             Q::LIFECYCLE,
             "every process",
             "life cycle: STARTING, READY, DONE or FAILED",
-        ),
+        )
+        .observed(),
         ServiceSpec::of::<RunControl>(
             RUN_CONTROL,
             Q::SINGLE,
@@ -206,5 +225,14 @@ mod tests {
         for x in s.iter().filter(|x| x.name.contains("/ctrl/")) {
             assert_eq!(x.qos.max_publishers, 1, "{}", x.name);
         }
+        // Only measurements and reports may be imported without naming them.
+        let observed: Vec<_> = s
+            .iter()
+            .filter(|x| !x.actuating)
+            .map(|x| &x.name[..])
+            .collect();
+        assert_eq!(observed, [PLANT_STATE, PLANT_TRUTH, STATUS]);
+        assert_eq!(service(OPERATOR).map(|x| x.actuating), Some(true));
+        assert!(service("xcav/nothing").is_none());
     }
 }

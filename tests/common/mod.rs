@@ -306,3 +306,57 @@ pub fn text(out: &Output) -> String {
         String::from_utf8_lossy(&out.stderr)
     )
 }
+
+/// A child process killed (SIGKILL) and reaped when dropped, unless stopped first.
+pub struct Spawned {
+    pub child: Option<Child>,
+    pub what: String,
+}
+
+impl Spawned {
+    /// Starts `program` with `args` and extra environment, output captured.
+    pub fn start(program: &std::path::Path, args: &[&str], env: &[(&str, &str)]) -> Self {
+        let child = Command::new(program)
+            .args(args)
+            .current_dir(root())
+            .envs(env.iter().copied())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {}: {e}", program.display()));
+        Self {
+            child: Some(child),
+            what: program.display().to_string(),
+        }
+    }
+
+    /// Sends SIGTERM and waits (up to `timeout`, then SIGKILL) for the output.
+    pub fn stop(mut self, timeout: Duration) -> Output {
+        let mut child = self.child.take().expect("running");
+        unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+        let start = Instant::now();
+        while child.try_wait().ok().flatten().is_none() {
+            if start.elapsed() > timeout {
+                let _ = child.kill();
+                let out = child.wait_with_output().expect("output");
+                panic!(
+                    "{} did not stop within {timeout:?} of SIGTERM\nstderr:\n{}",
+                    self.what,
+                    String::from_utf8_lossy(&out.stderr)
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        child.wait_with_output().expect("output")
+    }
+}
+
+impl Drop for Spawned {
+    fn drop(&mut self) {
+        if let Some(c) = self.child.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}

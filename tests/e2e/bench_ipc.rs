@@ -23,6 +23,8 @@ fn expected_cells() -> Vec<(&'static str, &'static str)> {
     for t in ["uds", "tcp", "pipe"] {
         cells.extend(all.iter().map(|p| (t, *p)));
     }
+    // Bridged: `cargo test --workspace` builds xcav-bridge beside xcav.
+    cells.extend(all[..2].iter().map(|p| ("zenoh", *p)));
     cells
 }
 
@@ -127,6 +129,13 @@ fn bench_ipc_measures_every_cell_and_cleans_up() {
         processes_naming(&format!("--domain={domain}")).is_empty(),
         "a peer of {domain} outlived the benchmark"
     );
-    let left = files_with_prefix(&format!("xcav_{domain}_"));
-    assert!(left.is_empty(), "left behind: {left:?}");
+    // The bridged cells' other three domains too.
+    for d in ["", "y", "z", "w"] {
+        let left = files_with_prefix(&format!("xcav_{domain}{d}_"));
+        assert!(left.is_empty(), "left behind: {left:?}");
+    }
+    assert!(
+        processes_naming(&format!("bench-{}", pid)).is_empty(),
+        "a bridge of the benchmark outlived it"
+    );
 }

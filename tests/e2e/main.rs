@@ -9,6 +9,7 @@ mod common;
 mod anywhere;
 mod bad_data;
 mod bench_ipc;
+mod bridge;
 mod bringup;
 mod conformance;
 mod domains;

@@ -76,9 +76,10 @@ impl Running {
     }
 }
 
-/// The placeholders of a `[[process]]` command, replaced by the xcav executable, the resolved
-/// stack file, the domain and the recording path (CONTRACT.md, "Inputs").
-const PLACEHOLDERS: [&str; 4] = ["{xcav}", "{stack}", "{domain}", "{record}"];
+/// The placeholders of a `[[process]]` command, replaced by the xcav executable, its directory
+/// (where the other binaries of the build are, `xcav-bridge` among them), the resolved stack
+/// file, the domain and the recording path (CONTRACT.md, "Inputs").
+const PLACEHOLDERS: [&str; 5] = ["{xcav}", "{bin}", "{stack}", "{domain}", "{record}"];
 
 pub(super) fn spawn(
     spec: &ProcessSpec,
@@ -92,8 +93,10 @@ pub(super) fn spawn(
         .path
         .clone()
         .unwrap_or_else(|| PathBuf::from("run.mcap"));
+    let bin = me.parent().unwrap_or(Path::new("/"));
     let values = [
         me.display().to_string(),
+        bin.display().to_string(),
         stack_file.display().to_string(),
         domain.name().to_string(),
         record.display().to_string(),

@@ -61,6 +61,12 @@ impl Lifecycle {
         self.report(STATE_READY)
     }
 
+    /// Shows the reports so far to subscribers that joined since (see
+    /// [`Publisher::deliver_history`]); called while the process waits to start.
+    pub fn deliver_history(&self) -> Result<(), RuntimeError> {
+        self.status.deliver_history()
+    }
+
     /// The process finished its work.
     pub fn done(&mut self) -> Result<(), RuntimeError> {
         self.report(STATE_DONE)

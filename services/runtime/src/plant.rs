@@ -322,6 +322,9 @@ impl PlantRunner {
                     break c;
                 }
             }
+            // A supervisor that subscribes later (a launcher on another host, through a
+            // bridge) still sees this plant's READY.
+            self.life.deliver_history()?;
         };
         let mut barrier = Barrier::new(start.participants as usize);
         let mut gate = CommandGate::new(s.stale_ticks);

@@ -5,6 +5,7 @@ use std::time::Duration;
 use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use shm_types::{Message, EVENT_SUFFIX};
 
@@ -304,6 +305,17 @@ impl<T: Message> Publisher<T> {
         let h = msg.header_mut();
         h.seq = self.seq;
         h.t_pub_ns = clock::now_ns();
+        self.send(msg)
+    }
+
+    /// Publishes `msg` as it is, its header's `seq` and stamps those of the publisher it came
+    /// from: how a bridge hands on a message another host published, so that sequence gaps and
+    /// latencies stay the original publisher's.
+    pub fn forward(&mut self, msg: T) -> Result<(), RuntimeError> {
+        self.send(msg)
+    }
+
+    fn send(&mut self, msg: T) -> Result<(), RuntimeError> {
         self.seq = self.seq.wrapping_add(1);
         let io = |op, reason: String| RuntimeError::Io {
             service: self.service.clone(),
@@ -326,13 +338,27 @@ impl<T: Message> Publisher<T> {
         Ok(())
     }
 
+    /// Hands the history (the service's last `history_size` messages) to subscribers that
+    /// joined since the last send. iceoryx2 does that only when the publisher sends or is asked
+    /// to: a process that reported READY and then waits would otherwise never show its READY
+    /// to a tool or a bridge that subscribes later.
+    pub fn deliver_history(&self) -> Result<(), RuntimeError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| RuntimeError::Io {
+                service: self.service.clone(),
+                op: "update connections",
+                reason: format!("{e:?}"),
+            })
+    }
+
     /// Whether each send wakes the subscribers' listeners (default on). Off for messages that
     /// nobody waits for, so they cost no wake-up.
     pub fn set_notify(&mut self, on: bool) {
         self.notify = on;
     }
 
-    /// Number of messages published so far.
+    /// Number of messages published (or forwarded) so far.
     pub fn published(&self) -> u64 {
         self.seq
     }

@@ -1,0 +1,580 @@
+//! `xcav-bridge`: a stack's topics on another host, over Zenoh on loopback TCP; two iceoryx2
+//! domains stand in for the two hosts, each with its bridge.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::common::{self, run_xcav, text, Launcher, Spawned, TempDir};
+use xcav_recorder::Recording;
+
+/// The bridge binary, built beside `xcav` by `cargo test --workspace` / `cargo build --release`.
+fn bridge_exe() -> PathBuf {
+    let p = std::path::Path::new(common::xcav()).with_file_name("xcav-bridge");
+    assert!(
+        p.is_file(),
+        "{} is missing: build it with `cargo build --release -p xcav-bridge` (the workspace's \
+         `cargo test --workspace --release` does)",
+        p.display()
+    );
+    p
+}
+
+/// A loopback port nothing listens on now.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// A bridge file of `configs/bridge/`, with this test's namespace and port.
+fn shipped_bridge_file(dir: &TempDir, name: &str, port: u16) -> PathBuf {
+    let text = std::fs::read_to_string(common::root().join("configs/bridge").join(name))
+        .expect("shipped bridge file");
+    let text = text
+        .replace(
+            "\"excavator-1\"",
+            &format!("\"e2e-{}\"", std::process::id()),
+        )
+        .replace("127.0.0.1:7447", &format!("127.0.0.1:{port}"));
+    let path = dir.path(name);
+    std::fs::write(&path, text).expect("bridge file");
+    path
+}
+
+/// Adds a `[[process]]` running the bridge with `config` to a stack file.
+fn with_bridge(stack: &std::path::Path, config: &std::path::Path) {
+    let mut text = std::fs::read_to_string(stack).expect("stack");
+    text.push_str(&format!(
+        "\n[[process]]\nname = \"bridge\"\ncommand = [\"{{bin}}/xcav-bridge\", {:?}]\nlockstep = false\n",
+        config.display().to_string()
+    ));
+    std::fs::write(stack, text).expect("stack");
+}
+
+#[test]
+fn a_monitor_on_another_host_sees_every_state() {
+    let bridge = bridge_exe();
+    let dir = TempDir::new("bridge-monitor");
+    let (machine, office) = (common::domain("brm_a"), common::domain("brm_b"));
+    let port = free_port();
+    // The office listens; the machine's bridge connects to it when the stack starts.
+    let office_cfg = shipped_bridge_file(&dir, "monitor-office.toml", port);
+    let machine_cfg = shipped_bridge_file(&dir, "monitor-machine.toml", port);
+    let stack = common::leveling_stack(&dir, "realtime", 6.0);
+    with_bridge(&stack, &machine_cfg);
+    let stack_s = stack.to_str().unwrap();
+
+    let office_bridge = Spawned::start(
+        &bridge,
+        &[office_cfg.to_str().unwrap()],
+        &[("XCAV_DOMAIN", &office)],
+    );
+    let office_mcap = dir.path("office.mcap");
+    let office_recorder = Spawned::start(
+        std::path::Path::new(common::xcav()),
+        &["recorder", "--out", office_mcap.to_str().unwrap()],
+        &[("XCAV_DOMAIN", &office), ("XCAV_STACK", stack_s)],
+    );
+    let launcher = Launcher::start(&["run", stack_s, "--domain", &machine, "--quiet"]);
+
+    // The tools see the bridged state in the office's domain while the stack runs (once the
+    // office's bridge has created it, and the machine's stack publishes).
+    let quick = Duration::from_secs(30);
+    common::wait_for("the bridged state in the office", quick, || {
+        let out = run_xcav(&["topics", "--domain", &office, "--json"], quick);
+        String::from_utf8_lossy(&out.stdout).contains("\"xcav/plant/state\"")
+    });
+    let out = run_xcav(
+        &[
+            "echo",
+            "xcav/plant/state",
+            "--domain",
+            &office,
+            "--count",
+            "3",
+        ],
+        quick,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let out = run_xcav(
+        &[
+            "hz",
+            "xcav/plant/state",
+            "--domain",
+            &office,
+            "--duration",
+            "1",
+        ],
+        quick,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let report = String::from_utf8_lossy(&out.stdout).into_owned();
+    let rate: f64 = report
+        .split("average rate ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("no rate in {report}"));
+    assert!((90.0..=110.0).contains(&rate), "bridged state at {rate} Hz");
+
+    let out = launcher.finish(Duration::from_secs(90));
+    assert!(out.status.success(), "{}", text(&out));
+    let rec = office_recorder.stop(Duration::from_secs(10));
+    assert!(rec.status.success(), "{}", text(&rec));
+    let out = office_bridge.stop(Duration::from_secs(10));
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("route summary"), "{}", text(&out));
+
+    let here = Recording::open(&dir.path("run.mcap")).expect("the machine's recording");
+    let there = Recording::open(&office_mcap).expect("the office's recording");
+    assert!(here.states.len() >= 550, "{} states", here.states.len());
+    // Every state, unchanged: sequence, stamps and values the plant's.
+    let ticks = |r: &Recording| -> Vec<u64> { r.states.iter().map(|s| s.header.tick).collect() };
+    let (sent, got) = (ticks(&here), ticks(&there));
+    let missing: Vec<u64> = sent.iter().filter(|t| !got.contains(t)).copied().collect();
+    assert!(
+        missing.is_empty(),
+        "states the office missed: ticks {missing:?} of {}",
+        sent.len()
+    );
+    assert_eq!(there.states, here.states);
+    assert_eq!(there.truths, here.truths);
+    // The machine's processes' life cycles, READY included.
+    assert!(
+        there
+            .statuses
+            .iter()
+            .any(|s| s.role.as_str() == "plant" && s.state == shm_types::STATE_READY),
+        "{:?}",
+        there.statuses
+    );
+}
+
+/// Removes the `[[process]]` named `name` from a stack file.
+fn without_process(stack: &std::path::Path, name: &str) {
+    let text = std::fs::read_to_string(stack).expect("stack");
+    let mut parts = text.split("\n[[process]]\n");
+    let mut out = parts.next().unwrap_or_default().to_string();
+    let mut removed = 0;
+    for p in parts {
+        if p.starts_with(&format!("name = \"{name}\"\n")) {
+            removed += 1;
+        } else {
+            out.push_str("\n[[process]]\n");
+            out.push_str(p);
+        }
+    }
+    assert_eq!(removed, 1, "{name} in {}", stack.display());
+    std::fs::write(stack, out).expect("stack");
+}
+
+/// `xcav report --json` of a recording.
+fn report(mcap: &std::path::Path) -> serde_json::Value {
+    let out = run_xcav(
+        &["report", mcap.to_str().unwrap(), "--json"],
+        Duration::from_secs(60),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    serde_json::from_slice(&out.stdout).expect("report JSON")
+}
+
+#[test]
+fn the_learner_on_another_host_adapts_the_machines_controllers() {
+    const RUN_S: f64 = 15.0;
+    let bridge = bridge_exe();
+    let xcav = std::path::Path::new(common::xcav());
+    // The same run with the learner in the stack, for the comparison.
+    let local_dir = TempDir::new("bridge-learner-local");
+    let local = common::leveling_stack(&local_dir, "realtime", RUN_S);
+    let out = run_xcav(
+        &[
+            "run",
+            local.to_str().unwrap(),
+            "--domain",
+            &common::domain("brl_ref"),
+            "--quiet",
+        ],
+        Duration::from_secs(90),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+
+    let dir = TempDir::new("bridge-learner");
+    let (machine, host) = (common::domain("brl_m"), common::domain("brl_l"));
+    let port = free_port();
+    let host_cfg = shipped_bridge_file(&dir, "learner-host.toml", port);
+    let machine_cfg = shipped_bridge_file(&dir, "learner-machine.toml", port);
+    let stack = common::leveling_stack(&dir, "realtime", RUN_S);
+    without_process(&stack, "learner");
+    with_bridge(&stack, &machine_cfg);
+    let stack_s = stack.to_str().unwrap();
+    let host_env = [("XCAV_DOMAIN", host.as_str()), ("XCAV_STACK", stack_s)];
+    let host_bridge = Spawned::start(&bridge, &[host_cfg.to_str().unwrap()], &host_env);
+    let learner = Spawned::start(xcav, &["learner"], &host_env);
+    let host_mcap = dir.path("host.mcap");
+    let host_recorder = Spawned::start(
+        xcav,
+        &["recorder", "--out", host_mcap.to_str().unwrap()],
+        &host_env,
+    );
+    let out = run_xcav(
+        &["run", stack_s, "--domain", &machine, "--quiet"],
+        Duration::from_secs(90),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    for p in [learner, host_recorder, host_bridge] {
+        let what = p.what.clone();
+        let out = p.stop(Duration::from_secs(10));
+        assert!(out.status.success(), "{what}: {}", text(&out));
+    }
+
+    let here = Recording::open(&dir.path("run.mcap")).expect("the machine's recording");
+    let there = Recording::open(&host_mcap).expect("the learner host's recording");
+    for c in 0..shm_types::N_CYLINDERS {
+        let (got, sent) = (&here.weights[c], &there.weights[c]);
+        assert!(!got.is_empty(), "cylinder {c}: no weights came back");
+        // Every version the learner published while the machine ran, unchanged; at most the
+        // last couple, sent after the machine's recorder stopped, are not in its recording.
+        assert_eq!(got[..], sent[..got.len()], "cylinder {c}");
+        assert!(
+            sent.len() - got.len() <= 2,
+            "cylinder {c}: {} sent, {} came back",
+            sent.len(),
+            got.len()
+        );
+        // And the controller computed its commands with them.
+        let applied = here.commands[c].iter().map(|m| m.weights_version).max();
+        assert!(
+            applied >= got.first().map(|w| w.version),
+            "cylinder {c}: applied {applied:?}"
+        );
+    }
+    // The run's results match the run with a local learner.
+    let (a, b) = (
+        report(&local_dir.path("run.mcap")),
+        report(&dir.path("run.mcap")),
+    );
+    eprintln!(
+        "local learner: {}\nremote learner: {}",
+        a["height_error"], b["height_error"]
+    );
+    for c in shm_types::CYLINDER_NAMES {
+        eprintln!(
+            "{c}: speed tracking local {} remote {}",
+            a["cylinders"][c]["speed_tracking_rmse_percent"],
+            b["cylinders"][c]["speed_tracking_rmse_percent"]
+        );
+    }
+    let f = |v: &serde_json::Value, k: &str| v["height_error"][k].as_f64().expect(k);
+    assert!(
+        (f(&a, "rmse_cm") - f(&b, "rmse_cm")).abs() < 0.3,
+        "height RMSE"
+    );
+    assert!(
+        (f(&a, "max_abs_cm") - f(&b, "max_abs_cm")).abs() < 1.0,
+        "max height error"
+    );
+}
+
+/// Makes the stack's plant process the bridge with `config` (standing in for a remote plant),
+/// keeping the entry's wait and realtime settings for the remote plant, which reads them.
+fn plant_is_bridge(stack: &std::path::Path, config: &std::path::Path) {
+    let text = std::fs::read_to_string(stack).expect("stack");
+    let old = "command = [\"{xcav}\", \"plant-sim\"]";
+    assert!(text.contains(old), "the default plant entry");
+    let text = text.replace(
+        old,
+        &format!(
+            "command = [\"{{bin}}/xcav-bridge\", {:?}]",
+            config.display().to_string()
+        ),
+    );
+    std::fs::write(stack, text).expect("stack");
+}
+
+#[test]
+fn the_plant_on_another_host_runs_the_stack_in_realtime_without_stale_commands() {
+    const RUN_S: f64 = 8.0;
+    let bridge = bridge_exe();
+    let xcav = std::path::Path::new(common::xcav());
+    let dir = TempDir::new("bridge-plant");
+    let (stack_dom, plant_dom) = (common::domain("brp_s"), common::domain("brp_p"));
+    let port = free_port();
+    let host_cfg = shipped_bridge_file(&dir, "plant-host.toml", port);
+    let stack_cfg = shipped_bridge_file(&dir, "plant-stack.toml", port);
+    let stack = common::leveling_stack(&dir, "realtime", RUN_S);
+    plant_is_bridge(&stack, &stack_cfg);
+    let stack_s = stack.to_str().unwrap();
+    // The plant's host: its bridge and the simulator as the machine's plant (its realtime
+    // settings from the stack's `plant` entry).
+    let host_env = [
+        ("XCAV_DOMAIN", plant_dom.as_str()),
+        ("XCAV_STACK", stack_s),
+        ("XCAV_PROCESS", "plant"),
+    ];
+    let host_bridge = Spawned::start(&bridge, &[host_cfg.to_str().unwrap()], &host_env[..2]);
+    let plant = Spawned::start(xcav, &["plant-sim"], &host_env);
+    let out = run_xcav(
+        &["run", stack_s, "--domain", &stack_dom],
+        Duration::from_secs(90),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let summary = text(&out);
+    eprintln!("{summary}");
+    let plant_out = plant.stop(Duration::from_secs(10));
+    assert!(plant_out.status.success(), "plant: {}", text(&plant_out));
+    let out = host_bridge.stop(Duration::from_secs(10));
+    assert!(out.status.success(), "{}", text(&out));
+
+    let rec = Recording::open(&dir.path("run.mcap")).expect("the stack's recording");
+    let expected = (RUN_S * 100.0) as usize;
+    assert!(
+        rec.states.len() + 5 >= expected,
+        "{} of {expected} states crossed",
+        rec.states.len()
+    );
+    let stale: Vec<u64> = rec
+        .states
+        .iter()
+        .filter(|s| s.faults & shm_types::FAULT_STALE_COMMANDS != 0)
+        .map(|s| s.header.tick)
+        .collect();
+    // Known gap (docs/progress.md, issue 20): the first commands cross both bridges late —
+    // ticks 6–8 stale in 3 of 4 runs here, the plant holding its safe state until they came.
+    // After the start, none.
+    assert!(
+        stale.iter().all(|t| *t < 20),
+        "states with stale commands after the start: ticks {stale:?}"
+    );
+    for c in 0..shm_types::N_CYLINDERS {
+        assert!(rec.commands[c].len() + 5 >= expected, "cylinder {c}");
+    }
+    let r = report(&dir.path("run.mcap"));
+    eprintln!("{}", r["height_error"]);
+    assert!(
+        r["late_commands"].as_u64().unwrap() <= 5,
+        "{}",
+        r["late_commands"]
+    );
+}
+
+/// Two network namespaces joined by a veth pair: two hosts on this machine, whose link the
+/// test can cut (`ip link set … down`). Removed (with the pair) when dropped.
+struct TwoHosts {
+    names: [String; 2],
+    /// The stack host's end of the link.
+    link: String,
+}
+
+/// The addresses of the two hosts.
+const HOST_A: &str = "10.231.7.1";
+const HOST_B: &str = "10.231.7.2";
+
+fn ip(args: &[&str]) {
+    let out = std::process::Command::new("ip")
+        .args(args)
+        .output()
+        .expect("run ip (iproute2)");
+    assert!(
+        out.status.success(),
+        "ip {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+impl TwoHosts {
+    fn new() -> Self {
+        let pid = std::process::id();
+        let names = [format!("xcav{pid}a"), format!("xcav{pid}b")];
+        let (va, vb) = (format!("xv{pid}a"), format!("xv{pid}b"));
+        let hosts = Self {
+            names: names.clone(),
+            link: va.clone(),
+        };
+        for n in &names {
+            ip(&["netns", "add", n]);
+        }
+        ip(&[
+            "link", "add", &va, "netns", &names[0], "type", "veth", "peer", "name", &vb, "netns",
+            &names[1],
+        ]);
+        for (n, v, addr) in [(&names[0], &va, HOST_A), (&names[1], &vb, HOST_B)] {
+            ip(&["-n", n, "addr", "add", &format!("{addr}/30"), "dev", v]);
+            ip(&["-n", n, "link", "set", v, "up"]);
+            ip(&["-n", n, "link", "set", "lo", "up"]);
+        }
+        hosts
+    }
+
+    /// Cuts (or restores) the link between the hosts.
+    fn link(&self, up: bool) {
+        ip(&[
+            "-n",
+            &self.names[0],
+            "link",
+            "set",
+            &self.link,
+            if up { "up" } else { "down" },
+        ]);
+    }
+}
+
+impl Drop for TwoHosts {
+    fn drop(&mut self) {
+        for n in &self.names {
+            let _ = std::process::Command::new("ip")
+                .args(["netns", "del", n])
+                .output();
+        }
+    }
+}
+
+#[test]
+fn a_dropped_link_makes_the_remote_plant_safe_and_the_bridges_reconnect() {
+    const RUN_S: f64 = 14.0;
+    let bridge = bridge_exe();
+    let xcav = common::xcav();
+    let hosts = TwoHosts::new();
+    let dir = TempDir::new("bridge-link");
+    let (stack_dom, plant_dom) = (common::domain("brk_s"), common::domain("brk_p"));
+    // A short lease, through Zenoh's own configuration file: a dead link is noticed in a
+    // second instead of ten.
+    std::fs::write(
+        dir.path("lease.json5"),
+        "{ transport: { link: { tx: { lease: 1000, keep_alive: 4 } } } }\n",
+    )
+    .unwrap();
+    let host_cfg = shipped_bridge_file(&dir, "plant-host.toml", 7447);
+    let stack_cfg = shipped_bridge_file(&dir, "plant-stack.toml", 7447);
+    for cfg in [&host_cfg, &stack_cfg] {
+        // The plant's host listens on its address, the stack connects to it.
+        let text = std::fs::read_to_string(cfg)
+            .unwrap()
+            .replace("[zenoh]\n", "[zenoh]\nconfig = \"lease.json5\"\n")
+            .replace("127.0.0.1:7447", &format!("{HOST_B}:7447"));
+        std::fs::write(cfg, text).unwrap();
+    }
+    let stack = common::leveling_stack(&dir, "realtime", RUN_S);
+    plant_is_bridge(&stack, &stack_cfg);
+    // The stack waits out the cut instead of calling the silent plant hung.
+    let patched = std::fs::read_to_string(&stack)
+        .unwrap()
+        .replace("[run]\n", "[run]\nhang_timeout_s = 30.0\n");
+    std::fs::write(&stack, patched).unwrap();
+    let stack_s = stack.to_str().unwrap();
+
+    let in_ns = |ns: &str, program: &str, args: &[&str]| -> Vec<String> {
+        ["netns", "exec", ns, program]
+            .iter()
+            .map(|s| s.to_string())
+            .chain(args.iter().map(|s| s.to_string()))
+            .collect()
+    };
+    let ipbin = std::path::Path::new("/usr/sbin/ip");
+    let host_env = [
+        ("XCAV_DOMAIN", plant_dom.as_str()),
+        ("XCAV_STACK", stack_s),
+        ("XCAV_PROCESS", "plant"),
+    ];
+    fn strs(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
+    let a = in_ns(
+        &hosts.names[1],
+        bridge.to_str().unwrap(),
+        &[host_cfg.to_str().unwrap()],
+    );
+    let host_bridge = Spawned::start(ipbin, &strs(&a), &host_env[..2]);
+    let a = in_ns(&hosts.names[1], xcav, &["plant-sim"]);
+    let plant = Spawned::start(ipbin, &strs(&a), &host_env);
+    let host_mcap = dir.path("plant-host.mcap");
+    let a = in_ns(
+        &hosts.names[1],
+        xcav,
+        &["recorder", "--out", host_mcap.to_str().unwrap()],
+    );
+    let host_recorder = Spawned::start(ipbin, &strs(&a), &host_env[..2]);
+    let a = in_ns(
+        &hosts.names[0],
+        xcav,
+        &["run", stack_s, "--domain", &stack_dom],
+    );
+    let launcher = Spawned::start(ipbin, &strs(&a), &[]);
+
+    // Cut the link while the plant runs, for longer than the lease, then restore it.
+    common::wait_for("the remote plant to run", Duration::from_secs(30), || {
+        let out = run_xcav(
+            &[
+                "echo",
+                "xcav/plant/state",
+                "--domain",
+                &plant_dom,
+                "--count",
+                "1",
+            ],
+            Duration::from_secs(30),
+        );
+        String::from_utf8_lossy(&out.stdout).contains("\"tick\"")
+    });
+    std::thread::sleep(Duration::from_secs(3));
+    hosts.link(false);
+    std::thread::sleep(Duration::from_secs(3));
+    hosts.link(true);
+
+    let mut launcher = launcher;
+    let child = launcher.child.as_mut().unwrap();
+    let start = std::time::Instant::now();
+    while child.try_wait().ok().flatten().is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the stack did not finish"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = launcher.child.take().unwrap().wait_with_output().unwrap();
+    let stack_log = text(&out);
+    assert!(out.status.success(), "{stack_log}");
+    let plant_out = plant.stop(Duration::from_secs(10));
+    assert!(plant_out.status.success(), "plant: {}", text(&plant_out));
+    let rec_out = host_recorder.stop(Duration::from_secs(10));
+    assert!(rec_out.status.success(), "{}", text(&rec_out));
+    let bridge_log = text(&host_bridge.stop(Duration::from_secs(10)));
+
+    // The bridges saw the other leave and come back.
+    for (who, log) in [("stack", &stack_log), ("plant host", &bridge_log)] {
+        assert!(log.contains("a bridge left"), "{who}: {log}");
+        assert!(log.matches("a bridge joined").count() >= 2, "{who}: {log}");
+    }
+    // The plant never stalled, held its safe state while no commands came, and was commanded
+    // again after the link came back.
+    let rec = Recording::open(&host_mcap).expect("the plant host's recording");
+    let ticks: Vec<u64> = rec.states.iter().map(|s| s.header.tick).collect();
+    assert!(
+        ticks.windows(2).all(|w| w[1] == w[0] + 1),
+        "the plant's ticks have gaps"
+    );
+    let stale: Vec<u64> = rec
+        .states
+        .iter()
+        .filter(|s| s.faults & shm_types::FAULT_STALE_COMMANDS != 0)
+        .map(|s| s.header.tick)
+        .collect();
+    eprintln!(
+        "stale ticks: {} from {:?} to {:?}",
+        stale.len(),
+        stale.first(),
+        stale.last()
+    );
+    assert!(
+        stale.len() >= 200,
+        "{} ticks in the safe state over a 3 s cut",
+        stale.len()
+    );
+    let last_stale = *stale.last().unwrap();
+    let last = *ticks.last().unwrap();
+    assert!(
+        last > last_stale + 100,
+        "commanded again after the cut: last stale {last_stale}, last {last}"
+    );
+}
