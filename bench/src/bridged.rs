@@ -17,7 +17,7 @@ use shm_types::Message;
 use xcav_runtime::{clock, Domain, Runtime, ServiceQos, Shutdown};
 
 use crate::frame::{Payload, SEQ_STOP};
-use crate::measure::{ping_pong, Echo, Recorded};
+use crate::measure::Recorded;
 use crate::{signal_ready, BenchError, Ctx, PeerArgs, Transport};
 
 /// Subscriber buffer of both directions (one message in flight).
@@ -180,45 +180,15 @@ pub fn drive<T: Message>(ctx: &Ctx, p: Payload, n: usize) -> Result<Recorded, Be
     // Echoes of the last handshakes still on their way.
     std::thread::sleep(Duration::from_millis(200));
     while rx.try_recv()?.is_some() {}
-    let timeout = ctx.timeout();
-    let rec = ping_pong(
-        t.name(),
+    let rec = crate::stack::exchange(
+        ctx,
+        t,
+        &format!("zenoh {}", p.label()),
         n,
-        ctx.args.warmup,
-        ctx.pace(t),
-        ctx.shutdown,
-        |seq| {
-            let h = msg.header_mut();
-            h.tick = seq;
-            h.t_origin_ns = clock::now_ns();
-            tx.publish(msg)?;
-            let echo = rx.recv_timeout(timeout)?;
-            let t_back_ns = clock::now_ns();
-            let echo = echo.ok_or_else(|| {
-                if ctx.shutdown.requested() {
-                    BenchError::Interrupted
-                } else {
-                    BenchError::Timeout {
-                        what: format!("zenoh {}: echo of ping {seq}", p.label()),
-                        after: timeout,
-                    }
-                }
-            })?;
-            let h = echo.header();
-            Ok(Echo {
-                stamps: crate::frame::Stamps {
-                    seq: h.tick,
-                    t_send_ns: h.t_origin_ns,
-                    t_recv_b_ns: h.t_recv_ns,
-                },
-                t_back_ns,
-            })
-        },
-    )
-    .map_err(|e| peer.explain(e))?;
-    msg.header_mut().tick = SEQ_STOP;
-    tx.publish(msg)?;
-    peer.finish()?;
+        &mut tx,
+        &mut rx,
+        peer,
+    )?;
     drop(bridges);
     drop((tx, rx, rx_rt));
     for domain in &d[1..] {

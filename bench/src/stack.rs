@@ -7,10 +7,11 @@
 //! B keeps both in its echo and sets `t_recv_ns` on receipt.
 
 use shm_types::Message;
-use xcav_runtime::{clock, Domain, Runtime, ServiceQos, Shutdown, Subscriber, Waiter};
+use xcav_runtime::{clock, Domain, Publisher, Runtime, ServiceQos, Shutdown, Subscriber, Waiter};
 
 use crate::frame::{Payload, Stamps, SEQ_STOP};
 use crate::measure::{ping_pong, spin_until, Echo, Recorded};
+use crate::peer::Peer;
 use crate::{signal_ready, BenchError, Ctx, PeerArgs, Transport};
 
 /// Subscriber buffer of both directions (one message in flight).
@@ -49,6 +50,21 @@ pub fn drive<T: Message>(
         .rt
         .subscriber::<T>(&format!("{stem}/pong"), ServiceQos::SINGLE, BUFFER)?;
     let peer = ctx.spawn_shm_peer(t, p, &stem, n)?;
+    exchange(ctx, t, &stem, n, &mut tx, &mut rx, peer)
+}
+
+/// Side A's pings and echoes over the stack's ports `tx` / `rx` with `peer` running, then the
+/// stop: polling for the echo with `stack-poll`, sleeping on the listener otherwise. Every
+/// stack-port transport shares it (`zenoh` too, once its bridges are connected).
+pub(crate) fn exchange<T: Message>(
+    ctx: &Ctx,
+    t: Transport,
+    what: &str,
+    n: usize,
+    tx: &mut Publisher<T>,
+    rx: &mut Subscriber<T>,
+    peer: Peer,
+) -> Result<Recorded, BenchError> {
     let timeout = ctx.timeout();
     // Built once, like a service's message; `publish` takes it by value (a copy).
     let mut msg = T::default();
@@ -65,7 +81,7 @@ pub fn drive<T: Message>(
             tx.publish(msg)?;
             let echo = if t == Transport::StackPoll {
                 let until = clock::now_ns().saturating_add(timeout.as_nanos() as u64);
-                spin(&mut rx, until, ctx.shutdown)?
+                spin(rx, until, ctx.shutdown)?
             } else {
                 rx.recv_timeout(timeout)?
             };
@@ -75,7 +91,7 @@ pub fn drive<T: Message>(
                     BenchError::Interrupted
                 } else {
                     BenchError::Timeout {
-                        what: format!("{stem}: echo of ping {seq}"),
+                        what: format!("{what}: echo of ping {seq}"),
                         after: timeout,
                     }
                 }

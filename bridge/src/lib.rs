@@ -131,7 +131,9 @@ struct Spawn<'a> {
     shutdown: Shutdown,
     session: zenoh::Session,
     stats: Arc<RouteStats>,
-    ready: mpsc::Sender<Result<(), BridgeError>>,
+    /// `true` once the route is up, `false` when it ended with an error (its error comes with
+    /// the thread's join).
+    ready: mpsc::Sender<bool>,
 }
 
 impl ForMessage for Spawn<'_> {
@@ -158,7 +160,7 @@ impl ForMessage for Spawn<'_> {
             let result = (|| {
                 let rt = Runtime::with_shutdown(&domain, &role, shutdown)?;
                 let up = move || {
-                    let _ = signal.send(Ok(()));
+                    let _ = signal.send(true);
                 };
                 match direction {
                     Direction::Export => export::Export {
@@ -179,13 +181,8 @@ impl ForMessage for Spawn<'_> {
                     .run::<T>(&rt, &session, up),
                 }
             })();
-            if let Err(e) = &result {
-                // Before it was up this is the start's answer; after, the main thread sees the
-                // thread finished and collects the error on join.
-                let _ = ready.send(Err(BridgeError::Zenoh {
-                    what: "a route stopped",
-                    reason: e.to_string(),
-                }));
+            if result.is_err() {
+                let _ = ready.send(false);
             }
             result
         })
@@ -267,19 +264,20 @@ fn run_routes(
         stats.push(s);
     }
     drop(tx);
-    // Every route up, or the first failure.
+    // Every route up, or the first that failed (its error comes with the join below).
     let mut up = 0;
     let mut failure = None;
-    while up < threads.len() && failure.is_none() {
+    let mut start_failed = false;
+    while up < threads.len() && !start_failed {
         match rx.recv_timeout(POLL) {
-            Ok(Ok(())) => up += 1,
-            Ok(Err(e)) => failure = Some(e),
+            Ok(true) => up += 1,
+            Ok(false) => start_failed = true,
             Err(mpsc::RecvTimeoutError::Timeout) if shutdown.requested() => break,
             Err(mpsc::RecvTimeoutError::Timeout) => {}
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
         }
     }
-    if failure.is_none() && up == threads.len() {
+    if !start_failed && up == threads.len() {
         if plant_watch.is_some() {
             tracing::info!(
                 routes = threads.len(),

@@ -360,3 +360,19 @@ impl Drop for Spawned {
         }
     }
 }
+
+/// The average publish rate `xcav hz` measures on `topic` in `domain` over one second [Hz].
+pub fn hz_rate(topic: &str, domain: &str) -> f64 {
+    let out = run_xcav(
+        &["hz", topic, "--domain", domain, "--duration", "1"],
+        Duration::from_secs(30),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let report = String::from_utf8_lossy(&out.stdout).into_owned();
+    report
+        .split("average rate ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("no rate in {report}"))
+}

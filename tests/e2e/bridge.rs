@@ -97,25 +97,7 @@ fn a_monitor_on_another_host_sees_every_state() {
         quick,
     );
     assert!(out.status.success(), "{}", text(&out));
-    let out = run_xcav(
-        &[
-            "hz",
-            "xcav/plant/state",
-            "--domain",
-            &office,
-            "--duration",
-            "1",
-        ],
-        quick,
-    );
-    assert!(out.status.success(), "{}", text(&out));
-    let report = String::from_utf8_lossy(&out.stdout).into_owned();
-    let rate: f64 = report
-        .split("average rate ")
-        .nth(1)
-        .and_then(|r| r.split(' ').next())
-        .and_then(|r| r.parse().ok())
-        .unwrap_or_else(|| panic!("no rate in {report}"));
+    let rate = common::hz_rate("xcav/plant/state", &office);
     assert!((90.0..=110.0).contains(&rate), "bridged state at {rate} Hz");
 
     let out = launcher.finish(Duration::from_secs(90));
@@ -276,6 +258,15 @@ fn the_learner_on_another_host_adapts_the_machines_controllers() {
     );
 }
 
+/// The ticks whose state reports stale commands (the plant holding its safe state).
+fn stale_ticks(rec: &Recording) -> Vec<u64> {
+    rec.states
+        .iter()
+        .filter(|s| s.faults & shm_types::FAULT_STALE_COMMANDS != 0)
+        .map(|s| s.header.tick)
+        .collect()
+}
+
 /// Makes the stack's plant process the bridge with `config` (standing in for a remote plant),
 /// keeping the entry's wait and realtime settings for the remote plant, which reads them.
 fn plant_is_bridge(stack: &std::path::Path, config: &std::path::Path) {
@@ -333,12 +324,7 @@ fn the_plant_on_another_host_runs_the_stack_in_realtime_without_stale_commands()
         "{} of {expected} states crossed",
         rec.states.len()
     );
-    let stale: Vec<u64> = rec
-        .states
-        .iter()
-        .filter(|s| s.faults & shm_types::FAULT_STALE_COMMANDS != 0)
-        .map(|s| s.header.tick)
-        .collect();
+    let stale = stale_ticks(&rec);
     // Known gap (docs/progress.md, issue 20): the first commands cross both bridges late —
     // ticks 6–8 stale in 3 of 4 runs here, the plant holding its safe state until they came.
     // After the start, none.
@@ -556,12 +542,7 @@ fn a_dropped_link_makes_the_remote_plant_safe_and_the_bridges_reconnect() {
         ticks.windows(2).all(|w| w[1] == w[0] + 1),
         "the plant's ticks have gaps"
     );
-    let stale: Vec<u64> = rec
-        .states
-        .iter()
-        .filter(|s| s.faults & shm_types::FAULT_STALE_COMMANDS != 0)
-        .map(|s| s.header.tick)
-        .collect();
+    let stale = stale_ticks(&rec);
     eprintln!(
         "stale ticks: {} from {:?} to {:?}",
         stale.len(),

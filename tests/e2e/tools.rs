@@ -70,21 +70,10 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
         "{states:?}"
     );
 
-    let out = run_xcav(
-        &["hz", PLANT_STATE, "--domain", &domain, "--duration", "1"],
-        quick,
-    );
-    assert!(out.status.success(), "{}", text(&out));
-    let report = String::from_utf8_lossy(&out.stdout).into_owned();
-    let rate: f64 = report
-        .split("average rate ")
-        .nth(1)
-        .and_then(|r| r.split(' ').next())
-        .and_then(|r| r.parse().ok())
-        .unwrap_or_else(|| panic!("no rate in {report}"));
+    let rate = common::hz_rate(PLANT_STATE, &domain);
     // The plant ticks on absolute 10 ms deadlines; the average over a second stays near 100 Hz
     // even when a period runs late.
-    assert!((80.0..120.0).contains(&rate), "{report}");
+    assert!((80.0..120.0).contains(&rate), "{rate} Hz");
 
     let out = launcher.finish(Duration::from_secs(60));
     assert!(out.status.success(), "the stack failed:\n{}", text(&out));
