@@ -74,29 +74,3 @@ pub(crate) unsafe fn text<'a>(ptr: *const c_char, what: &str) -> Result<&'a str,
 pub extern "C" fn xcav_last_error() -> *const c_char {
     LAST_ERROR.with(|e| e.borrow().as_ptr())
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_failure_sets_the_message_and_returns_its_code() {
-        let code = status(Err(Failure::argument("topic `x` is unknown")));
-        assert_eq!(code, XCAV_ERR_ARGUMENT);
-        let msg = unsafe { CStr::from_ptr(xcav_last_error()) };
-        assert_eq!(msg.to_str().unwrap(), "topic `x` is unknown");
-        // Success leaves the last message alone.
-        assert_eq!(status(Ok(XCAV_OK)), XCAV_OK);
-        let msg = unsafe { CStr::from_ptr(xcav_last_error()) };
-        assert_eq!(msg.to_str().unwrap(), "topic `x` is unknown");
-    }
-
-    #[test]
-    fn null_and_non_utf8_text_name_the_argument() {
-        let e = unsafe { text(std::ptr::null(), "domain") }.err().unwrap();
-        assert_eq!(e.message, "domain is a null pointer");
-        let bad = [0xffu8, 0xfe, 0];
-        let e = unsafe { text(bad.as_ptr().cast(), "topic") }.err().unwrap();
-        assert!(e.message.starts_with("topic is not UTF-8"), "{}", e.message);
-    }
-}

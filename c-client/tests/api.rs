@@ -120,11 +120,21 @@ fn misuse_gets_a_status_and_a_message_naming_it() {
             (rc, last_error().as_str()),
             (XCAV_ERR_ARGUMENT, "node is a null pointer")
         );
+        let not_utf8 = [0xffu8, 0xfe, 0];
+        let rc = xcav_subscriber_create(n.node, not_utf8.as_ptr().cast(), &mut sub);
+        assert_eq!(rc, XCAV_ERR_ARGUMENT);
+        assert!(
+            last_error().starts_with("topic is not UTF-8"),
+            "{}",
+            last_error()
+        );
 
         assert_eq!(
             xcav_subscriber_create(n.node, c(PLANT_STATE).as_ptr(), &mut sub),
             XCAV_OK
         );
+        // Success leaves the last message alone.
+        assert!(last_error().starts_with("topic is not UTF-8"));
         let mut small = [0u8; 100];
         let rc = xcav_subscriber_receive(sub, small.as_mut_ptr().cast::<c_void>(), small.len());
         assert_eq!(rc, XCAV_ERR_ARGUMENT);
@@ -176,4 +186,19 @@ fn a_bad_domain_name_is_refused_by_name() {
     assert_eq!(rc, XCAV_ERR_IPC);
     assert!(last_error().contains("no/slashes"), "{}", last_error());
     assert!(node.is_null());
+}
+
+/// Publishing reads a message from the caller's bytes, which is sound only because every bit
+/// pattern is a valid message: all fields are integers, floats or arrays of them. A new kind of
+/// field (a `bool`, an enum) fails to compile here.
+#[test]
+fn every_field_accepts_any_bytes() {
+    use shm_types::describe::Scalar;
+    for layout in shm_types::generate::layouts() {
+        for f in layout.fields {
+            match f.ty.scalar {
+                Scalar::U8 | Scalar::U32 | Scalar::U64 | Scalar::F64 | Scalar::Header => {}
+            }
+        }
+    }
 }

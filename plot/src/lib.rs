@@ -1,6 +1,6 @@
 //! Line, dashed-line and scatter charts to PNG, in pure Rust: `plotters` drawing into memory with
 //! an embedded DejaVu Sans font (no font-kit, no fontconfig, no system libraries), encoded by the
-//! `image` crate and written atomically.
+//! `png` crate and written atomically.
 //!
 //! ```no_run
 //! use xcav_plot::{render_png, Chart, Series, Style};
@@ -52,7 +52,6 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use image::ImageEncoder;
 use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::element::DashedPathElement;
@@ -289,8 +288,12 @@ fn encode(charts: &[Chart], path: &Path, width: u32, height: u32) -> Result<Vec<
     drawn.map_err(|reason| PlotError::Render { path: p(), reason })?;
 
     let mut png = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut png)
-        .write_image(&rgb, width, height, image::ExtendedColorType::Rgb8)
+    let mut encoder = png::Encoder::new(&mut png, width, height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder
+        .write_header()
+        .and_then(|mut w| w.write_image_data(&rgb))
         .map_err(|e| PlotError::Render {
             path: p(),
             reason: format!("PNG encoding: {e}"),
@@ -755,10 +758,10 @@ mod tests {
             render_png(&chart(x_log, y_log), &path, 640, 400).unwrap();
             let bytes = std::fs::read(&path).unwrap();
             assert_eq!(bytes[..8], PNG_SIGNATURE);
-            let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).unwrap();
-            assert_eq!((img.width(), img.height()), (640, 400));
+            let img = Rgb::decode(&bytes);
+            assert_eq!(img.dimensions(), (640, 400));
             // Something besides the white background was drawn.
-            assert!(img.to_rgb8().pixels().any(|p| p.0 != [255, 255, 255]));
+            assert!(img.data.chunks(3).any(|p| p != [255, 255, 255]));
         }
         // No `.part` file stays behind.
         let names: Vec<_> = std::fs::read_dir(dir.path())
@@ -826,23 +829,52 @@ mod tests {
         }
     }
 
+    /// A decoded 8-bit RGB image.
+    struct Rgb {
+        width: u32,
+        height: u32,
+        data: Vec<u8>,
+    }
+
+    impl Rgb {
+        fn decode(bytes: &[u8]) -> Self {
+            let mut reader = png::Decoder::new(std::io::Cursor::new(bytes))
+                .read_info()
+                .unwrap();
+            let mut data = vec![0; reader.output_buffer_size().unwrap()];
+            let info = reader.next_frame(&mut data).unwrap();
+            assert_eq!(
+                (info.color_type, info.bit_depth),
+                (png::ColorType::Rgb, png::BitDepth::Eight)
+            );
+            data.truncate(info.buffer_size());
+            Self {
+                width: info.width,
+                height: info.height,
+                data,
+            }
+        }
+
+        fn dimensions(&self) -> (u32, u32) {
+            (self.width, self.height)
+        }
+
+        fn get_pixel(&self, x: u32, y: u32) -> [u8; 3] {
+            let i = 3 * (y as usize * self.width as usize + x as usize);
+            [self.data[i], self.data[i + 1], self.data[i + 2]]
+        }
+    }
+
     /// The decoded image at `path`.
-    fn decode(path: &Path) -> image::RgbImage {
+    fn decode(path: &Path) -> Rgb {
         let bytes = std::fs::read(path).unwrap();
         assert_eq!(bytes[..8], PNG_SIGNATURE);
-        image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
-            .unwrap()
-            .to_rgb8()
+        Rgb::decode(&bytes)
     }
 
     /// Pixels with x in `xs` and y in `ys` that show colour `c`: `c` itself, or `c` blended over
     /// the white background with at least half coverage (1 px lines are antialiased).
-    fn count(
-        img: &image::RgbImage,
-        xs: std::ops::Range<u32>,
-        ys: std::ops::Range<u32>,
-        c: RGBColor,
-    ) -> usize {
+    fn count(img: &Rgb, xs: std::ops::Range<u32>, ys: std::ops::Range<u32>, c: RGBColor) -> usize {
         let c = [c.0, c.1, c.2].map(f64::from);
         let shows_c = |p: [u8; 3]| {
             // Coverage from the channel where `c` is darkest, then the others must agree.
@@ -852,7 +884,7 @@ mod tests {
                 && (0..3).all(|i| (f64::from(p[i]) - (255.0 - a * (255.0 - c[i]))).abs() <= 12.0)
         };
         ys.flat_map(|y| xs.clone().map(move |x| (x, y)))
-            .filter(|&(x, y)| shows_c(img.get_pixel(x, y).0))
+            .filter(|&(x, y)| shows_c(img.get_pixel(x, y)))
             .count()
     }
 
@@ -974,7 +1006,7 @@ mod tests {
                 let title = k * third..k * third + 30;
                 let ink = (title.clone())
                     .flat_map(|y| (0..width).map(move |x| (x, y)))
-                    .filter(|&(x, y)| img.get_pixel(x, y).0[0] < 128)
+                    .filter(|&(x, y)| img.get_pixel(x, y)[0] < 128)
                     .count();
                 assert!(ink > 50, "panel {k} has no title");
             }
