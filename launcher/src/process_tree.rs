@@ -185,6 +185,12 @@ pub struct WardenArgs {
     pub domain: String,
 }
 
+/// The launcher's directory for a run in `domain` (the resolved stack file its processes read);
+/// removed by the launcher when the run ends and by the warden when the launcher died.
+pub fn run_dir(domain: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("xcav-{domain}"))
+}
+
 /// The warden: reads group leaders from stdin until it is dismissed; on end of input without a
 /// dismissal (the launcher died), stops every group and cleans up the domain.
 pub fn run_warden(a: WardenArgs) -> Result<()> {
@@ -205,6 +211,7 @@ pub fn run_warden(a: WardenArgs) -> Result<()> {
         leaders.len()
     );
     stop_groups(&leaders, STOP_GRACE);
+    let _ = std::fs::remove_dir_all(run_dir(&a.domain));
     let domain = xcav_runtime::Domain::new(&a.domain)?;
     let _ = domain.remove_stale_resources();
     let files = domain.remove_leftover_files();

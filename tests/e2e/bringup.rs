@@ -298,6 +298,7 @@ fn a_machine_is_brought_up_through_the_hardware_interface_and_levels_within_2_cm
     );
     // docs/hardware.md quotes these numbers: they hold (to the rounding of a few runs).
     let guide = std::fs::read_to_string(root().join("docs/hardware.md")).expect("the guide");
+    let mut differ = Vec::new();
     for (row, s, height) in [
         ("| golden sample (shipped) | no | yes |", golden, true),
         ("| brought up | no | yes |", fixed, true),
@@ -320,20 +321,22 @@ fn a_machine_is_brought_up_through_the_hardware_interface_and_levels_within_2_cm
             .split('/')
             .map(|x| x.trim().parse().expect("a number"))
             .collect();
-        for c in 0..3 {
-            assert!(
-                (quoted[c] - s.tracking[c]).abs() <= 0.3,
-                "docs/hardware.md `{row}` says {quoted:?}, measured {s:?}"
-            );
+        eprintln!("`{row}` measured {s:?}");
+        if (0..3).any(|c| (quoted[c] - s.tracking[c]).abs() > 0.3) {
+            differ.push(format!("`{row}` says {quoted:?}, measured {s:?}"));
         }
         if height {
             let h: f64 = cells[1].split_whitespace().next().unwrap().parse().unwrap();
-            assert!(
-                (h - s.height_max_cm).abs() <= 0.3,
-                "docs/hardware.md `{row}` says {h} cm, measured {s:?}"
-            );
+            if (h - s.height_max_cm).abs() > 0.3 {
+                differ.push(format!("`{row}` says {h} cm, measured {s:?}"));
+            }
         }
     }
+    assert!(
+        differ.is_empty(),
+        "docs/hardware.md:\n{}",
+        differ.join("\n")
+    );
     eprintln!("bring-up: {:.1} s", t0.elapsed().as_secs_f64());
 }
 

@@ -522,6 +522,9 @@ fn expect_refused(tag: &str, edit: impl Fn(&str) -> String, must_name: &[&str]) 
         assert!(log.contains(n), "{tag}: the error names `{n}`:\n{log}");
     }
     assert_no_processes_left(&d);
+    // Nor the run's directory (the resolved stack file).
+    let run_dir = std::env::temp_dir().join(format!("xcav-{d}"));
+    assert!(!run_dir.exists(), "{tag}: {} left", run_dir.display());
 }
 
 #[test]
@@ -568,6 +571,11 @@ fn children_never_outlive_a_sigkilled_launcher() {
     );
     assert!(!out.status.success());
     assert_no_processes_left(&d);
+    // The warden removed the run's directory too.
+    let run_dir = std::env::temp_dir().join(format!("xcav-{d}"));
+    common::wait_for("the run's directory to go", Duration::from_secs(10), || {
+        !run_dir.exists()
+    });
 }
 
 #[test]

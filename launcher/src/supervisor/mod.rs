@@ -79,9 +79,8 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
             domain.name()
         );
     }
-    let run_dir = std::env::temp_dir().join(format!("xcav-{domain_name}"));
-    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
-    let stack_file = run_dir.join("stack.toml");
+    let run_dir = RunDir::create(process_tree::run_dir(&domain_name))?;
+    let stack_file = run_dir.0.join("stack.toml");
     std::fs::write(&stack_file, stack.to_toml()?)
         .with_context(|| format!("writing {}", stack_file.display()))?;
     preflight(&stack, Path::new(source))?;
@@ -155,7 +154,7 @@ pub(crate) fn launch(stack: Stack, source: &str, o: &LaunchOptions) -> Result<Ex
     drop(rt);
     domain.remove_management_segment();
     let table = ProcessTable::of(&procs);
-    let _ = std::fs::remove_dir_all(&run_dir);
+    drop(run_dir);
     if let Some(rec) = &stack.record.path {
         recover_after_run(rec);
     }
@@ -225,5 +224,22 @@ fn recover_after_run(rec: &Path) {
     match xcav_recorder::recover(rec) {
         Ok(r) => eprintln!("xcav: the recorder did not finish {}: {r}", part.display()),
         Err(e) => eprintln!("xcav: cannot recover {}: {e}", part.display()),
+    }
+}
+
+/// The run's own directory (the resolved stack file the processes read), removed when the run
+/// ends — also when it fails to start, which once left an empty directory per failed start.
+struct RunDir(std::path::PathBuf);
+
+impl RunDir {
+    fn create(path: std::path::PathBuf) -> Result<Self> {
+        std::fs::create_dir_all(&path).with_context(|| format!("creating {}", path.display()))?;
+        Ok(Self(path))
+    }
+}
+
+impl Drop for RunDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
     }
 }

@@ -4,13 +4,14 @@
 //! Training and the learner leave out every sample with |v| < `min_speed` (standing still, as
 //! inside the dead band, the command is ambiguous), so the network has no data there and its
 //! edge leaves extrapolate: measured, the adapted boom commanded −5 % at +1.5 mm/s where the
-//! plant needs +17 %. Inside the gap this module does not evaluate the network at v; it
-//! evaluates it at the gap's edges ±g and ±2g of the same side and
+//! plant needs +17 %. Near the gap the network is not evaluated at v either: over the bridged
+//! stretch |v| < w = `BRIDGE_WIDTH`·g (the gap and the sparse samples just beyond it) this module
+//! evaluates the network at ±w and ±2w of the same side and
 //!
-//! - estimates the dead-band edge u₀ of that side as the network's secant through g and 2g
-//!   extrapolated to v = 0, limited to [0, u(g)] in the side's sign (a concave inverse, as a
+//! - estimates the dead-band edge u₀ of that side as the network's secant through w and 2w
+//!   extrapolated to v = 0, limited to [0, u(w)] in the side's sign (a concave inverse, as a
 //!   progressive valve has, makes the secant overshoot the true edge, so u₀ errs toward moving);
-//! - bridges linearly from u₀ at v = 0± to the network at ±g;
+//! - bridges linearly from u₀ at v = 0± to the network at ±w;
 //! - and goes to zero linearly over |v| < `g / 4`, so a reference that crosses zero does not
 //!   switch between ±u₀ in one tick.
 //!
@@ -21,6 +22,14 @@ use shm_types::MAX_FEATURES;
 
 /// Fraction of the gap over which the command fades to zero at v = 0.
 pub const ZERO_BAND_FRACTION: f64 = 0.25;
+
+/// Half-width of the bridged stretch, in gap half-widths. At the gap's edge the network rests on
+/// the fewest samples and often on a local model's boundary: on xcav12's adapted arm it read
+/// 4.7 % at +g and 33.6 % at +1.2g, so the secant through g and 2g put the edge at 0. Read at
+/// 2g and 4g it is where the data are dense. Measured (four tuning machines, seed 7, bridged
+/// to g → 2g): max height error 1.60 / 1.75 / 1.61 / 1.61 → 1.60 / 1.10 / 1.49 / 1.29 cm,
+/// boom feed-forward tracking 6.0 / 7.4 / 6.1 / 8.0 → 4.9 / 6.3 / 4.9 / 7.1 % (docs/decisions.md).
+pub const BRIDGE_WIDTH: f64 = 2.0;
 
 /// Where `speed` sits in the feature vector, and the gap's half-width.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -73,8 +82,13 @@ impl DeadBandGap {
         }
     }
 
+    /// Half-width of the bridged stretch.
+    fn bridge_width(&self) -> f64 {
+        BRIDGE_WIDTH * self.half_width
+    }
+
     fn place(&self, x: &[f64]) -> Where {
-        let g = self.half_width;
+        let g = self.bridge_width();
         let v = x[self.speed_index];
         let outside = g.is_nan() || g <= 0.0 || !v.is_finite() || v.abs() >= g;
         if outside {
@@ -88,9 +102,9 @@ impl DeadBandGap {
         }
     }
 
-    /// The network at the gap's edge ±g and at ±2g on `side`, the other features as in `x`.
+    /// The network at the bridge's end ±w and at ±2w on `side`, the other features as in `x`.
     fn edges(&self, model: &Lmn, x: &[f64], side: f64) -> (f64, f64) {
-        let g = self.half_width;
+        let g = self.bridge_width();
         let mut at = [0.0; MAX_FEATURES];
         let n = x.len().min(MAX_FEATURES);
         at[..n].copy_from_slice(&x[..n]);
@@ -103,11 +117,11 @@ impl DeadBandGap {
 
     /// The bridged command at speed `v` inside the gap on `side`, from the network's edges.
     fn bridge(&self, v: f64, side: f64, u_g: f64, u_2g: f64) -> f64 {
-        let g = self.half_width;
+        let g = self.bridge_width();
         let u_g_side = (side * u_g).max(0.0);
         let u0_side = (side * (2.0 * u_g - u_2g)).clamp(0.0, u_g_side);
         let m = v.abs();
-        let z = ZERO_BAND_FRACTION * g;
+        let z = ZERO_BAND_FRACTION * self.half_width;
         let bridged = |m: f64| u0_side + (u_g_side - u0_side) * m / g;
         let u_side = if m >= z {
             bridged(m)
@@ -126,13 +140,13 @@ pub const MONOTONE_SLACK: f64 = 0.01;
 pub const SWEEP_POINTS: i32 = 400;
 
 impl DeadBandGap {
-    /// (v, command) along v across ±2× the gap — the gap and the stretch beyond each edge the
-    /// bridge reads the network on — with the other features as in `x`. Allocates the result.
+    /// (v, command) along v across ±4× the gap — the bridged stretch and the network beyond it
+    /// as far as the bridge reads it — with the other features as in `x`. Allocates the result.
     pub fn sweep(&self, model: &Lmn, x: &[f64]) -> Vec<(f64, f64)> {
         let mut x = x.to_vec();
         (-SWEEP_POINTS..=SWEEP_POINTS)
             .map(|k| {
-                let v = f64::from(k) * 2.0 * self.half_width / f64::from(SWEEP_POINTS);
+                let v = f64::from(k) * 4.0 * self.half_width / f64::from(SWEEP_POINTS);
                 x[self.speed_index] = v;
                 (v, self.command(model, &x))
             })
@@ -214,7 +228,7 @@ mod tests {
                 );
             }
         }
-        // Both inside on one side: 3 × 3 per side.
-        assert_eq!(shared, 18);
+        // Both inside the bridged stretch (|v| < 2 × 4 mm/s) on one side: 4 × 4 per side.
+        assert_eq!(shared, 32);
     }
 }

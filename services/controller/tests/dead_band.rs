@@ -6,7 +6,9 @@
 //! dead-band edge it estimates to the network at the gap's edge.
 
 use lomonet::{train, Dataset, Lmn, TrainConfig};
-use xcav_controller::inverse::{violations, DeadBandGap, MONOTONE_SLACK, ZERO_BAND_FRACTION};
+use xcav_controller::inverse::{
+    violations, DeadBandGap, BRIDGE_WIDTH, MONOTONE_SLACK, ZERO_BAND_FRACTION,
+};
 
 /// The gap's half-width, as the shipped pipelines have it [m/s].
 const GAP: f64 = 0.004;
@@ -100,11 +102,12 @@ fn a_progressive_valve_never_gets_a_wrong_sign_command() {
     };
     assert_sign_and_monotone("progressive valve", &sweep(&gap, &m, &[]));
     // The estimated edge errs toward moving: at the zero band's edge the bridge asks at least
-    // the plant's dead-band edge minus a little, and no more than the network at the gap.
+    // the plant's dead-band edge minus a little, and no more than the network where the
+    // bridge ends.
     let z = ZERO_BAND_FRACTION * GAP;
     let u = gap.command(&m, &[z]);
     assert!(
-        u > 17.0 - 1.0 && u <= m.predict(&[GAP]) + 1e-9,
+        u > 17.0 - 1.0 && u <= m.predict(&[BRIDGE_WIDTH * GAP]) + 1e-9,
         "u({z}) = {u}"
     );
 }
