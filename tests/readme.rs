@@ -279,3 +279,31 @@ fn the_readme_fits_in_200_lines() {
     let n = readme.lines().count();
     assert!(n <= 200, "README.md has {n} lines: move detail into docs/");
 }
+
+/// The README's bridged-hop costs are docs/bridge.md's `xcav bench ipc` table, rounded to µs.
+#[test]
+fn the_readme_bridge_costs_are_the_bench_table() {
+    let readme = std::fs::read_to_string(common::root().join("README.md")).expect("README.md");
+    let guide = std::fs::read_to_string(common::root().join("docs/bridge.md")).expect("bridge.md");
+    // p50 and p99 of a PlantState row of the bench table, rounded.
+    let row = |transport: &str| -> (u64, u64) {
+        let line = guide
+            .lines()
+            .find(|l| l.starts_with(&format!("| {transport} | PlantState")))
+            .unwrap_or_else(|| panic!("docs/bridge.md has no PlantState row for {transport}"));
+        let us: Vec<u64> = line
+            .split('|')
+            .filter_map(|c| c.trim().strip_suffix(" µs"))
+            .map(|v| v.parse::<f64>().expect("µs").round() as u64)
+            .collect();
+        (us[0], us[1])
+    };
+    let (z50, z99) = row("bridged (`zenoh`)");
+    let (i50, i99) = row("iceoryx2, event-driven");
+    let (t50, t99) = row("loopback TCP");
+    let stated = format!(
+        "p50 {z50} µs, p99 {z99} µs (the plant's state) against {i50} / {i99} µs for iceoryx2 \
+         and {t50} / {t99} µs for TCP"
+    );
+    assert!(readme.contains(&stated), "the README states `{stated}`");
+}
