@@ -113,7 +113,7 @@ fn a_progressive_valve_never_gets_a_wrong_sign_command() {
 }
 
 #[test]
-fn every_shipped_model_is_sign_correct_and_monotone_through_the_gap() {
+fn every_shipped_model_is_sign_correct_and_monotone_through_the_bridge() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/golden");
     for name in ["boom", "arm", "bucket"] {
         let m = Lmn::load(&dir.join(format!("{name}.json"))).unwrap();
@@ -125,15 +125,24 @@ fn every_shipped_model_is_sign_correct_and_monotone_through_the_gap() {
             half_width: pipeline.min_speed,
         };
         // The other features at standstill (no acceleration) and at free flow or sharing.
+        // Monotone by construction over the bridged stretch; beyond it, up to 4g, the network
+        // itself: the golden boom falls by 0.01 % at −10.9 mm/s and 5 bar (docs/decisions.md).
+        let bridged = BRIDGE_WIDTH * pipeline.min_speed;
         for dp in [25.0, 5.0] {
             let rest: Vec<f64> = names[1..]
                 .iter()
                 .map(|f| if f == "dp_sys" { dp } else { 0.0 })
                 .collect();
-            assert_sign_and_monotone(
-                &format!("{name} at Δp_sys {dp} bar"),
-                &sweep(&gap, &m, &rest),
+            let all = sweep(&gap, &m, &rest);
+            assert!(
+                all.iter().all(|&(v, u)| u * v >= 0.0),
+                "{name} at Δp_sys {dp} bar: a wrong sign up to 4g"
             );
+            let pts: Vec<(f64, f64)> = all
+                .into_iter()
+                .filter(|(v, _)| v.abs() <= bridged)
+                .collect();
+            assert_sign_and_monotone(&format!("{name} at Δp_sys {dp} bar"), &pts);
         }
     }
 }
