@@ -171,11 +171,55 @@ fn report(mcap: &std::path::Path) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).expect("report JSON")
 }
 
+/// The learner on another host: the machine's stack without its learner and with the
+/// machine's bridge (not started), and on the learner's host its bridge and `xcav learner`.
+struct RemoteLearner {
+    dir: TempDir,
+    /// The machine's domain.
+    machine: String,
+    /// The machine's stack file.
+    stack: PathBuf,
+    /// The learner host's environment (its domain, the stack file).
+    host_env: [(&'static str, String); 2],
+    host_bridge: Spawned,
+    learner: Spawned,
+}
+
+impl RemoteLearner {
+    /// Domains `<tag>_m` (machine) and `<tag>_l` (learner host), a `run_s` realtime run.
+    fn start(tag: &str, run_s: f64) -> Self {
+        let dir = TempDir::new(&format!("bridge-{tag}"));
+        let machine = common::domain(&format!("{tag}_m"));
+        let host = common::domain(&format!("{tag}_l"));
+        let port = free_port();
+        let host_cfg = shipped_bridge_file(&dir, "learner-host.toml", port);
+        let machine_cfg = shipped_bridge_file(&dir, "learner-machine.toml", port);
+        let stack = common::leveling_stack(&dir, "realtime", run_s);
+        without_process(&stack, "learner");
+        with_bridge(&stack, &machine_cfg);
+        let host_env = [
+            ("XCAV_DOMAIN", host),
+            ("XCAV_STACK", stack.display().to_string()),
+        ];
+        let env: Vec<(&str, &str)> = host_env.iter().map(|(k, v)| (*k, v.as_str())).collect();
+        let host_bridge = Spawned::start(&bridge_exe(), &[host_cfg.to_str().unwrap()], &env);
+        let xcav = std::path::Path::new(common::xcav());
+        let learner = Spawned::start(xcav, &["learner"], &env);
+        Self {
+            dir,
+            machine,
+            stack,
+            host_env,
+            host_bridge,
+            learner,
+        }
+    }
+}
+
 #[test]
 fn the_learner_on_another_host_adapts_the_machines_controllers() {
     let _one = one_realtime_bridged_stack();
     const RUN_S: f64 = 15.0;
-    let bridge = bridge_exe();
     let xcav = std::path::Path::new(common::xcav());
     // The same run with the learner in the stack, for the comparison.
     let local_dir = TempDir::new("bridge-learner-local");
@@ -192,18 +236,15 @@ fn the_learner_on_another_host_adapts_the_machines_controllers() {
     );
     assert!(out.status.success(), "{}", text(&out));
 
-    let dir = TempDir::new("bridge-learner");
-    let (machine, host) = (common::domain("brl_m"), common::domain("brl_l"));
-    let port = free_port();
-    let host_cfg = shipped_bridge_file(&dir, "learner-host.toml", port);
-    let machine_cfg = shipped_bridge_file(&dir, "learner-machine.toml", port);
-    let stack = common::leveling_stack(&dir, "realtime", RUN_S);
-    without_process(&stack, "learner");
-    with_bridge(&stack, &machine_cfg);
-    let stack_s = stack.to_str().unwrap();
-    let host_env = [("XCAV_DOMAIN", host.as_str()), ("XCAV_STACK", stack_s)];
-    let host_bridge = Spawned::start(&bridge, &[host_cfg.to_str().unwrap()], &host_env);
-    let learner = Spawned::start(xcav, &["learner"], &host_env);
+    let RemoteLearner {
+        dir,
+        machine,
+        stack,
+        host_env,
+        host_bridge,
+        learner,
+    } = RemoteLearner::start("brl", RUN_S);
+    let host_env: Vec<(&str, &str)> = host_env.iter().map(|(k, v)| (*k, v.as_str())).collect();
     let host_mcap = dir.path("host.mcap");
     let host_recorder = Spawned::start(
         xcav,
@@ -211,7 +252,13 @@ fn the_learner_on_another_host_adapts_the_machines_controllers() {
         &host_env,
     );
     let out = run_xcav(
-        &["run", stack_s, "--domain", &machine, "--quiet"],
+        &[
+            "run",
+            stack.to_str().unwrap(),
+            "--domain",
+            &machine,
+            "--quiet",
+        ],
         Duration::from_secs(90),
     );
     assert!(out.status.success(), "{}", text(&out));
@@ -275,21 +322,15 @@ fn the_learner_on_another_host_adapts_the_machines_controllers() {
 fn the_learner_host_dying_leaves_the_controllers_on_their_last_weights() {
     let _one = one_realtime_bridged_stack();
     const RUN_S: f64 = 9.0;
-    let bridge = bridge_exe();
-    let xcav = std::path::Path::new(common::xcav());
-    let dir = TempDir::new("bridge-learner-dies");
-    let (machine, host) = (common::domain("brd_m"), common::domain("brd_l"));
-    let port = free_port();
-    let host_cfg = shipped_bridge_file(&dir, "learner-host.toml", port);
-    let machine_cfg = shipped_bridge_file(&dir, "learner-machine.toml", port);
-    let stack = common::leveling_stack(&dir, "realtime", RUN_S);
-    without_process(&stack, "learner");
-    with_bridge(&stack, &machine_cfg);
-    let stack_s = stack.to_str().unwrap();
-    let host_env = [("XCAV_DOMAIN", host.as_str()), ("XCAV_STACK", stack_s)];
-    let host_bridge = Spawned::start(&bridge, &[host_cfg.to_str().unwrap()], &host_env);
-    let learner = Spawned::start(xcav, &["learner"], &host_env);
-    let launcher = Launcher::start(&["run", stack_s, "--domain", &machine]);
+    let RemoteLearner {
+        dir,
+        machine,
+        stack,
+        host_bridge,
+        learner,
+        ..
+    } = RemoteLearner::start("brd", RUN_S);
+    let launcher = Launcher::start(&["run", stack.to_str().unwrap(), "--domain", &machine]);
     // Once every cylinder has its first learned weights on the machine, the host dies.
     for c in 0..shm_types::N_CYLINDERS {
         let topic = shm_types::weights_service(c);

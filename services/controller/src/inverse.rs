@@ -40,14 +40,14 @@ pub struct DeadBandGap {
     pub half_width: f64,
 }
 
-/// Where a feature vector's speed lies relative to the gap.
+/// Where a feature vector's speed lies relative to the bridged stretch.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Where {
-    /// Outside the gap (or no gap): the network itself.
+    /// Outside the bridged stretch (or no gap): the network itself.
     Outside,
     /// Exactly v = 0: command 0.
     Zero,
-    /// Inside the gap on this side (±1).
+    /// Inside the bridged stretch on this side (±1).
     Inside(f64),
 }
 
@@ -58,24 +58,24 @@ impl DeadBandGap {
             Where::Outside => model.predict(x),
             Where::Zero => 0.0,
             Where::Inside(side) => {
-                let (u_g, u_2g) = self.edges(model, x, side);
-                self.bridge(x[self.speed_index], side, u_g, u_2g)
+                let (u_w, u_2w) = self.edges(model, x, side);
+                self.bridge(x[self.speed_index], side, u_w, u_2w)
             }
         }
     }
 
     /// [`command`](Self::command) at `x` and at `y`, two feature vectors that differ only in
     /// their speed (the feed-forward and the speed loop's corrected reference): when both lie
-    /// inside the gap on one side, the network is read at its edges once for both. The same
+    /// inside the bridged stretch on one side, the network is read at its ends once for both. The same
     /// values as two calls, bit for bit. Allocation free.
     pub fn command_pair(&self, model: &Lmn, x: &[f64], y: &[f64]) -> (f64, f64) {
         match (self.place(x), self.place(y)) {
             (Where::Inside(a), Where::Inside(b)) if a == b => {
-                let (u_g, u_2g) = self.edges(model, x, a);
+                let (u_w, u_2w) = self.edges(model, x, a);
                 let i = self.speed_index;
                 (
-                    self.bridge(x[i], a, u_g, u_2g),
-                    self.bridge(y[i], a, u_g, u_2g),
+                    self.bridge(x[i], a, u_w, u_2w),
+                    self.bridge(y[i], a, u_w, u_2w),
                 )
             }
             _ => (self.command(model, x), self.command(model, y)),
@@ -88,9 +88,9 @@ impl DeadBandGap {
     }
 
     fn place(&self, x: &[f64]) -> Where {
-        let g = self.bridge_width();
+        let w = self.bridge_width();
         let v = x[self.speed_index];
-        let outside = g.is_nan() || g <= 0.0 || !v.is_finite() || v.abs() >= g;
+        let outside = w.is_nan() || w <= 0.0 || !v.is_finite() || v.abs() >= w;
         if outside {
             Where::Outside
         } else if v > 0.0 {
@@ -104,25 +104,26 @@ impl DeadBandGap {
 
     /// The network at the bridge's end ±w and at ±2w on `side`, the other features as in `x`.
     fn edges(&self, model: &Lmn, x: &[f64], side: f64) -> (f64, f64) {
-        let g = self.bridge_width();
+        let w = self.bridge_width();
         let mut at = [0.0; MAX_FEATURES];
         let n = x.len().min(MAX_FEATURES);
         at[..n].copy_from_slice(&x[..n]);
-        at[self.speed_index] = side * g;
-        let u_g = model.predict(&at[..n]);
-        at[self.speed_index] = side * 2.0 * g;
-        let u_2g = model.predict(&at[..n]);
-        (u_g, u_2g)
+        at[self.speed_index] = side * w;
+        let u_w = model.predict(&at[..n]);
+        at[self.speed_index] = side * 2.0 * w;
+        let u_2w = model.predict(&at[..n]);
+        (u_w, u_2w)
     }
 
-    /// The bridged command at speed `v` inside the gap on `side`, from the network's edges.
-    fn bridge(&self, v: f64, side: f64, u_g: f64, u_2g: f64) -> f64 {
-        let g = self.bridge_width();
-        let u_g_side = (side * u_g).max(0.0);
-        let u0_side = (side * (2.0 * u_g - u_2g)).clamp(0.0, u_g_side);
+    /// The bridged command at speed `v` inside the bridged stretch on `side`, from the
+    /// network at its ends.
+    fn bridge(&self, v: f64, side: f64, u_w: f64, u_2w: f64) -> f64 {
+        let w = self.bridge_width();
+        let u_w_side = (side * u_w).max(0.0);
+        let u0_side = (side * (2.0 * u_w - u_2w)).clamp(0.0, u_w_side);
         let m = v.abs();
         let z = ZERO_BAND_FRACTION * self.half_width;
-        let bridged = |m: f64| u0_side + (u_g_side - u0_side) * m / g;
+        let bridged = |m: f64| u0_side + (u_w_side - u0_side) * m / w;
         let u_side = if m >= z {
             bridged(m)
         } else {
@@ -140,13 +141,14 @@ pub const MONOTONE_SLACK: f64 = 0.01;
 pub const SWEEP_POINTS: i32 = 400;
 
 impl DeadBandGap {
-    /// (v, command) along v across ±4× the gap — the bridged stretch and the network beyond it
-    /// as far as the bridge reads it — with the other features as in `x`. Allocates the result.
+    /// (v, command) along v across twice the bridged stretch (±4× the gap) — the stretch and the
+    /// network beyond it as far as the bridge reads it — with the other features as in `x`.
+    /// Allocates the result.
     pub fn sweep(&self, model: &Lmn, x: &[f64]) -> Vec<(f64, f64)> {
         let mut x = x.to_vec();
         (-SWEEP_POINTS..=SWEEP_POINTS)
             .map(|k| {
-                let v = f64::from(k) * 4.0 * self.half_width / f64::from(SWEEP_POINTS);
+                let v = f64::from(k) * 2.0 * self.bridge_width() / f64::from(SWEEP_POINTS);
                 x[self.speed_index] = v;
                 (v, self.command(model, &x))
             })
