@@ -11,6 +11,7 @@ use std::time::Duration;
 use serde::Deserialize;
 use shm_types::qos::ServiceSpec;
 use shm_types::Name32;
+use xcav_runtime::RealtimeSettings;
 
 /// A configuration that cannot be used, naming the file and the field.
 #[derive(Debug, thiserror::Error)]
@@ -98,6 +99,8 @@ struct RawConfig {
     resend_ms: u64,
     #[serde(default)]
     remote_plant: bool,
+    #[serde(default)]
+    realtime: RealtimeSettings,
 }
 
 fn default_takeover_ms() -> u64 {
@@ -168,6 +171,11 @@ pub struct BridgeConfig {
     /// reports no READY of its own (the remote plant's imported READY is the plant's) and
     /// exits when the remote plant reports DONE, failing when it reports FAILED.
     pub remote_plant: bool,
+    /// Scheduling of the bridge process, applied before Zenoh starts its threads, which
+    /// inherit it: a bridge on a realtime stack's tick path (the plant on another host)
+    /// runs at a realtime priority like the processes whose messages it carries, or every
+    /// SCHED_OTHER process of its host delays them (docs/bridge.md).
+    pub realtime: RealtimeSettings,
 }
 
 impl BridgeConfig {
@@ -215,6 +223,9 @@ impl BridgeConfig {
                 ));
             }
         }
+        raw.realtime
+            .validate()
+            .map_err(|(f, r)| bad(&format!("realtime.{f}"), r))?;
         let zenoh = check_zenoh(raw.zenoh, base).map_err(|(f, r)| bad(&format!("zenoh.{f}"), r))?;
 
         let mut routes: Vec<Route> = Vec::new();
@@ -299,6 +310,7 @@ impl BridgeConfig {
             takeover: Duration::from_millis(raw.takeover_ms),
             resend: Duration::from_millis(raw.resend_ms),
             remote_plant: raw.remote_plant,
+            realtime: raw.realtime,
         })
     }
 
@@ -432,6 +444,23 @@ mod tests {
     }
 
     #[test]
+    fn realtime_settings_are_read_and_a_bad_priority_is_named() {
+        let c = parse(&with(
+            "export = [\"xcav/plant/state\"]\nrealtime = { policy = \"fifo\", priority = 70 }",
+        ))
+        .unwrap();
+        assert_eq!(c.realtime.policy, xcav_runtime::SchedPolicy::Fifo);
+        assert_eq!(c.realtime.priority, 70);
+        let e = error("export = [\"xcav/plant/state\"]\nrealtime = { policy = \"fifo\" }");
+        assert!(
+            e.contains("`realtime.priority`") && e.contains("1..=99"),
+            "{e}"
+        );
+        let none = parse(&with("export = [\"xcav/plant/state\"]")).unwrap();
+        assert!(none.realtime.is_empty(), "nothing asked for unless written");
+    }
+
+    #[test]
     fn a_measurement_under_import_actuating_is_refused() {
         let e = error("import_actuating = [\"xcav/plant/state\"]");
         assert!(
@@ -528,6 +557,7 @@ mod tests {
             "takeover_ms",
             "resend_ms",
             "remote_plant",
+            "realtime",
             "mode",
             "listen",
             "connect",

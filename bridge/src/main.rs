@@ -40,6 +40,17 @@ fn main() -> anyhow::Result<()> {
         return Ok(());
     }
     let domain = Domain::new(&args.domain).context("--domain")?;
+    // Before Zenoh's runtime starts: its threads inherit this thread's scheduling. A refusal
+    // is logged and the bridge carries on, as every process of a stack does.
+    if !config.realtime.is_empty() {
+        let granted = config.realtime.apply();
+        tracing::info!(
+            policy = granted.policy.name(),
+            priority = granted.priority,
+            refused = granted.notes.len(),
+            "realtime settings"
+        );
+    }
     let shutdown = Shutdown::install().context("installing signal handlers")?;
     let reports = xcav_bridge::run(&config, &domain, &role, shutdown)
         .with_context(|| format!("bridge {}", args.config.display()))?;

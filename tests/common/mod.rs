@@ -53,9 +53,57 @@ impl Drop for TempDir {
     }
 }
 
+/// Every test that runs a stack on the realtime clock holds this lock (a file lock, so that
+/// it holds across test processes too: nextest, two test runs at once). The harness runs two
+/// tests at once on this two-core machine; two realtime stacks at once (a dozen SCHED_FIFO
+/// processes, three of them polling until their state is due) starve each other and every
+/// SCHED_OTHER process of the test — the launcher, bridges, tools — and the tests that count
+/// on-time commands fail by chance (measured in CI: 95 of 800 commands late across the bridges;
+/// the arm on time in 178 of 189 ticks). A lockstep test beside a realtime one is preempted by
+/// it, as the realtime processes are configured to.
+fn realtime_lock_path() -> PathBuf {
+    std::env::temp_dir().join("xcav-e2e-realtime.lock")
+}
+
+thread_local! {
+    /// Whether this test's thread holds the realtime lock (checked by [`leveling_stack`]).
+    static HOLDS_REALTIME: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// This test's turn to run realtime stacks, until dropped (closing the file unlocks it).
+pub struct RealtimeTurn(#[allow(dead_code)] std::fs::File);
+
+/// Waits for this test's turn to run realtime stacks (see [`realtime_lock_path`]); take it just
+/// before the first realtime stack starts, not before work that needs no clock.
+pub fn realtime_turn() -> RealtimeTurn {
+    use std::os::fd::AsRawFd;
+    let path = realtime_lock_path();
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    // SAFETY: flock on a descriptor this function owns; it blocks until the lock is free.
+    let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX) };
+    assert_eq!(rc, 0, "flock {}", path.display());
+    HOLDS_REALTIME.set(true);
+    RealtimeTurn(file)
+}
+
+impl Drop for RealtimeTurn {
+    fn drop(&mut self) {
+        HOLDS_REALTIME.set(false);
+    }
+}
+
 /// The default leveling stack rewritten for a test: absolute paths, the given clock and
-/// duration, recording into `dir`.
+/// duration, recording into `dir`. A realtime stack needs the test's [`realtime_turn`].
 pub fn leveling_stack(dir: &TempDir, clock: &str, duration_s: f64) -> PathBuf {
+    assert!(
+        clock != "realtime" || HOLDS_REALTIME.get(),
+        "a test running a realtime stack takes `common::realtime_turn()` first"
+    );
     let text =
         std::fs::read_to_string(root().join("configs/leveling.toml")).expect("default stack");
     let configs = root().join("configs");

@@ -7,16 +7,6 @@ use std::time::Duration;
 use crate::common::{self, run_xcav, text, Launcher, Spawned, TempDir};
 use xcav_recorder::Recording;
 
-/// Held by the tests that run a realtime stack with bridges, one at a time: two such stacks
-/// at once (four bridges, a dozen realtime processes on two cores) starve the SCHED_OTHER
-/// bridges — measured, 85 of 800 commands late for the remote plant beside the learner tests,
-/// against 0 idle and 9 beside another end-to-end test.
-static REALTIME_BRIDGES: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn one_realtime_bridged_stack() -> std::sync::MutexGuard<'static, ()> {
-    REALTIME_BRIDGES.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 /// The bridge binary, built beside `xcav` by `cargo test --workspace` / `cargo build --release`.
 fn bridge_exe() -> PathBuf {
     let p = std::path::Path::new(common::xcav()).with_file_name("xcav-bridge");
@@ -64,6 +54,7 @@ fn with_bridge(stack: &std::path::Path, config: &std::path::Path) {
 
 #[test]
 fn a_monitor_on_another_host_sees_every_state() {
+    let _turn = crate::common::realtime_turn();
     let bridge = bridge_exe();
     let dir = TempDir::new("bridge-monitor");
     let (machine, office) = (common::domain("brm_a"), common::domain("brm_b"));
@@ -218,7 +209,7 @@ impl RemoteLearner {
 
 #[test]
 fn the_learner_on_another_host_adapts_the_machines_controllers() {
-    let _one = one_realtime_bridged_stack();
+    let _turn = crate::common::realtime_turn();
     const RUN_S: f64 = 15.0;
     let xcav = std::path::Path::new(common::xcav());
     // The same run with the learner in the stack, for the comparison.
@@ -320,7 +311,7 @@ fn the_learner_on_another_host_adapts_the_machines_controllers() {
 /// the weights it last received, never falling back, and its bridge says the other left.
 #[test]
 fn the_learner_host_dying_leaves_the_controllers_on_their_last_weights() {
-    let _one = one_realtime_bridged_stack();
+    let _turn = crate::common::realtime_turn();
     const RUN_S: f64 = 9.0;
     let RemoteLearner {
         dir,
@@ -418,7 +409,7 @@ fn plant_is_bridge(stack: &std::path::Path, config: &std::path::Path) {
 
 #[test]
 fn the_plant_on_another_host_runs_the_stack_in_realtime_without_stale_commands() {
-    let _one = one_realtime_bridged_stack();
+    let _turn = crate::common::realtime_turn();
     const RUN_S: f64 = 8.0;
     let bridge = bridge_exe();
     let xcav = std::path::Path::new(common::xcav());
@@ -472,11 +463,12 @@ fn the_plant_on_another_host_runs_the_stack_in_realtime_without_stale_commands()
         assert!(rec.commands[c].len() + 5 >= expected, "cylinder {c}");
     }
     let r = report(&dir.path("run.mcap"));
-    // Late commands, measured: 0–5 of 800 alone; beside other end-to-end tests 9 (CI) and 41
-    // of 800 (the bridges are SCHED_OTHER processes beside the other tests' realtime ones).
+    // Late commands, measured with both bridges at SCHED_FIFO 70 (the shipped plant files):
+    // 2 and 7 of 800 alone, 0 and 5 beside two lockstep tests. Time-shared bridges had 59
+    // beside one lockstep test, 95 beside another realtime stack (CI).
     let late = r["late_commands"].as_u64().unwrap();
     assert!(
-        late as f64 <= 0.08 * rec.states.len() as f64,
+        late as f64 <= 0.03 * rec.states.len() as f64,
         "{late} late commands of {}",
         rec.states.len()
     );
@@ -581,7 +573,7 @@ impl Drop for TwoHosts {
 
 #[test]
 fn a_dropped_link_makes_the_remote_plant_safe_and_the_bridges_reconnect() {
-    let _one = one_realtime_bridged_stack();
+    let _turn = crate::common::realtime_turn();
     const RUN_S: f64 = 14.0;
     let bridge = bridge_exe();
     let xcav = common::xcav();
@@ -728,6 +720,7 @@ fn a_dropped_link_makes_the_remote_plant_safe_and_the_bridges_reconnect() {
 /// that knows a password of its dictionary.
 #[test]
 fn a_bridge_without_the_password_is_not_let_in() {
+    let _turn = crate::common::realtime_turn();
     let bridge = bridge_exe();
     let dir = TempDir::new("bridge-auth");
     std::fs::write(

@@ -244,6 +244,7 @@ fn no_motion_on_the_simulator_sends_only_tiny_commands_and_names_what_it_skipped
 
 #[test]
 fn a_users_stack_runs_with_its_machine_limits_and_its_plant_process() {
+    let _turn = crate::common::realtime_turn();
     let dir = common::TempDir::new("conf-stack");
     // A user's stack: the leveling one on another machine file with a longer staleness limit,
     // its plant the simulator.

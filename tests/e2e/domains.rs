@@ -12,6 +12,7 @@ use xcav_runtime::Domain;
 
 #[test]
 fn a_launch_keeps_its_hands_off_a_running_stack_whose_domain_extends_its_name() {
+    let _turn = crate::common::realtime_turn();
     let short = domain("dq");
     let long = format!("{short}_b");
     let dir_long = TempDir::new("dq_b");

@@ -116,6 +116,7 @@ fn ticks_started_before_the_stack(
 
 #[test]
 fn the_rust_subscriber_prints_states_of_a_running_stack() {
+    let _turn = crate::common::realtime_turn();
     let ticks = ticks_joining_a_running_stack("rust", |domain| {
         let mut cmd = Command::new(rust_subscriber());
         cmd.args([domain, "20"]);
@@ -185,6 +186,7 @@ fn c_subscriber(dir: &TempDir) -> PathBuf {
 fn the_c_subscriber_works_started_before_or_after_the_stack() {
     let dir = TempDir::new("ex-c");
     let exe = c_subscriber(&dir);
+    let _turn = crate::common::realtime_turn(); // after the build, which needs no clock
     let readme = std::fs::read_to_string(common::root().join("examples/c-subscriber/README.md"))
         .expect("the example's README");
     assert!(
@@ -210,6 +212,7 @@ fn the_c_subscriber_works_started_before_or_after_the_stack() {
 #[test]
 #[ignore = "needs python3 with iceoryx2 0.10 (examples/requirements.txt); CI runs it"]
 fn the_python_subscriber_works_started_before_or_after_the_stack() {
+    let _turn = crate::common::realtime_turn();
     let subscriber = |domain: &str, args: [&str; 2]| {
         let mut cmd = Command::new("python3");
         cmd.args([
@@ -297,6 +300,7 @@ with open(sys.argv[1], "rb") as f:
 #[test]
 #[ignore = "needs python3 with mcap (examples/requirements.txt); CI runs it"]
 fn the_python_mcap_reader_reads_what_a_killed_recorder_left() {
+    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("py-killed-recorder");
     let domain = common::domain("py_killed_rec");
     let stack = common::leveling_stack(&dir, "realtime", 30.0);

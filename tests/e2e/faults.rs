@@ -74,6 +74,7 @@ fn realtime_run_with(
 
 #[test]
 fn a_stopped_controller_is_named_while_the_plant_holds_its_cylinder_safe() {
+    let _turn = crate::common::realtime_turn();
     let (dir, d, run) = realtime_run_with(
         "sigstop_ctrl",
         60.0,
@@ -159,6 +160,7 @@ fn a_stopped_controller_is_named_while_the_plant_holds_its_cylinder_safe() {
 
 #[test]
 fn a_stopped_learner_is_reported_and_the_run_goes_on() {
+    let _turn = crate::common::realtime_turn();
     // Stopped once it has acknowledged ticks (the watchdog watches only participants that
     // did; 1 s after start was too early on a loaded machine), 5 s before the end: beyond the
     // hang timeout (2 s).
@@ -218,6 +220,7 @@ fn a_stopped_learner_is_reported_and_the_run_goes_on() {
 
 #[test]
 fn a_stopped_plant_is_named() {
+    let _turn = crate::common::realtime_turn();
     let (dir, d, run) = realtime_run_with(
         "sigstop_plant",
         60.0,
@@ -272,6 +275,7 @@ fn a_stopped_plant_is_named() {
 
 #[test]
 fn sigkill_of_the_plant_planner_or_recorder_stops_the_stack_naming_it() {
+    let _turn = crate::common::realtime_turn();
     // The controllers and the learner: tests/e2e/stack.rs.
     for name in ["plant", "planner", "recorder"] {
         let (dir, d, run) = realtime_run_with(
@@ -332,6 +336,7 @@ fn domain_files(domain: &str) -> Vec<String> {
 /// recovered, and the next run keeps it.
 #[test]
 fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
+    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("kill_all");
     let stack = leveling_stack(&dir, "realtime", 60.0);
     let d = domain("kill_all");

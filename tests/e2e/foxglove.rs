@@ -12,6 +12,7 @@ use tungstenite::Message;
 
 #[test]
 fn a_websocket_client_receives_the_plant_state_live() {
+    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("foxglove");
     let domain = common::domain("foxglove");
     let stack = common::leveling_stack(&dir, "realtime", 8.0);

@@ -171,6 +171,7 @@ fn the_run_summary_and_xcav_latency_report_the_same_hops() {
 
 #[test]
 fn refused_realtime_settings_are_reported_and_the_stack_runs_on() {
+    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("refused");
     let stack = leveling_stack(&dir, "realtime", 3.0);
     // ctrl-boom runs without CAP_SYS_NICE and CAP_IPC_LOCK (and RLIMIT_RTPRIO is 0): the OS

@@ -167,6 +167,7 @@ fn check(s: &Soak, max_growth_kib: u64) {
 #[test]
 #[ignore = "a minute long; CI runs it in its own step: cargo test --release --test e2e -- --ignored --exact soak::a_minute_of_realtime_running_keeps_memory_flat_and_loses_nothing"]
 fn a_minute_of_realtime_running_keeps_memory_flat_and_loses_nothing() {
+    let _turn = crate::common::realtime_turn();
     let s = soak("soak60", 60.0);
     // Measured over such a minute: 0–8 KiB, the recorder 108 KiB (chunk buffer and indexes),
     // 264 KiB on a machine loaded by parallel builds.
@@ -176,6 +177,7 @@ fn a_minute_of_realtime_running_keeps_memory_flat_and_loses_nothing() {
 #[test]
 #[ignore = "an hour long: XCAV_SOAK_S=3600 cargo test --release --test e2e -- --ignored --nocapture soak::soak_for"]
 fn soak_for_xcav_soak_s_seconds() {
+    let _turn = crate::common::realtime_turn();
     let duration: f64 = std::env::var("XCAV_SOAK_S")
         .ok()
         .and_then(|v| v.parse().ok())

@@ -219,6 +219,7 @@ fn realtime_run(tag: &str, edit: impl Fn(&str) -> String) -> (TempDir, Recording
 
 #[test]
 fn realtime_run_keeps_its_deadline_grid_and_reports_what_the_recording_says() {
+    let _turn = crate::common::realtime_turn();
     let (_dir, rec, log) = realtime_run("realtime", str::to_string);
     assert_eq!(rec.states.len(), 300, "3 s at 100 Hz");
     // The deadlines are computed (one period apart); what is measured is when each tick was
@@ -284,6 +285,7 @@ fn realtime_run_keeps_its_deadline_grid_and_reports_what_the_recording_says() {
 
 #[test]
 fn a_plant_clock_off_nominal_and_jittering_runs_on_its_own_grid_with_every_command_applied() {
+    let _turn = crate::common::realtime_turn();
     // A plant whose period is 1 % long and whose sampling jitters by up to 2 ms: the
     // controllers' deadline waits follow its schedule (`xcav_runtime::schedule`, whose unit
     // tests bound the prediction), so every tick's commands still arrive in time.
@@ -393,6 +395,7 @@ fn signal_during_run(
 
 #[test]
 fn killing_the_learner_leaves_the_controllers_running_on_their_last_weights() {
+    let _turn = crate::common::realtime_turn();
     // Killed after 6 s: the rollback guard publishes a cylinder's first weights only once it
     // holds 50 samples out (about 3–5 s into the run).
     let (dir, d, out) = signal_during_run(
@@ -426,6 +429,7 @@ fn killing_the_learner_leaves_the_controllers_running_on_their_last_weights() {
 
 #[test]
 fn killing_a_controller_stops_the_stack_naming_it_and_a_new_stack_starts_cleanly() {
+    let _turn = crate::common::realtime_turn();
     let (dir, d, out) = signal_during_run(
         "kill_ctrl",
         30.0,
@@ -562,6 +566,7 @@ fn bad_stack_files_are_refused_with_the_file_and_field_named() {
 
 #[test]
 fn children_never_outlive_a_sigkilled_launcher() {
+    let _turn = crate::common::realtime_turn();
     let (_dir, d, out) = signal_during_run(
         "sigkill",
         60.0,
@@ -580,6 +585,7 @@ fn children_never_outlive_a_sigkilled_launcher() {
 
 #[test]
 fn sigint_stops_the_stack_cleanly_and_finalises_the_recording() {
+    let _turn = crate::common::realtime_turn();
     let (dir, d, out) = signal_during_run(
         "sigint",
         60.0,

@@ -18,6 +18,7 @@ fn json_lines(out: &std::process::Output) -> Vec<serde_json::Value> {
 
 #[test]
 fn domains_topics_echo_and_hz_see_a_running_stack() {
+    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("tools");
     let domain = common::domain("tools");
     let stack = common::leveling_stack(&dir, "realtime", 8.0);

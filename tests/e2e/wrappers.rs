@@ -53,6 +53,7 @@ fn a_plant_behind_a_forking_wrapper_is_ready_and_stops_with_the_stack() {
 
 #[test]
 fn a_killed_launcher_takes_a_wrapped_plant_and_its_files_with_it() {
+    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("wrapped-kill");
     let stack = wrapped_plant_stack(&dir, "realtime", 60.0);
     let domain = domain("wrapkill");
