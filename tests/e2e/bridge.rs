@@ -209,12 +209,14 @@ impl RemoteLearner {
 
 #[test]
 fn the_learner_on_another_host_adapts_the_machines_controllers() {
-    let _turn = crate::common::realtime_turn();
     const RUN_S: f64 = 15.0;
     let xcav = std::path::Path::new(common::xcav());
-    // The same run with the learner in the stack, for the comparison.
+    // The same run with the learner in the stack, for the comparison: in lockstep, which
+    // needs no turn and no clock (it differs from a realtime run by its timing alone, as the
+    // bridged run does). Measured, remote against this reference over two runs: height RMSE
+    // 0.03 and 0.13 cm apart, max 0.30 and 0.50 cm.
     let local_dir = TempDir::new("bridge-learner-local");
-    let local = common::leveling_stack(&local_dir, "realtime", RUN_S);
+    let local = common::leveling_stack(&local_dir, "lockstep", RUN_S);
     let out = run_xcav(
         &[
             "run",
@@ -227,6 +229,7 @@ fn the_learner_on_another_host_adapts_the_machines_controllers() {
     );
     assert!(out.status.success(), "{}", text(&out));
 
+    let _turn = crate::common::realtime_turn();
     let RemoteLearner {
         dir,
         machine,
