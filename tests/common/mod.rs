@@ -104,6 +104,29 @@ pub fn leveling_stack(dir: &TempDir, clock: &str, duration_s: f64) -> PathBuf {
         clock != "realtime" || HOLDS_REALTIME.get(),
         "a test running a realtime stack takes `common::realtime_turn()` first"
     );
+    write_leveling_stack(dir, clock, duration_s)
+}
+
+/// The default leveling stack on the realtime clock with every process time-shared (its
+/// `realtime` settings removed): like a lockstep stack, it yields to a realtime test's
+/// processes, so it needs no [`realtime_turn`].
+pub fn time_shared_stack(dir: &TempDir, duration_s: f64) -> PathBuf {
+    let path = write_leveling_stack(dir, "realtime", duration_s);
+    let text = std::fs::read_to_string(&path).expect("stack");
+    let shared: String = text
+        .lines()
+        .filter(|l| !l.starts_with("realtime = "))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert!(
+        shared.len() < text.len(),
+        "the default stack has realtime settings"
+    );
+    std::fs::write(&path, shared).expect("write stack");
+    path
+}
+
+fn write_leveling_stack(dir: &TempDir, clock: &str, duration_s: f64) -> PathBuf {
     let text =
         std::fs::read_to_string(root().join("configs/leveling.toml")).expect("default stack");
     let configs = root().join("configs");

@@ -12,12 +12,11 @@ use xcav_runtime::Domain;
 
 #[test]
 fn a_launch_keeps_its_hands_off_a_running_stack_whose_domain_extends_its_name() {
-    let _turn = crate::common::realtime_turn();
     let short = domain("dq");
     let long = format!("{short}_b");
     let dir_long = TempDir::new("dq_b");
     let dir_short = TempDir::new("dq");
-    let stack_long = leveling_stack(&dir_long, "realtime", 6.0);
+    let stack_long = time_shared_stack(&dir_long, 6.0);
     let stack_short = leveling_stack(&dir_short, "lockstep", 2.0);
     let (stack_long, stack_short) = (
         stack_long.display().to_string(),

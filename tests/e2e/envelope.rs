@@ -11,9 +11,8 @@ use xcav_recorder::Recording;
 
 #[test]
 fn commands_go_to_zero_when_the_operator_enable_stops_mid_motion() {
-    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("envelope");
-    let stack = leveling_stack(&dir, "realtime", 2.5);
+    let stack = time_shared_stack(&dir, 2.5);
     let base = std::fs::read_to_string(&stack).expect("stack");
     let body = format!(
         "{base}\n[operator]\ntimeout_ms = 200.0\nheartbeat_ms = 20.0\n\n[[process]]\n\

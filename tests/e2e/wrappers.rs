@@ -12,8 +12,12 @@ use common::*;
 
 /// The leveling stack with its plant behind `bash -c '… ; true'` (the `; true` keeps bash
 /// from exec-ing the plant in its place: it forks, as wrappers do).
+/// Time-shared: both tests run it with `--no-realtime`.
 fn wrapped_plant_stack(dir: &TempDir, clock: &str, duration_s: f64) -> std::path::PathBuf {
-    let path = leveling_stack(dir, clock, duration_s);
+    let path = match clock {
+        "realtime" => time_shared_stack(dir, duration_s),
+        _ => leveling_stack(dir, clock, duration_s),
+    };
     let text = std::fs::read_to_string(&path).expect("stack");
     let wrapped = text.replace(
         r#"command = ["{xcav}", "plant-sim"]"#,
@@ -53,7 +57,6 @@ fn a_plant_behind_a_forking_wrapper_is_ready_and_stops_with_the_stack() {
 
 #[test]
 fn a_killed_launcher_takes_a_wrapped_plant_and_its_files_with_it() {
-    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("wrapped-kill");
     let stack = wrapped_plant_stack(&dir, "realtime", 60.0);
     let domain = domain("wrapkill");

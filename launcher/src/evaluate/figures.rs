@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use excavator::{FeaturePipeline, Plant};
 use shm_types::{cylinder_name, N_CYLINDERS};
+use xcav_controller::inverse::{DeadBandGap, BRIDGE_WIDTH};
 use xcav_plot::{render_panels_png, render_png, Chart, Series, Style};
 
 use super::score::Traces;
@@ -143,9 +144,11 @@ fn zip_cm(tr: &Traces) -> Vec<(f64, f64)> {
 }
 
 /// The boom's inverse on the similar machine: recorded commands against the true speed
-/// (learning run), the golden and adapted models along the speed axis at a = 0 and the run's
-/// median Δp_sys, and the plant's true static inverse at the run's median pose (simulator only:
-/// it reads the unit's hidden parameters).
+/// (learning run), the golden and adapted models as the controller commands them (the network
+/// outside the dead band's bridged stretch, the bridge inside it:
+/// `xcav_controller::inverse`) along the speed axis at a = 0 and the run's median Δp_sys, the
+/// adapted network alone where the bridge replaces it, and the plant's true static inverse at
+/// the run's median pose (simulator only: it reads the unit's hidden parameters).
 fn boom_inverse(e: &Evaluation) -> Result<Chart> {
     let [golden, adapted] = &e.models;
     let pipeline = FeaturePipeline::from_metadata(golden[0].metadata())?;
@@ -155,23 +158,42 @@ fn boom_inverse(e: &Evaluation) -> Result<Chart> {
     let (lo, hi) = samples.iter().fold((0.0f64, 0.0f64), |(lo, hi), (v, _)| {
         (lo.min(*v), hi.max(*v))
     });
-    let curve = |m: &lomonet::Lmn| -> Vec<(f64, f64)> {
-        (0..=400)
-            .map(|i| {
-                let v = lo + (hi - lo) * i as f64 / 400.0;
-                let x: Vec<f64> = m
-                    .feature_names()
-                    .iter()
-                    .map(|n| match n.as_str() {
-                        "speed" => v,
-                        "dp_sys" => dp_med,
-                        _ => 0.0,
-                    })
-                    .collect();
-                (1e3 * v, m.predict(&x))
+    let features = |m: &lomonet::Lmn, v: f64| -> Vec<f64> {
+        m.feature_names()
+            .iter()
+            .map(|n| match n.as_str() {
+                "speed" => v,
+                "dp_sys" => dp_med,
+                _ => 0.0,
             })
             .collect()
     };
+    let gap = |m: &lomonet::Lmn| {
+        m.feature_names()
+            .iter()
+            .position(|n| n == "speed")
+            .map(|speed_index| DeadBandGap {
+                speed_index,
+                half_width: pipeline.min_speed,
+            })
+    };
+    let speeds = |lo: f64, hi: f64| (0..=400).map(move |i| lo + (hi - lo) * f64::from(i) / 400.0);
+    // As the controller commands: the bridge inside the stretch, the network outside it.
+    let commanded = |m: &lomonet::Lmn| -> Vec<(f64, f64)> {
+        let gap = gap(m);
+        speeds(lo, hi)
+            .map(|v| {
+                let x = features(m, v);
+                let u = gap.map_or_else(|| m.predict(&x), |g| g.command(m, &x));
+                (1e3 * v, u)
+            })
+            .collect()
+    };
+    // The network alone over the bridged stretch: what the bridge replaces.
+    let w = BRIDGE_WIDTH * pipeline.min_speed;
+    let unbridged: Vec<(f64, f64)> = speeds(lo.max(-w), hi.min(w))
+        .map(|v| (1e3 * v, adapted[0].predict(&features(&adapted[0], v))))
+        .collect();
     let truth = true_inverse(e, 0, lo, hi)?;
     Ok(Chart {
         title: format!(
@@ -191,8 +213,21 @@ fn boom_inverse(e: &Evaluation) -> Result<Chart> {
                 truth,
                 Style::Line,
             ),
-            line("golden-sample model", curve(&golden[0]), Style::Dashed),
-            line("adapted model", curve(&adapted[0]), Style::Line),
+            line(
+                "golden-sample model, as commanded (bridged)",
+                commanded(&golden[0]),
+                Style::Dashed,
+            ),
+            line(
+                "adapted model, as commanded (bridged)",
+                commanded(&adapted[0]),
+                Style::Line,
+            ),
+            line(
+                "adapted network alone where the bridge replaces it",
+                unbridged,
+                Style::Dashed,
+            ),
         ],
         ..Chart::default()
     })
