@@ -453,14 +453,14 @@ fn the_plant_on_another_host_runs_the_stack_in_realtime_without_stale_commands()
         rec.states.len()
     );
     let stale = stale_ticks(&rec);
-    // Known gap (docs/progress.md, issue 20): the first commands cross both bridges late —
-    // ticks 6–8 stale in 3 of 4 runs here, the plant holding its safe state until they came.
-    // After the start: 0 alone; beside another bridged stack's test once 1 tick (320), a 50 ms
-    // stall of the kind this VM's timer has a few times a minute (docs/latency.md).
-    let after_start: Vec<u64> = stale.iter().copied().filter(|t| *t >= 20).collect();
+    eprintln!("states with stale commands: ticks {stale:?}");
+    // Measured with both bridges at SCHED_FIFO 70: no stale tick in 6 of 6 runs, alone and
+    // beside three lockstep tests. Time-shared, the first commands crossed late (ticks 6–8
+    // stale in 3 of 4 runs). Two allowed: a 50 ms stall of the kind this VM's timer has a few
+    // times a minute (docs/latency.md).
     assert!(
-        after_start.len() <= 2,
-        "states with stale commands after the start: ticks {after_start:?}"
+        stale.len() <= 2,
+        "states with stale commands: ticks {stale:?}"
     );
     for c in 0..shm_types::N_CYLINDERS {
         assert!(rec.commands[c].len() + 5 >= expected, "cylinder {c}");
