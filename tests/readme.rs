@@ -307,3 +307,31 @@ fn the_readme_bridge_costs_are_the_bench_table() {
     );
     assert!(readme.contains(&stated), "the README states `{stated}`");
 }
+
+/// The README's bring-up numbers are docs/hardware.md's table, which `tests/e2e/bringup.rs`
+/// asserts on.
+#[test]
+fn the_readme_bring_up_numbers_are_the_guides() {
+    let readme = std::fs::read_to_string(common::root().join("README.md")).expect("README.md");
+    let guide =
+        std::fs::read_to_string(common::root().join("docs/hardware.md")).expect("hardware.md");
+    // The speed-tracking cell of the table's row that starts with `models | learning | feedback`.
+    let tracking = |row: &str| -> String {
+        let line = guide
+            .lines()
+            .find(|l| l.starts_with(row))
+            .unwrap_or_else(|| panic!("docs/hardware.md has no row `{row}`"));
+        line.split('|')
+            .nth(4)
+            .expect("a speed-tracking cell")
+            .trim()
+            .to_string()
+    };
+    let golden = tracking("| golden sample (shipped) | no | yes |");
+    let brought = tracking("| brought up | no | yes |");
+    let stated = format!(
+        "speed tracking {golden} with the shipped models, {brought} with the brought-up ones"
+    );
+    let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+    assert!(readme.contains(&stated), "the README states `{stated}`");
+}
