@@ -10,14 +10,9 @@ use std::time::Duration;
 
 use common::*;
 
-/// The leveling stack with its plant behind `bash -c '… ; true'` (the `; true` keeps bash
+/// The stack file `path` with its plant behind `bash -c '… ; true'` (the `; true` keeps bash
 /// from exec-ing the plant in its place: it forks, as wrappers do).
-/// Time-shared: both tests run it with `--no-realtime`.
-fn wrapped_plant_stack(dir: &TempDir, clock: &str, duration_s: f64) -> std::path::PathBuf {
-    let path = match clock {
-        "realtime" => time_shared_stack(dir, duration_s),
-        _ => leveling_stack(dir, clock, duration_s),
-    };
+fn wrap_the_plant(path: std::path::PathBuf) -> std::path::PathBuf {
     let text = std::fs::read_to_string(&path).expect("stack");
     let wrapped = text.replace(
         r#"command = ["{xcav}", "plant-sim"]"#,
@@ -31,7 +26,7 @@ fn wrapped_plant_stack(dir: &TempDir, clock: &str, duration_s: f64) -> std::path
 #[test]
 fn a_plant_behind_a_forking_wrapper_is_ready_and_stops_with_the_stack() {
     let dir = TempDir::new("wrapped");
-    let stack = wrapped_plant_stack(&dir, "lockstep", 3.0);
+    let stack = wrap_the_plant(leveling_stack(&dir, "lockstep", 3.0));
     let domain = domain("wrapready");
     let out = run_xcav(
         &[
@@ -58,7 +53,7 @@ fn a_plant_behind_a_forking_wrapper_is_ready_and_stops_with_the_stack() {
 #[test]
 fn a_killed_launcher_takes_a_wrapped_plant_and_its_files_with_it() {
     let dir = TempDir::new("wrapped-kill");
-    let stack = wrapped_plant_stack(&dir, "realtime", 60.0);
+    let stack = wrap_the_plant(time_shared_stack(&dir, 60.0));
     let domain = domain("wrapkill");
     let mut launcher = Launcher::start(&[
         "run",
