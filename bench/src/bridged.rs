@@ -82,6 +82,12 @@ impl Drop for Bridges {
     }
 }
 
+/// The bench's bridges are scheduled as the shipped plant bridges are
+/// (`configs/bridge/plant-*.toml`): time-shared, the same hop's p50 was 131–212 µs against
+/// 101–168 µs at FIFO 70 (six runs each, docs/bridge.md). Without the privilege a bridge logs
+/// the refusal and runs time-shared.
+const BRIDGE_REALTIME: &str = "realtime = { policy = \"fifo\", priority = 70 }";
+
 fn start_bridges(
     exe: &Path,
     dir: &Path,
@@ -122,7 +128,7 @@ fn start_bridges(
     for (i, (domain, ns, route, endpoint)) in ends.iter().enumerate() {
         let file = dir.join(format!("bridge-{}-{i}.toml", p.name()));
         let text = format!(
-            "namespace = \"bench-{ns}-{pid}\"\nname = \"bench-{i}\"\n{route}\n\
+            "namespace = \"bench-{ns}-{pid}\"\nname = \"bench-{i}\"\n{route}\n{BRIDGE_REALTIME}\n\
              [zenoh]\nmode = \"peer\"\n{endpoint}\n"
         );
         std::fs::write(&file, text)
