@@ -796,3 +796,157 @@ fn a_bridge_without_the_password_is_not_let_in() {
         }
     }
 }
+
+/// Creates a CA and, signed by it, a certificate for `localhost` named `name` (`name.pem`,
+/// `name.key` in `dir`); `ca` names the CA's files.
+fn certificate(dir: &TempDir, ca: &str, name: &str) {
+    let openssl = |args: &[&str]| {
+        let out = std::process::Command::new("openssl")
+            .args(args)
+            .current_dir(dir.path("."))
+            .output()
+            .expect("openssl");
+        assert!(out.status.success(), "openssl {args:?}: {}", text(&out));
+    };
+    if !dir.path(&format!("{ca}.pem")).exists() {
+        openssl(&[
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "1",
+            "-subj",
+            &format!("/CN={ca}"),
+            "-keyout",
+            &format!("{ca}.key"),
+            "-out",
+            &format!("{ca}.pem"),
+        ]);
+    }
+    let ext = dir.path(&format!("{name}.ext"));
+    std::fs::write(&ext, "subjectAltName=DNS:localhost,IP:127.0.0.1\n").unwrap();
+    openssl(&[
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-subj",
+        &format!("/CN={name}"),
+        "-keyout",
+        &format!("{name}.key"),
+        "-out",
+        &format!("{name}.csr"),
+    ]);
+    openssl(&[
+        "x509",
+        "-req",
+        "-in",
+        &format!("{name}.csr"),
+        "-CA",
+        &format!("{ca}.pem"),
+        "-CAkey",
+        &format!("{ca}.key"),
+        "-CAcreateserial",
+        "-days",
+        "1",
+        "-extfile",
+        ext.to_str().unwrap(),
+        "-out",
+        &format!("{name}.pem"),
+    ]);
+}
+
+/// Zenoh's mutual TLS, set in its own file: the office lets in only a bridge whose certificate
+/// its CA signed. Needs the bridge built with TLS (`cargo build --release -p xcav-bridge
+/// --features tls`, about 3.5 min more on 2 cores, so not in CI's build); run with
+/// `cargo test --release --test e2e -- --ignored bridge::mutual_tls`.
+#[test]
+#[ignore = "needs xcav-bridge built with `--features tls` (rustls: a longer build than CI's)"]
+fn mutual_tls_lets_in_only_a_bridge_the_ca_signed() {
+    let _turn = crate::common::realtime_turn();
+    let bridge = bridge_exe();
+    let dir = TempDir::new("bridge-tls");
+    certificate(&dir, "ca", "office");
+    certificate(&dir, "ca", "machine");
+    // A certificate of another CA: a bridge that is not the machine's.
+    certificate(&dir, "stranger-ca", "stranger");
+    let tls = |name: &str, ca: &str| {
+        let p = |f: String| dir.path(&f).display().to_string();
+        format!(
+            "{{ transport: {{ link: {{ tls: {{ root_ca_certificate: {:?}, \
+             listen_private_key: {:?}, listen_certificate: {:?}, connect_private_key: {:?}, \
+             connect_certificate: {:?}, enable_mtls: true }} }} }} }}\n",
+            p(format!("{ca}.pem")),
+            p(format!("{name}.key")),
+            p(format!("{name}.pem")),
+            p(format!("{name}.key")),
+            p(format!("{name}.pem")),
+        )
+    };
+    std::fs::write(dir.path("office.json5"), tls("office", "ca")).unwrap();
+    for (attempt, who, ca, let_in) in [
+        (0, "stranger", "stranger-ca", false),
+        (1, "machine", "ca", true),
+    ] {
+        let port = free_port();
+        let (machine, office) = (
+            common::domain(&format!("brt{attempt}m")),
+            common::domain(&format!("brt{attempt}o")),
+        );
+        std::fs::write(dir.path("machine.json5"), tls(who, ca)).unwrap();
+        let with_tls = |name: &str, file: &str| {
+            let cfg = shipped_bridge_file(&dir, name, port);
+            let text = std::fs::read_to_string(&cfg)
+                .unwrap()
+                .replace(
+                    &format!("tcp/127.0.0.1:{port}"),
+                    &format!("tls/localhost:{port}"),
+                )
+                .replace("[zenoh]\n", &format!("[zenoh]\nconfig = \"{file}\"\n"));
+            assert!(text.contains("tls/localhost"), "{text}");
+            std::fs::write(&cfg, text).unwrap();
+            cfg
+        };
+        let office_cfg = with_tls("monitor-office.toml", "office.json5");
+        let machine_cfg = with_tls("monitor-machine.toml", "machine.json5");
+        let stack = common::leveling_stack(&dir, "realtime", 3.0);
+        with_bridge(&stack, &machine_cfg);
+        let office_bridge = Spawned::start(
+            &bridge,
+            &[office_cfg.to_str().unwrap()],
+            &[("XCAV_DOMAIN", &office)],
+        );
+        let office_mcap = dir.path(&format!("office{attempt}.mcap"));
+        let recorder = Spawned::start(
+            std::path::Path::new(common::xcav()),
+            &["recorder", "--out", office_mcap.to_str().unwrap()],
+            &[
+                ("XCAV_DOMAIN", &office),
+                ("XCAV_STACK", stack.to_str().unwrap()),
+            ],
+        );
+        let out = run_xcav(
+            &[
+                "run",
+                stack.to_str().unwrap(),
+                "--domain",
+                &machine,
+                "--quiet",
+            ],
+            Duration::from_secs(60),
+        );
+        assert!(out.status.success(), "{}", text(&out));
+        let rec = recorder.stop(Duration::from_secs(10));
+        assert!(rec.status.success(), "{}", text(&rec));
+        drop(office_bridge);
+        let there = Recording::open(&office_mcap).expect("the office's recording");
+        let here = Recording::open(&dir.path("run.mcap")).expect("the machine's recording");
+        if let_in {
+            assert_eq!(there.states.len(), here.states.len(), "the CA's machine");
+        } else {
+            assert_eq!(there.states.len(), 0, "another CA's certificate was let in");
+        }
+    }
+}
