@@ -83,10 +83,11 @@ impl Drop for Bridges {
 }
 
 /// The bench's bridges are scheduled as the shipped plant bridges are
-/// (`configs/bridge/plant-*.toml`): time-shared, the same hop's p50 was 131–212 µs against
-/// 101–168 µs at FIFO 70 (six runs each, docs/bridge.md). Without the privilege a bridge logs
-/// the refusal and runs time-shared.
-const BRIDGE_REALTIME: &str = "realtime = { policy = \"fifo\", priority = 70 }";
+/// (`configs/bridge/plant-*.toml`, SCHED_FIFO 95). Measured (bridged PlantState p50, runs on
+/// this 2-core VM, docs/bridge.md): time-shared 131–213 µs (median 179, 10 runs), FIFO 70
+/// 100–168 µs (median 143, 13 runs), FIFO 95 130–197 µs (median 156, 7 runs). Without the
+/// privilege a bridge logs the refusal and runs time-shared.
+const BRIDGE_REALTIME: &str = "realtime = { policy = \"fifo\", priority = 95 }";
 
 fn start_bridges(
     exe: &Path,

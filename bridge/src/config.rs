@@ -173,8 +173,8 @@ pub struct BridgeConfig {
     pub remote_plant: bool,
     /// Scheduling of the bridge process, applied before Zenoh starts its threads, which
     /// inherit it: a bridge on a realtime stack's tick path (the plant on another host)
-    /// runs at a realtime priority like the processes whose messages it carries, or every
-    /// SCHED_OTHER process of its host delays them (docs/bridge.md).
+    /// runs at a realtime priority above the processes that spin for what it carries, or they
+    /// (and every SCHED_OTHER process of its host) delay it (docs/bridge.md).
     pub realtime: RealtimeSettings,
 }
 

@@ -69,7 +69,7 @@ fn bench_ipc_measures_every_cell_and_cleans_up() {
     let dir = TempDir::new("bench-ipc");
     let png = dir.path("bench.png");
     let samples = SAMPLES.to_string();
-    // The bridged cells run their bridges at SCHED_FIFO 70, as the shipped plant bridges do:
+    // The bridged cells run their bridges at SCHED_FIFO 95, as the shipped plant bridges do:
     // not beside another test's realtime stack.
     let _turn = common::realtime_turn();
     let launcher = Launcher::start(&[

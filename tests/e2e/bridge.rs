@@ -455,9 +455,10 @@ fn the_plant_on_another_host_runs_the_stack_in_realtime_without_stale_commands()
     let stale = stale_ticks(&rec);
     eprintln!("states with stale commands: ticks {stale:?}");
     // Measured with both bridges at SCHED_FIFO 70: no stale tick in 6 of 6 runs, alone and
-    // beside three lockstep tests. Time-shared, the first commands crossed late (ticks 6–8
-    // stale in 3 of 4 runs). Two allowed: a 50 ms stall of the kind this VM's timer has a few
-    // times a minute (docs/latency.md).
+    // beside three lockstep tests; at 95 (the shipped files) tick 6 stale in 1 of 3 runs.
+    // Time-shared, the first commands crossed late (ticks 6–8 stale in 3 of 4 runs). Two
+    // allowed: a 50 ms stall of the kind this VM's timer has a few times a minute
+    // (docs/latency.md).
     assert!(
         stale.len() <= 2,
         "states with stale commands: ticks {stale:?}"
@@ -466,9 +467,9 @@ fn the_plant_on_another_host_runs_the_stack_in_realtime_without_stale_commands()
         assert!(rec.commands[c].len() + 5 >= expected, "cylinder {c}");
     }
     let r = report(&dir.path("run.mcap"));
-    // Late commands, measured with both bridges at SCHED_FIFO 70 (the shipped plant files):
-    // 2 and 7 of 800 alone, 0 and 5 beside two lockstep tests. Time-shared bridges had 59
-    // beside one lockstep test, 95 beside another realtime stack (CI).
+    // Late commands, measured with both bridges at SCHED_FIFO 95 (the shipped plant files):
+    // 4, 5 and 4 of 800 alone; at 70, 2 and 7 alone, 0 and 5 beside two lockstep tests.
+    // Time-shared bridges had 59 beside one lockstep test, 95 beside another realtime stack.
     let late = r["late_commands"].as_u64().unwrap();
     assert!(
         late as f64 <= 0.03 * rec.states.len() as f64,
