@@ -335,3 +335,58 @@ fn the_readme_bring_up_numbers_are_the_guides() {
     let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
     assert!(readme.contains(&stated), "the README states `{stated}`");
 }
+
+/// Every table in docs/ under a `<!-- latency report: PATH -->` line is `xcav latency
+/// --markdown`'s rendering of the checked-in JSON report at PATH (`xcav latency REC --json`),
+/// and every report is used.
+#[test]
+fn the_latency_tables_are_their_reports() {
+    const MARK: &str = "<!-- latency report: ";
+    let mut checked = Vec::new();
+    for entry in std::fs::read_dir(common::root().join("docs")).expect("docs/") {
+        let path = entry.expect("docs/ entry").path();
+        if path.extension().is_none_or(|e| e != "md") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).expect("a doc");
+        let lines: Vec<&str> = text.lines().collect();
+        for (i, line) in lines.iter().enumerate() {
+            let Some(report) = line.strip_prefix(MARK).and_then(|l| l.strip_suffix(" -->")) else {
+                continue;
+            };
+            let json: serde_json::Value = serde_json::from_slice(
+                &std::fs::read(common::root().join(report))
+                    .unwrap_or_else(|e| panic!("{}: {report}: {e}", path.display())),
+            )
+            .unwrap_or_else(|e| panic!("{report}: {e}"));
+            let want =
+                xcav_latency::markdown_table(&json).unwrap_or_else(|e| panic!("{report}: {e}"));
+            let table: String = lines[i + 1..]
+                .iter()
+                .skip_while(|l| l.trim().is_empty())
+                .take_while(|l| l.starts_with('|'))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            assert_eq!(
+                table,
+                want,
+                "{}: the table under {report} is not its rendering: `xcav latency RECORDING \
+                 --markdown` prints it",
+                path.display()
+            );
+            checked.push(report.to_string());
+        }
+    }
+    for entry in std::fs::read_dir(common::root().join("docs/reports")).expect("docs/reports/") {
+        let name = entry
+            .expect("entry")
+            .file_name()
+            .to_string_lossy()
+            .to_string();
+        if name.starts_with("latency-") {
+            let path = format!("docs/reports/{name}");
+            assert!(checked.contains(&path), "{path} is no table's source");
+        }
+    }
+    assert!(!checked.is_empty(), "no latency table is checked");
+}

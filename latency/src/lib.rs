@@ -53,6 +53,10 @@
 //!     is counted.
 #![warn(missing_docs)]
 
+mod markdown;
+
+pub use markdown::{markdown_table, ReportError};
+
 use std::collections::BTreeMap;
 use std::fmt;
 use std::path::Path;

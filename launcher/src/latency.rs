@@ -1,4 +1,5 @@
-//! `xcav latency RECORDING`: the per-hop latency table of any recording, as text, JSON and PNG.
+//! `xcav latency RECORDING`: the per-hop latency table of any recording, as text, Markdown, JSON and
+//! PNG.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -13,8 +14,12 @@ pub struct LatencyArgs {
     /// The MCAP recording.
     pub recording: PathBuf,
     /// Print JSON instead of the table.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "markdown")]
     pub json: bool,
+    /// Print the table as Markdown, rendered from the JSON (what docs/ checks its tables
+    /// against: `xcav_latency::markdown_table`).
+    #[arg(long)]
+    pub markdown: bool,
     /// Draw the cumulative distribution of the critical-path hops (plant publish, state →
     /// controller, sensor → command, command → plant, sensor → actuator, period error, learner
     /// step) into this PNG; the table and JSON have every hop.
@@ -30,6 +35,8 @@ pub fn run(a: LatencyArgs) -> Result<()> {
     // A closed pipe (e.g. `| head`) is not an error worth a panic.
     let _ = if a.json {
         writeln!(out, "{:#}", report.to_json())
+    } else if a.markdown {
+        write!(out, "{}", xcav_latency::markdown_table(&report.to_json())?)
     } else {
         writeln!(out, "{report}")
     };
