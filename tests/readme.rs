@@ -280,27 +280,30 @@ fn the_readme_fits_in_200_lines() {
     assert!(n <= 200, "README.md has {n} lines: move detail into docs/");
 }
 
-/// The README's bridged-hop costs are docs/bridge.md's `xcav bench ipc` table, rounded to µs.
+/// The README's bridged-hop costs are the checked-in bench report docs/bridge.md renders
+/// (`docs/reports/bench-ipc-bridged.json`), rounded to µs.
 #[test]
 fn the_readme_bridge_costs_are_the_bench_table() {
     let readme = std::fs::read_to_string(common::root().join("README.md")).expect("README.md");
-    let guide = std::fs::read_to_string(common::root().join("docs/bridge.md")).expect("bridge.md");
-    // p50 and p99 of a PlantState row of the bench table, rounded.
-    let row = |transport: &str| -> (u64, u64) {
-        let line = guide
-            .lines()
-            .find(|l| l.starts_with(&format!("| {transport} | PlantState")))
-            .unwrap_or_else(|| panic!("docs/bridge.md has no PlantState row for {transport}"));
-        let us: Vec<u64> = line
-            .split('|')
-            .filter_map(|c| c.trim().strip_suffix(" µs"))
-            .map(|v| v.parse::<f64>().expect("µs").round() as u64)
-            .collect();
-        (us[0], us[1])
+    let report: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(common::root().join("docs/reports/bench-ipc-bridged.json"))
+            .expect("docs/reports/bench-ipc-bridged.json"),
+    )
+    .expect("JSON");
+    // One-way p50 and p99 of a transport's PlantState cell, in µs, rounded.
+    let cell = |transport: &str| -> (u64, u64) {
+        let row = report["rows"]
+            .as_array()
+            .expect("rows")
+            .iter()
+            .find(|r| r["transport"] == transport && r["payload"] == "plant-state")
+            .unwrap_or_else(|| panic!("the bench report has no PlantState row for {transport}"));
+        let us = |q: &str| (row["one_way"][q].as_f64().expect("ns") / 1000.0).round() as u64;
+        (us("p50_ns"), us("p99_ns"))
     };
-    let (z50, z99) = row("bridged (`zenoh`)");
-    let (i50, i99) = row("iceoryx2, event-driven");
-    let (t50, t99) = row("loopback TCP");
+    let (z50, z99) = cell("zenoh");
+    let (i50, i99) = cell("iox-event");
+    let (t50, t99) = cell("tcp");
     let stated = format!(
         "p50 {z50} µs, p99 {z99} µs (the plant's state) against {i50} / {i99} µs for iceoryx2 \
          and {t50} / {t99} µs for TCP"
@@ -336,12 +339,21 @@ fn the_readme_bring_up_numbers_are_the_guides() {
     assert!(readme.contains(&stated), "the README states `{stated}`");
 }
 
-/// Every table in docs/ under a `<!-- latency report: PATH -->` line is `xcav latency
-/// --markdown`'s rendering of the checked-in JSON report at PATH (`xcav latency REC --json`),
-/// and every report is used.
+/// Every table in docs/ under a `<!-- KIND report: PATH -->` line is the rendering of the
+/// checked-in JSON report at PATH — `latency`: `xcav latency REC --markdown`
+/// (`xcav_latency::markdown_table`), `bench`: `xcav bench ipc --markdown`
+/// (`xcav_bench::markdown_table`) — and every report in docs/reports/ is some table's source.
 #[test]
-fn the_latency_tables_are_their_reports() {
-    const MARK: &str = "<!-- latency report: ";
+fn the_doc_tables_are_their_reports() {
+    type Render = fn(&serde_json::Value) -> Result<String, String>;
+    let kinds: [(&str, Render); 2] = [
+        ("latency", |v| {
+            xcav_latency::markdown_table(v).map_err(|e| e.to_string())
+        }),
+        ("bench", |v| {
+            xcav_bench::markdown_table(v).map_err(|e| e.to_string())
+        }),
+    ];
     let mut checked = Vec::new();
     for entry in std::fs::read_dir(common::root().join("docs")).expect("docs/") {
         let path = entry.expect("docs/ entry").path();
@@ -351,30 +363,34 @@ fn the_latency_tables_are_their_reports() {
         let text = std::fs::read_to_string(&path).expect("a doc");
         let lines: Vec<&str> = text.lines().collect();
         for (i, line) in lines.iter().enumerate() {
-            let Some(report) = line.strip_prefix(MARK).and_then(|l| l.strip_suffix(" -->")) else {
-                continue;
-            };
-            let json: serde_json::Value = serde_json::from_slice(
-                &std::fs::read(common::root().join(report))
-                    .unwrap_or_else(|e| panic!("{}: {report}: {e}", path.display())),
-            )
-            .unwrap_or_else(|e| panic!("{report}: {e}"));
-            let want =
-                xcav_latency::markdown_table(&json).unwrap_or_else(|e| panic!("{report}: {e}"));
-            let table: String = lines[i + 1..]
-                .iter()
-                .skip_while(|l| l.trim().is_empty())
-                .take_while(|l| l.starts_with('|'))
-                .map(|l| format!("{l}\n"))
-                .collect();
-            assert_eq!(
-                table,
-                want,
-                "{}: the table under {report} is not its rendering: `xcav latency RECORDING \
-                 --markdown` prints it",
-                path.display()
-            );
-            checked.push(report.to_string());
+            for (kind, render) in kinds {
+                let mark = format!("<!-- {kind} report: ");
+                let Some(report) = line
+                    .strip_prefix(&mark)
+                    .and_then(|l| l.strip_suffix(" -->"))
+                else {
+                    continue;
+                };
+                let json: serde_json::Value = serde_json::from_slice(
+                    &std::fs::read(common::root().join(report))
+                        .unwrap_or_else(|e| panic!("{}: {report}: {e}", path.display())),
+                )
+                .unwrap_or_else(|e| panic!("{report}: {e}"));
+                let want = render(&json).unwrap_or_else(|e| panic!("{report}: {e}"));
+                let table: String = lines[i + 1..]
+                    .iter()
+                    .skip_while(|l| l.trim().is_empty())
+                    .take_while(|l| l.starts_with('|'))
+                    .map(|l| format!("{l}\n"))
+                    .collect();
+                assert_eq!(
+                    table,
+                    want,
+                    "{}: the table under {report} is not its rendering (`--markdown` prints it)",
+                    path.display()
+                );
+                checked.push(report.to_string());
+            }
         }
     }
     for entry in std::fs::read_dir(common::root().join("docs/reports")).expect("docs/reports/") {
@@ -383,10 +399,11 @@ fn the_latency_tables_are_their_reports() {
             .file_name()
             .to_string_lossy()
             .to_string();
-        if name.starts_with("latency-") {
-            let path = format!("docs/reports/{name}");
-            assert!(checked.contains(&path), "{path} is no table's source");
-        }
+        let path = format!("docs/reports/{name}");
+        assert!(checked.contains(&path), "{path} is no table's source");
     }
-    assert!(!checked.is_empty(), "no latency table is checked");
+    assert!(
+        checked.len() >= 2,
+        "the latency and bench tables are checked"
+    );
 }

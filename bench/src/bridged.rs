@@ -85,7 +85,7 @@ impl Drop for Bridges {
 /// The bench's bridges are scheduled as the shipped plant bridges are
 /// (`configs/bridge/plant-*.toml`, SCHED_FIFO 95). Measured (bridged PlantState p50, runs on
 /// this 2-core VM, docs/bridge.md): time-shared 131–213 µs (median 179, 10 runs), FIFO 70
-/// 100–168 µs (median 143, 13 runs), FIFO 95 130–197 µs (median 156, 7 runs). Without the
+/// 100–168 µs (median 143, 13 runs), FIFO 95 105–197 µs (median 151, 10 runs). Without the
 /// privilege a bridge logs the refusal and runs time-shared.
 const BRIDGE_REALTIME: &str = "realtime = { policy = \"fifo\", priority = 95 }";
 

@@ -24,6 +24,7 @@ mod error;
 mod frame;
 mod iox;
 mod machine;
+mod markdown;
 mod measure;
 mod peer;
 mod report;
@@ -39,6 +40,7 @@ use xcav_runtime::{Domain, Shutdown, WaitStrategy};
 
 pub use error::BenchError;
 pub use frame::Payload;
+pub use markdown::{markdown_table, ReportError};
 pub use report::{Report, Row};
 pub use timer::{run_timer, Stall, TimerArgs, TimerReport};
 
@@ -195,8 +197,12 @@ pub struct IpcArgs {
     #[arg(long, value_enum, value_delimiter = ',')]
     pub transports: Vec<Transport>,
     /// Print every number and the machine facts as JSON instead of the table.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "markdown")]
     pub json: bool,
+    /// Print the one-way table as Markdown, rendered from the JSON (what docs/ checks its
+    /// tables against: `xcav_bench::markdown_table`).
+    #[arg(long)]
+    pub markdown: bool,
     /// Also plot one-way latency against payload size (log-log) to this PNG.
     #[arg(long)]
     pub png: Option<PathBuf>,
@@ -214,6 +220,7 @@ impl Default for IpcArgs {
             timeout_ms: 2000,
             transports: Vec::new(),
             json: false,
+            markdown: false,
             png: None,
         }
     }
@@ -540,6 +547,9 @@ pub fn run_ipc(args: IpcArgs) -> anyhow::Result<()> {
     let report = Report::new(&args, rows, started.elapsed());
     if args.json {
         println!("{}", report.to_json()?);
+    } else if args.markdown {
+        let json: serde_json::Value = serde_json::from_str(&report.to_json()?)?;
+        print!("{}", markdown_table(&json)?);
     } else {
         print!("{}", report.table());
     }
