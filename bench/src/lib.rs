@@ -548,7 +548,7 @@ pub fn run_ipc(args: IpcArgs) -> anyhow::Result<()> {
     if args.json {
         println!("{}", report.to_json()?);
     } else if args.markdown {
-        let json: serde_json::Value = serde_json::from_str(&report.to_json()?)?;
+        let json = serde_json::to_value(&report).context("encoding the report as JSON")?;
         print!("{}", markdown_table(&json)?);
     } else {
         print!("{}", report.table());

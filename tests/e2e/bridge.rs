@@ -725,7 +725,6 @@ fn a_dropped_link_makes_the_remote_plant_safe_and_the_bridges_reconnect() {
 #[test]
 fn a_bridge_without_the_password_is_not_let_in() {
     let _turn = crate::common::realtime_turn();
-    let bridge = bridge_exe();
     let dir = TempDir::new("bridge-auth");
     std::fs::write(
         dir.path("users.txt"),
@@ -742,60 +741,75 @@ fn a_bridge_without_the_password_is_not_let_in() {
     std::fs::write(dir.path("office.json5"), auth("office", "office-secret")).unwrap();
     // Run the machine twice: with a wrong password, then with its own.
     for (attempt, password, let_in) in [(0, "guessed", false), (1, "machine-secret", true)] {
-        let port = free_port();
-        let (machine, office) = (
-            common::domain(&format!("bra{attempt}m")),
-            common::domain(&format!("bra{attempt}o")),
-        );
         std::fs::write(dir.path("machine.json5"), auth("machine", password)).unwrap();
-        let with_auth = |name: &str, file: &str| {
-            let cfg = shipped_bridge_file(&dir, name, port);
-            let text = std::fs::read_to_string(&cfg)
-                .unwrap()
-                .replace("[zenoh]\n", &format!("[zenoh]\nconfig = \"{file}\"\n"));
-            std::fs::write(&cfg, text).unwrap();
-            cfg
-        };
-        let office_cfg = with_auth("monitor-office.toml", "office.json5");
-        let machine_cfg = with_auth("monitor-machine.toml", "machine.json5");
-        let stack = common::leveling_stack(&dir, "realtime", 3.0);
-        with_bridge(&stack, &machine_cfg);
-        let office_bridge = Spawned::start(
-            &bridge,
-            &[office_cfg.to_str().unwrap()],
-            &[("XCAV_DOMAIN", &office)],
-        );
-        let office_mcap = dir.path(&format!("office{attempt}.mcap"));
-        let recorder = Spawned::start(
-            std::path::Path::new(common::xcav()),
-            &["recorder", "--out", office_mcap.to_str().unwrap()],
-            &[
-                ("XCAV_DOMAIN", &office),
-                ("XCAV_STACK", stack.to_str().unwrap()),
-            ],
-        );
-        let out = run_xcav(
-            &[
-                "run",
-                stack.to_str().unwrap(),
-                "--domain",
-                &machine,
-                "--quiet",
-            ],
-            Duration::from_secs(60),
-        );
-        assert!(out.status.success(), "{}", text(&out));
-        let rec = recorder.stop(Duration::from_secs(10));
-        assert!(rec.status.success(), "{}", text(&rec));
-        drop(office_bridge);
-        let there = Recording::open(&office_mcap).expect("the office's recording");
-        let here = Recording::open(&dir.path("run.mcap")).expect("the machine's recording");
+        let (there, here) = monitor_states(&dir, &format!("bra{attempt}"), |text, _| text);
         if let_in {
-            assert_eq!(there.states.len(), here.states.len(), "with the password");
+            assert_eq!(there, here, "with the password");
         } else {
-            assert_eq!(there.states.len(), 0, "a wrong password let states in");
+            assert_eq!(there, 0, "a wrong password let states in");
         }
     }
+}
+
+/// One monitor deployment (`monitor-machine.toml` in a realtime stack, `monitor-office.toml`
+/// with a recorder in another domain) over a fresh port, each bridge with its Zenoh file
+/// (`machine.json5`, `office.json5` in `dir`) and its shipped file edited by `edit(text,
+/// port)`; domains tagged `tag`. Returns the states the office recorded and those the machine
+/// recorded.
+fn monitor_states(
+    dir: &TempDir,
+    tag: &str,
+    edit: impl Fn(String, u16) -> String,
+) -> (usize, usize) {
+    let bridge = bridge_exe();
+    let port = free_port();
+    let (machine, office) = (
+        common::domain(&format!("{tag}m")),
+        common::domain(&format!("{tag}o")),
+    );
+    let configured = |name: &str, file: &str| {
+        let cfg = shipped_bridge_file(dir, name, port);
+        let text = std::fs::read_to_string(&cfg)
+            .unwrap()
+            .replace("[zenoh]\n", &format!("[zenoh]\nconfig = \"{file}\"\n"));
+        std::fs::write(&cfg, edit(text, port)).unwrap();
+        cfg
+    };
+    let office_cfg = configured("monitor-office.toml", "office.json5");
+    let machine_cfg = configured("monitor-machine.toml", "machine.json5");
+    let stack = common::leveling_stack(dir, "realtime", 3.0);
+    with_bridge(&stack, &machine_cfg);
+    let office_bridge = Spawned::start(
+        &bridge,
+        &[office_cfg.to_str().unwrap()],
+        &[("XCAV_DOMAIN", &office)],
+    );
+    let office_mcap = dir.path(&format!("office-{tag}.mcap"));
+    let recorder = Spawned::start(
+        std::path::Path::new(common::xcav()),
+        &["recorder", "--out", office_mcap.to_str().unwrap()],
+        &[
+            ("XCAV_DOMAIN", &office),
+            ("XCAV_STACK", stack.to_str().unwrap()),
+        ],
+    );
+    let out = run_xcav(
+        &[
+            "run",
+            stack.to_str().unwrap(),
+            "--domain",
+            &machine,
+            "--quiet",
+        ],
+        Duration::from_secs(60),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let rec = recorder.stop(Duration::from_secs(10));
+    assert!(rec.status.success(), "{}", text(&rec));
+    drop(office_bridge);
+    let there = Recording::open(&office_mcap).expect("the office's recording");
+    let here = Recording::open(&dir.path("run.mcap")).expect("the machine's recording");
+    (there.states.len(), here.states.len())
 }
 
 /// Creates a CA and, signed by it, a certificate for `localhost` named `name` (`name.pem`,
@@ -867,7 +881,6 @@ fn certificate(dir: &TempDir, ca: &str, name: &str) {
 #[ignore = "needs xcav-bridge built with `--features tls` (rustls: a longer build than CI's)"]
 fn mutual_tls_lets_in_only_a_bridge_the_ca_signed() {
     let _turn = crate::common::realtime_turn();
-    let bridge = bridge_exe();
     let dir = TempDir::new("bridge-tls");
     certificate(&dir, "ca", "office");
     certificate(&dir, "ca", "machine");
@@ -891,63 +904,19 @@ fn mutual_tls_lets_in_only_a_bridge_the_ca_signed() {
         (0, "stranger", "stranger-ca", false),
         (1, "machine", "ca", true),
     ] {
-        let port = free_port();
-        let (machine, office) = (
-            common::domain(&format!("brt{attempt}m")),
-            common::domain(&format!("brt{attempt}o")),
-        );
         std::fs::write(dir.path("machine.json5"), tls(who, ca)).unwrap();
-        let with_tls = |name: &str, file: &str| {
-            let cfg = shipped_bridge_file(&dir, name, port);
-            let text = std::fs::read_to_string(&cfg)
-                .unwrap()
-                .replace(
-                    &format!("tcp/127.0.0.1:{port}"),
-                    &format!("tls/localhost:{port}"),
-                )
-                .replace("[zenoh]\n", &format!("[zenoh]\nconfig = \"{file}\"\n"));
+        let (there, here) = monitor_states(&dir, &format!("brt{attempt}"), |text, port| {
+            let text = text.replace(
+                &format!("tcp/127.0.0.1:{port}"),
+                &format!("tls/localhost:{port}"),
+            );
             assert!(text.contains("tls/localhost"), "{text}");
-            std::fs::write(&cfg, text).unwrap();
-            cfg
-        };
-        let office_cfg = with_tls("monitor-office.toml", "office.json5");
-        let machine_cfg = with_tls("monitor-machine.toml", "machine.json5");
-        let stack = common::leveling_stack(&dir, "realtime", 3.0);
-        with_bridge(&stack, &machine_cfg);
-        let office_bridge = Spawned::start(
-            &bridge,
-            &[office_cfg.to_str().unwrap()],
-            &[("XCAV_DOMAIN", &office)],
-        );
-        let office_mcap = dir.path(&format!("office{attempt}.mcap"));
-        let recorder = Spawned::start(
-            std::path::Path::new(common::xcav()),
-            &["recorder", "--out", office_mcap.to_str().unwrap()],
-            &[
-                ("XCAV_DOMAIN", &office),
-                ("XCAV_STACK", stack.to_str().unwrap()),
-            ],
-        );
-        let out = run_xcav(
-            &[
-                "run",
-                stack.to_str().unwrap(),
-                "--domain",
-                &machine,
-                "--quiet",
-            ],
-            Duration::from_secs(60),
-        );
-        assert!(out.status.success(), "{}", text(&out));
-        let rec = recorder.stop(Duration::from_secs(10));
-        assert!(rec.status.success(), "{}", text(&rec));
-        drop(office_bridge);
-        let there = Recording::open(&office_mcap).expect("the office's recording");
-        let here = Recording::open(&dir.path("run.mcap")).expect("the machine's recording");
+            text
+        });
         if let_in {
-            assert_eq!(there.states.len(), here.states.len(), "the CA's machine");
+            assert_eq!(there, here, "the CA's machine");
         } else {
-            assert_eq!(there.states.len(), 0, "another CA's certificate was let in");
+            assert_eq!(there, 0, "another CA's certificate was let in");
         }
     }
 }

@@ -168,19 +168,10 @@ fn boom_inverse(e: &Evaluation) -> Result<Chart> {
             })
             .collect()
     };
-    let gap = |m: &lomonet::Lmn| {
-        m.feature_names()
-            .iter()
-            .position(|n| n == "speed")
-            .map(|speed_index| DeadBandGap {
-                speed_index,
-                half_width: pipeline.min_speed,
-            })
-    };
     let speeds = |lo: f64, hi: f64| (0..=400).map(move |i| lo + (hi - lo) * f64::from(i) / 400.0);
     // As the controller commands: the bridge inside the stretch, the network outside it.
     let commanded = |m: &lomonet::Lmn| -> Vec<(f64, f64)> {
-        let gap = gap(m);
+        let gap = DeadBandGap::of(m, pipeline.min_speed);
         speeds(lo, hi)
             .map(|v| {
                 let x = features(m, v);

@@ -318,12 +318,8 @@ pub fn dead_band_violations(model: &Lmn) -> Result<usize> {
     use xcav_controller::inverse::{violations, DeadBandGap};
     let p = FeaturePipeline::from_metadata(model.metadata())?;
     let names = model.feature_names();
-    let Some(speed_index) = names.iter().position(|n| n == "speed") else {
+    let Some(gap) = DeadBandGap::of(model, p.min_speed) else {
         bail!("the model has no speed input");
-    };
-    let gap = DeadBandGap {
-        speed_index,
-        half_width: p.min_speed,
     };
     Ok([25.0, 5.0]
         .iter()

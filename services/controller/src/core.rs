@@ -209,13 +209,7 @@ impl CylinderController {
                 .ok_or_else(|| ModelCheckError::UnknownFeature(name.clone()))?;
         }
         let file_weight_max = model.weights().iter().fold(0.0f64, |m, w| m.max(w.abs()));
-        let gap = features[..names.len()]
-            .iter()
-            .position(|f| *f == Feature::Speed)
-            .map(|speed_index| DeadBandGap {
-                speed_index,
-                half_width: pipeline.min_speed,
-            });
+        let gap = DeadBandGap::of(&model, pipeline.min_speed);
         let delay_s = pipeline.delay_ticks.max(1) as f64 * period_s;
         let settings = LoopSettings::default();
         // `with_loop` derives the loop's gain and the Δp_sys filter from the settings.

@@ -52,6 +52,19 @@ enum Where {
 }
 
 impl DeadBandGap {
+    /// The gap of `model`'s `speed` input, `min_speed` (the feature pipeline's) wide on each
+    /// side; `None` for a model without a speed input.
+    pub fn of(model: &Lmn, min_speed: f64) -> Option<Self> {
+        model
+            .feature_names()
+            .iter()
+            .position(|n| n == "speed")
+            .map(|speed_index| DeadBandGap {
+                speed_index,
+                half_width: min_speed,
+            })
+    }
+
     /// The command for features `x` (speed at `speed_index`). Allocation free.
     pub fn command(&self, model: &Lmn, x: &[f64]) -> f64 {
         match self.place(x) {
