@@ -342,16 +342,38 @@ fn the_readme_bring_up_numbers_are_the_guides() {
 /// Every table in docs/ under a `<!-- KIND report: PATH -->` line is the rendering of the
 /// checked-in JSON report at PATH — `latency`: `xcav latency REC --markdown`
 /// (`xcav_latency::markdown_table`), `bench`: `xcav bench ipc --markdown`
-/// (`xcav_bench::markdown_table`) — and every report in docs/reports/ is some table's source.
+/// (`xcav_bench::markdown_table`) —, docs/results.md is `xcav evaluate --render
+/// docs/reports/evaluate.json`, and every report in docs/reports/ is some table's source.
 #[test]
 fn the_doc_tables_are_their_reports() {
-    type Render = fn(&serde_json::Value) -> Result<String, String>;
-    let kinds: [(&str, Render); 2] = [
-        ("latency", |v| {
-            xcav_latency::markdown_table(v).map_err(|e| e.to_string())
+    // Each kind renders the file a marker names into its table and lists the files it read.
+    type Render = fn(&str) -> Result<(String, Vec<String>), String>;
+    fn json(path: &str) -> Result<serde_json::Value, String> {
+        let bytes = std::fs::read(common::root().join(path)).map_err(|e| e.to_string())?;
+        serde_json::from_slice(&bytes).map_err(|e| e.to_string())
+    }
+    let kinds: [(&str, Render); 3] = [
+        ("latency report", |p| {
+            let table = xcav_latency::markdown_table(&json(p)?).map_err(|e| e.to_string())?;
+            Ok((table, vec![p.to_string()]))
         }),
-        ("bench", |v| {
-            xcav_bench::markdown_table(v).map_err(|e| e.to_string())
+        ("bench report", |p| {
+            let table = xcav_bench::markdown_table(&json(p)?).map_err(|e| e.to_string())?;
+            Ok((table, vec![p.to_string()]))
+        }),
+        ("latency comparison", |p| {
+            let file = common::root().join(p);
+            let table = xcav_latency::Comparison::render_file(&file).map_err(|e| e.to_string())?;
+            let text = std::fs::read_to_string(&file).map_err(|e| e.to_string())?;
+            let cmp = xcav_latency::Comparison::parse(&text).map_err(|e| e.to_string())?;
+            let dir = std::path::Path::new(p).parent().expect("a folder");
+            let mut read = vec![p.to_string()];
+            read.extend(
+                cmp.runs
+                    .iter()
+                    .map(|r| dir.join(&r.report).display().to_string()),
+            );
+            Ok((table, read))
         }),
     ];
     let mut checked = Vec::new();
@@ -364,19 +386,15 @@ fn the_doc_tables_are_their_reports() {
         let lines: Vec<&str> = text.lines().collect();
         for (i, line) in lines.iter().enumerate() {
             for (kind, render) in kinds {
-                let mark = format!("<!-- {kind} report: ");
-                let Some(report) = line
+                let mark = format!("<!-- {kind}: ");
+                let Some(source) = line
                     .strip_prefix(&mark)
                     .and_then(|l| l.strip_suffix(" -->"))
                 else {
                     continue;
                 };
-                let json: serde_json::Value = serde_json::from_slice(
-                    &std::fs::read(common::root().join(report))
-                        .unwrap_or_else(|e| panic!("{}: {report}: {e}", path.display())),
-                )
-                .unwrap_or_else(|e| panic!("{report}: {e}"));
-                let want = render(&json).unwrap_or_else(|e| panic!("{report}: {e}"));
+                let (want, read) =
+                    render(source).unwrap_or_else(|e| panic!("{}: {source}: {e}", path.display()));
                 let table: String = lines[i + 1..]
                     .iter()
                     .skip_while(|l| l.trim().is_empty())
@@ -386,24 +404,50 @@ fn the_doc_tables_are_their_reports() {
                 assert_eq!(
                     table,
                     want,
-                    "{}: the table under {report} is not its rendering (`--markdown` prints it)",
+                    "{}: the table under {source} is not its rendering (`--markdown` or \
+                     `xcav latency --compare` prints it)",
                     path.display()
                 );
-                checked.push(report.to_string());
+                checked.extend(read);
             }
         }
     }
-    for entry in std::fs::read_dir(common::root().join("docs/reports")).expect("docs/reports/") {
-        let name = entry
-            .expect("entry")
-            .file_name()
-            .to_string_lossy()
-            .to_string();
-        let path = format!("docs/reports/{name}");
-        assert!(checked.contains(&path), "{path} is no table's source");
+    // docs/results.md is `xcav evaluate`'s whole report.md, the rendering of its report.json.
+    let evaluate = "docs/reports/evaluate.json";
+    let out = std::process::Command::new(common::xcav())
+        .args(["evaluate", "--render", evaluate])
+        .current_dir(common::root())
+        .output()
+        .expect("xcav evaluate --render runs");
+    assert!(
+        out.status.success(),
+        "xcav evaluate --render {evaluate}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let results =
+        std::fs::read_to_string(common::root().join("docs/results.md")).expect("docs/results.md");
+    assert!(
+        String::from_utf8_lossy(&out.stdout) == results,
+        "docs/results.md is not the rendering of {evaluate}: regenerate both with `xcav evaluate` \
+         (report.md and report.json of its --out-dir)"
+    );
+    checked.push(evaluate.to_string());
+    // Every file under docs/reports/ is read by some table (the experiments' scripts aside).
+    let mut folders = vec![std::path::PathBuf::from("docs/reports")];
+    while let Some(folder) = folders.pop() {
+        for entry in std::fs::read_dir(common::root().join(&folder)).expect("docs/reports/") {
+            let entry = entry.expect("entry");
+            let path = folder.join(entry.file_name());
+            if entry.file_type().expect("file type").is_dir() {
+                folders.push(path);
+            } else if path.extension().is_none_or(|e| e != "sh") {
+                let path = path.display().to_string();
+                assert!(checked.contains(&path), "{path} is no table's source");
+            }
+        }
     }
     assert!(
-        checked.len() >= 2,
-        "the latency and bench tables are checked"
+        checked.len() >= 3,
+        "the results, latency and bench tables are checked"
     );
 }

@@ -53,8 +53,10 @@
 //!     is counted.
 #![warn(missing_docs)]
 
+mod comparison;
 mod markdown;
 
+pub use comparison::{Column, Comparison, ComparisonError, Run, Stat};
 pub use markdown::{markdown_table, ReportError};
 
 use std::collections::BTreeMap;

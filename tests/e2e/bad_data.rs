@@ -101,23 +101,23 @@ load = [{{ start_s = 19.7, resist_kn = [0.0, 0.0, 0.0], payload_kg = 400.0 }}]
         .as_array()
         .expect("bad_data results");
     assert_eq!(bad.len(), 4);
-    for b in bad {
+    for (b, fault) in bad
+        .iter()
+        .zip(report["setup"]["bad_data"].as_array().unwrap())
+    {
+        // report.json (launcher/src/evaluate/numbers.rs): the fits on the clean run, smoothed.
         let rmse = |weights: &str| -> Vec<f64> {
-            b["accuracy"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .find(|r| r["scoring"] == "smoothed" && r["weights"] == weights)
-                .unwrap_or_else(|| panic!("no row {weights}"))["rmse_percent"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_f64().expect("finite RMSE"))
+            (0..3)
+                .map(|c| {
+                    b["accuracy"]["smoothed"][weights][c]["rmse"]
+                        .as_f64()
+                        .unwrap_or_else(|| panic!("no finite {weights} RMSE"))
+                })
                 .collect()
         };
-        let golden = rmse("golden sample");
-        let clean = rmse("adapted on clean data");
-        let published = rmse("published after the fault");
+        let golden = rmse("golden");
+        let clean = rmse("clean");
+        let published = rmse("published");
         // Measured (2026-12-17): published ≤ 0.49 × golden (the payload's arm) and at most
         // +0.22 percentage points against the weights adapted on clean data (the saturated
         // bucket); without the rollback guard ≤ 0.48 × golden and +0.26 (the saturated arm).
@@ -125,14 +125,14 @@ load = [{{ start_s = 19.7, resist_kn = [0.0, 0.0, 0.0], payload_kg = 400.0 }}]
             assert!(
                 published[c] <= 0.7 * golden[c],
                 "{} cylinder {c}: published {:.2} % vs golden {:.2} %",
-                b["name"],
+                fault["name"],
                 published[c],
                 golden[c]
             );
             assert!(
                 published[c] <= clean[c] + 0.6,
                 "{} cylinder {c}: published {:.2} % vs adapted on clean data {:.2} %",
-                b["name"],
+                fault["name"],
                 published[c],
                 clean[c]
             );

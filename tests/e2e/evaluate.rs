@@ -61,25 +61,20 @@ task = {{ kind = "sloping", z_start = -1.8, x_start = 6.7, x_end = 4.0, slope_pe
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("out/report.json")).unwrap()).unwrap();
     let e = &report["evaluations"][0];
-    let rmse = |scoring: &str, weights: &str, data: &str| -> Vec<f64> {
-        let row = e["accuracy"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|r| r["scoring"] == scoring && r["weights"] == weights && r["data"] == data)
-            .unwrap_or_else(|| panic!("no row {scoring} / {weights} / {data}"));
-        row["rmse_percent"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().expect("finite RMSE"))
+    // `xcav evaluate`'s report.json (launcher/src/evaluate/numbers.rs): per scoring, the fits
+    // of each set of weights, per cylinder.
+    let rmse = |fits: &serde_json::Value| -> Vec<f64> {
+        (0..3)
+            .map(|c| fits[c]["rmse"].as_f64().expect("finite RMSE"))
             .collect()
     };
     for scoring in ["smoothed", "truth"] {
-        let golden = rmse(scoring, "golden sample", "fixed run");
-        let adapted = rmse(scoring, "adapted", "learning run (in-sample)");
-        let golden_held = rmse(scoring, "golden sample", "held out: sloping");
-        let adapted_held = rmse(scoring, "adapted, frozen", "held out: sloping");
+        let fits = &e["accuracy"][scoring];
+        let golden = rmse(&fits["golden_fixed"]);
+        let adapted = rmse(&fits["adapted_in_sample"]);
+        assert_eq!(report["setup"]["held_out"][0]["name"], "sloping");
+        let golden_held = rmse(&fits["held_out"][0]["golden"]);
+        let adapted_held = rmse(&fits["held_out"][0]["adapted"]);
         for c in 0..3 {
             // Measured (power mode, 2 strokes): golden 9.5–25 %, adapted 0.8–3.0 % (ratio ≤ 0.31).
             assert!(
@@ -99,8 +94,8 @@ task = {{ kind = "sloping", z_start = -1.8, x_start = 6.7, x_end = 4.0, slope_pe
     // Learning at least halves the feed-forward speed-tracking error of every cylinder
     // (measured: 46 / 75 / 77 % fixed, 13 / 12 / 24 % learning).
     for c in 0..3 {
-        let fixed = e["fixed"]["speed_rmse_percent"][c].as_f64().unwrap();
-        let learning = e["learning"]["speed_rmse_percent"][c].as_f64().unwrap();
+        let fixed = e["fixed"]["speed"][c]["rmse_percent"].as_f64().unwrap();
+        let learning = e["learning"]["speed"][c]["rmse_percent"].as_f64().unwrap();
         assert!(
             learning < 0.5 * fixed,
             "cylinder {c}: learning {learning} vs fixed {fixed}"

@@ -15,6 +15,7 @@
 
 mod config;
 mod figures;
+mod numbers;
 mod score;
 mod tables;
 
@@ -51,6 +52,10 @@ pub struct EvaluateArgs {
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
+    /// Evaluate nothing: print the `report.md` of this `report.json` (docs/results.md is the
+    /// rendering of docs/reports/evaluate.json).
+    #[arg(long, value_name = "REPORT_JSON", conflicts_with_all = ["config", "machines", "seeds", "no_figures"])]
+    pub render: Option<PathBuf>,
 }
 
 /// One run's measurements.
@@ -112,6 +117,7 @@ pub type Fits = [Fit; N_CYLINDERS];
 
 /// A measurement made on smoothed features (what a real machine allows) and on the
 /// simulator's true features.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct ByScoring<T> {
     /// On features smoothed from the sensors with each model's own pipeline.
     pub smoothed: T,
@@ -127,14 +133,10 @@ impl<T> ByScoring<T> {
             truth: f(Scoring::Truth)?,
         })
     }
-
-    /// Both, with their names in the JSON report (`smoothed` first).
-    pub fn each(&self) -> [(&'static str, &T); 2] {
-        [("smoothed", &self.smoothed), ("truth", &self.truth)]
-    }
 }
 
 /// The models scored on one machine and seed's runs.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Accuracy {
     /// The golden weights on the fixed run.
     pub golden_fixed: Fits,
@@ -145,6 +147,7 @@ pub struct Accuracy {
 }
 
 /// The golden and the frozen adapted weights on one held-out run.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct HeldOutFits {
     /// The golden weights.
     pub golden: Fits,
@@ -165,6 +168,7 @@ impl Accuracy {
 }
 
 /// The weights scored on a bad-data scenario's clean run.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct BadDataFits {
     /// The golden weights.
     pub golden: Fits,
@@ -212,6 +216,13 @@ impl BadDataFits {
 
 /// Runs the evaluation and prints the tables.
 pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
+    if let Some(path) = &a.render {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let numbers: numbers::Report = serde_json::from_slice(&bytes)
+            .with_context(|| format!("{}: not an `xcav evaluate` report.json", path.display()))?;
+        print!("{}", tables::report(&numbers)?);
+        return Ok(ExitCode::SUCCESS);
+    }
     let (cfg, cfg_name) = EvaluateConfig::load(a.config.as_deref())?;
     let machines = cfg.machines(&a.machines)?;
     let seeds = if a.seeds.is_empty() {
@@ -231,7 +242,8 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
             evals.push(evaluate_one(&cfg, m, seed, &out_dir)?);
         }
     }
-    let report = tables::report(&cfg, &cfg_name, &machines, &seeds, &evals)?;
+    let numbers = numbers::Report::of(&cfg, &cfg_name, &machines, &seeds, &evals)?;
+    let report = tables::report(&numbers)?;
     println!("{report}");
     let path = out_dir.join("report.md");
     let write = |path: &std::path::Path, bytes: &[u8]| {
@@ -239,11 +251,8 @@ pub fn run(a: EvaluateArgs) -> Result<ExitCode> {
             .with_context(|| format!("writing {}", path.display()))
     };
     write(&path, report.as_bytes())?;
-    let json = tables::json(&cfg, &evals);
-    write(
-        &out_dir.join("report.json"),
-        format!("{json:#}\n").as_bytes(),
-    )?;
+    let json = serde_json::to_string_pretty(&numbers).context("encoding report.json")?;
+    write(&out_dir.join("report.json"), format!("{json}\n").as_bytes())?;
     if !a.no_figures {
         for f in figures::draw(&evals, &out_dir)? {
             eprintln!("xcav evaluate: wrote {}", f.display());

@@ -14,11 +14,13 @@ use xcav_recorder::Recording;
 use crate::inverse::{for_each_sample, signals, Features};
 
 /// RMSE [% of full deflection] and R² of a model predicting the recorded commands.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Fit {
     /// RMSE [%].
+    #[serde(with = "super::numbers::finite")]
     pub rmse: f64,
     /// R².
+    #[serde(with = "super::numbers::finite")]
     pub r2: f64,
     /// Samples scored.
     pub samples: usize,
@@ -281,11 +283,13 @@ const FIRST_STROKE_GAP_S: f64 = 0.05;
 
 /// What the first stroke alone scores: speed tracking per cylinder [% of max |v_R|] and the
 /// largest |height error| [cm] (NaN without samples).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FirstStroke {
     /// RMSE(v_R − v) in % of max |v_R| of the stroke, per cylinder.
+    #[serde(with = "super::numbers::finite::array")]
     pub tracking: [f64; N_CYLINDERS],
     /// max |z_TCP − z_ref| [cm].
+    #[serde(with = "super::numbers::finite")]
     pub height_max_cm: f64,
 }
 

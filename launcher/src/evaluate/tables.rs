@@ -5,9 +5,9 @@ use std::fmt::Write;
 use anyhow::Result;
 use shm_types::{cylinder_name, N_CYLINDERS};
 
-use super::config::{EvaluateConfig, MachineSpec};
-use super::score::{Fit, CONVERGENCE_FACTOR, CONVERGENCE_WINDOW_S};
-use super::{Accuracy, BadDataWeights, Evaluation, RunResult};
+use super::numbers::{MachineRow, Measured, Report, RunNumbers, Setup};
+use super::score::Fit;
+use super::{Accuracy, BadDataWeights};
 
 /// Targets of the evaluation (see the README).
 pub const TARGET_IN_SAMPLE: f64 = 1.5;
@@ -47,7 +47,7 @@ fn head(leading: &str, last: Option<&str>) -> String {
 /// Mean and worst of a set of values (NaN-free input expected; NaN shows as such).
 /// The evaluation smoother of each cylinder, as training writes it into the models: its half
 /// window and its −3 dB bandwidth at `period_s`.
-fn smoother_caption(period_s: f64) -> Result<String> {
+pub(super) fn smoother_caption(period_s: f64) -> Result<String> {
     let mut parts = Vec::new();
     for c in 0..N_CYLINDERS {
         let p = excavator::features::FeaturePipeline::for_training(c, 0, 0.0);
@@ -91,7 +91,7 @@ fn opt_cell(x: &[Option<f64>], unit: &str) -> String {
 }
 
 /// Rows of the accuracy tables: (weights, data).
-fn accuracy_rows(cfg: &EvaluateConfig) -> Vec<(String, String)> {
+fn accuracy_rows(setup: &Setup) -> Vec<(String, String)> {
     let mut rows = vec![
         ("golden sample".to_string(), "fixed run".to_string()),
         (
@@ -99,7 +99,7 @@ fn accuracy_rows(cfg: &EvaluateConfig) -> Vec<(String, String)> {
             "learning run (in-sample)".to_string(),
         ),
     ];
-    for h in &cfg.held_out {
+    for h in &setup.held_out {
         rows.push(("golden sample".into(), format!("held out: {}", h.name)));
         rows.push(("adapted, frozen".into(), format!("held out: {}", h.name)));
     }
@@ -107,76 +107,70 @@ fn accuracy_rows(cfg: &EvaluateConfig) -> Vec<(String, String)> {
 }
 
 /// One machine's evaluations (one per seed).
-fn of<'a>(evals: &'a [Evaluation], m: &MachineSpec) -> Vec<&'a Evaluation> {
+fn of<'a>(evals: &'a [Measured], m: &MachineRow) -> Vec<&'a Measured> {
     evals.iter().filter(|e| e.machine == m.name).collect()
 }
 
-/// The whole report.
-pub fn report(
-    cfg: &EvaluateConfig,
-    cfg_name: &str,
-    machines: &[&MachineSpec],
-    seeds: &[u64],
-    evals: &[Evaluation],
-) -> Result<String> {
+/// The whole report (`report.md`), rendered from the numbers alone.
+pub fn report(r: &Report) -> Result<String> {
+    let (setup, evals) = (&r.setup, r.evaluations.as_slice());
+    let machines: Vec<&MachineRow> = setup.machines.iter().collect();
     let mut s = String::new();
-    let seeds_text = seeds
+    let seeds_text = setup
+        .seeds
         .iter()
         .map(u64::to_string)
         .collect::<Vec<_>>()
         .join(", ");
-    let period_s = xcav_stack::Stack::load(&cfg.stack)?.period_s();
     writeln!(s, "# xcav evaluate\n")?;
     writeln!(
         s,
-        "Evaluation file `{cfg_name}`, base stack `{}`; noise seeds {seeds_text}. Every run is \
+        "Evaluation file `{}`, base stack `{}`; noise seeds {seeds_text}. Every run is \
          lockstep, {:.0} Hz, over the whole plan. Where a cell has a number in brackets, the first is \
          the mean over the seeds and the bracket the worst seed.\n",
-        cfg.stack.file_name().map_or_else(|| cfg.stack.display().to_string(), |f| f.to_string_lossy().into_owned()),
-        1.0 / period_s
+        setup.evaluation_file,
+        setup.stack_file,
+        1.0 / setup.period_s
     )?;
-    s.push_str(&machines_table(cfg, machines)?);
-    s.push_str(&accuracy_tables(cfg, machines, evals, period_s)?);
-    s.push_str(&tracking_tables(cfg, machines, evals)?);
-    s.push_str(&leveling_table(cfg, machines, evals)?);
-    if !cfg.bad_data.is_empty() {
-        s.push_str(&bad_data(cfg, machines, evals)?);
+    s.push_str(&machines_table(setup, &machines)?);
+    s.push_str(&accuracy_tables(setup, &machines, evals)?);
+    s.push_str(&tracking_tables(setup, &machines, evals)?);
+    s.push_str(&leveling_table(setup, &machines, evals)?);
+    if !setup.bad_data.is_empty() {
+        s.push_str(&bad_data(setup, &machines, evals)?);
     }
-    s.push_str(&targets(cfg, machines, evals)?);
+    s.push_str(&targets(setup, &machines, evals)?);
     Ok(s)
 }
 
 /// The machines and the held-out runs.
-fn machines_table(cfg: &EvaluateConfig, machines: &[&MachineSpec]) -> Result<String> {
+fn machines_table(setup: &Setup, machines: &[&MachineRow]) -> Result<String> {
     let mut s = String::new();
     writeln!(s, "## Machines\n")?;
     writeln!(s, "| machine | file | tolerance seed | mode | dead band boom / arm / bucket | payload | what |")?;
     writeln!(s, "| --- | --- | --- | --- | --- | --- | --- |")?;
     for m in machines {
-        let p = m.params()?;
-        let db: Vec<String> = p
-            .sections
+        let db: Vec<String> = m
+            .dead_band_percent
             .iter()
-            .map(|sec| format!("{:.1}", 100.0 * sec.deadband))
+            .map(|d| format!("{d:.1}"))
             .collect();
         writeln!(
             s,
             "| {} | {} | {} | {} | {} % | {:.0} kg | {} |",
             m.name,
-            m.file
-                .file_name()
-                .map_or_else(String::new, |f| f.to_string_lossy().into_owned()),
+            m.file,
             m.tolerance_seed,
-            m.mode.as_str(),
+            m.mode,
             db.join(" / "),
-            p.payload_kg,
+            m.payload_kg,
             m.about
         )?;
     }
     writeln!(s)?;
-    if !cfg.held_out.is_empty() {
+    if !setup.held_out.is_empty() {
         writeln!(s, "Held-out runs (the adapted weights of the feed-forward learning run, frozen, feed-forward only):\n")?;
-        for h in &cfg.held_out {
+        for h in &setup.held_out {
             writeln!(s, "- **{}**: {}", h.name, h.about)?;
         }
         writeln!(s)?;
@@ -185,22 +179,17 @@ fn machines_table(cfg: &EvaluateConfig, machines: &[&MachineSpec]) -> Result<Str
 }
 
 /// Model accuracy on smoothed and on true features (paper Tables 2 and 3).
-fn accuracy_tables(
-    cfg: &EvaluateConfig,
-    machines: &[&MachineSpec],
-    evals: &[Evaluation],
-    period_s: f64,
-) -> Result<String> {
+fn accuracy_tables(setup: &Setup, machines: &[&MachineRow], evals: &[Measured]) -> Result<String> {
     let mut s = String::new();
-    let smoothers = smoother_caption(period_s)?;
+    let smoothers = &setup.smoothers;
     let smoothed = format!(
         "Each cylinder's inverse model predicts the recorded command u(k − d) from the speed, \
          acceleration and Δp_sys of tick k, estimated from the sensors with the model's own \
          centred smoother ({smoothers}; `excavator::features`); tracking phase, |v| ≥ 4 mm/s. \
          RMSE in % of full deflection / R²."
     );
-    let smoothed_of: fn(&Evaluation) -> &Accuracy = |e| &e.accuracy.smoothed;
-    let truth_of: fn(&Evaluation) -> &Accuracy = |e| &e.accuracy.truth;
+    let smoothed_of: fn(&Measured) -> &Accuracy = |e| &e.accuracy.smoothed;
+    let truth_of: fn(&Measured) -> &Accuracy = |e| &e.accuracy.truth;
     for (title, what, accuracy_of) in [
         (
             "Model accuracy, smoothed features (paper Tables 2 and 3)",
@@ -218,7 +207,7 @@ fn accuracy_tables(
         writeln!(s, "{}", head("| machine | weights | data |", None))?;
         for m in machines {
             let es = of(evals, m);
-            for (r, (weights, data)) in accuracy_rows(cfg).iter().enumerate() {
+            for (r, (weights, data)) in accuracy_rows(setup).iter().enumerate() {
                 let mut line = format!("| {} | {weights} | {data} |", m.name);
                 for c in 0..N_CYLINDERS {
                     let fits: Vec<Fit> = es.iter().map(|e| accuracy_of(e).rows()[r][c]).collect();
@@ -236,18 +225,15 @@ fn accuracy_tables(
 }
 
 /// Speed tracking, feed-forward only, with convergence; the first stroke alone.
-fn tracking_tables(
-    cfg: &EvaluateConfig,
-    machines: &[&MachineSpec],
-    evals: &[Evaluation],
-) -> Result<String> {
+fn tracking_tables(setup: &Setup, machines: &[&MachineRow], evals: &[Measured]) -> Result<String> {
     let mut s = String::new();
     writeln!(
         s,
         "## Speed tracking, feed-forward only (the paper's validation setting)\n\n\
          RMSE(v_R − v) in % of max |v_R| / R² over the tracking phase, v the simulator's true \
          speed. Convergence: seconds from the first RLS update (during the approach) until the \
-         trailing {CONVERGENCE_WINDOW_S:.0} s RMSE stays within {CONVERGENCE_FACTOR}× its final value.\n"
+         trailing {:.0} s RMSE stays within {}× its final value.\n",
+        setup.convergence_window_s, setup.convergence_factor
     )?;
     writeln!(
         s,
@@ -257,16 +243,13 @@ fn tracking_tables(
             Some("convergence boom / arm / bucket")
         )
     )?;
-    let tracking_row = |runs: &[&RunResult]| -> String {
+    let tracking_row = |runs: &[&RunNumbers]| -> String {
         let mut line = String::new();
         for c in 0..N_CYLINDERS {
-            let v: Vec<Option<f64>> = runs
-                .iter()
-                .map(|r| r.summary.cylinders[c].speed.map(|x| x.0))
-                .collect();
+            let v: Vec<Option<f64>> = runs.iter().map(|r| r.speed_rmse(c)).collect();
             let r2: Vec<f64> = runs
                 .iter()
-                .filter_map(|r| r.summary.cylinders[c].speed.map(|x| x.1))
+                .filter_map(|r| r.speed[c].map(|x| x.r2))
                 .collect();
             let _ = write!(line, " {} / {:.3} |", opt_cell(&v, " %"), mean_max(&r2).0);
         }
@@ -274,8 +257,8 @@ fn tracking_tables(
     };
     for m in machines {
         let es = of(evals, m);
-        let fixed: Vec<&RunResult> = es.iter().map(|e| &e.fixed).collect();
-        let learning: Vec<&RunResult> = es.iter().map(|e| &e.learning).collect();
+        let fixed: Vec<&RunNumbers> = es.iter().map(|e| &e.fixed).collect();
+        let learning: Vec<&RunNumbers> = es.iter().map(|e| &e.learning).collect();
         writeln!(
             s,
             "| {} | golden sample | leveling |{} – |",
@@ -287,7 +270,7 @@ fn tracking_tables(
                 opt_cell(
                     &learning
                         .iter()
-                        .map(|r| r.convergence[c])
+                        .map(|r| r.convergence_s[c])
                         .collect::<Vec<_>>(),
                     " s",
                 )
@@ -300,8 +283,8 @@ fn tracking_tables(
             tracking_row(&learning),
             conv.join(" / ")
         )?;
-        for (i, h) in cfg.held_out.iter().enumerate() {
-            let runs: Vec<&RunResult> = es.iter().map(|e| &e.held_out[i]).collect();
+        for (i, h) in setup.held_out.iter().enumerate() {
+            let runs: Vec<&RunNumbers> = es.iter().map(|e| &e.held_out[i]).collect();
             writeln!(
                 s,
                 "| {} | adapted, frozen | held out: {} |{} – |",
@@ -312,7 +295,7 @@ fn tracking_tables(
         }
     }
     writeln!(s)?;
-    writeln!(s, "{}\n", left_out_note(cfg, machines, evals))?;
+    writeln!(s, "{}\n", left_out_note(setup, machines, evals))?;
     writeln!(
         s,
         "The first stroke alone (feed-forward, learning; RMSE(v_R − v) in % of the stroke's max \
@@ -337,39 +320,15 @@ fn tracking_tables(
 }
 
 /// Leveling with position feedback: the height error.
-fn leveling_table(
-    cfg: &EvaluateConfig,
-    machines: &[&MachineSpec],
-    evals: &[Evaluation],
-) -> Result<String> {
+fn leveling_table(setup: &Setup, machines: &[&MachineRow], evals: &[Measured]) -> Result<String> {
     let mut s = String::new();
-    let ctrl = xcav_stack::Stack::load(&cfg.stack)?.controller;
-    let speed_loop = ctrl.as_ref().filter(|c| c.speed_feedback).map_or_else(
-        || format!("{:.0} % per m", cfg.feedback_gain),
-        |c| {
-            let warp = if c.time_warp {
-                format!(
-                    "; the reference followed delayed by the pump's lag (the flow share \
-                     √(Δp_sys / margin) measured, the lag given back at {} /s)",
-                    c.time_warp_recovery_per_s
-                )
-            } else {
-                String::new()
-            };
-            format!(
-                "the position error as a speed correction through the inverse, its gain from \
-                 each model's dead time at a {:.0}° phase margin; {:.0} % per m while \
-                 standing{warp}",
-                c.phase_margin_deg, cfg.feedback_gain
-            )
-        },
-    );
     writeln!(
         s,
         "## Leveling with position feedback\n\n\
-         Feedback: {speed_loop}. Height error z_TCP − z_ref over the tracking phase of the whole \
+         Feedback: {}. Height error z_TCP − z_ref over the tracking phase of the whole \
          plan, first stroke included (true TCP height); the last column is the first stroke \
          alone.\n",
+        setup.feedback
     )?;
     writeln!(
         s,
@@ -378,11 +337,11 @@ fn leveling_table(
     writeln!(s, "| --- | --- | --- | --- | --- | --- |")?;
     for m in machines {
         let es = of(evals, m);
-        let fixed_fb: fn(&Evaluation) -> &RunResult = |e| &e.fixed_fb;
-        let learning_fb: fn(&Evaluation) -> &RunResult = |e| &e.learning_fb;
+        let fixed_fb: fn(&Measured) -> &RunNumbers = |e| &e.fixed_feedback;
+        let learning_fb: fn(&Measured) -> &RunNumbers = |e| &e.learning_feedback;
         for (label, run_of) in [("golden sample", fixed_fb), ("learning", learning_fb)] {
-            let runs: Vec<&RunResult> = es.iter().map(|e| run_of(e)).collect();
-            let h: Vec<_> = runs.iter().filter_map(|r| r.summary.height).collect();
+            let runs: Vec<&RunNumbers> = es.iter().map(|e| run_of(e)).collect();
+            let h: Vec<_> = runs.iter().filter_map(|r| r.height).collect();
             let (rmse, rmse_w) = mean_max(&h.iter().map(|h| h.rmse_cm).collect::<Vec<_>>());
             let (mx, mx_w) = mean_max(&h.iter().map(|h| h.max_abs_cm).collect::<Vec<_>>());
             let (w2, _) = mean_max(&h.iter().map(|h| 100.0 * h.within_2cm).collect::<Vec<_>>());
@@ -405,11 +364,7 @@ fn leveling_table(
 
 /// Learning through bad data: what the learner published after each fault, scored on a clean
 /// run next to the golden and the cleanly adapted weights.
-fn bad_data(
-    cfg: &EvaluateConfig,
-    machines: &[&MachineSpec],
-    evals: &[Evaluation],
-) -> Result<String> {
+fn bad_data(setup: &Setup, machines: &[&MachineRow], evals: &[Measured]) -> Result<String> {
     let mut s = String::new();
     writeln!(
         s,
@@ -422,7 +377,7 @@ fn bad_data(
          learning run above) and the weights published after the fault. The last column is the \
          speed tracking of the fault's own learning run (feed-forward, % of max |v_R|).\n"
     )?;
-    for b in &cfg.bad_data {
+    for b in &setup.bad_data {
         writeln!(s, "- **{}**: {}", b.name, b.about)?;
     }
     writeln!(s)?;
@@ -436,7 +391,7 @@ fn bad_data(
     )?;
     for m in machines {
         let es = of(evals, m);
-        for (i, b) in cfg.bad_data.iter().enumerate() {
+        for (i, b) in setup.bad_data.iter().enumerate() {
             for w in BadDataWeights::ALL {
                 let mut line = format!("| {} | {} | {} |", m.name, b.name, w.label());
                 for c in 0..N_CYLINDERS {
@@ -451,11 +406,7 @@ fn bad_data(
                         .map(|c| {
                             let v: Vec<Option<f64>> = es
                                 .iter()
-                                .map(|e| {
-                                    e.bad_data[i].learning.summary.cylinders[c]
-                                        .speed
-                                        .map(|x| x.0)
-                                })
+                                .map(|e| e.bad_data[i].learning.speed_rmse(c))
                                 .collect();
                             opt_cell(&v, " %")
                         })
@@ -474,16 +425,12 @@ fn bad_data(
 
 /// The Targets table: each target's worst value over the tuning machines, and apart from them
 /// over the machines held out of every tuning decision (`held_out = true`).
-fn targets(
-    cfg: &EvaluateConfig,
-    machines: &[&MachineSpec],
-    evals: &[Evaluation],
-) -> Result<String> {
-    let tuning: Vec<&MachineSpec> = machines.iter().copied().filter(|m| !m.held_out).collect();
-    let held_out: Vec<&MachineSpec> = machines.iter().copied().filter(|m| m.held_out).collect();
+fn targets(setup: &Setup, machines: &[&MachineRow], evals: &[Measured]) -> Result<String> {
+    let tuning: Vec<&MachineRow> = machines.iter().copied().filter(|m| !m.held_out).collect();
+    let held_out: Vec<&MachineRow> = machines.iter().copied().filter(|m| m.held_out).collect();
     let (a, b) = (
-        target_values(cfg, &tuning, evals),
-        target_values(cfg, &held_out, evals),
+        target_values(setup, &tuning, evals),
+        target_values(setup, &held_out, evals),
     );
     let mut s = String::new();
     writeln!(
@@ -513,7 +460,7 @@ fn targets(
 }
 
 /// Machine names, comma separated.
-fn names(machines: &[&MachineSpec]) -> String {
+fn names(machines: &[&MachineRow]) -> String {
     machines
         .iter()
         .map(|m| m.name.as_str())
@@ -560,9 +507,9 @@ impl Target {
 
 /// Every target with its values (value, where) over `machines`.
 fn target_values(
-    cfg: &EvaluateConfig,
-    machines: &[&MachineSpec],
-    evals: &[Evaluation],
+    setup: &Setup,
+    machines: &[&MachineRow],
+    evals: &[Measured],
 ) -> Vec<(Target, Vec<(f64, String)>)> {
     let mut in_sample = Vec::new();
     let mut held = Vec::new();
@@ -578,16 +525,16 @@ fn target_values(
             for c in 0..N_CYLINDERS {
                 let accuracy = &e.accuracy.smoothed;
                 in_sample.push((accuracy.adapted_in_sample[c].rmse, at(c)));
-                for (h, fits) in cfg.held_out.iter().zip(&accuracy.held_out) {
+                for (h, fits) in setup.held_out.iter().zip(&accuracy.held_out) {
                     held.push((fits.adapted[c].rmse, format!("{} ({})", at(c), h.name)));
                 }
-                if let Some((v, _)) = e.learning.summary.cylinders[c].speed {
+                if let Some(v) = e.learning.speed_rmse(c) {
                     track.push((v, at(c)));
                 }
-                conv.push((e.learning.convergence[c].unwrap_or(f64::INFINITY), at(c)));
-                dead_band.push((e.dead_band[c] as f64, at(c)));
+                conv.push((e.learning.convergence_s[c].unwrap_or(f64::INFINITY), at(c)));
+                dead_band.push((e.dead_band_violations[c] as f64, at(c)));
             }
-            for (b, r) in cfg.bad_data.iter().zip(&e.bad_data) {
+            for (b, r) in setup.bad_data.iter().zip(&e.bad_data) {
                 for c in 0..N_CYLINDERS {
                     let fits = &r.accuracy.smoothed;
                     let (golden, clean, published) = (
@@ -599,7 +546,7 @@ fn target_values(
                     cost.push((published - clean, format!("{} ({})", at(c), b.name)));
                 }
             }
-            if let Some(h) = e.learning_fb.summary.height {
+            if let Some(h) = e.learning_feedback.height {
                 height.push((h.max_abs_cm, format!("{} seed {}", e.machine, e.seed)));
             }
         }
@@ -678,35 +625,31 @@ fn target_values(
 
 /// Which feed-forward runs speed tracking left ticks out of, and how many (worst seed): the
 /// ticks a command the safety envelope zeroed shaped (`report::overridden_ticks`).
-fn left_out_note(cfg: &EvaluateConfig, machines: &[&MachineSpec], evals: &[Evaluation]) -> String {
+fn left_out_note(setup: &Setup, machines: &[&MachineRow], evals: &[Measured]) -> String {
     let mut parts = Vec::new();
     for m in machines {
         let es = of(evals, m);
-        let mut runs: Vec<(String, Vec<&RunResult>)> = vec![
+        let mut runs: Vec<(String, Vec<&RunNumbers>)> = vec![
             (
                 "golden sample".into(),
                 es.iter().map(|e| &e.fixed).collect(),
             ),
             ("learning".into(), es.iter().map(|e| &e.learning).collect()),
         ];
-        for (i, h) in cfg.held_out.iter().enumerate() {
+        for (i, h) in setup.held_out.iter().enumerate() {
             runs.push((
                 format!("held out: {}", h.name),
                 es.iter().map(|e| &e.held_out[i]).collect(),
             ));
         }
-        for (i, b) in cfg.bad_data.iter().enumerate() {
+        for (i, b) in setup.bad_data.iter().enumerate() {
             runs.push((
                 format!("{} (learning through bad data)", b.name),
                 es.iter().map(|e| &e.bad_data[i].learning).collect(),
             ));
         }
         for (name, rs) in runs {
-            let worst = rs
-                .iter()
-                .map(|r| r.summary.speed_left_out)
-                .max()
-                .unwrap_or(0);
+            let worst = rs.iter().map(|r| r.speed_left_out_ticks).max().unwrap_or(0);
             if worst > 0 {
                 parts.push(format!("{} {name}: {worst}", m.name));
             }
@@ -716,85 +659,11 @@ fn left_out_note(cfg: &EvaluateConfig, machines: &[&MachineSpec], evals: &[Evalu
         "Speed tracking judges the controller's inverse, so it leaves out the ticks the safety \
          envelope shaped: a command it zeroed (a feed-forward-only run's position drifts, and can \
          reach a stroke end) and {} ticks after it. The height error keeps them.",
-        crate::report::OVERRIDE_SETTLE_TICKS
+        setup.override_settle_ticks
     );
     if parts.is_empty() {
         format!("{what} No run had such ticks.")
     } else {
         format!("{what} Ticks left out (worst seed): {}.", parts.join("; "))
     }
-}
-
-/// The measurements as JSON (`report.json`): per machine and seed, model accuracy rows
-/// (weights, data, scoring, RMSE and R² per cylinder), speed tracking, convergence and height
-/// error. Non-finite values are written as `null`.
-pub fn json(cfg: &EvaluateConfig, evals: &[Evaluation]) -> serde_json::Value {
-    use serde_json::{json, Value};
-    let num = |x: f64| if x.is_finite() { json!(x) } else { Value::Null };
-    let run = |r: &RunResult| {
-        json!({
-            "speed_rmse_percent": r.summary.cylinders.iter().map(|c| c.speed.map_or(Value::Null, |s| num(s.0))).collect::<Vec<_>>(),
-            "speed_r2": r.summary.cylinders.iter().map(|c| c.speed.map_or(Value::Null, |s| num(s.1))).collect::<Vec<_>>(),
-            "convergence_s": r.convergence.iter().map(|c| c.map_or(Value::Null, num)).collect::<Vec<_>>(),
-            "height_max_abs_cm": r.summary.height.map_or(Value::Null, |h| num(h.max_abs_cm)),
-            "height_rmse_cm": r.summary.height.map_or(Value::Null, |h| num(h.rmse_cm)),
-            "first_stroke_speed_rmse_percent": r.first_stroke.tracking.iter().map(|x| num(*x)).collect::<Vec<_>>(),
-            "first_stroke_height_max_abs_cm": num(r.first_stroke.height_max_cm),
-            "speed_tracking_left_out_ticks": r.summary.speed_left_out,
-        })
-    };
-    let rows = accuracy_rows(cfg);
-    let out: Vec<Value> = evals
-        .iter()
-        .map(|e| {
-            let mut accuracy = Vec::new();
-            for (scoring, fits_of) in e.accuracy.each() {
-                for ((weights, data), fits) in rows.iter().zip(fits_of.rows()) {
-                    accuracy.push(json!({
-                        "scoring": scoring,
-                        "weights": weights,
-                        "data": data,
-                        "rmse_percent": fits.iter().map(|f| num(f.rmse)).collect::<Vec<_>>(),
-                        "r2": fits.iter().map(|f| num(f.r2)).collect::<Vec<_>>(),
-                        "samples": fits.iter().map(|f| f.samples).collect::<Vec<_>>(),
-                    }));
-                }
-            }
-            json!({
-                "machine": e.machine,
-                "seed": e.seed,
-                "dead_band_violations": e.dead_band,
-                "accuracy": accuracy,
-                "fixed": run(&e.fixed),
-                "learning": run(&e.learning),
-                "fixed_feedback": run(&e.fixed_fb),
-                "learning_feedback": run(&e.learning_fb),
-                "held_out": cfg.held_out.iter().zip(&e.held_out).map(|(h, r)| {
-                    let mut v = run(r);
-                    v["name"] = json!(h.name);
-                    v
-                }).collect::<Vec<_>>(),
-                "bad_data": cfg.bad_data.iter().zip(&e.bad_data).map(|(b, r)| {
-                    let accuracy: Vec<Value> = r.accuracy.each().into_iter().flat_map(|(scoring, fits_of)| {
-                        BadDataWeights::ALL.into_iter().map(move |w| {
-                            let (weights, fits) = (w.label(), fits_of.get(w));
-                            json!({
-                                "scoring": scoring,
-                                "weights": weights,
-                                "rmse_percent": fits.iter().map(|f| num(f.rmse)).collect::<Vec<_>>(),
-                                "r2": fits.iter().map(|f| num(f.r2)).collect::<Vec<_>>(),
-                            })
-                        })
-                    }).collect();
-                    json!({
-                        "name": b.name,
-                        "learning": run(&r.learning),
-                        "clean": run(&r.clean),
-                        "accuracy": accuracy,
-                    })
-                }).collect::<Vec<_>>(),
-            })
-        })
-        .collect();
-    json!({ "cylinders": ["boom", "arm", "bucket"], "evaluations": out })
 }
