@@ -42,7 +42,7 @@ pub use lifecycle::Lifecycle;
 pub use plant::{
     CommandGate, PlantReport, PlantRunner, PlantSettings, PlantTask, PlantTick, Selection,
 };
-pub use ports::{HeldServices, Publisher, Runtime, ServiceQos, Subscriber};
+pub use ports::{listener_can_serve, HeldServices, Publisher, Runtime, ServiceQos, Subscriber};
 pub use realtime::{remove_timer_slack, Granted, RealtimeSettings, SchedPolicy, MAX_PREFAULT_KIB};
 pub use shutdown::Shutdown;
 pub use stats::{LatencyHistogram, LatencySummary};

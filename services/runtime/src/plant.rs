@@ -247,9 +247,21 @@ impl PlantRunner {
         let rt = Runtime::new(domain, role)?;
         // The plant is never a lockstep participant itself.
         let life = Lifecycle::new(&rt, false)?;
+        // The plant waits for commands at most until the fallback deadline. Where a listener
+        // could never wake that wait (lockstep drains them; a realtime wait of ≤ 10 ms is
+        // polled to its end), the commands come without one, so the controllers' publishes
+        // notify nobody: a system call less on each controller's critical path.
+        let longest_wait = Duration::from_nanos(
+            (settings.task.period_ns as f64 * settings.command_deadline.clamp(0.0, 1.0)) as u64,
+        );
+        let wakeups = !settings.task.lockstep && crate::listener_can_serve(longest_wait);
         let mut commands = Vec::with_capacity(N_CYLINDERS);
         for c in 0..N_CYLINDERS {
-            commands.push(rt.subscriber::<Command>(&command_service(c), ServiceQos::SINGLE, 8)?);
+            let service = command_service(c);
+            commands.push(match wakeups {
+                true => rt.subscriber::<Command>(&service, ServiceQos::SINGLE, 8)?,
+                false => rt.polled_subscriber::<Command>(&service, ServiceQos::SINGLE, 8)?,
+            });
         }
         let acks = if settings.task.lockstep {
             Some(rt.subscriber::<TickDone>(TICK_DONE, ServiceQos::SHARED, 64)?)

@@ -178,6 +178,7 @@ impl Runtime {
             publisher,
             notifier,
             notify: true,
+            notified: 0,
             seq: 0,
         })
     }
@@ -196,8 +197,9 @@ impl Runtime {
 
     /// Like [`subscriber`](Self::subscriber), for a topic that is only drained when something
     /// else woke the process (setpoints and weights in a controller, every tap of the
-    /// recorder). It has no listener, so its publisher's notifications cost nothing for it;
-    /// waiting on it polls every millisecond.
+    /// recorder), or whose waits are too short for a listener ([`listener_can_serve`]). It has
+    /// no listener, so its publisher's notifications cost nothing for it; waiting on it polls
+    /// (see [`Subscriber::block_until`]).
     pub fn polled_subscriber<T: Message>(
         &self,
         service: &str,
@@ -295,6 +297,8 @@ pub struct Publisher<T: Message> {
     publisher: iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
     notify: bool,
+    /// Listeners the last send woke.
+    notified: usize,
     seq: u64,
 }
 
@@ -331,7 +335,8 @@ impl<T: Message> Publisher<T> {
             .send()
             .map_err(|e| io("send", format!("{e:?}")))?;
         if self.notify {
-            self.notifier
+            self.notified = self
+                .notifier
                 .notify()
                 .map_err(|e| io("notify", format!("{e:?}")))?;
         }
@@ -356,6 +361,12 @@ impl<T: Message> Publisher<T> {
     /// nobody waits for, so they cost no wake-up.
     pub fn set_notify(&mut self, on: bool) {
         self.notify = on;
+    }
+
+    /// How many subscribers' listeners the last send woke (0 when none listens, as where
+    /// every reader polls: no system call was made).
+    pub fn notified(&self) -> usize {
+        self.notified
     }
 
     /// Number of messages published (or forwarded) so far.
@@ -390,6 +401,13 @@ const POLL_SLICE: Duration = Duration::from_millis(1);
 const LISTENER_TIMEOUT_SLACK: Duration = Duration::from_millis(10);
 /// Poll step of that last stretch (a precise sleep where the timer slack was removed).
 const DEADLINE_POLL: Duration = Duration::from_micros(100);
+
+/// Whether a subscriber's listener could ever wake a wait of at most `longest_wait`: the last
+/// [`LISTENER_TIMEOUT_SLACK`] of every wait is polled, so for shorter waits a listener only
+/// costs each publish a notification (a system call) and each reader a clean-up.
+pub fn listener_can_serve(longest_wait: Duration) -> bool {
+    longest_wait > LISTENER_TIMEOUT_SLACK
+}
 
 impl<T: Message> Subscriber<T> {
     /// The next buffered message, if any (oldest first).
@@ -447,7 +465,9 @@ impl<T: Message> Subscriber<T> {
     }
 
     /// Sleeps on the event listener until a message arrives, the absolute CLOCK_MONOTONIC
-    /// instant `until_ns` passes, or shutdown is requested.
+    /// instant `until_ns` passes, or shutdown is requested. Without a listener it polls every
+    /// millisecond; the last [`LISTENER_TIMEOUT_SLACK`] before `until_ns` is polled every
+    /// 100 µs either way ([`listener_can_serve`]).
     pub fn block_until(&mut self, until_ns: u64) -> Result<Option<T>, RuntimeError> {
         loop {
             if let Some(m) = self.try_recv()? {
@@ -458,17 +478,17 @@ impl<T: Message> Subscriber<T> {
                 return Ok(None);
             }
             let left = Duration::from_nanos(until_ns - now);
-            let slice = left.min(WAIT_SLICE);
+            if left <= LISTENER_TIMEOUT_SLACK {
+                // Polled to the deadline, with or without a listener: the listener's timeout
+                // would overshoot it by up to a jiffy.
+                std::thread::sleep(left.min(DEADLINE_POLL));
+                continue;
+            }
+            let slice = left.min(WAIT_SLICE).min(left - LISTENER_TIMEOUT_SLACK);
             let Some(listener) = &self.listener else {
                 std::thread::sleep(slice.min(POLL_SLICE));
                 continue;
             };
-            if left <= LISTENER_TIMEOUT_SLACK {
-                // The listener's timeout would overshoot the deadline by up to a jiffy.
-                std::thread::sleep(left.min(DEADLINE_POLL));
-                continue;
-            }
-            let slice = slice.min(left - LISTENER_TIMEOUT_SLACK);
             match listener.timed_wait(|_| {}, slice) {
                 Ok(_) => {}
                 // A signal woke us: loop, and the shutdown flag decides.

@@ -190,3 +190,36 @@ fn the_realtime_plant_loop_applies_commands_and_allocates_only_in_iceoryx2_loans
 fn the_lockstep_plant_loop_applies_commands_and_allocates_only_in_iceoryx2_loans() {
     run(true, "ls");
 }
+
+/// Where the plant's wait for commands is polled to its end (a fallback deadline of ≤ 10 ms,
+/// or lockstep), its command subscribers have no listener, so a controller's publish wakes
+/// nobody — no system call on the controller's critical path; where the wait can sleep on a
+/// listener (a 20 ms period), the listener is there.
+#[test]
+fn commands_wake_the_plant_only_where_its_wait_can_sleep_on_them() {
+    for (period_ms, lockstep, listeners) in [(10, false, 0), (10, true, 0), (20, false, 1)] {
+        let tag = format!("pw{}_{period_ms}_{lockstep}", std::process::id());
+        let domain = Domain::new(&tag).expect("domain");
+        let settings = PlantSettings {
+            task: TaskSettings {
+                period_ns: period_ms * 1_000_000,
+                lockstep,
+                ..TaskSettings::default()
+            },
+            ticks: 1,
+            stale_ticks: 5,
+            command_deadline: 0.9,
+            barrier_timeout: Duration::from_secs(1),
+            clock: Default::default(),
+        };
+        let runner = PlantRunner::new(&domain, "plant", settings).expect("plant");
+        let rt = Runtime::new(&domain, "ctrl").expect("node");
+        let mut out = rt
+            .publisher::<Command>(&command_service(0), ServiceQos::SINGLE)
+            .expect("command publisher");
+        out.publish(Command::default()).expect("publish");
+        assert_eq!(out.notified(), listeners, "{tag}: listeners woken");
+        drop((out, rt, runner));
+        domain.remove_management_segment();
+    }
+}
