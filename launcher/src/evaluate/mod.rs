@@ -29,7 +29,9 @@ use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_stack::{Clock, Stack};
 
 pub use config::EvaluateConfig;
-use score::{convergence, dead_band_violations, FirstStroke, Fit, Scored, Scoring, Traces};
+use score::{
+    convergence, dead_band_sweep, DeadBandSweep, FirstStroke, Fit, Scored, Scoring, Traces,
+};
 
 use crate::embedded::EmbeddedStack;
 use crate::report::Summary;
@@ -96,9 +98,9 @@ pub struct Evaluation {
     pub learning_run: Scored,
     /// Bad-data runs, in the file's order.
     pub bad_data: Vec<BadDataResult>,
-    /// Wrong-sign or falling commands of each adapted inverse through the dead band
-    /// ([`score::dead_band_violations`]).
-    pub dead_band: [usize; N_CYLINDERS],
+    /// Wrong-sign and falling commands of each adapted inverse through the dead band
+    /// ([`score::dead_band_sweep`]).
+    pub dead_band: [DeadBandSweep; N_CYLINDERS],
 }
 
 /// One bad-data scenario: the learning run with the fault and the clean scoring run.
@@ -374,9 +376,9 @@ fn evaluate_one(
             accuracy,
         });
     }
-    let mut dead_band = [0; N_CYLINDERS];
+    let mut dead_band = [DeadBandSweep::default(); N_CYLINDERS];
     for (c, slot) in dead_band.iter_mut().enumerate() {
-        *slot = dead_band_violations(&adapted[c])
+        *slot = dead_band_sweep(&adapted[c])
             .with_context(|| format!("the adapted {} model", cylinder_name(c)))?;
     }
     Ok(Evaluation {

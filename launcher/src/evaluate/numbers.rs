@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use shm_types::{cylinder_name, N_CYLINDERS};
 
 use super::config::{EvaluateConfig, MachineSpec};
-use super::score::{FirstStroke, CONVERGENCE_FACTOR, CONVERGENCE_WINDOW_S};
+use super::score::{DeadBandSweep, FirstStroke, CONVERGENCE_FACTOR, CONVERGENCE_WINDOW_S};
 use super::{Accuracy, BadDataFits, ByScoring, Evaluation, RunResult};
 
 /// The whole report: the setup and one entry per machine and seed.
@@ -90,8 +90,8 @@ pub struct Measured {
     pub machine: String,
     /// Noise seed.
     pub seed: u64,
-    /// Wrong-sign or falling commands of each adapted inverse through the dead band.
-    pub dead_band_violations: [usize; N_CYLINDERS],
+    /// Wrong-sign and falling commands of each adapted inverse through the dead band.
+    pub dead_band: [DeadBandSweep; N_CYLINDERS],
     /// Model accuracy: each set of weights on each run's data.
     pub accuracy: ByScoring<Accuracy>,
     /// Feed-forward only, golden weights.
@@ -292,7 +292,7 @@ impl Measured {
         Measured {
             machine: e.machine.clone(),
             seed: e.seed,
-            dead_band_violations: e.dead_band,
+            dead_band: e.dead_band,
             accuracy: e.accuracy.clone(),
             fixed: RunNumbers::of(&e.fixed),
             learning: RunNumbers::of(&e.learning),

@@ -315,24 +315,33 @@ impl FirstStroke {
 }
 
 /// Commands of the controller's inverse (the network bridged through the dead band's gap,
-/// `xcav_controller::inverse`) that have the wrong sign or fall while v rises
-/// ([`xcav_controller::inverse::violations`]), on its sweep across ±2× the gap at a = 0 and
-/// Δp_sys 25 and 5 bar.
-pub fn dead_band_violations(model: &Lmn) -> Result<usize> {
-    use xcav_controller::inverse::{violations, DeadBandGap};
+/// `xcav_controller::inverse`) that have the wrong sign, and that fall while v rises, on its
+/// sweep across ±2× the gap at a = 0 and Δp_sys 25 and 5 bar.
+pub fn dead_band_sweep(model: &Lmn) -> Result<DeadBandSweep> {
+    use xcav_controller::inverse::{falls, wrong_signs, DeadBandGap};
     let p = FeaturePipeline::from_metadata(model.metadata())?;
     let names = model.feature_names();
     let Some(gap) = DeadBandGap::of(model, p.min_speed) else {
         bail!("the model has no speed input");
     };
-    Ok([25.0, 5.0]
-        .iter()
-        .map(|&dp| {
-            let x: Vec<f64> = names
-                .iter()
-                .map(|n| if n == "dp_sys" { dp } else { 0.0 })
-                .collect();
-            violations(&gap.sweep(model, &x))
-        })
-        .sum())
+    let mut out = DeadBandSweep::default();
+    for dp in [25.0, 5.0] {
+        let x: Vec<f64> = names
+            .iter()
+            .map(|n| if n == "dp_sys" { dp } else { 0.0 })
+            .collect();
+        let sweep = gap.sweep(model, &x);
+        out.wrong_sign += wrong_signs(&sweep);
+        out.falling += falls(&sweep);
+    }
+    Ok(out)
+}
+
+/// What [`dead_band_sweep`] counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct DeadBandSweep {
+    /// Commands with the wrong sign (or non-finite, or not 0 at v = 0).
+    pub wrong_sign: usize,
+    /// Commands that fall by more than `MONOTONE_SLACK` from the point before.
+    pub falling: usize,
 }

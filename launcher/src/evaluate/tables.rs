@@ -518,7 +518,8 @@ fn target_values(
     let mut conv = Vec::new();
     let mut worse = Vec::new();
     let mut cost = Vec::new();
-    let mut dead_band = Vec::new();
+    let mut wrong_sign = Vec::new();
+    let mut falling = Vec::new();
     for m in machines {
         for e in of(evals, m) {
             let at = |c: usize| format!("{} seed {} {}", e.machine, e.seed, cylinder_name(c));
@@ -532,7 +533,8 @@ fn target_values(
                     track.push((v, at(c)));
                 }
                 conv.push((e.learning.convergence_s[c].unwrap_or(f64::INFINITY), at(c)));
-                dead_band.push((e.dead_band_violations[c] as f64, at(c)));
+                wrong_sign.push((e.dead_band[c].wrong_sign as f64, at(c)));
+                falling.push((e.dead_band[c].falling as f64, at(c)));
             }
             for (b, r) in setup.bad_data.iter().zip(&e.bad_data) {
                 for c in 0..N_CYLINDERS {
@@ -595,12 +597,21 @@ fn target_values(
         ),
         (
             t(
-                "adapted inverse through the dead band: wrong-sign or falling commands = 0".into(),
+                "adapted inverse through the dead band: wrong-sign commands = 0".into(),
                 0.0,
                 false,
                 false,
             ),
-            dead_band,
+            wrong_sign,
+        ),
+        (
+            t(
+                "adapted inverse through the dead band: falling commands = 0".into(),
+                0.0,
+                false,
+                false,
+            ),
+            falling,
         ),
         (
             t(

@@ -169,15 +169,32 @@ impl DeadBandGap {
     }
 }
 
-/// Points of a sweep (each counted once) whose command is non-finite, has the wrong sign (or is not 0 at v = 0),
-/// or falls by more than [`MONOTONE_SLACK`] from the point before.
+/// A sweep point whose command is non-finite or has the wrong sign (or is not 0 at v = 0).
+fn wrong_sign(&(v, u): &(f64, f64)) -> bool {
+    !u.is_finite() || u * v < 0.0 || (v == 0.0 && u != 0.0)
+}
+
+/// Whether sweep point `i` falls by more than [`MONOTONE_SLACK`] from the point before.
+fn falls_at(sweep: &[(f64, f64)], i: usize) -> bool {
+    i > 0 && sweep[i].1 < sweep[i - 1].1 - MONOTONE_SLACK
+}
+
+/// Points of a sweep (each counted once) whose command is non-finite, has the wrong sign (or is
+/// not 0 at v = 0), or falls by more than [`MONOTONE_SLACK`] from the point before.
 pub fn violations(sweep: &[(f64, f64)]) -> usize {
-    let wrong_sign = |&(v, u): &(f64, f64)| !u.is_finite() || u * v < 0.0 || (v == 0.0 && u != 0.0);
     (0..sweep.len())
-        .filter(|&i| {
-            wrong_sign(&sweep[i]) || (i > 0 && sweep[i].1 < sweep[i - 1].1 - MONOTONE_SLACK)
-        })
+        .filter(|&i| wrong_sign(&sweep[i]) || falls_at(sweep, i))
         .count()
+}
+
+/// Points of a sweep whose command is non-finite or has the wrong sign (or is not 0 at v = 0).
+pub fn wrong_signs(sweep: &[(f64, f64)]) -> usize {
+    sweep.iter().filter(|p| wrong_sign(p)).count()
+}
+
+/// Points of a sweep that fall by more than [`MONOTONE_SLACK`] from the point before.
+pub fn falls(sweep: &[(f64, f64)]) -> usize {
+    (0..sweep.len()).filter(|&i| falls_at(sweep, i)).count()
 }
 
 #[cfg(test)]
@@ -195,6 +212,15 @@ mod tests {
             0
         );
         assert_eq!(violations(&[(1.0, f64::NAN)]), 1);
+    }
+
+    #[test]
+    fn wrong_signs_and_falls_are_counted_apart() {
+        let sweep = [(-1.0, 1.0), (0.0, 0.0), (1.0, 2.0), (2.0, 1.0)];
+        assert_eq!((wrong_signs(&sweep), falls(&sweep)), (1, 2)); // +1 at −1; to 0 and to 1
+        assert_eq!(violations(&sweep), 3);
+        let fine = [(-1.0, -2.0), (0.0, 0.0), (1.0, 2.0)];
+        assert_eq!((wrong_signs(&fine), falls(&fine)), (0, 0));
     }
 
     /// A small network with a dead band: u jumps by ±20 % at v = 0.
