@@ -45,6 +45,11 @@ fn topic(p: Payload) -> Result<(String, &'static str), BenchError> {
     }
 }
 
+/// The contract's settings of `topic` (the bridges create it with them).
+fn contract_qos(topic: &str) -> ServiceQos {
+    shm_types::qos::service(topic).map_or(ServiceQos::SINGLE, |s| s.qos)
+}
+
 /// The four domains of a cell, from side A's: X (A sends), Y (B receives), Z (B sends), W (A
 /// receives).
 fn domains(base: &str) -> Result<[Domain; 4], BenchError> {
@@ -161,8 +166,9 @@ pub fn drive<T: Message>(ctx: &Ctx, p: Payload, n: usize) -> Result<Recorded, Be
     let (topic, _) = topic(p)?;
     let d = domains(ctx.domain.name())?;
     let rx_rt = Runtime::with_shutdown(&d[3], "bench-a-bridged", ctx.shutdown.clone())?;
-    let mut tx = ctx.rt.publisher::<T>(&topic, ServiceQos::SINGLE)?;
-    let mut rx = rx_rt.subscriber::<T>(&topic, ServiceQos::SINGLE, BUFFER)?;
+    let qos = contract_qos(&topic);
+    let mut tx = ctx.rt.publisher::<T>(&topic, qos)?;
+    let mut rx = rx_rt.subscriber::<T>(&topic, qos, BUFFER)?;
     let bridges = start_bridges(&exe, ctx.tmp, p, &d)?;
     let mut args = PeerArgs::for_cell(ctx.args, t, p);
     args.domain = ctx.domain.name().to_string();
@@ -211,8 +217,9 @@ pub fn echo<T: Message>(args: &PeerArgs) -> Result<(), BenchError> {
     let d = domains(&args.domain)?;
     let rx_rt = Runtime::with_shutdown(&d[1], "bench-b-bridged", shutdown.clone())?;
     let tx_rt = Runtime::with_shutdown(&d[2], "bench-b-bridged", shutdown.clone())?;
-    let mut rx = rx_rt.subscriber::<T>(&topic, ServiceQos::SINGLE, BUFFER)?;
-    let mut tx = tx_rt.publisher::<T>(&topic, ServiceQos::SINGLE)?;
+    let qos = contract_qos(&topic);
+    let mut rx = rx_rt.subscriber::<T>(&topic, qos, BUFFER)?;
+    let mut tx = tx_rt.publisher::<T>(&topic, qos)?;
     signal_ready()?;
     // The handshake may take the bridges' connection time; after it, a ping per timeout.
     let timeout = Duration::from_millis(args.timeout_ms).max(CONNECT_TIMEOUT);

@@ -36,7 +36,7 @@ def domain_node(domain: str) -> iox2.Node:
 
 def pubsub_service(node: iox2.Node, name: str, payload):
     """Open (or, before the stack runs, create) a data service with the contract's settings."""
-    type_name, max_publishers, history_size = xc.SERVICES[name]
+    type_name, max_publishers, history_size, max_buffer = xc.SERVICES[name]
     assert payload.type_name() == type_name, (payload.type_name(), type_name)
     return (
         node.service_builder(iox2.ServiceName.new(name))
@@ -45,7 +45,7 @@ def pubsub_service(node: iox2.Node, name: str, payload):
         .history_size(history_size)
         .max_subscribers(xc.MAX_SUBSCRIBERS)
         .max_nodes(xc.MAX_NODES)
-        .subscriber_max_buffer_size(xc.SUBSCRIBER_MAX_BUFFER_SIZE)
+        .subscriber_max_buffer_size(max_buffer)
         .subscriber_max_borrowed_samples(xc.SUBSCRIBER_MAX_BORROWED_SAMPLES)
         .enable_safe_overflow(xc.ENABLE_SAFE_OVERFLOW)
         .open_or_create()

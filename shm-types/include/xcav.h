@@ -1,4 +1,4 @@
-/* The xcav wire contract, version 4, for C and C++ iceoryx2 clients.
+/* The xcav wire contract, version 5, for C and C++ iceoryx2 clients.
  * Generated from the Rust definitions (shm-types); do not edit: run
  * `UPDATE_CONTRACT=1 cargo test -p shm-types --test generated`. CONTRACT.md explains
  * every field and duty. */
@@ -9,7 +9,7 @@
 #include <stdint.h>
 
 /* Limits and markers */
-#define XCAV_CONTRACT_VERSION 4u
+#define XCAV_CONTRACT_VERSION 5u
 #define XCAV_N_CYLINDERS 3u
 #define XCAV_MAX_WEIGHT_MODELS 128u
 #define XCAV_MAX_WEIGHT_PARAMS 4u
@@ -112,7 +112,7 @@ _Static_assert(offsetof(xcav_Header, t_recv_ns) == 24, "xcav_Header.t_recv_ns of
 _Static_assert(offsetof(xcav_Header, t_pub_ns) == 32, "xcav_Header.t_pub_ns offset");
 
 /* `xcav/plant/state`: what the machine's sensors measured at tick `header.tick`. */
-#define XCAV_PLANT_STATE_TYPE_NAME "xcav.v4.PlantState"
+#define XCAV_PLANT_STATE_TYPE_NAME "xcav.v5.PlantState"
 typedef struct xcav_PlantState {
     xcav_Header header; /* Common header; `t_origin_ns` is the sampling instant. */
     double s[3]; /* Measured cylinder lengths [m]. */
@@ -151,7 +151,7 @@ _Static_assert(offsetof(xcav_PlantState, mode) == 224, "xcav_PlantState.mode off
 _Static_assert(offsetof(xcav_PlantState, faults) == 228, "xcav_PlantState.faults offset");
 
 /* `xcav/plant/truth`: true simulator state, for evaluation only, never for control. */
-#define XCAV_PLANT_TRUTH_TYPE_NAME "xcav.v4.PlantTruth"
+#define XCAV_PLANT_TRUTH_TYPE_NAME "xcav.v5.PlantTruth"
 typedef struct xcav_PlantTruth {
     xcav_Header header; /* Common header, same tick as the matching [`PlantState`]. */
     double s[3]; /* True cylinder lengths [m]. */
@@ -176,7 +176,7 @@ _Static_assert(offsetof(xcav_PlantTruth, saturated) == 152, "xcav_PlantTruth.sat
 _Static_assert(offsetof(xcav_PlantTruth, reserved) == 156, "xcav_PlantTruth.reserved offset");
 
 /* `xcav/plan/setpoint`: cylinder references for tick `header.tick`. */
-#define XCAV_SETPOINT_TYPE_NAME "xcav.v4.Setpoint"
+#define XCAV_SETPOINT_TYPE_NAME "xcav.v5.Setpoint"
 typedef struct xcav_Setpoint {
     xcav_Header header; /* Common header; `tick` is the tick these references are for. */
     double s[3]; /* Reference cylinder lengths s_R at the tick [m]. */
@@ -203,7 +203,7 @@ _Static_assert(offsetof(xcav_Setpoint, phase) == 192, "xcav_Setpoint.phase offse
 _Static_assert(offsetof(xcav_Setpoint, reserved) == 196, "xcav_Setpoint.reserved offset");
 
 /* `xcav/ctrl/<cylinder>/command`: the joystick command for one cylinder at tick `header.tick`. */
-#define XCAV_COMMAND_TYPE_NAME "xcav.v4.Command"
+#define XCAV_COMMAND_TYPE_NAME "xcav.v5.Command"
 typedef struct xcav_Command {
     xcav_Header header; /* Common header; `t_origin_ns` is copied from the plant state that caused it. */
     double u; /* Command to apply [% of full deflection], saturated to ±100. */
@@ -236,7 +236,7 @@ _Static_assert(offsetof(xcav_Command, envelope) == 128, "xcav_Command.envelope o
 _Static_assert(offsetof(xcav_Command, reserved) == 132, "xcav_Command.reserved offset");
 
 /* `xcav/learn/<cylinder>/weights`: adapted local-model weights for one cylinder. */
-#define XCAV_WEIGHTS_TYPE_NAME "xcav.v4.Weights"
+#define XCAV_WEIGHTS_TYPE_NAME "xcav.v5.Weights"
 typedef struct xcav_Weights {
     xcav_Header header; /* Common header. */
     uint64_t version; /* Monotonic weights version, starting at 1 for the first adapted set. */
@@ -261,7 +261,7 @@ _Static_assert(offsetof(xcav_Weights, reserved) == 76, "xcav_Weights.reserved of
 _Static_assert(offsetof(xcav_Weights, w) == 80, "xcav_Weights.w offset");
 
 /* `xcav/sys/done`: a participant finished its work for tick `header.tick`. */
-#define XCAV_TICK_DONE_TYPE_NAME "xcav.v4.TickDone"
+#define XCAV_TICK_DONE_TYPE_NAME "xcav.v5.TickDone"
 typedef struct xcav_TickDone {
     xcav_Header header; /* Common header. */
     uint8_t participant[32]; /* Participant id, e.g. `planner`, `ctrl-boom`. */
@@ -274,7 +274,7 @@ _Static_assert(offsetof(xcav_TickDone, participant) == 40, "xcav_TickDone.partic
 _Static_assert(offsetof(xcav_TickDone, t_done_ns) == 72, "xcav_TickDone.t_done_ns offset");
 
 /* `xcav/sys/status`: life-cycle reports of every process. */
-#define XCAV_STATUS_TYPE_NAME "xcav.v4.Status"
+#define XCAV_STATUS_TYPE_NAME "xcav.v5.Status"
 typedef struct xcav_Status {
     xcav_Header header; /* Common header. */
     uint8_t role[32]; /* Process role id, e.g. `plant`, `ctrl-arm`. */
@@ -303,7 +303,7 @@ _Static_assert(offsetof(xcav_Status, rt_refused) == 100, "xcav_Status.rt_refused
 _Static_assert(offsetof(xcav_Status, cpu_mask) == 104, "xcav_Status.cpu_mask offset");
 
 /* `xcav/sys/control`: published by the launcher once every process is ready. */
-#define XCAV_RUN_CONTROL_TYPE_NAME "xcav.v4.RunControl"
+#define XCAV_RUN_CONTROL_TYPE_NAME "xcav.v5.RunControl"
 typedef struct xcav_RunControl {
     xcav_Header header; /* Common header. */
     uint32_t command; /* `RUN_START`. */
@@ -316,7 +316,7 @@ _Static_assert(offsetof(xcav_RunControl, command) == 40, "xcav_RunControl.comman
 _Static_assert(offsetof(xcav_RunControl, participants) == 44, "xcav_RunControl.participants offset");
 
 /* `xcav/operator`: the operator's enable (a dead-man: it must keep coming) and emergency stop, published by `xcav operator` at least every `operator.heartbeat_ms`. */
-#define XCAV_OPERATOR_TYPE_NAME "xcav.v4.Operator"
+#define XCAV_OPERATOR_TYPE_NAME "xcav.v5.Operator"
 typedef struct xcav_Operator {
     xcav_Header header; /* Common header; `header.seq` counts the heartbeats (a repeated one is no heartbeat). */
     uint32_t enable; /* 1: the operator allows motion; 0: every command is 0. */

@@ -1,4 +1,4 @@
-"""The xcav wire contract, version 4, for Python iceoryx2 clients.
+"""The xcav wire contract, version 5, for Python iceoryx2 clients.
 
 Generated from the Rust definitions (shm-types); do not edit: run
 `UPDATE_CONTRACT=1 cargo test -p shm-types --test generated`. CONTRACT.md explains every
@@ -8,7 +8,7 @@ field and duty.
 import ctypes
 
 # Limits and markers
-CONTRACT_VERSION = 4
+CONTRACT_VERSION = 5
 N_CYLINDERS = 3
 MAX_WEIGHT_MODELS = 128
 MAX_WEIGHT_PARAMS = 4
@@ -81,27 +81,26 @@ RUN_START = 1
 
 EVENT_SUFFIX = "/event"
 
-# Every service: name -> (payload type name, max_publishers, history_size)
+# Every service: name -> (payload type name, max_publishers, history_size, subscriber_max_buffer_size)
 SERVICES = {
-    "xcav/plant/state": ("xcav.v4.PlantState", 1, 1),
-    "xcav/plant/truth": ("xcav.v4.PlantTruth", 1, 1),
-    "xcav/plan/setpoint": ("xcav.v4.Setpoint", 1, 1),
-    "xcav/ctrl/boom/command": ("xcav.v4.Command", 1, 1),
-    "xcav/ctrl/arm/command": ("xcav.v4.Command", 1, 1),
-    "xcav/ctrl/bucket/command": ("xcav.v4.Command", 1, 1),
-    "xcav/learn/boom/weights": ("xcav.v4.Weights", 1, 1),
-    "xcav/learn/arm/weights": ("xcav.v4.Weights", 1, 1),
-    "xcav/learn/bucket/weights": ("xcav.v4.Weights", 1, 1),
-    "xcav/sys/done": ("xcav.v4.TickDone", 16, 1),
-    "xcav/sys/status": ("xcav.v4.Status", 16, 4),
-    "xcav/sys/control": ("xcav.v4.RunControl", 1, 1),
-    "xcav/operator": ("xcav.v4.Operator", 16, 1),
+    "xcav/plant/state": ("xcav.v5.PlantState", 1, 1, 256),
+    "xcav/plant/truth": ("xcav.v5.PlantTruth", 1, 1, 256),
+    "xcav/plan/setpoint": ("xcav.v5.Setpoint", 1, 1, 256),
+    "xcav/ctrl/boom/command": ("xcav.v5.Command", 1, 1, 256),
+    "xcav/ctrl/arm/command": ("xcav.v5.Command", 1, 1, 256),
+    "xcav/ctrl/bucket/command": ("xcav.v5.Command", 1, 1, 256),
+    "xcav/learn/boom/weights": ("xcav.v5.Weights", 1, 1, 16),
+    "xcav/learn/arm/weights": ("xcav.v5.Weights", 1, 1, 16),
+    "xcav/learn/bucket/weights": ("xcav.v5.Weights", 1, 1, 16),
+    "xcav/sys/done": ("xcav.v5.TickDone", 16, 1, 256),
+    "xcav/sys/status": ("xcav.v5.Status", 16, 4, 256),
+    "xcav/sys/control": ("xcav.v5.RunControl", 1, 1, 256),
+    "xcav/operator": ("xcav.v5.Operator", 16, 1, 256),
 }
 
-# Settings of every publish-subscribe service (max_publishers and history_size: per service)
+# Settings of every publish-subscribe service (the others: per service, above)
 MAX_SUBSCRIBERS = 16
 MAX_NODES = 32
-SUBSCRIBER_MAX_BUFFER_SIZE = 256
 SUBSCRIBER_MAX_BORROWED_SAMPLES = 2
 ENABLE_SAFE_OVERFLOW = True
 
@@ -155,7 +154,7 @@ class PlantState(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v4.PlantState"
+        return "xcav.v5.PlantState"
 
 
 assert ctypes.sizeof(PlantState) == 232, "PlantState size"
@@ -194,7 +193,7 @@ class PlantTruth(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v4.PlantTruth"
+        return "xcav.v5.PlantTruth"
 
 
 assert ctypes.sizeof(PlantTruth) == 160, "PlantTruth size"
@@ -227,7 +226,7 @@ class Setpoint(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v4.Setpoint"
+        return "xcav.v5.Setpoint"
 
 
 assert ctypes.sizeof(Setpoint) == 200, "Setpoint size"
@@ -264,7 +263,7 @@ class Command(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v4.Command"
+        return "xcav.v5.Command"
 
 
 assert ctypes.sizeof(Command) == 136, "Command size"
@@ -300,7 +299,7 @@ class Weights(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v4.Weights"
+        return "xcav.v5.Weights"
 
 
 assert ctypes.sizeof(Weights) == 4176, "Weights size"
@@ -326,7 +325,7 @@ class TickDone(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v4.TickDone"
+        return "xcav.v5.TickDone"
 
 
 assert ctypes.sizeof(TickDone) == 80, "TickDone size"
@@ -354,7 +353,7 @@ class Status(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v4.Status"
+        return "xcav.v5.Status"
 
 
 assert ctypes.sizeof(Status) == 112, "Status size"
@@ -382,7 +381,7 @@ class RunControl(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v4.RunControl"
+        return "xcav.v5.RunControl"
 
 
 assert ctypes.sizeof(RunControl) == 48, "RunControl size"
@@ -402,7 +401,7 @@ class Operator(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "xcav.v4.Operator"
+        return "xcav.v5.Operator"
 
 
 assert ctypes.sizeof(Operator) == 48, "Operator size"

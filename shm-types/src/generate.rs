@@ -82,16 +82,13 @@ impl Setting {
     }
 }
 
-/// The publish-subscribe settings every service shares, by their iceoryx2 builder names.
-fn pubsub_settings() -> [(&'static str, Setting); 5] {
+/// The publish-subscribe settings every service shares, by their iceoryx2 builder names
+/// (`max_publishers`, `history_size` and `subscriber_max_buffer_size` are per service).
+fn pubsub_settings() -> [(&'static str, Setting); 4] {
     let q = ServiceQos::SINGLE;
     [
         ("max_subscribers", Setting::Count(q.max_subscribers)),
         ("max_nodes", Setting::Count(q.max_nodes)),
-        (
-            "subscriber_max_buffer_size",
-            Setting::Count(q.subscriber_max_buffer_size),
-        ),
         (
             "subscriber_max_borrowed_samples",
             Setting::Count(q.subscriber_max_borrowed_samples),
@@ -114,19 +111,23 @@ pub fn services_md() -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "| service | payload `type_name` | size | publishers | `max_publishers` | `history_size` | actuating | notes |"
+        "| service | payload `type_name` | size | publishers | `max_publishers` | `history_size` | `subscriber_max_buffer_size` | actuating | notes |"
     );
-    let _ = writeln!(s, "| --- | --- | ---: | --- | ---: | ---: | --- | --- |");
+    let _ = writeln!(
+        s,
+        "| --- | --- | ---: | --- | ---: | ---: | ---: | --- | --- |"
+    );
     for x in services() {
         let _ = writeln!(
             s,
-            "| `{}` | `{}` | {} | {} | {} | {} | {} | {} |",
+            "| `{}` | `{}` | {} | {} | {} | {} | {} | {} | {} |",
             x.name,
             x.payload,
             x.payload_size,
             x.publishers,
             x.qos.max_publishers,
             x.qos.history_size,
+            x.qos.subscriber_max_buffer_size,
             if x.actuating { "yes" } else { "no" },
             x.notes
         );
@@ -140,8 +141,8 @@ pub fn services_md() -> String {
     let _ = writeln!(
         s,
         "Every publish-subscribe service is created with these settings (iceoryx2 \
-         `service_builder(name).publish_subscribe::<T>()`); `max_publishers` and `history_size` \
-         are per service, as listed above:\n"
+         `service_builder(name).publish_subscribe::<T>()`); `max_publishers`, `history_size` and \
+         `subscriber_max_buffer_size` are per service, as listed above:\n"
     );
     let _ = writeln!(s, "| setting | value |\n| --- | ---: |");
     for (k, v) in pubsub_settings() {
@@ -362,18 +363,23 @@ pub fn python_module() -> String {
     let _ = writeln!(s, "EVENT_SUFFIX = \"{EVENT_SUFFIX}\"\n");
     let _ = writeln!(
         s,
-        "# Every service: name -> (payload type name, max_publishers, history_size)\nSERVICES = {{"
+        "# Every service: name -> (payload type name, max_publishers, history_size, \
+         subscriber_max_buffer_size)\nSERVICES = {{"
     );
     for x in services() {
         let _ = writeln!(
             s,
-            "    \"{}\": (\"{}\", {}, {}),",
-            x.name, x.payload, x.qos.max_publishers, x.qos.history_size
+            "    \"{}\": (\"{}\", {}, {}, {}),",
+            x.name,
+            x.payload,
+            x.qos.max_publishers,
+            x.qos.history_size,
+            x.qos.subscriber_max_buffer_size
         );
     }
     let _ = writeln!(
         s,
-        "}}\n\n# Settings of every publish-subscribe service (max_publishers and history_size: per service)"
+        "}}\n\n# Settings of every publish-subscribe service (the others: per service, above)"
     );
     for (k, v) in pubsub_settings() {
         let _ = writeln!(s, "{} = {}", k.to_uppercase(), v.py());

@@ -20,7 +20,7 @@
 #[macro_export]
 macro_rules! version {
     () => {
-        4
+        5
     };
 }
 

@@ -49,6 +49,17 @@ impl ServiceQos {
         max_publishers: 16,
         ..Self::SINGLE
     };
+    /// Adapted weights: one publisher, and buffers of at most 16. A publisher's data segment
+    /// holds `max_subscribers × subscriber_max_buffer_size` samples, and a 4 KiB message at 256
+    /// made it 17 MiB per cylinder, mapped (and with `mlockall`, faulted in and locked) by
+    /// every subscriber at its first receive: each controller spent 18 ms of its first tick on
+    /// it, the three in a row on their shared CPU, and the plant's first commands went stale.
+    /// At 16 it is 1 MiB; the newest weights are what counts, and the recorder drains them
+    /// every period (and acknowledges every tick in lockstep).
+    pub const WEIGHTS: Self = Self {
+        subscriber_max_buffer_size: 16,
+        ..Self::SINGLE
+    };
     /// Life-cycle reports: many publishers, and a history that holds a process's whole start
     /// (STARTING, READY), so a subscriber that comes later still sees when each happened.
     pub const LIFECYCLE: Self = Self {
@@ -172,7 +183,7 @@ pub fn services() -> Vec<ServiceSpec> {
     for c in 0..N_CYLINDERS {
         v.push(ServiceSpec::of::<Weights>(
             weights_service(c),
-            Q::SINGLE,
+            Q::WEIGHTS,
             "the learner",
             "asynchronous, when adapted weights pass the rollback guard",
         ));
@@ -234,5 +245,29 @@ mod tests {
         assert_eq!(observed, [PLANT_STATE, PLANT_TRUTH, STATUS]);
         assert_eq!(service(OPERATOR).map(|x| x.actuating), Some(true));
         assert!(service("xcav/nothing").is_none());
+    }
+
+    #[test]
+    fn the_settings_the_contract_lists_as_shared_are_shared() {
+        let q = ServiceQos::SINGLE;
+        for x in services() {
+            let shared = ServiceQos {
+                max_publishers: q.max_publishers,
+                history_size: q.history_size,
+                subscriber_max_buffer_size: q.subscriber_max_buffer_size,
+                ..x.qos
+            };
+            assert_eq!(shared, q, "{}", x.name);
+        }
+    }
+
+    #[test]
+    fn no_data_segment_is_larger_than_two_mib() {
+        // A publisher's segment holds max_subscribers × subscriber_max_buffer_size samples
+        // (plus history and loans); every subscriber maps and, with mlockall, locks it.
+        for x in services() {
+            let bytes = x.qos.max_subscribers * x.qos.subscriber_max_buffer_size * x.payload_size;
+            assert!(bytes <= 2 << 20, "{}: {bytes} bytes", x.name);
+        }
     }
 }

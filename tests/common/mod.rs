@@ -49,6 +49,11 @@ impl TempDir {
 
 impl Drop for TempDir {
     fn drop(&mut self) {
+        // `XCAV_E2E_KEEP=1` keeps a test's files (recordings, stacks) to look at afterwards.
+        if std::env::var_os("XCAV_E2E_KEEP").is_some() {
+            eprintln!("kept {}", self.0.display());
+            return;
+        }
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }

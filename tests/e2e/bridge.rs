@@ -452,15 +452,27 @@ fn the_plant_on_another_host_runs_the_stack_in_realtime_without_stale_commands()
         "{} of {expected} states crossed",
         rec.states.len()
     );
+    // The first commands: each controller's first tick used to map and lock the learner's
+    // 17 MiB weights segment (18 ms, the three in a row on their shared CPU), so tick 0's
+    // commands came 24–67 ms after its state and the plant went stale at tick 6 in 4 of 6
+    // runs. With the weights' 1 MiB segment (contract v5): 2.8–6.9 ms, 0 stale in 8 of 8.
+    let state0 = rec
+        .states
+        .iter()
+        .find(|s| s.header.tick == 0)
+        .expect("tick 0");
+    for c in 0..shm_types::N_CYLINDERS {
+        let first = rec.commands[c]
+            .iter()
+            .find(|m| m.header.tick == 0)
+            .expect("tick 0's command");
+        let after_ms = first.header.t_pub_ns.saturating_sub(state0.header.t_pub_ns) as f64 / 1e6;
+        eprintln!("cylinder {c}: tick 0's command {after_ms:.1} ms after its state");
+        assert!(after_ms < 20.0, "cylinder {c}: {after_ms:.1} ms");
+    }
     let stale = stale_ticks(&rec);
-    eprintln!("states with stale commands: ticks {stale:?}");
-    // Measured with both bridges at SCHED_FIFO 70: no stale tick in 6 of 6 runs, alone and
-    // beside three lockstep tests; at 95 (the shipped files) tick 6 stale in 1 of 3 runs.
-    // Time-shared, the first commands crossed late (ticks 6–8 stale in 3 of 4 runs). Two
-    // allowed: a 50 ms stall of the kind this VM's timer has a few times a minute
-    // (docs/latency.md).
     assert!(
-        stale.len() <= 2,
+        stale.is_empty(),
         "states with stale commands: ticks {stale:?}"
     );
     for c in 0..shm_types::N_CYLINDERS {

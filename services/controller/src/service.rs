@@ -222,7 +222,7 @@ pub fn run(args: ControllerArgs) -> Result<()> {
     let states = rt.subscriber::<PlantState>(PLANT_STATE, ServiceQos::SINGLE, 8)?;
     let mut task = ControllerTask {
         setpoints: rt.polled_subscriber::<Setpoint>(SETPOINT, ServiceQos::SINGLE, 8)?,
-        weights: rt.polled_subscriber::<Weights>(&weights_service(c), ServiceQos::SINGLE, 4)?,
+        weights: rt.polled_subscriber::<Weights>(&weights_service(c), ServiceQos::WEIGHTS, 4)?,
         operator: rt.polled_subscriber::<Operator>(OPERATOR, ServiceQos::SHARED, 4)?,
         out: rt
             .publisher::<Command>(&command_service(c), ServiceQos::SINGLE)

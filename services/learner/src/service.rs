@@ -93,7 +93,7 @@ pub fn run(args: LearnerArgs) -> Result<()> {
             ServiceQos::SINGLE,
             64,
         )?);
-        weight_pubs.push(rt.publisher::<Weights>(&weights_service(c), ServiceQos::SINGLE)?);
+        weight_pubs.push(rt.publisher::<Weights>(&weights_service(c), ServiceQos::WEIGHTS)?);
     }
     // Resumed weights differ from the model file's: publish them on the first tick.
     let mut published_updates = [u64::MAX; N_CYLINDERS];

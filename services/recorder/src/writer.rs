@@ -152,7 +152,7 @@ pub fn run(args: RecorderArgs) -> Result<()> {
         tap::<Weights>(
             rt,
             &weights_service(c),
-            ServiceQos::SINGLE,
+            ServiceQos::WEIGHTS,
             &mut taps,
             &mut infos,
         )?;
