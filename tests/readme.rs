@@ -352,7 +352,14 @@ fn the_doc_tables_are_their_reports() {
         let bytes = std::fs::read(common::root().join(path)).map_err(|e| e.to_string())?;
         serde_json::from_slice(&bytes).map_err(|e| e.to_string())
     }
-    let kinds: [(&str, Render); 3] = [
+    let kinds: [(&str, Render); 4] = [
+        ("table report", |p| {
+            let (file, name) = p
+                .rsplit_once(' ')
+                .ok_or("`table report: FILE TABLE`".to_string())?;
+            let table = common::table_report::markdown(&json(file)?, name)?;
+            Ok((table, vec![file.to_string()]))
+        }),
         ("latency report", |p| {
             let table = xcav_latency::markdown_table(&json(p)?).map_err(|e| e.to_string())?;
             Ok((table, vec![p.to_string()]))
@@ -405,7 +412,8 @@ fn the_doc_tables_are_their_reports() {
                     table,
                     want,
                     "{}: the table under {source} is not its rendering (`--markdown` or \
-                     `xcav latency --compare` prints it)",
+                     `xcav latency --compare` prints it; a table report is what its script or \
+                     test wrote)",
                     path.display()
                 );
                 checked.extend(read);

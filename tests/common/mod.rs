@@ -2,6 +2,8 @@
 //! processes that are always cleaned up.
 #![allow(dead_code)]
 
+pub mod table_report;
+
 use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};

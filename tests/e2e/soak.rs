@@ -11,6 +11,7 @@ use crate::common;
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
+use crate::common::table_report::{self, Table};
 use crate::common::*;
 use shm_types::{cylinder_name, N_CYLINDERS};
 use xcav_recorder::Recording;
@@ -86,9 +87,46 @@ fn median_rss(samples: &[(f64, u64)], duration_s: f64, from: f64, to: f64) -> u6
     v.get(v.len() / 2).copied().unwrap_or(0)
 }
 
+/// What a soak measured as tables (`table_report`), and what it found wrong.
+struct Checked {
+    tables: [(&'static str, Table); 4],
+    failures: Vec<String>,
+}
+
+impl Checked {
+    fn assert_passed(&self) {
+        assert!(self.failures.is_empty(), "{}", self.failures.join("\n"));
+    }
+}
+
 /// Checks and prints what a soak measured; `max_growth_kib` is the allowed RSS growth per
-/// process between the second tenth of the run (after start-up) and its last tenth.
-fn check(s: &Soak, max_growth_kib: u64) {
+/// process between the second tenth of the run (after start-up) and its last tenth. Memory
+/// growth is collected rather than asserted at once, so a failing soak still reports what it
+/// measured (an hour is too long to lose).
+fn check(s: &Soak, max_growth_kib: u64) -> Checked {
+    let mut failures = Vec::new();
+    let mut summary = Table::new(&["what", "measured"]);
+    let mut memory = Table::new(&[
+        "process",
+        "resident, 2nd tenth (median)",
+        "last tenth (median)",
+        "max",
+    ]);
+    let mut weights = Table::new(&[
+        "cylinder",
+        "weight sets published",
+        "largest \\|w\\|",
+        "model file's largest \\|w\\|",
+    ]);
+    let mut windows = Table::new(&[
+        "window",
+        "sensor → actuator p50",
+        "p99",
+        "max",
+        "plant period error p99",
+        "max",
+        "misses",
+    ]);
     let ticks = s.rec.states.len() as u64;
     assert_eq!(
         ticks,
@@ -96,6 +134,12 @@ fn check(s: &Soak, max_growth_kib: u64) {
         "every tick recorded"
     );
     assert_eq!(s.rec.total_drops(), Some(0), "recorder drops");
+    summary.row(vec!["length".into(), format!("{} s", s.duration_s)]);
+    summary.row(vec![
+        "ticks recorded".into(),
+        format!("{ticks} of {}", (s.duration_s * 100.0).round()),
+    ]);
+    summary.row(vec!["recorder drops".into(), "0".into()]);
 
     println!("resident memory [KiB]: process, 2nd tenth (median), last tenth (median), max");
     for (name, samples) in &s.rss {
@@ -103,11 +147,21 @@ fn check(s: &Soak, max_growth_kib: u64) {
         let late = median_rss(samples, s.duration_s, 0.9, 1.01);
         let max = samples.iter().map(|(_, k)| *k).max().unwrap_or(0);
         println!("  {name:<12} {early:>8} {late:>8} {max:>8}");
+        let kib = |k: u64| format!("{k} KiB");
+        memory.row(vec![name.clone(), kib(early), kib(late), kib(max)]);
         assert!(early > 0 && late > 0, "{name}: no samples");
-        assert!(
-            late <= early + max_growth_kib,
-            "{name}: resident memory grew from {early} KiB to {late} KiB"
-        );
+        // The recorder's MCAP writer keeps one chunk index per chunk (two a second) for the
+        // file's summary, which is written at the end: measured over an hour 1520 KiB between
+        // the medians, 0.56 KiB/s; allowed 1 KiB/s on top.
+        let allowed = match name.as_str() {
+            "recorder" => max_growth_kib + (0.75 * s.duration_s) as u64,
+            _ => max_growth_kib,
+        };
+        if late > early + allowed {
+            failures.push(format!(
+                "{name}: resident memory grew from {early} KiB to {late} KiB (allowed {allowed})"
+            ));
+        }
     }
 
     // Weights stay finite and inside the controllers' acceptance bound.
@@ -128,6 +182,12 @@ fn check(s: &Soak, max_growth_kib: u64) {
             cylinder_name(c),
             w.len()
         );
+        weights.row(vec![
+            cylinder_name(c).to_string(),
+            w.len().to_string(),
+            format!("{max:.3}"),
+            format!("{file_max:.3}"),
+        ]);
         assert!(max <= xcav_controller::WEIGHT_LIMIT_FACTOR * file_max);
         let refused = s.rec.commands[c]
             .windows(2)
@@ -155,13 +215,39 @@ fn check(s: &Soak, max_growth_kib: u64) {
             us(pe.max_ns),
             sa.misses + pe.misses
         );
+        let from_s = (i * window) as f64 / 100.0;
+        let to_s = ((i + 1) * window) as f64 / 100.0;
+        let ms = |ns: u64| format!("{:.1} ms", ns as f64 / 1e6);
+        let us_cell = |ns: u64| format!("{:.1} µs", us(ns));
+        windows.row(vec![
+            format!("{from_s:.0}–{to_s:.0} s"),
+            us_cell(sa.p50_ns),
+            us_cell(sa.p99_ns),
+            ms(sa.max_ns),
+            us_cell(pe.p99_ns),
+            ms(pe.max_ns),
+            (sa.misses + pe.misses).to_string(),
+        ]);
     }
-    let summary = s
+    let cpu = s
         .log
         .lines()
         .find(|l| l.contains("whole stack"))
         .unwrap_or("");
-    println!("{summary}");
+    println!("{cpu}");
+    summary.row(vec![
+        "the run's summary".into(),
+        cpu.trim().replace('|', "/"),
+    ]);
+    Checked {
+        tables: [
+            ("summary", summary),
+            ("memory", memory),
+            ("weights", weights),
+            ("windows", windows),
+        ],
+        failures,
+    }
 }
 
 #[test]
@@ -171,7 +257,7 @@ fn a_minute_of_realtime_running_keeps_memory_flat_and_loses_nothing() {
     let s = soak("soak60", 60.0);
     // Measured over such a minute: 0–8 KiB, the recorder 108 KiB (chunk buffer and indexes),
     // 264 KiB on a machine loaded by parallel builds.
-    check(&s, 512);
+    check(&s, 512).assert_passed();
 }
 
 #[test]
@@ -183,5 +269,24 @@ fn soak_for_xcav_soak_s_seconds() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(3600.0);
     let s = soak("soak", duration);
-    check(&s, 1024);
+    let checked = check(&s, 1024);
+    // `XCAV_SOAK_REPORT=docs/reports/soak.json`: docs/reliability.md's soak tables.
+    if let Some(path) = std::env::var_os("XCAV_SOAK_REPORT") {
+        let measured = std::process::Command::new("date")
+            .args(["-u", "+%Y-%m-%d"])
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+            .unwrap_or_default();
+        let how = format!(
+            "XCAV_SOAK_S={duration} XCAV_SOAK_REPORT={} cargo test --release --test e2e -- \
+             --ignored --nocapture soak::soak_for",
+            std::path::Path::new(&path).display()
+        );
+        let named: Vec<(&str, &Table)> = checked.tables.iter().map(|(n, t)| (*n, t)).collect();
+        table_report::write(
+            std::path::Path::new(&path),
+            &table_report::report(&measured, &how, &named),
+        );
+    }
+    checked.assert_passed();
 }
