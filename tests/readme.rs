@@ -391,6 +391,9 @@ fn the_doc_tables_are_their_reports() {
         }
         let text = std::fs::read_to_string(&path).expect("a doc");
         let lines: Vec<&str> = text.lines().collect();
+        // `UPDATE_DOCS=1`: each stale table is replaced by its rendering (line range, table).
+        let updating = std::env::var_os("UPDATE_DOCS").is_some();
+        let mut stale: Vec<(usize, usize, String)> = Vec::new();
         for (i, line) in lines.iter().enumerate() {
             for (kind, render) in kinds {
                 let mark = format!("<!-- {kind}: ");
@@ -402,22 +405,38 @@ fn the_doc_tables_are_their_reports() {
                 };
                 let (want, read) =
                     render(source).unwrap_or_else(|e| panic!("{}: {source}: {e}", path.display()));
-                let table: String = lines[i + 1..]
-                    .iter()
-                    .skip_while(|l| l.trim().is_empty())
-                    .take_while(|l| l.starts_with('|'))
-                    .map(|l| format!("{l}\n"))
-                    .collect();
-                assert_eq!(
-                    table,
-                    want,
-                    "{}: the table under {source} is not its rendering (`--markdown` or \
-                     `xcav latency --compare` prints it; a table report is what its script or \
-                     test wrote)",
-                    path.display()
-                );
+                let start = i
+                    + 1
+                    + lines[i + 1..]
+                        .iter()
+                        .take_while(|l| l.trim().is_empty())
+                        .count();
+                let end = start
+                    + lines[start..]
+                        .iter()
+                        .take_while(|l| l.starts_with('|'))
+                        .count();
+                let table: String = lines[start..end].iter().map(|l| format!("{l}\n")).collect();
+                if updating && table != want {
+                    stale.push((start, end, want));
+                } else {
+                    assert_eq!(
+                        table,
+                        want,
+                        "{}: the table under {source} is not its rendering (`UPDATE_DOCS=1 \
+                         cargo test --release --test readme` writes it)",
+                        path.display()
+                    );
+                }
                 checked.extend(read);
             }
+        }
+        if !stale.is_empty() {
+            let mut out: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+            for (start, end, want) in stale.into_iter().rev() {
+                out.splice(start..end, want.lines().map(str::to_string));
+            }
+            std::fs::write(&path, out.join("\n") + "\n").expect("the doc rewritten");
         }
     }
     // docs/results.md is `xcav evaluate`'s whole report.md, the rendering of its report.json.

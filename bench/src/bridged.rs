@@ -13,8 +13,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use shm_types::qos::ServiceSpec;
 use shm_types::Message;
-use xcav_runtime::{clock, Domain, Runtime, ServiceQos, Shutdown};
+use xcav_runtime::{clock, Domain, Runtime, Shutdown};
 
 use crate::frame::{Payload, SEQ_STOP};
 use crate::measure::Recorded;
@@ -33,21 +34,22 @@ pub fn bridge_exe() -> Option<PathBuf> {
     p.is_file().then_some(p)
 }
 
-/// The contract topic a payload travels on, and whether a bridge imports it as actuating.
-fn topic(p: Payload) -> Result<(String, &'static str), BenchError> {
-    match p {
-        Payload::PlantState => Ok((shm_types::PLANT_STATE.to_string(), "import")),
-        Payload::Weights => Ok((shm_types::weights_service(0), "import_actuating")),
-        other => Err(BenchError::Args(format!(
-            "zenoh carries only PlantState and Weights, not {}",
-            other.label()
-        ))),
-    }
-}
-
-/// The contract's settings of `topic` (the bridges create it with them).
-fn contract_qos(topic: &str) -> ServiceQos {
-    shm_types::qos::service(topic).map_or(ServiceQos::SINGLE, |s| s.qos)
+/// The contract topic a payload travels on (its name and the settings the bridges create it
+/// with), and whether a bridge imports it as actuating.
+fn topic(p: Payload) -> Result<(ServiceSpec, &'static str), BenchError> {
+    let (name, import) = match p {
+        Payload::PlantState => (shm_types::PLANT_STATE.to_string(), "import"),
+        Payload::Weights => (shm_types::weights_service(0), "import_actuating"),
+        other => {
+            return Err(BenchError::Args(format!(
+                "zenoh carries only PlantState and Weights, not {}",
+                other.label()
+            )))
+        }
+    };
+    let spec = shm_types::qos::service(&name)
+        .ok_or_else(|| BenchError::Args(format!("`{name}` is no contract topic")))?;
+    Ok((spec, import))
 }
 
 /// The four domains of a cell, from side A's: X (A sends), Y (B receives), Z (B sends), W (A
@@ -100,7 +102,8 @@ fn start_bridges(
     p: Payload,
     d: &[Domain; 4],
 ) -> Result<Bridges, BenchError> {
-    let (topic, import) = topic(p)?;
+    let (spec, import) = topic(p)?;
+    let topic = &spec.name;
     let pid = std::process::id();
     let (ping, pong) = (free_port()?, free_port()?);
     // (domain, namespace, route, zenoh endpoint)
@@ -163,12 +166,11 @@ pub fn drive<T: Message>(ctx: &Ctx, p: Payload, n: usize) -> Result<Recorded, Be
             "zenoh needs xcav-bridge beside xcav: cargo build --release -p xcav-bridge".into(),
         )
     })?;
-    let (topic, _) = topic(p)?;
+    let (spec, _) = topic(p)?;
     let d = domains(ctx.domain.name())?;
     let rx_rt = Runtime::with_shutdown(&d[3], "bench-a-bridged", ctx.shutdown.clone())?;
-    let qos = contract_qos(&topic);
-    let mut tx = ctx.rt.publisher::<T>(&topic, qos)?;
-    let mut rx = rx_rt.subscriber::<T>(&topic, qos, BUFFER)?;
+    let mut tx = ctx.rt.publisher::<T>(&spec.name, spec.qos)?;
+    let mut rx = rx_rt.subscriber::<T>(&spec.name, spec.qos, BUFFER)?;
     let bridges = start_bridges(&exe, ctx.tmp, p, &d)?;
     let mut args = PeerArgs::for_cell(ctx.args, t, p);
     args.domain = ctx.domain.name().to_string();
@@ -213,13 +215,12 @@ pub fn drive<T: Message>(ctx: &Ctx, p: Payload, n: usize) -> Result<Recorded, Be
 /// Side B of a zenoh cell: echoes every ping arriving in domain Y into domain Z.
 pub fn echo<T: Message>(args: &PeerArgs) -> Result<(), BenchError> {
     let shutdown = Shutdown::install().map_err(BenchError::io("signal handlers"))?;
-    let (topic, _) = topic(args.payload)?;
+    let (spec, _) = topic(args.payload)?;
     let d = domains(&args.domain)?;
     let rx_rt = Runtime::with_shutdown(&d[1], "bench-b-bridged", shutdown.clone())?;
     let tx_rt = Runtime::with_shutdown(&d[2], "bench-b-bridged", shutdown.clone())?;
-    let qos = contract_qos(&topic);
-    let mut rx = rx_rt.subscriber::<T>(&topic, qos, BUFFER)?;
-    let mut tx = tx_rt.publisher::<T>(&topic, qos)?;
+    let mut rx = rx_rt.subscriber::<T>(&spec.name, spec.qos, BUFFER)?;
+    let mut tx = tx_rt.publisher::<T>(&spec.name, spec.qos)?;
     signal_ready()?;
     // The handshake may take the bridges' connection time; after it, a ping per timeout.
     let timeout = Duration::from_millis(args.timeout_ms).max(CONNECT_TIMEOUT);

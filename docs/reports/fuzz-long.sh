@@ -2,7 +2,8 @@
 # The long fuzzing run of docs/fuzzing.md: every fuzz property at XCAV_FUZZ_CASES cases (20 000
 # by default), one crate at a time, one property at a time, at low priority and under a memory
 # limit, then docs/reports/fuzz-long.json (the table under `<!-- table report:
-# docs/reports/fuzz-long.json runs -->`; tests/readme.rs checks it). Wall time includes what
+# docs/reports/fuzz-long.json runs -->`; `UPDATE_DOCS=1 cargo test --release --test readme`
+# writes it into docs/fuzzing.md, and tests/readme.rs checks it). Wall time includes what
 # cargo builds first. Run from anywhere, after `cargo test --workspace --release --no-run`.
 set -euo pipefail
 cd "$(dirname "$0")/../.."

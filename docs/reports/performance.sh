@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The benchmarks and throughput of docs/performance.md, measured and written to
 # docs/reports/performance.json (the table under `<!-- table report:
-# docs/reports/performance.json throughput -->`; tests/readme.rs checks it): the criterion
+# docs/reports/performance.json throughput -->`; `UPDATE_DOCS=1 cargo test --release --test
+# readme` writes it into docs/performance.md, and tests/readme.rs checks it): the criterion
 # benchmarks of lomonet, the plant model and the controller's tick (their medians), then the
 # golden-sample collection, the training of the three models and a lockstep run, timed.
 # About 10 minutes on 2 cores, from anywhere; needs python3 (to read criterion's JSON).

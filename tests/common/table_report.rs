@@ -2,12 +2,14 @@
 //! bench` (the soak, the long fuzzing run, the benchmarks) writes its tables as JSON,
 //! `{"measured": …, "how": …, "tables": {NAME: {"columns": [..], "rows": [[..], ..]}}}`, each
 //! cell a string as the doc prints it; a doc shows table NAME of FILE under
-//! `<!-- table report: FILE NAME -->`, and `tests/readme.rs` checks that it is the rendering.
+//! `<!-- table report: FILE NAME -->`, and `tests/readme.rs` checks that it is the rendering
+//! (`UPDATE_DOCS=1 cargo test --release --test readme` writes it there).
 
-use serde_json::{json, Map, Value};
+use serde::Serialize;
+use serde_json::{json, Value};
 
 /// One table: its column heads and its rows of cells.
-#[derive(Debug, Default, Clone)]
+#[derive(Debug, Default, Clone, Serialize)]
 pub struct Table {
     pub columns: Vec<String>,
     pub rows: Vec<Vec<String>>,
@@ -27,19 +29,15 @@ impl Table {
         assert_eq!(cells.len(), self.columns.len(), "{cells:?}");
         self.rows.push(cells);
     }
-
-    fn to_json(&self) -> Value {
-        json!({ "columns": self.columns, "rows": self.rows })
-    }
 }
 
 /// A report of named tables, with when and how it was measured.
 pub fn report(measured: &str, how: &str, tables: &[(&str, &Table)]) -> Value {
-    let mut t = Map::new();
-    for (name, table) in tables {
-        t.insert(name.to_string(), table.to_json());
-    }
-    json!({ "measured": measured, "how": how, "tables": t })
+    let tables: serde_json::Map<String, Value> = tables
+        .iter()
+        .map(|(name, t)| (name.to_string(), json!(t)))
+        .collect();
+    json!({ "measured": measured, "how": how, "tables": tables })
 }
 
 /// Table `name` of `report` as markdown.

@@ -152,7 +152,8 @@ fn check(s: &Soak, max_growth_kib: u64) -> Checked {
         assert!(early > 0 && late > 0, "{name}: no samples");
         // The recorder's MCAP writer keeps one chunk index per chunk (two a second) for the
         // file's summary, which is written at the end: measured over an hour 1520 KiB between
-        // the medians, 0.56 KiB/s; allowed 1 KiB/s on top.
+        // the medians, 0.56 KiB/s; allowed 1 KiB per second of the three quarters of the run
+        // between them, on top.
         let allowed = match name.as_str() {
             "recorder" => max_growth_kib + (0.75 * s.duration_s) as u64,
             _ => max_growth_kib,
