@@ -90,29 +90,49 @@ pub fn trailing_rms(t: &[f64], err: &[f64], window: f64) -> Vec<f64> {
     out
 }
 
-/// Convergence time of a learning run: the time from `t_start` (the first learning update)
-/// until the trailing-window RMS of `err` (window `window` s) stays within `factor` × its final
-/// value (the RMS over the last window) for the rest of the run. `None` without samples after
-/// `t_start`. Samples before `t_start` count in the windows, not in the time.
-pub fn convergence_time(
-    t: &[f64],
-    err: &[f64],
-    window: f64,
-    factor: f64,
-    t_start: f64,
-) -> Option<f64> {
-    let rms = trailing_rms(t, err, window);
-    let (&last_t, &last) = (t.get(rms.len().checked_sub(1)?)?, rms.last()?);
-    if last_t < t_start {
+/// One one-way stroke of a run, for [`stroke_convergence_time`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stroke {
+    /// Its first sample's time [s].
+    pub start: f64,
+    /// Its last sample's time [s].
+    pub end: f64,
+    /// RMS of the error over its judged samples (`None`: none judged).
+    pub rms: Option<f64>,
+}
+
+/// Convergence time of a learning run at stroke resolution: the time from `t_start` (the first
+/// learning update) until the start of the first stroke from which on every stroke's error RMS
+/// stays within `factor` × that of the last stroke *in the same direction* (strokes alternate:
+/// the plan's odd ones run start → end, the even ones back, and a cylinder's error differs by
+/// direction, so a stroke is only compared with its own kind). `strokes` are in plan order;
+/// a stroke without judged samples constrains nothing but keeps its place in the alternation.
+/// `None` without strokes or when the last one ends before `t_start`. Strokes before
+/// `t_start` count in the tail, not in the time.
+pub fn stroke_convergence_time(strokes: &[Stroke], factor: f64, t_start: f64) -> Option<f64> {
+    if strokes.last()?.end < t_start {
         return None;
     }
-    let limit = factor.max(1.0) * last;
-    // The settled tail: the longest suffix within the limit (it holds the last sample).
-    let mut first = rms.len() - 1;
-    while first > 0 && rms[first - 1] <= limit {
+    let last_of = |d: usize| {
+        strokes
+            .iter()
+            .skip(d)
+            .step_by(2)
+            .filter_map(|s| s.rms)
+            .next_back()
+    };
+    let finals = [last_of(0), last_of(1)];
+    let within = |k: usize| match (strokes[k].rms, finals[k % 2]) {
+        (Some(r), Some(f)) => r <= factor.max(1.0) * f,
+        _ => true,
+    };
+    // The settled tail: the longest suffix of strokes within their limits (the last stroke is
+    // always within its own, so the tail holds at least it).
+    let mut first = strokes.len() - 1;
+    while first > 0 && within(first - 1) {
         first -= 1;
     }
-    Some((t[first] - t_start).max(0.0))
+    Some((strokes[first].start - t_start).max(0.0))
 }
 
 #[cfg(test)]
@@ -120,28 +140,40 @@ mod tests {
     use super::*;
 
     #[test]
-    fn convergence_time_of_a_known_decay() {
-        // Error 1.0 until t = 10 s, then 0.1: with a 2 s window the trailing RMS reaches
-        // 1.5 × 0.1 once the window holds (almost) only small samples: sqrt((m·1 + (200−m)·0.01)/200)
-        // ≤ 0.15 ⇔ m ≤ 2 samples, i.e. from t = 11.97 s.
-        let t: Vec<f64> = (0..3000).map(|k| k as f64 * 0.01).collect();
-        let e: Vec<f64> = t
-            .iter()
-            .map(|&x| if x < 10.0 { 1.0 } else { 0.1 })
-            .collect();
-        let c = convergence_time(&t, &e, 2.0, 1.5, 5.0).expect("converges");
-        assert!((c - 6.97).abs() < 0.015, "{c}");
-        // A run that is within bounds from the first update converges at once.
+    fn stroke_convergence_compares_each_stroke_with_its_own_direction() {
+        let strokes = |rms: &[f64]| -> Vec<Stroke> {
+            rms.iter()
+                .enumerate()
+                .map(|(k, &r)| Stroke {
+                    start: 10.0 + 11.0 * k as f64,
+                    end: 20.0 + 11.0 * k as f64,
+                    rms: Some(r),
+                })
+                .collect()
+        };
+        // Pull strokes at 4.6–4.8, push strokes falling to 3.0–3.2: settled from the first
+        // stroke, although the pull strokes are above 1.5 × the last (push) stroke's 3.2.
+        let alternating = strokes(&[4.6, 4.1, 4.5, 3.0, 4.8, 3.2]);
+        assert_eq!(stroke_convergence_time(&alternating, 1.5, 2.0), Some(8.0));
+        // A first stroke of each direction far above the last: settled from the third stroke.
+        let learning = strokes(&[9.0, 8.0, 2.1, 2.0, 2.0, 1.9]);
         assert_eq!(
-            convergence_time(&t, &vec![0.2; 3000], 2.0, 1.5, 5.0),
-            Some(0.0)
+            stroke_convergence_time(&learning, 1.5, 2.0),
+            Some(32.0 - 2.0)
         );
+        // An error that keeps falling slowly is not settled until near its end.
+        let slow = strokes(&[10.0, 10.0, 7.0, 7.0, 5.0, 5.0, 4.0, 4.0]);
+        assert_eq!(stroke_convergence_time(&slow, 1.5, 0.0), Some(54.0));
         // A late excursion moves the time past it.
-        let mut late = e.clone();
-        late[2500] = 5.0;
-        let c2 = convergence_time(&t, &late, 2.0, 1.5, 5.0).unwrap();
-        assert!(c2 > 20.0 - 0.01, "{c2}");
-        assert_eq!(convergence_time(&t, &e, 2.0, 1.5, 40.0), None);
+        let late = strokes(&[2.0, 2.0, 2.0, 9.0, 2.0, 2.0]);
+        assert_eq!(stroke_convergence_time(&late, 1.5, 0.0), Some(54.0));
+        // A stroke without judged samples keeps its place in the alternation.
+        let mut gap = strokes(&[4.6, 4.1, 4.5, 3.0, 4.8, 3.2]);
+        gap[2].rms = None;
+        assert_eq!(stroke_convergence_time(&gap, 1.5, 2.0), Some(8.0));
+        // Learning that starts after the last stroke has no convergence time; none without strokes.
+        assert_eq!(stroke_convergence_time(&alternating, 1.5, 80.0), None);
+        assert_eq!(stroke_convergence_time(&[], 1.5, 0.0), None);
     }
 
     #[test]

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use shm_types::{cylinder_name, N_CYLINDERS};
 
 use super::config::{EvaluateConfig, MachineSpec};
-use super::score::{DeadBandSweep, FirstStroke, CONVERGENCE_FACTOR, CONVERGENCE_WINDOW_S};
+use super::score::{DeadBandSweep, FirstStroke, CONVERGENCE_FACTOR};
 use super::{Accuracy, BadDataFits, ByScoring, Evaluation, RunResult};
 
 /// The whole report: the setup and one entry per machine and seed.
@@ -41,9 +41,8 @@ pub struct Setup {
     pub feedback: String,
     /// Ticks after a command the envelope zeroed that speed tracking leaves out.
     pub override_settle_ticks: usize,
-    /// Convergence: the trailing window [s] …
-    pub convergence_window_s: f64,
-    /// … whose RMSE stays within this factor of its final value.
+    /// Convergence: every later stroke's RMSE within this factor of the last stroke's in its
+    /// direction.
     pub convergence_factor: f64,
     /// The machines, in the tables' order.
     pub machines: Vec<MachineRow>,
@@ -204,7 +203,6 @@ impl Setup {
             smoothers: super::tables::smoother_caption(period_s)?,
             feedback: feedback(cfg, stack.controller.as_ref()),
             override_settle_ticks: crate::report::OVERRIDE_SETTLE_TICKS as usize,
-            convergence_window_s: CONVERGENCE_WINDOW_S,
             convergence_factor: CONVERGENCE_FACTOR,
             machines: machines
                 .iter()

@@ -215,28 +215,32 @@ impl Scored {
 }
 
 /// Convergence of a learning run per cylinder: seconds from the first RLS update until the
-/// trailing 10 s speed-tracking RMSE stays within 1.5 × its final value.
+/// start of the stroke from which on every one-way stroke's speed-tracking RMSE stays within
+/// [`CONVERGENCE_FACTOR`] × that of the last stroke in its direction
+/// ([`metrics::stroke_convergence_time`]).
 pub fn convergence(scored: &Scored, traces: &Traces) -> [Option<f64>; N_CYLINDERS] {
     let first = scored.first_update_s();
+    let ranges = strokes(traces);
     std::array::from_fn(|c| {
-        let (t, err): (Vec<f64>, Vec<f64>) = traces
-            .judged(0..traces.t.len())
-            .map(|i| (traces.t[i], traces.v_ref[c][i] - traces.v[c][i]))
-            .unzip();
-        metrics::convergence_time(
-            &t,
-            &err,
-            CONVERGENCE_WINDOW_S,
-            CONVERGENCE_FACTOR,
-            first[c]?,
-        )
+        let per_stroke: Vec<metrics::Stroke> = ranges
+            .iter()
+            .map(|r| {
+                let (v_ref, v): (Vec<f64>, Vec<f64>) = traces
+                    .judged(r.clone())
+                    .map(|i| (traces.v_ref[c][i], traces.v[c][i]))
+                    .unzip();
+                metrics::Stroke {
+                    start: traces.t[r.start],
+                    end: traces.t[r.end - 1],
+                    rms: (!v.is_empty()).then(|| metrics::rmse(&v_ref, &v)),
+                }
+            })
+            .collect();
+        metrics::stroke_convergence_time(&per_stroke, CONVERGENCE_FACTOR, first[c]?)
     })
 }
 
-/// Trailing window of the convergence criterion [s]: about one stroke with its pause, so the
-/// final value is not that of a stroke's slow end.
-pub const CONVERGENCE_WINDOW_S: f64 = 10.0;
-/// "Converged": within this factor of the final trailing RMS.
+/// "Converged": a stroke within this factor of the last stroke in its direction.
 pub const CONVERGENCE_FACTOR: f64 = 1.5;
 
 impl Scored {
@@ -267,19 +271,31 @@ impl Scored {
     }
 }
 
-/// The first tracking stroke of a run's traces: the samples up to the first pause (a gap of
-/// more than two periods in the tracking phase's time).
+/// The one-way tracking strokes of a run's traces, in plan order: runs of samples split at the
+/// pauses (a gap of more than [`STROKE_GAP_S`] in the tracking phase's time). Never empty
+/// ranges.
+pub fn strokes(traces: &Traces) -> Vec<std::ops::Range<usize>> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for (i, w) in traces.t.windows(2).enumerate() {
+        if w[1] - w[0] > STROKE_GAP_S {
+            out.push(start..i + 1);
+            start = i + 1;
+        }
+    }
+    if start < traces.t.len() {
+        out.push(start..traces.t.len());
+    }
+    out
+}
+
+/// The first tracking stroke of a run's traces (empty without samples).
 pub fn first_stroke(traces: &Traces) -> std::ops::Range<usize> {
-    let end = traces
-        .t
-        .windows(2)
-        .position(|w| w[1] - w[0] > FIRST_STROKE_GAP_S)
-        .map_or(traces.t.len(), |i| i + 1);
-    0..end
+    strokes(traces).into_iter().next().unwrap_or(0..0)
 }
 
 /// A gap in the tracking phase's time longer than this ends a stroke [s].
-const FIRST_STROKE_GAP_S: f64 = 0.05;
+pub const STROKE_GAP_S: f64 = 0.05;
 
 /// What the first stroke alone scores: speed tracking per cylinder [% of max |v_R|] and the
 /// largest |height error| [cm] (NaN without samples).

@@ -232,8 +232,10 @@ fn tracking_tables(setup: &Setup, machines: &[&MachineRow], evals: &[Measured]) 
         "## Speed tracking, feed-forward only (the paper's validation setting)\n\n\
          RMSE(v_R − v) in % of max |v_R| / R² over the tracking phase, v the simulator's true \
          speed. Convergence: seconds from the first RLS update (during the approach) until the \
-         trailing {:.0} s RMSE stays within {}× its final value.\n",
-        setup.convergence_window_s, setup.convergence_factor
+         start of the stroke from which on every one-way stroke's RMSE stays within {}× that of \
+         the last stroke in the same direction (the strokes alternate, and a cylinder's error \
+         differs by direction).\n",
+        setup.convergence_factor
     )?;
     writeln!(
         s,

@@ -58,6 +58,9 @@ pub struct LoopSettings {
     pub phase_margin_deg: f64,
     /// How fast the Δp_sys input follows a fall [Hz] ([`crate::pressure`]).
     pub dp_sys_fall_hz: f64,
+    /// The Δp_sys input leads the pump's recovery by the model's dead time
+    /// ([`crate::pressure`]).
+    pub dp_sys_rise_ahead: bool,
     /// How fast the reference's time lag behind a lagging pump is given back [1/s]; `None`:
     /// the position loop follows the plan's own timing ([`crate::time_warp`]).
     pub time_warp_recovery_per_s: Option<f64>,
@@ -69,6 +72,7 @@ impl Default for LoopSettings {
             speed_feedback: true,
             phase_margin_deg: 45.0,
             dp_sys_fall_hz: 0.2,
+            dp_sys_rise_ahead: false,
             time_warp_recovery_per_s: Some(1.0),
         }
     }
@@ -228,6 +232,7 @@ impl CylinderController {
                 period_s,
                 pipeline.dp_sys_lowpass_hz,
                 settings.dp_sys_fall_hz,
+                0.0,
             ),
             dp_sys: 0.0,
             time_warp: None,
@@ -249,8 +254,17 @@ impl CylinderController {
     pub fn with_loop(mut self, settings: LoopSettings) -> Self {
         self.speed_gain = (settings.speed_feedback && self.kp > 0.0)
             .then(|| speed_loop_gain(self.delay_s, settings.phase_margin_deg));
-        self.dp_filter =
-            DpSysInput::new(self.period_s, self.dp_lowpass_hz, settings.dp_sys_fall_hz);
+        let ahead_s = if settings.dp_sys_rise_ahead {
+            self.delay_s
+        } else {
+            0.0
+        };
+        self.dp_filter = DpSysInput::new(
+            self.period_s,
+            self.dp_lowpass_hz,
+            settings.dp_sys_fall_hz,
+            ahead_s,
+        );
         self.time_warp = settings
             .time_warp_recovery_per_s
             .map(|r| TimeWarp::new(self.period_s, r));

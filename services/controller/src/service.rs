@@ -83,6 +83,7 @@ pub fn load_model(
             speed_feedback: section.speed_feedback,
             phase_margin_deg: section.phase_margin_deg,
             dp_sys_fall_hz: section.dp_sys_fall_hz,
+            dp_sys_rise_ahead: section.dp_sys_rise_ahead,
             time_warp_recovery_per_s: section
                 .time_warp
                 .then_some(section.time_warp_recovery_per_s),

@@ -314,6 +314,11 @@ pub struct ControllerSection {
     /// commands.
     #[serde(default = "default_dp_sys_fall_hz")]
     pub dp_sys_fall_hz: f64,
+    /// While Δp_sys climbs back after a dip, the inverse reads it extrapolated along its slope
+    /// to the instant the command acts (the model's dead time later), never above the level it
+    /// came from: a command made during the pump's recovery acts when the pump has caught up.
+    #[serde(default)]
+    pub dp_sys_rise_ahead: bool,
     /// Follow the plan delayed by the pump's lag: while the measured Δp_sys says the pump-fed
     /// valves get only a share of their flow, the position loop's reference falls behind by
     /// the deficit ∫(1 − share) dt, for all three cylinders alike, so a cylinder that the pump
