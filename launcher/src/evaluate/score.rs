@@ -361,3 +361,34 @@ pub struct DeadBandSweep {
     /// Commands that fall by more than `MONOTONE_SLACK` from the point before.
     pub falling: usize,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Traces sampled every 10 ms over `strokes` of `len` samples with 1 s pauses between.
+    fn traces(strokes: usize, len: usize) -> Traces {
+        let mut tr = Traces::default();
+        for s in 0..strokes {
+            for i in 0..len {
+                tr.t.push(11.0 * s as f64 + 0.01 * i as f64);
+                tr.judged.push(true);
+            }
+        }
+        tr
+    }
+
+    #[test]
+    fn strokes_split_at_the_pauses() {
+        let tr = traces(3, 100);
+        assert_eq!(strokes(&tr), vec![0..100, 100..200, 200..300]);
+        assert_eq!(first_stroke(&tr), 0..100);
+        // A missing tick or two within a stroke does not split it.
+        let mut gappy = traces(1, 100);
+        gappy.t.remove(50);
+        gappy.judged.remove(50);
+        assert_eq!(strokes(&gappy), vec![0..99]);
+        assert!(strokes(&Traces::default()).is_empty());
+        assert_eq!(first_stroke(&Traces::default()), 0..0);
+    }
+}
