@@ -55,8 +55,13 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
         ..Weights::default()
     };
     w.w[..m.weights().len()].copy_from_slice(m.weights());
+    // Every option of the tick on, the Δp_sys lead included.
     let mut ctrl = CylinderController::new(0, m, 50.0, PERIOD, limits())
-        .expect("boom model fits the boom controller");
+        .expect("boom model fits the boom controller")
+        .with_loop(LoopSettings {
+            dp_sys_rise_ahead: true,
+            ..LoopSettings::default()
+        });
     let mut state = PlantState {
         header: Header {
             tick: 5,
@@ -85,6 +90,8 @@ fn controller_tick_and_weight_swap_do_not_allocate() {
                 assert!(ctrl.offer_weights(&w));
             }
             state.header.tick = k;
+            // Stroke starts: Δp_sys dips and climbs back, so the lead runs too.
+            state.dp_sys = (1.0 + 0.25 * (k % 200) as f64).min(20.0);
             // The step inside the safety envelope, as the process computes it.
             let cmd = guarded_command(&mut ctrl, &mut envelope, &state, Some(&sp), None, 0);
             assert_eq!(cmd.input_faults, 0, "plausible inputs flagged");
