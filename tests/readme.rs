@@ -44,13 +44,36 @@ fn block<'a>(text: &'a str, name: &str) -> &'a str {
     text[start..start + end].trim()
 }
 
+/// `UPDATE_DOCS=1`: the doc checks write what they expect instead of failing.
+fn updating_docs() -> bool {
+    std::env::var_os("UPDATE_DOCS").is_some()
+}
+
+/// The evaluation report docs/results.md must be: `xcav evaluate --render` of its report.json.
+const EVALUATE_REPORT: &str = "docs/reports/evaluate.json";
+
+/// `xcav evaluate --render` of [`EVALUATE_REPORT`].
+fn rendered_results() -> String {
+    let out = std::process::Command::new(common::xcav())
+        .args(["evaluate", "--render", EVALUATE_REPORT])
+        .current_dir(common::root())
+        .output()
+        .expect("xcav evaluate --render runs");
+    assert!(
+        out.status.success(),
+        "xcav evaluate --render {EVALUATE_REPORT}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).expect("UTF-8 report")
+}
+
 #[test]
 fn the_readme_targets_are_the_evaluation_reports() {
-    let readme = std::fs::read_to_string(common::root().join("README.md")).expect("README.md");
-    let report =
-        std::fs::read_to_string(common::root().join("docs/results.md")).expect("docs/results.md");
-    // docs/results.md is `xcav evaluate`'s report.md; its Targets table is the first table
-    // after the heading.
+    let path = common::root().join("README.md");
+    let readme = std::fs::read_to_string(&path).expect("README.md");
+    // docs/results.md is this rendering (`the_doc_tables_are_their_reports`); its Targets
+    // table is the first table after the heading.
+    let report = rendered_results();
     let at = report.find("## Targets").expect("a Targets section");
     let table: String = report[at..]
         .lines()
@@ -60,10 +83,15 @@ fn the_readme_targets_are_the_evaluation_reports() {
         .collect::<Vec<_>>()
         .join("\n");
     assert!(table.lines().count() > 4, "{table}");
+    let current = block(&readme, "targets");
+    if updating_docs() && current != table {
+        std::fs::write(&path, readme.replacen(current, &table, 1)).expect("README.md rewritten");
+        return;
+    }
     assert_eq!(
-        block(&readme, "targets"),
-        table,
-        "README's Targets table differs from docs/results.md: copy it from there"
+        current, table,
+        "README's Targets table differs from docs/results.md (`UPDATE_DOCS=1 cargo test \
+         --release --test readme` writes it)"
     );
 }
 
@@ -392,7 +420,7 @@ fn the_doc_tables_are_their_reports() {
         let text = std::fs::read_to_string(&path).expect("a doc");
         let lines: Vec<&str> = text.lines().collect();
         // `UPDATE_DOCS=1`: each stale table is replaced by its rendering (line range, table).
-        let updating = std::env::var_os("UPDATE_DOCS").is_some();
+        let updating = updating_docs();
         let mut stale: Vec<(usize, usize, String)> = Vec::new();
         for (i, line) in lines.iter().enumerate() {
             for (kind, render) in kinds {
@@ -440,25 +468,19 @@ fn the_doc_tables_are_their_reports() {
         }
     }
     // docs/results.md is `xcav evaluate`'s whole report.md, the rendering of its report.json.
-    let evaluate = "docs/reports/evaluate.json";
-    let out = std::process::Command::new(common::xcav())
-        .args(["evaluate", "--render", evaluate])
-        .current_dir(common::root())
-        .output()
-        .expect("xcav evaluate --render runs");
-    assert!(
-        out.status.success(),
-        "xcav evaluate --render {evaluate}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let results =
-        std::fs::read_to_string(common::root().join("docs/results.md")).expect("docs/results.md");
-    assert!(
-        String::from_utf8_lossy(&out.stdout) == results,
-        "docs/results.md is not the rendering of {evaluate}: regenerate both with `xcav evaluate` \
-         (report.md and report.json of its --out-dir)"
-    );
-    checked.push(evaluate.to_string());
+    let rendered = rendered_results();
+    let results_path = common::root().join("docs/results.md");
+    let results = std::fs::read_to_string(&results_path).expect("docs/results.md");
+    if updating_docs() && rendered != results {
+        std::fs::write(&results_path, &rendered).expect("docs/results.md rewritten");
+    } else {
+        assert!(
+            rendered == results,
+            "docs/results.md is not the rendering of {EVALUATE_REPORT}: regenerate both with \
+             `xcav evaluate` (report.md and report.json of its --out-dir)"
+        );
+    }
+    checked.push(EVALUATE_REPORT.to_string());
     // Every file under docs/reports/ is read by some table (the experiments' scripts aside).
     let mut folders = vec![std::path::PathBuf::from("docs/reports")];
     while let Some(folder) = folders.pop() {

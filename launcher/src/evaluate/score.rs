@@ -62,9 +62,12 @@ pub struct Traces {
 }
 
 impl Traces {
-    /// The samples of `range` that speed tracking judges.
-    fn judged(&self, range: std::ops::Range<usize>) -> impl Iterator<Item = usize> + '_ {
-        range.filter(|&i| self.judged[i])
+    /// (v_R, v) of cylinder `c` over the samples of `range` that speed tracking judges.
+    fn judged_speeds(&self, c: usize, range: std::ops::Range<usize>) -> (Vec<f64>, Vec<f64>) {
+        range
+            .filter(|&i| self.judged[i])
+            .map(|i| (self.v_ref[c][i], self.v[c][i]))
+            .unzip()
     }
 }
 
@@ -225,10 +228,7 @@ pub fn convergence(scored: &Scored, traces: &Traces) -> [Option<f64>; N_CYLINDER
         let per_stroke: Vec<metrics::Stroke> = ranges
             .iter()
             .map(|r| {
-                let (v_ref, v): (Vec<f64>, Vec<f64>) = traces
-                    .judged(r.clone())
-                    .map(|i| (traces.v_ref[c][i], traces.v[c][i]))
-                    .unzip();
+                let (v_ref, v) = traces.judged_speeds(c, r.clone());
                 metrics::Stroke {
                     start: traces.t[r.start],
                     end: traces.t[r.end - 1],
@@ -315,10 +315,7 @@ impl FirstStroke {
         let r = first_stroke(traces);
         FirstStroke {
             tracking: std::array::from_fn(|c| {
-                let (v_ref, v): (Vec<f64>, Vec<f64>) = traces
-                    .judged(r.clone())
-                    .map(|i| (traces.v_ref[c][i], traces.v[c][i]))
-                    .unzip();
+                let (v_ref, v) = traces.judged_speeds(c, r.clone());
                 metrics::rmse_percent(&v_ref, &v)
             }),
             height_max_cm: if r.is_empty() {

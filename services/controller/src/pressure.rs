@@ -31,7 +31,7 @@ pub struct DpSysInput {
 /// The recovery lead's state.
 #[derive(Debug, Clone)]
 struct Ahead {
-    s: f64,
+    ahead_s: f64,
     slope: LowPass,
     last: Option<f64>,
     level: f64,
@@ -55,7 +55,7 @@ impl DpSysInput {
             fall_alpha: 1.0 - (-2.0 * std::f64::consts::PI * fall_hz * period_s).exp(),
             y: None,
             ahead: (ahead_s > 0.0).then(|| Ahead {
-                s: ahead_s,
+                ahead_s,
                 slope: LowPass::new(period_s, lowpass_hz),
                 last: None,
                 level: f64::NEG_INFINITY,
@@ -88,7 +88,7 @@ impl Ahead {
         self.last = Some(f);
         self.level = f.max(self.level - LEVEL_DECAY_BAR_PER_S * self.period_s);
         if slope > 0.0 && f < self.level - LEAD_BELOW_LEVEL_BAR {
-            (f + self.s * slope).min(self.level)
+            (f + self.ahead_s * slope).min(self.level)
         } else {
             f
         }
