@@ -48,9 +48,12 @@ fn command(ctrl: &mut CylinderController, v: f64, s: f64) -> shm_types::Command 
 #[test]
 fn moving_the_position_error_goes_through_the_valve_gain() {
     let mut ctrl = controller(1000.0, LoopSettings::default());
-    let k = speed_loop_gain(DELAY as f64 * PERIOD, 45.0);
+    let k = speed_loop_gain(
+        DELAY as f64 * PERIOD,
+        LoopSettings::default().phase_margin_deg,
+    );
     assert_eq!(ctrl.speed_gain(), Some(k));
-    // 45° at 0.17 s: π/4 / 0.17 = 4.62 /s.
+    // The default 45° at 0.17 s: π/4 / 0.17 = 4.62 /s.
     assert!((k - 4.62).abs() < 0.01, "{k}");
     // 2 mm behind at 30 mm/s: a speed correction of k·2 mm, times the valve's 1500 %·s/m.
     let c = command(&mut ctrl, 0.03, 1.998);
@@ -137,7 +140,10 @@ fn a_pump_that_lags_delays_the_reference_instead_of_driving_the_starved_cylinder
     let w = tick(&mut warped, k + 1, v, behind, 6.25);
     let f = tick(&mut fixed, k + 1, v, behind, 6.25);
     assert!(w.u_fb.abs() < 0.1, "warped u_fb {}", w.u_fb);
-    let gain = speed_loop_gain(DELAY as f64 * PERIOD, 45.0);
+    let gain = speed_loop_gain(
+        DELAY as f64 * PERIOD,
+        LoopSettings::default().phase_margin_deg,
+    );
     let expected = 1500.0 * gain * v * next_lag;
     assert!(
         (f.u_fb - expected).abs() < 0.05 * expected,
