@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use shm_types::{Message, Name32};
 use xcav_runtime::Runtime;
 use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::Locality;
 use zenoh::Wait;
 
 use crate::frame::{self, Source};
@@ -15,6 +16,8 @@ use crate::BridgeError;
 
 /// How long one wait for a message lasts (a shutdown request is seen within it).
 const WAIT: Duration = Duration::from_millis(50);
+/// How often a held topic looks for a remote subscriber.
+const MATCH_POLL: Duration = Duration::from_millis(5);
 
 /// A bridge does not export its own life cycle: on the other host it would be a READY that
 /// belongs to no process there.
@@ -71,6 +74,9 @@ impl Export {
             .declare_publisher(self.key.clone())
             .congestion_control(congestion)
             .priority(priority)
+            // Only other hosts: this bridge's own importer would drop its frames anyway, and a
+            // local match would make a held topic look heard.
+            .allowed_destination(Locality::Remote)
             // Not `express`: an express message needs a batch of its own, so a moment's stall of
             // Zenoh's sending task (two batches per priority) dropped states at a stack's start;
             // batched, they wait in one batch. Zenoh batches only under back-pressure, so an
@@ -86,6 +92,12 @@ impl Export {
         // the life cycle), and when anything was last sent.
         let mut last: Vec<(Name32, Vec<u8>)> = Vec::new();
         let mut sent_at = Instant::now();
+        // A resent topic is held (in the subscriber's buffer) until someone on the network
+        // listens: Zenoh drops a put that no remote subscriber matches yet, and the resend
+        // repeats only the last report per role, so a READY sent in the moment before the
+        // remote's declarations arrived would be lost for good. Per-tick topics are not held:
+        // for them only the newest matters.
+        let mut heard = !resends;
         let send = |bytes: Vec<u8>| {
             publisher.put(bytes).wait().map_err(|e| BridgeError::Zenoh {
                 what: "sending",
@@ -94,6 +106,19 @@ impl Export {
         };
         loop {
             let stopping = rt.shutdown().requested();
+            if !heard {
+                heard = publisher
+                    .matching_status()
+                    .wait()
+                    .is_ok_and(|m| m.matching());
+                if !heard {
+                    if stopping {
+                        break;
+                    }
+                    std::thread::sleep(MATCH_POLL);
+                    continue;
+                }
+            }
             // On shutdown, what already arrived still goes out (a plant's last state, published
             // just before the stack stopped), then the thread ends.
             let next = match stopping {

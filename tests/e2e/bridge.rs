@@ -59,18 +59,13 @@ fn a_monitor_on_another_host_sees_every_state() {
     let dir = TempDir::new("bridge-monitor");
     let (machine, office) = (common::domain("brm_a"), common::domain("brm_b"));
     let port = free_port();
-    // The office listens; the machine's bridge connects to it when the stack starts.
+    // The office listens; the machine's bridge connects to it (and retries until it can).
     let office_cfg = shipped_bridge_file(&dir, "monitor-office.toml", port);
     let machine_cfg = shipped_bridge_file(&dir, "monitor-machine.toml", port);
-    let stack = common::leveling_stack(&dir, "realtime", 6.0);
+    let stack = common::leveling_stack(&dir, "realtime", 10.0);
     with_bridge(&stack, &machine_cfg);
     let stack_s = stack.to_str().unwrap();
 
-    let office_bridge = Spawned::start(
-        &bridge,
-        &[office_cfg.to_str().unwrap()],
-        &[("XCAV_DOMAIN", &office)],
-    );
     let office_mcap = dir.path("office.mcap");
     let office_recorder = Spawned::start(
         std::path::Path::new(common::xcav()),
@@ -79,9 +74,20 @@ fn a_monitor_on_another_host_sees_every_state() {
     );
     let launcher = Launcher::start(&["run", stack_s, "--domain", &machine, "--quiet"]);
 
-    // The tools see the bridged state in the office's domain while the stack runs (once the
-    // office's bridge has created it, and the machine's stack publishes).
+    // The office comes up only once the machine's stack runs (a monitor that is down does not
+    // hold the machine up): every process's READY was sent while nobody on the network
+    // listened, and must still reach it.
+    common::wait_until_running(&machine);
+    // Well after each process handed its history to the machine's bridge (at its first tick).
+    std::thread::sleep(Duration::from_secs(1));
     let quick = Duration::from_secs(30);
+    let office_bridge = Spawned::start(
+        &bridge,
+        &[office_cfg.to_str().unwrap()],
+        &[("XCAV_DOMAIN", &office)],
+    );
+
+    // The tools see the bridged state in the office's domain while the stack runs.
     common::wait_for("the bridged state in the office", quick, || {
         let out = run_xcav(&["topics", "--domain", &office, "--json"], quick);
         String::from_utf8_lossy(&out.stdout).contains("\"xcav/plant/state\"")
@@ -111,27 +117,52 @@ fn a_monitor_on_another_host_sees_every_state() {
 
     let here = Recording::open(&dir.path("run.mcap")).expect("the machine's recording");
     let there = Recording::open(&office_mcap).expect("the office's recording");
-    assert!(here.states.len() >= 550, "{} states", here.states.len());
-    // Every state, unchanged: sequence, stamps and values the plant's.
-    let ticks = |r: &Recording| -> Vec<u64> { r.states.iter().map(|s| s.header.tick).collect() };
-    let (sent, got) = (ticks(&here), ticks(&there));
-    let missing: Vec<u64> = sent.iter().filter(|t| !got.contains(t)).copied().collect();
+    assert!(here.states.len() >= 950, "{} states", here.states.len());
+    // Every state from the office's first on, unchanged: sequence, stamps and values the
+    // plant's (a state is per tick: what was published before anyone listened is gone).
+    let first = there.states.first().expect("bridged states").header.seq;
+    let sent: Vec<_> = here
+        .states
+        .iter()
+        .filter(|s| s.header.seq >= first)
+        .collect();
+    let got: Vec<_> = there.states.iter().collect();
+    let missing: Vec<u64> = sent
+        .iter()
+        .filter(|s| !got.contains(s))
+        .map(|s| s.header.tick)
+        .collect();
     assert!(
         missing.is_empty(),
-        "states the office missed: ticks {missing:?} of {}",
+        "states the office missed: ticks {missing:?} of {} from seq {first}",
         sent.len()
     );
-    assert_eq!(there.states, here.states);
-    assert_eq!(there.truths, here.truths);
-    // The machine's processes' life cycles, READY included.
+    assert_eq!(got, sent);
     assert!(
-        there
-            .statuses
-            .iter()
-            .any(|s| s.role.as_str() == "plant" && s.state == shm_types::STATE_READY),
-        "{:?}",
-        there.statuses
+        sent.len() >= 300,
+        "the office joined late: {} states",
+        sent.len()
     );
+    // The life cycle is held until someone listens: every STARTING and READY of the machine's
+    // processes (but its bridge's own) reaches the office, in order, though the office came
+    // up after the run began (a resend repeats only each role's last report).
+    let start_of = |r: &Recording| -> Vec<shm_types::Status> {
+        r.statuses
+            .iter()
+            .filter(|s| s.state != shm_types::STATE_DONE && s.role.as_str() != "bridge")
+            .copied()
+            .collect()
+    };
+    let (sent, got) = (start_of(&here), start_of(&there));
+    assert_eq!(sent.len(), 14, "{sent:?}");
+    for s in &sent {
+        assert!(
+            got.contains(s),
+            "{} {} did not reach the office: {got:?}",
+            s.role.as_str(),
+            s.state
+        );
+    }
 }
 
 /// Removes the `[[process]]` named `name` from a stack file.

@@ -71,6 +71,42 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
         "{states:?}"
     );
 
+    // Joining mid-run, a tool still sees every process's READY: each running process hands
+    // its life cycle's history to new subscribers once a second (iceoryx2 delivers history
+    // only when the publisher sends, and a running process reports nothing until it ends).
+    let out = run_xcav(
+        &[
+            "echo",
+            shm_types::STATUS,
+            "--domain",
+            &domain,
+            "--count",
+            "14",
+        ],
+        quick,
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let statuses: Vec<shm_types::Status> = json_lines(&out)
+        .into_iter()
+        .map(|v| serde_json::from_value(v).expect("a Status"))
+        .collect();
+    for role in [
+        "plant",
+        "planner",
+        "ctrl-boom",
+        "ctrl-arm",
+        "ctrl-bucket",
+        "learner",
+        "recorder",
+    ] {
+        assert!(
+            statuses
+                .iter()
+                .any(|s| s.role.as_str() == role && s.state == shm_types::STATE_READY),
+            "no READY of {role} mid-run: {statuses:?}"
+        );
+    }
+
     let rate = common::hz_rate(PLANT_STATE, &domain);
     // The plant ticks on absolute 10 ms deadlines; the average over a second stays near 100 Hz
     // even when a period runs late.

@@ -67,6 +67,23 @@ impl Lifecycle {
         self.status.deliver_history()
     }
 
+    /// While running: [`Lifecycle::deliver_history`] once per second of ticks (every tick
+    /// of a period of a second or more), so a tool or bridge that subscribes mid-run sees
+    /// every process's READY within a second. Called after a tick's work, off the critical
+    /// path; with no new subscriber it is a counter comparison (no allocation, no system
+    /// call), and a new one costs its connection once, as on any other topic.
+    pub fn deliver_history_each_second(
+        &self,
+        tick: u64,
+        period_ns: u64,
+    ) -> Result<(), RuntimeError> {
+        let every = (1_000_000_000 / period_ns.max(1)).max(1);
+        match tick % every {
+            0 => self.deliver_history(),
+            _ => Ok(()),
+        }
+    }
+
     /// The process finished its work.
     pub fn done(&mut self) -> Result<(), RuntimeError> {
         self.report(STATE_DONE)

@@ -425,6 +425,7 @@ impl PlantRunner {
             for sub in self.commands.iter_mut() {
                 waiter.after_message(sub)?;
             }
+            self.life.deliver_history_each_second(tick, period)?;
             ran += 1;
         }
         Ok(PlantReport {

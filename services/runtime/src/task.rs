@@ -193,6 +193,9 @@ impl Executor {
                 task.prepare(h.tick.saturating_add(1)).map_err(task_err)?;
             }
             let Some(msg) = waiter.next(trigger, IDLE_AFTER)? else {
+                // Waiting for the run (or a stalled stack): a supervisor or bridge that
+                // subscribed since still sees this process's READY.
+                self.life.deliver_history()?;
                 task.idle().map_err(task_err)?;
                 continue;
             };
@@ -259,6 +262,8 @@ impl Executor {
         work: &mut LatencyHistogram,
     ) -> Result<(), RuntimeError> {
         self.life.tick_done(h.tick, h.t_origin_ns, t_recv, t_done)?;
+        self.life
+            .deliver_history_each_second(h.tick, self.settings.period_ns)?;
         receive.record_ns(t_recv.saturating_sub(h.t_pub_ns));
         work.record_ns(t_done.saturating_sub(t_recv));
         Ok(())
