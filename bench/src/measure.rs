@@ -300,7 +300,9 @@ mod tests {
     #[test]
     fn an_overrun_skips_periods_instead_of_catching_up() {
         let shutdown = Shutdown::manual();
-        let period = 1_000_000;
+        // 20 ms: the margins below (a quarter and a half period) must outlast a wake-up that a
+        // busy 2-core machine delays by a few milliseconds (3 ms seen at a 1 ms period).
+        let period = 20_000_000;
         let mut sent = Vec::new();
         let rec = ping_pong(
             "fake",
