@@ -313,6 +313,9 @@ class Plant:
                 if control.command == xc.RUN_START:
                     self.required = control.participants if self.lockstep else 0
                     return
+            # iceoryx2 hands a publisher's history (our STARTING and READY) to a subscriber
+            # that joined since only when asked: a launcher behind a bridge would not see READY.
+            self.status.publisher.update_connections()
             self.wait(None)
         raise RuntimeError("no RUN_START on xcav/sys/control")
 
