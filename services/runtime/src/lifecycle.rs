@@ -7,6 +7,9 @@ use shm_types::{
 
 use crate::{Granted, Publisher, Runtime, RuntimeError, ServiceQos};
 
+/// How often a running process hands its life cycle's history to late subscribers [ticks].
+pub const HISTORY_EVERY_TICKS: u64 = 100;
+
 /// Reports this process's life cycle on `xcav/sys/status` and every finished tick on
 /// `xcav/sys/done`.
 pub struct Lifecycle {
@@ -67,18 +70,14 @@ impl Lifecycle {
         self.status.deliver_history()
     }
 
-    /// While running: [`Lifecycle::deliver_history`] once per second of ticks (every tick
-    /// of a period of a second or more), so a tool or bridge that subscribes mid-run sees
-    /// every process's READY within a second. Called after a tick's work, off the critical
-    /// path; with no new subscriber it is a counter comparison (no allocation, no system
-    /// call), and a new one costs its connection once, as on any other topic.
-    pub fn deliver_history_each_second(
-        &self,
-        tick: u64,
-        period_ns: u64,
-    ) -> Result<(), RuntimeError> {
-        let every = (1_000_000_000 / period_ns.max(1)).max(1);
-        match tick % every {
+    /// While running: [`Lifecycle::deliver_history`] every [`HISTORY_EVERY_TICKS`] ticks, so
+    /// a tool or bridge that subscribes mid-run sees every process's READY (within a second at
+    /// the default 100 Hz). Called after a tick's work, off the critical path; with no new
+    /// subscriber it is a counter comparison (no allocation, no system call: the executor's
+    /// and the plant loop's counting-allocator tests span such ticks), and a new one costs its
+    /// connection once, as on any other topic.
+    pub fn deliver_history_now_and_then(&self, tick: u64) -> Result<(), RuntimeError> {
+        match tick % HISTORY_EVERY_TICKS {
             0 => self.deliver_history(),
             _ => Ok(()),
         }

@@ -425,7 +425,7 @@ impl PlantRunner {
             for sub in self.commands.iter_mut() {
                 waiter.after_message(sub)?;
             }
-            self.life.deliver_history_each_second(tick, period)?;
+            self.life.deliver_history_now_and_then(tick)?;
             ran += 1;
         }
         Ok(PlantReport {

@@ -262,8 +262,7 @@ impl Executor {
         work: &mut LatencyHistogram,
     ) -> Result<(), RuntimeError> {
         self.life.tick_done(h.tick, h.t_origin_ns, t_recv, t_done)?;
-        self.life
-            .deliver_history_each_second(h.tick, self.settings.period_ns)?;
+        self.life.deliver_history_now_and_then(h.tick)?;
         receive.record_ns(t_recv.saturating_sub(h.t_pub_ns));
         work.record_ns(t_done.saturating_sub(t_recv));
         Ok(())

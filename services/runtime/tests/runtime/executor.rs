@@ -17,6 +17,11 @@ const TICKS: u64 = 400;
 const PERIOD_NS: u64 = 1_000_000;
 /// Ticks before the allocation count starts (ports connect, histograms warm up).
 const WARMUP: u64 = 50;
+// The counted ticks include those on which the loop hands its life cycle's history to late
+// subscribers: that must not allocate either.
+const _: () = assert!(
+    WARMUP < xcav_runtime::HISTORY_EVERY_TICKS && 2 * xcav_runtime::HISTORY_EVERY_TICKS < TICKS - 1
+);
 
 /// Answers every state with a command, counts allocations between WARMUP and the last tick.
 struct Echo {

@@ -16,6 +16,11 @@ const TICKS: u64 = 300;
 const PERIOD_NS: u64 = 2_000_000;
 /// Ticks before the allocation count starts.
 const WARMUP: u64 = 50;
+// The counted ticks include those on which the loop hands its life cycle's history to late
+// subscribers: that must not allocate either.
+const _: () = assert!(
+    WARMUP < xcav_runtime::HISTORY_EVERY_TICKS && 2 * xcav_runtime::HISTORY_EVERY_TICKS < TICKS - 1
+);
 
 /// Publishes a state per tick; counts allocations from tick WARMUP's state to the last one's.
 struct Plant {
