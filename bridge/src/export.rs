@@ -106,18 +106,17 @@ impl Export {
         };
         loop {
             let stopping = rt.shutdown().requested();
-            if !heard {
-                heard = publisher
+            heard = heard
+                || publisher
                     .matching_status()
                     .wait()
                     .is_ok_and(|m| m.matching());
-                if !heard {
-                    if stopping {
-                        break;
-                    }
-                    std::thread::sleep(MATCH_POLL);
-                    continue;
+            if !heard {
+                if stopping {
+                    break;
                 }
+                std::thread::sleep(MATCH_POLL);
+                continue;
             }
             // On shutdown, what already arrived still goes out (a plant's last state, published
             // just before the stack stopped), then the thread ends.

@@ -154,7 +154,7 @@ fn a_monitor_on_another_host_sees_every_state() {
             .collect()
     };
     let (sent, got) = (start_of(&here), start_of(&there));
-    assert_eq!(sent.len(), 14, "{sent:?}");
+    assert_eq!(sent.len(), 2 * common::DEFAULT_PROCESSES.len(), "{sent:?}");
     for s in &sent {
         assert!(
             got.contains(s),

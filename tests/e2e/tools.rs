@@ -74,6 +74,8 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
     // Joining mid-run, a tool still sees every process's READY: each running process hands
     // its life cycle's history to new subscribers once a second (iceoryx2 delivers history
     // only when the publisher sends, and a running process reports nothing until it ends).
+    // STARTING and READY of each.
+    let count = (2 * common::DEFAULT_PROCESSES.len()).to_string();
     let out = run_xcav(
         &[
             "echo",
@@ -81,7 +83,7 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
             "--domain",
             &domain,
             "--count",
-            "14",
+            &count,
         ],
         quick,
     );
@@ -90,15 +92,7 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
         .into_iter()
         .map(|v| serde_json::from_value(v).expect("a Status"))
         .collect();
-    for role in [
-        "plant",
-        "planner",
-        "ctrl-boom",
-        "ctrl-arm",
-        "ctrl-bucket",
-        "learner",
-        "recorder",
-    ] {
+    for role in common::DEFAULT_PROCESSES {
         assert!(
             statuses
                 .iter()
