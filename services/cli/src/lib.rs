@@ -9,6 +9,10 @@
 
 #![warn(missing_docs)]
 
+use tracing_subscriber::filter::{LevelFilter, Targets};
+use tracing_subscriber::layer::SubscriberExt;
+use tracing_subscriber::util::SubscriberInitExt;
+
 /// Command-line arguments every stack process takes (the launcher passes them as environment).
 #[derive(Debug, Clone, clap::Args)]
 pub struct CommonArgs {
@@ -58,24 +62,36 @@ impl Verbosity {
 }
 
 /// The log filter in force: `filter` if given (from [`Verbosity::filter`]), else `RUST_LOG`,
-/// else `info`.
-fn env_filter(filter: Option<&str>) -> tracing_subscriber::EnvFilter {
-    use tracing_subscriber::EnvFilter;
-    match filter {
-        Some(f) => EnvFilter::new(f),
-        None => EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info")),
-    }
+/// else `info`. `RUST_LOG` takes `level` and `target=level` directives, comma-separated
+/// (tracing-subscriber's `Targets`: no span filters, whose regex engine `EnvFilter` would add
+/// to every process's build); one that does not parse is named on stderr and `info` used.
+fn log_filter(filter: Option<&str>) -> Targets {
+    let info = || Targets::new().with_default(LevelFilter::INFO);
+    let (source, text) = match filter {
+        Some(f) => ("-v/-q", f.to_owned()),
+        None => match std::env::var("RUST_LOG") {
+            Ok(v) if !v.trim().is_empty() => ("RUST_LOG", v),
+            _ => return info(),
+        },
+    };
+    text.parse().unwrap_or_else(|e| {
+        eprintln!("{source}={text:?} is not a log filter ({e}): logging at info");
+        info()
+    })
 }
 
 /// Initialises `tracing` for a process: human-readable lines on stderr, filtered by `filter`
 /// (`-v` / `-q`), else by `RUST_LOG` (default `info`).
 pub fn init_logging(role: &str, filter: Option<&str>) {
     let _ = tracing_subscriber::fmt()
-        .with_env_filter(env_filter(filter))
+        // The level is the filter's to decide (the builder alone stops at info).
+        .with_max_level(LevelFilter::TRACE)
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .without_time()
+        .finish()
+        .with(log_filter(filter))
         .try_init();
     tracing::debug!(role, "logging initialised");
 }
@@ -107,6 +123,20 @@ mod tests {
         assert_eq!(filter(&["-q"]), Some("warn"));
         assert_eq!(filter(&["-qq"]), Some("error"));
         assert_eq!(filter(&["--quiet"]), Some("warn"));
+    }
+
+    #[test]
+    fn every_verbosity_is_a_filter_and_rust_log_takes_target_directives() {
+        for level in ["debug", "trace", "warn", "error"] {
+            let t = log_filter(Some(level));
+            assert_eq!(t.default_level(), Some(level.parse().unwrap()), "{level}");
+        }
+        let t: Targets = "warn,xcav_controller=debug".parse().unwrap();
+        assert!(t.would_enable("xcav_controller::tick", &tracing::Level::DEBUG));
+        assert!(!t.would_enable("xcav_planner", &tracing::Level::INFO));
+        // A level that is none is refused (and then named on stderr, `info` used).
+        assert!("xcav_controller=loud".parse::<Targets>().is_err());
+        assert!("warn,a=b=c".parse::<Targets>().is_err());
     }
 
     #[test]
