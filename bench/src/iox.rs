@@ -423,7 +423,8 @@ mod tests {
     fn dead_runs_cleanup_spares_a_live_domain_whose_name_extends_a_dead_runs() {
         let pid = dead_pid();
         let dead = Domain::new(&format!("bench{pid}")).expect("domain");
-        let live = Domain::new(&format!("bench{pid}_x")).expect("domain");
+        let live =
+            xcav_runtime::RemovedOnDrop(Domain::new(&format!("bench{pid}_x")).expect("domain"));
         let _node = node(&live, "live").expect("node");
         let kept = live.own_files();
         assert!(kept.len() >= 3, "{kept:?}");

@@ -67,7 +67,10 @@ impl Drop for TempDir {
 /// SCHED_OTHER process of the test — the launcher, bridges, tools — and the tests that count
 /// on-time commands fail by chance (measured in CI: 95 of 800 commands late across the bridges;
 /// the arm on time in 178 of 189 ticks). A lockstep test beside a realtime one is preempted by
-/// it, as the realtime processes are configured to.
+/// it, as the realtime processes are configured to. A test whose stack needs the realtime
+/// clock but not its scheduling (supervision, signals, tools, viewers, examples) runs a
+/// [`time_shared_stack`] instead and takes no turn: the turns are for what scheduling changes
+/// (deadlines, latency, staleness, the deployments), and their chain bounds the suite's time.
 fn realtime_lock_path() -> PathBuf {
     std::env::temp_dir().join("xcav-e2e-realtime.lock")
 }
@@ -361,6 +364,13 @@ fn files_with_prefix(dir: &std::path::Path, prefix: &str, out: &mut Vec<PathBuf>
             out.push(e.path());
         }
     }
+}
+
+/// A guard that removes what iceoryx2 keeps of domain `name` when the test ends: for a domain
+/// whose processes the test starts itself (no launcher's cleanup). Bind it before the
+/// processes, so that it drops after them.
+pub fn removed_on_drop(name: &str) -> xcav_runtime::RemovedOnDrop {
+    xcav_runtime::RemovedOnDrop(xcav_runtime::Domain::new(name).expect("domain"))
 }
 
 /// The iceoryx2 files of domain `name`, found by its prefix (a test's domains have unique names

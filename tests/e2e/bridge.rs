@@ -58,6 +58,7 @@ fn a_monitor_on_another_host_sees_every_state() {
     let bridge = bridge_exe();
     let dir = TempDir::new("bridge-monitor");
     let (machine, office) = (common::domain("brm_a"), common::domain("brm_b"));
+    let _office_gone = common::removed_on_drop(&office);
     let port = free_port();
     // The office listens; the machine's bridge connects to it (and retries until it can).
     let office_cfg = shipped_bridge_file(&dir, "monitor-office.toml", port);
@@ -196,6 +197,8 @@ fn report(mcap: &std::path::Path) -> serde_json::Value {
 /// The learner on another host: the machine's stack without its learner and with the
 /// machine's bridge (not started), and on the learner's host its bridge and `xcav learner`.
 struct RemoteLearner {
+    /// The learner host's domain, removed once its processes are gone (bind it first).
+    host_gone: xcav_runtime::RemovedOnDrop,
     dir: TempDir,
     /// The machine's domain.
     machine: String,
@@ -213,6 +216,7 @@ impl RemoteLearner {
         let dir = TempDir::new(&format!("bridge-{tag}"));
         let machine = common::domain(&format!("{tag}_m"));
         let host = common::domain(&format!("{tag}_l"));
+        let host_gone = common::removed_on_drop(&host);
         let port = free_port();
         let host_cfg = shipped_bridge_file(&dir, "learner-host.toml", port);
         let machine_cfg = shipped_bridge_file(&dir, "learner-machine.toml", port);
@@ -228,6 +232,7 @@ impl RemoteLearner {
         let xcav = std::path::Path::new(common::xcav());
         let learner = Spawned::start(xcav, &["learner"], &env);
         Self {
+            host_gone,
             dir,
             machine,
             stack,
@@ -262,6 +267,7 @@ fn the_learner_on_another_host_adapts_the_machines_controllers() {
 
     let _turn = crate::common::realtime_turn();
     let RemoteLearner {
+        host_gone: _host_gone,
         dir,
         machine,
         stack,
@@ -348,6 +354,7 @@ fn the_learner_host_dying_leaves_the_controllers_on_their_last_weights() {
     let _turn = crate::common::realtime_turn();
     const RUN_S: f64 = 9.0;
     let RemoteLearner {
+        host_gone: _host_gone,
         dir,
         machine,
         stack,
@@ -449,6 +456,7 @@ fn the_plant_on_another_host_runs_the_stack_in_realtime_without_stale_commands()
     let xcav = std::path::Path::new(common::xcav());
     let dir = TempDir::new("bridge-plant");
     let (stack_dom, plant_dom) = (common::domain("brp_s"), common::domain("brp_p"));
+    let _host_gone = common::removed_on_drop(&plant_dom);
     let port = free_port();
     let host_cfg = shipped_bridge_file(&dir, "plant-host.toml", port);
     let stack_cfg = shipped_bridge_file(&dir, "plant-stack.toml", port);
@@ -627,6 +635,7 @@ fn a_dropped_link_makes_the_remote_plant_safe_and_the_bridges_reconnect() {
     let hosts = TwoHosts::new();
     let dir = TempDir::new("bridge-link");
     let (stack_dom, plant_dom) = (common::domain("brk_s"), common::domain("brk_p"));
+    let _host_gone = common::removed_on_drop(&plant_dom);
     // A short lease, through Zenoh's own configuration file: a dead link is noticed in a
     // second instead of ten.
     std::fs::write(
@@ -767,7 +776,6 @@ fn a_dropped_link_makes_the_remote_plant_safe_and_the_bridges_reconnect() {
 /// that knows a password of its dictionary.
 #[test]
 fn a_bridge_without_the_password_is_not_let_in() {
-    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("bridge-auth");
     std::fs::write(
         dir.path("users.txt"),
@@ -794,7 +802,7 @@ fn a_bridge_without_the_password_is_not_let_in() {
     }
 }
 
-/// One monitor deployment (`monitor-machine.toml` in a realtime stack, `monitor-office.toml`
+/// One monitor deployment (`monitor-machine.toml` in a time-shared stack on the realtime clock, `monitor-office.toml`
 /// with a recorder in another domain) over a fresh port, each bridge with its Zenoh file
 /// (`machine.json5`, `office.json5` in `dir`) and its shipped file edited by `edit(text,
 /// port)`; domains tagged `tag`. Returns the states the office recorded and those the machine
@@ -810,6 +818,7 @@ fn monitor_states(
         common::domain(&format!("{tag}m")),
         common::domain(&format!("{tag}o")),
     );
+    let _office_gone = common::removed_on_drop(&office);
     let configured = |name: &str, file: &str| {
         let cfg = shipped_bridge_file(dir, name, port);
         let text = std::fs::read_to_string(&cfg)
@@ -820,7 +829,8 @@ fn monitor_states(
     };
     let office_cfg = configured("monitor-office.toml", "office.json5");
     let machine_cfg = configured("monitor-machine.toml", "machine.json5");
-    let stack = common::leveling_stack(dir, "realtime", 3.0);
+    // On the realtime clock, time-shared: who is let in is under test, not scheduling.
+    let stack = common::time_shared_stack(dir, 3.0);
     with_bridge(&stack, &machine_cfg);
     let office_bridge = Spawned::start(
         &bridge,
@@ -923,7 +933,6 @@ fn certificate(dir: &TempDir, ca: &str, name: &str) {
 #[test]
 #[ignore = "needs xcav-bridge built with `--features tls` (rustls: a longer build than CI's)"]
 fn mutual_tls_lets_in_only_a_bridge_the_ca_signed() {
-    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("bridge-tls");
     certificate(&dir, "ca", "office");
     certificate(&dir, "ca", "machine");

@@ -1,5 +1,5 @@
 //! The safety envelope end to end: in a short realtime leveling run, the operator's enable (a
-//! stack process, `xcav operator enable --duration 1.2`) ends while the machine moves; every
+//! stack process, `xcav operator enable --duration 2`) ends while the machine moves; every
 //! command after it is 0 and flagged, the run's summary counts them, and before it the commands
 //! moved the machine unflagged.
 
@@ -12,11 +12,14 @@ use xcav_recorder::Recording;
 #[test]
 fn commands_go_to_zero_when_the_operator_enable_stops_mid_motion() {
     let dir = TempDir::new("envelope");
-    let stack = time_shared_stack(&dir, 2.5);
+    // The enable counts from the operator's start, the run from every process's READY: 2 s
+    // leave more than 0.5 s of enabled run to a stack that takes up to 1.5 s to come up on a
+    // loaded machine (1.2 s did not, at 0.8 s: 41 commands before the end).
+    let stack = time_shared_stack(&dir, 3.5);
     let base = std::fs::read_to_string(&stack).expect("stack");
     let body = format!(
         "{base}\n[operator]\ntimeout_ms = 200.0\nheartbeat_ms = 20.0\n\n[[process]]\n\
-         name = \"operator\"\ncommand = [\"{{xcav}}\", \"operator\", \"enable\", \"--duration\", \"1.2\"]\n\
+         name = \"operator\"\ncommand = [\"{{xcav}}\", \"operator\", \"enable\", \"--duration\", \"2\"]\n\
          lockstep = false\ncritical = false\n"
     );
     std::fs::write(&stack, body).expect("write stack");

@@ -33,9 +33,10 @@ fn finish(mut cmd: Command, timeout: Duration) -> std::process::Output {
     Launcher { child: Some(child) }.finish(timeout)
 }
 
-/// A realtime stack, running once its plant publishes.
+/// A stack on the realtime clock, time-shared (the example is under test, not scheduling: no
+/// realtime turn), running once its plant publishes.
 fn running_stack(dir: &TempDir, domain: &str, seconds: f64) -> Launcher {
-    let stack = common::leveling_stack(dir, "realtime", seconds);
+    let stack = common::time_shared_stack(dir, seconds);
     let launcher = Launcher::start(&[
         "run",
         stack.to_str().unwrap(),
@@ -88,6 +89,8 @@ fn ticks_started_before_the_stack(
 ) -> Vec<u64> {
     let dir = TempDir::new(&format!("ex-{tag}-before"));
     let domain = common::domain(&format!("ex_{tag}_before"));
+    // The subscriber outlives the stack's cleanup and leaves the management segment.
+    let _gone = common::removed_on_drop(&domain);
     let mut cmd = subscriber(&domain);
     cmd.current_dir(common::root())
         .stdout(Stdio::piped())
@@ -96,7 +99,10 @@ fn ticks_started_before_the_stack(
         child: Some(cmd.spawn().unwrap()),
     };
     std::thread::sleep(Duration::from_secs(2));
-    let stack = common::leveling_stack(&dir, clock, 3.0);
+    let stack = match clock {
+        "realtime" => common::time_shared_stack(&dir, 3.0),
+        _ => common::leveling_stack(&dir, clock, 3.0),
+    };
     let run = run_xcav(
         &[
             "run",
@@ -116,7 +122,6 @@ fn ticks_started_before_the_stack(
 
 #[test]
 fn the_rust_subscriber_prints_states_of_a_running_stack() {
-    let _turn = crate::common::realtime_turn();
     let ticks = ticks_joining_a_running_stack("rust", |domain| {
         let mut cmd = Command::new(rust_subscriber());
         cmd.args([domain, "20"]);
@@ -186,7 +191,6 @@ fn c_subscriber(dir: &TempDir) -> PathBuf {
 fn the_c_subscriber_works_started_before_or_after_the_stack() {
     let dir = TempDir::new("ex-c");
     let exe = c_subscriber(&dir);
-    let _turn = crate::common::realtime_turn(); // after the build, which needs no clock
     let readme = std::fs::read_to_string(common::root().join("examples/c-subscriber/README.md"))
         .expect("the example's README");
     assert!(
@@ -212,7 +216,6 @@ fn the_c_subscriber_works_started_before_or_after_the_stack() {
 #[test]
 #[ignore = "needs python3 with iceoryx2 0.10 (examples/requirements.txt); CI runs it"]
 fn the_python_subscriber_works_started_before_or_after_the_stack() {
-    let _turn = crate::common::realtime_turn();
     let subscriber = |domain: &str, args: [&str; 2]| {
         let mut cmd = Command::new("python3");
         cmd.args([
@@ -300,10 +303,9 @@ with open(sys.argv[1], "rb") as f:
 #[test]
 #[ignore = "needs python3 with mcap (examples/requirements.txt); CI runs it"]
 fn the_python_mcap_reader_reads_what_a_killed_recorder_left() {
-    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("py-killed-recorder");
     let domain = common::domain("py_killed_rec");
-    let stack = common::leveling_stack(&dir, "realtime", 30.0);
+    let stack = common::time_shared_stack(&dir, 30.0);
     let run = Launcher::start(&["run", stack.to_str().unwrap(), "--domain", &domain]);
     let pid = common::wait_for_process(&domain, "recorder");
     // Running, not only started: on a loaded machine the gap is seconds.

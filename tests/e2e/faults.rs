@@ -49,8 +49,9 @@ fn assert_recorded_until(rec: &Recording, killed_ns: u64) {
     );
 }
 
-/// A realtime leveling stack of `duration_s` in its own domain, started, with every process
-/// up; `signal` goes to process `name` `after` the stack runs (the plant publishes and every
+/// A leveling stack on the realtime clock, time-shared (what is under test is supervision,
+/// not scheduling: no realtime turn), of `duration_s` in its own domain, started, with every
+/// process up; `signal` goes to process `name` `after` the stack runs (the plant publishes and every
 /// reader subscribes: `common::wait_until_running`).
 fn realtime_run_with(
     tag: &str,
@@ -60,7 +61,7 @@ fn realtime_run_with(
     signal: i32,
 ) -> (TempDir, String, Launcher) {
     let dir = TempDir::new(tag);
-    let stack = leveling_stack(&dir, "realtime", duration_s);
+    let stack = time_shared_stack(&dir, duration_s);
     let d = domain(tag);
     let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
     wait_for_process(&d, "learner");
@@ -74,7 +75,6 @@ fn realtime_run_with(
 
 #[test]
 fn a_stopped_controller_is_named_while_the_plant_holds_its_cylinder_safe() {
-    let _turn = crate::common::realtime_turn();
     let (dir, d, run) = realtime_run_with(
         "sigstop_ctrl",
         60.0,
@@ -160,7 +160,6 @@ fn a_stopped_controller_is_named_while_the_plant_holds_its_cylinder_safe() {
 
 #[test]
 fn a_stopped_learner_is_reported_and_the_run_goes_on() {
-    let _turn = crate::common::realtime_turn();
     // Stopped once it has acknowledged ticks (the watchdog watches only participants that
     // did; 1 s after start was too early on a loaded machine), 5 s before the end: beyond the
     // hang timeout (2 s).
@@ -220,7 +219,6 @@ fn a_stopped_learner_is_reported_and_the_run_goes_on() {
 
 #[test]
 fn a_stopped_plant_is_named() {
-    let _turn = crate::common::realtime_turn();
     let (dir, d, run) = realtime_run_with(
         "sigstop_plant",
         60.0,
@@ -275,7 +273,6 @@ fn a_stopped_plant_is_named() {
 
 #[test]
 fn sigkill_of_the_plant_planner_or_recorder_stops_the_stack_naming_it() {
-    let _turn = crate::common::realtime_turn();
     // The controllers and the learner: tests/e2e/stack.rs.
     for name in ["plant", "planner", "recorder"] {
         let (dir, d, run) = realtime_run_with(
@@ -336,9 +333,8 @@ fn domain_files(domain: &str) -> Vec<String> {
 /// recovered, and the next run keeps it.
 #[test]
 fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
-    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("kill_all");
-    let stack = leveling_stack(&dir, "realtime", 60.0);
+    let stack = time_shared_stack(&dir, 60.0);
     let d = domain("kill_all");
     let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
     wait_for_process(&d, "learner");
@@ -413,7 +409,7 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
     );
 
     // Same domain: the launcher removes the dead nodes' resources and the stack runs.
-    let stack = leveling_stack(&dir, "realtime", 2.0);
+    let stack = time_shared_stack(&dir, 2.0);
     let out = run_xcav(
         &["run", stack.to_str().expect("utf8"), "--domain", &d],
         LONG,

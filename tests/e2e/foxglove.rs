@@ -12,10 +12,10 @@ use tungstenite::Message;
 
 #[test]
 fn a_websocket_client_receives_the_plant_state_live() {
-    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("foxglove");
     let domain = common::domain("foxglove");
-    let stack = common::leveling_stack(&dir, "realtime", 8.0);
+    // On the realtime clock (live), time-shared: the viewer is under test, not scheduling.
+    let stack = common::time_shared_stack(&dir, 8.0);
     // A port nobody uses.
     let port = TcpListener::bind("127.0.0.1:0")
         .unwrap()

@@ -364,7 +364,8 @@ enum Target {
     Launcher,
 }
 
-/// Starts a realtime leveling stack of `duration_s` in its own domain, waits until `target`
+/// Starts a leveling stack on the realtime clock, time-shared (signals and supervision are
+/// under test, not scheduling: no realtime turn), of `duration_s` in its own domain, waits until `target`
 /// (for the launcher: the learner, the last process up) runs, lets `after` pass, sends `signal`
 /// and waits for the launcher to end. Returns the test dir (with `run.mcap`), the domain and
 /// the launcher's output.
@@ -376,7 +377,7 @@ fn signal_during_run(
     signal: i32,
 ) -> (TempDir, String, std::process::Output) {
     let dir = TempDir::new(tag);
-    let stack = leveling_stack(&dir, "realtime", duration_s);
+    let stack = time_shared_stack(&dir, duration_s);
     let d = domain(tag);
     let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
     let pid = match target {
@@ -395,7 +396,6 @@ fn signal_during_run(
 
 #[test]
 fn killing_the_learner_leaves_the_controllers_running_on_their_last_weights() {
-    let _turn = crate::common::realtime_turn();
     // Killed after 6 s: the rollback guard publishes a cylinder's first weights only once it
     // holds 50 samples out (about 3–5 s into the run).
     let (dir, d, out) = signal_during_run(
@@ -429,7 +429,6 @@ fn killing_the_learner_leaves_the_controllers_running_on_their_last_weights() {
 
 #[test]
 fn killing_a_controller_stops_the_stack_naming_it_and_a_new_stack_starts_cleanly() {
-    let _turn = crate::common::realtime_turn();
     let (dir, d, out) = signal_during_run(
         "kill_ctrl",
         30.0,
@@ -566,7 +565,6 @@ fn bad_stack_files_are_refused_with_the_file_and_field_named() {
 
 #[test]
 fn children_never_outlive_a_sigkilled_launcher() {
-    let _turn = crate::common::realtime_turn();
     let (_dir, d, out) = signal_during_run(
         "sigkill",
         60.0,
@@ -585,7 +583,6 @@ fn children_never_outlive_a_sigkilled_launcher() {
 
 #[test]
 fn sigint_stops_the_stack_cleanly_and_finalises_the_recording() {
-    let _turn = crate::common::realtime_turn();
     let (dir, d, out) = signal_during_run(
         "sigint",
         60.0,

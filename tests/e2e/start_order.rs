@@ -38,6 +38,7 @@ fn run_stack(dir: &TempDir, domain: &str) -> std::process::Output {
 fn a_client_that_created_a_service_with_the_contract_settings_joins_the_run() {
     let dir = TempDir::new("order-ok");
     let name = common::domain("order_ok");
+    let _gone = common::removed_on_drop(&name);
     let domain = xcav_runtime::Domain::new(&name).unwrap();
     let node = node(&domain);
     let q = ServiceQos::SINGLE;

@@ -18,10 +18,12 @@ fn json_lines(out: &std::process::Output) -> Vec<serde_json::Value> {
 
 #[test]
 fn domains_topics_echo_and_hz_see_a_running_stack() {
-    let _turn = crate::common::realtime_turn();
     let dir = TempDir::new("tools");
     let domain = common::domain("tools");
-    let stack = common::leveling_stack(&dir, "realtime", 8.0);
+    // The tools join after the launcher's cleanup has run and leave the management segment.
+    let _gone = common::removed_on_drop(&domain);
+    // On the realtime clock, time-shared: the tools are under test, not scheduling.
+    let stack = common::time_shared_stack(&dir, 8.0);
     let stack = stack.to_str().unwrap().to_string();
     let launcher = Launcher::start(&["run", &stack, "--domain", &domain, "--quiet"]);
     let quick = Duration::from_secs(30);

@@ -189,6 +189,33 @@ impl Domain {
     }
 }
 
+/// Removes what iceoryx2 keeps of a domain — its management segment and whatever killed
+/// processes left — when dropped, once none of the domain's nodes is alive (waiting up to a
+/// few seconds for them to go; with a node still alive it removes nothing). The launcher's
+/// cleanup, for a domain whose processes were started some other way: tests, or a bridge's
+/// host without a stack.
+#[derive(Debug)]
+pub struct RemovedOnDrop(pub Domain);
+
+impl Drop for RemovedOnDrop {
+    fn drop(&mut self) {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        while self.0.live_nodes() != Some(0) && std::time::Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        // Dead nodes first (iceoryx2 removes their services), then any file still left.
+        let _ = self.0.remove_stale_resources();
+        self.0.remove_leftover_files();
+    }
+}
+
+impl std::ops::Deref for RemovedOnDrop {
+    type Target = Domain;
+    fn deref(&self) -> &Domain {
+        &self.0
+    }
+}
+
 fn path_of(bytes: &[u8]) -> std::path::PathBuf {
     String::from_utf8_lossy(bytes).into_owned().into()
 }
@@ -306,6 +333,20 @@ fn valid_name(name: &str) -> Result<(), &'static str> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_domain_removed_on_drop_leaves_no_file_once_its_nodes_are_gone() {
+        let d = Domain::new(&format!("rod{}", std::process::id())).expect("domain");
+        let node = NodeBuilder::new()
+            .config(d.config())
+            .create::<ipc::Service>()
+            .expect("node");
+        assert!(!d.own_files().is_empty(), "iceoryx2 made its files");
+        let guard = RemovedOnDrop(d.clone());
+        drop(node);
+        drop(guard);
+        assert_eq!(d.own_files(), Vec::<std::path::PathBuf>::new());
+    }
 
     #[test]
     fn the_management_segment_goes_once_the_domain_is_empty() {

@@ -175,8 +175,8 @@ mod tests {
     #[test]
     fn domains_and_topics_keep_a_domain_apart_from_one_whose_name_extends_it() {
         let name = format!("intro{}", std::process::id());
-        let a = Domain::new(&name).expect("domain");
-        let ab = Domain::new(&format!("{name}_b")).expect("domain");
+        let a = crate::RemovedOnDrop(Domain::new(&name).expect("domain"));
+        let ab = crate::RemovedOnDrop(Domain::new(&format!("{name}_b")).expect("domain"));
         let _a = node_with(&a, "only/in_a");
         let _ab1 = node_with(&ab, "only/in_ab");
         let _ab2 = node_with(&ab, "also/in_ab");

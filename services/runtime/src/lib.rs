@@ -37,7 +37,9 @@ mod tick;
 mod wait;
 
 pub use child::die_with_parent;
-pub use domain::{is_iceoryx2_name, owner_of, Cleanup, Domain, DomainError, NodeListError};
+pub use domain::{
+    is_iceoryx2_name, owner_of, Cleanup, Domain, DomainError, NodeListError, RemovedOnDrop,
+};
 pub use lifecycle::{Lifecycle, HISTORY_EVERY_TICKS};
 pub use plant::{
     CommandGate, PlantReport, PlantRunner, PlantSettings, PlantTask, PlantTick, Selection,

@@ -567,13 +567,15 @@ mod tests {
     use super::*;
     use shm_types::{Header, PlantState};
 
-    fn pair(tag: &str) -> (Runtime, Subscriber<PlantState>) {
+    /// A runtime and a subscriber in a domain of their own, with the domain's guard (bound
+    /// first, so dropped last).
+    fn pair(tag: &str) -> (crate::RemovedOnDrop, Runtime, Subscriber<PlantState>) {
         let d = Domain::new(&format!("seq{tag}{}", std::process::id())).expect("domain");
         let rt = Runtime::with_shutdown(&d, "test", Shutdown::manual()).expect("node");
         let sub = rt
             .subscriber::<PlantState>("xcav/plant/state", ServiceQos::SINGLE, 8)
             .expect("sub");
-        (rt, sub)
+        (crate::RemovedOnDrop(d), rt, sub)
     }
 
     fn send(p: &mut Publisher<PlantState>, seq: u64) {
@@ -589,7 +591,7 @@ mod tests {
     /// checks); after it comes 0, which is no loss, and losses saturate.
     #[test]
     fn a_sequence_number_at_u64_max_is_followed_by_zero_without_overflow() {
-        let (rt, mut sub) = pair("max");
+        let (_gone, rt, mut sub) = pair("max");
         let mut p = rt
             .publisher::<PlantState>("xcav/plant/state", ServiceQos::SINGLE)
             .expect("pub");
@@ -616,7 +618,7 @@ mod tests {
     /// restart; it now stays within its capacity.
     #[test]
     fn publisher_restarts_do_not_grow_the_tracking_list() {
-        let (rt, mut sub) = pair("restart");
+        let (_gone, rt, mut sub) = pair("restart");
         let cap = sub.next_seq.capacity();
         for _ in 0..3 * MAX_PUBLISHERS_TRACKED {
             let mut p = rt

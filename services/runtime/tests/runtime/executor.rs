@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use shm_types::{Command, Header, PlantState, PLANT_STATE};
 use xcav_runtime::{
-    clock, Domain, Executor, Publisher, Runtime, ServiceQos, Shutdown, Task, TaskError,
-    TaskSettings, TickInfo, WaitStrategy,
+    clock, Domain, Executor, Publisher, RemovedOnDrop, Runtime, ServiceQos, Shutdown, Task,
+    TaskError, TaskSettings, TickInfo, WaitStrategy,
 };
 
 const TICKS: u64 = 400;
@@ -61,6 +61,7 @@ impl Task for Echo {
 
 fn run_with(strategy: WaitStrategy, tag: &str) {
     let domain = Domain::new(&format!("x{}_{tag}", std::process::id())).expect("domain");
+    let _gone = RemovedOnDrop(domain.clone());
     let shutdown = Shutdown::manual();
     let rt = Runtime::with_shutdown(&domain, "echo", shutdown.clone()).expect("node");
     let settings = TaskSettings {

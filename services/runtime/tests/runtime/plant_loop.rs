@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use shm_types::*;
 use xcav_runtime::{
-    clock, Domain, PlantRunner, PlantSettings, PlantTask, PlantTick, Publisher, Runtime,
-    ServiceQos, Shutdown, TaskError, TaskSettings, WaitStrategy,
+    clock, Domain, PlantRunner, PlantSettings, PlantTask, PlantTick, Publisher, RemovedOnDrop,
+    Runtime, ServiceQos, Shutdown, TaskError, TaskSettings, WaitStrategy,
 };
 
 const TICKS: u64 = 300;
@@ -58,6 +58,7 @@ impl PlantTask for Plant {
 
 fn run(lockstep: bool, tag: &str) {
     let domain = Domain::new(&format!("pl{}_{tag}", std::process::id())).expect("domain");
+    let _gone = RemovedOnDrop(domain.clone());
     let settings = PlantSettings {
         task: TaskSettings {
             wait: WaitStrategy::Block,

@@ -3,10 +3,11 @@
 use std::time::Duration;
 
 use shm_types::{Command, Header, PlantState};
-use xcav_runtime::{Domain, Runtime, ServiceQos, Shutdown};
+use xcav_runtime::{Domain, RemovedOnDrop, Runtime, ServiceQos, Shutdown};
 
-fn domain(tag: &str) -> Domain {
-    Domain::new(&format!("t{}_{tag}", std::process::id())).expect("valid domain")
+/// The test's domain, its files removed when the test ends (declared before its ports).
+fn domain(tag: &str) -> RemovedOnDrop {
+    RemovedOnDrop(Domain::new(&format!("t{}_{tag}", std::process::id())).expect("valid domain"))
 }
 
 #[test]
