@@ -37,6 +37,7 @@ const ASSETS: &[Asset] = &[
     asset!("configs/machines/xcav12.sim.toml"),
     asset!("configs/machines/xcav14.toml"),
     asset!("configs/machines/xcav14.sim.toml"),
+    asset!("configs/machines/xcav11-aged.sim.toml"),
     asset!("models/golden/boom.json"),
     asset!("models/golden/arm.json"),
     asset!("models/golden/bucket.json"),

@@ -67,7 +67,7 @@ enum Cmd {
     },
     /// Fit the three cylinder models from recordings (paper Table 1 settings).
     Train(train::TrainArgs),
-    /// The paper's experiment on five machines: accuracy, tracking, height error, targets.
+    /// The paper's experiment on six machines: accuracy, tracking, height error, targets.
     Evaluate(evaluate::EvaluateArgs),
     /// Summarise a recording: ticks, late commands, weights, latency, tracking, height.
     Report(report::ReportArgs),

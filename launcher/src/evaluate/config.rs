@@ -218,12 +218,19 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_embedded_evaluation_loads_and_names_its_five_machines() {
+    fn the_embedded_evaluation_loads_and_names_its_six_machines() {
         let (cfg, _) = EvaluateConfig::load(None).expect("embedded evaluate.toml");
         let names: Vec<_> = cfg.machine.iter().map(|m| m.name.as_str()).collect();
         assert_eq!(
             names,
-            ["golden", "similar", "similar-normal", "xcav12", "xcav14"]
+            [
+                "golden",
+                "similar",
+                "similar-normal",
+                "xcav12",
+                "xcav14",
+                "xcav11-aged"
+            ]
         );
         // The golden sample is the unit the golden data was collected on.
         let collect = crate::embedded::EmbeddedStack::Collect

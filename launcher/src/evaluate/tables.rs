@@ -426,7 +426,7 @@ fn bad_data(setup: &Setup, machines: &[&MachineRow], evals: &[Measured]) -> Resu
 }
 
 /// The Targets table: each target's worst value over the tuning machines, and apart from them
-/// over the machines held out of every tuning decision (`held_out = true`).
+/// over the machines never tuned on (`held_out = true`).
 fn targets(setup: &Setup, machines: &[&MachineRow], evals: &[Measured]) -> Result<String> {
     let tuning: Vec<&MachineRow> = machines.iter().copied().filter(|m| !m.held_out).collect();
     let held_out: Vec<&MachineRow> = machines.iter().copied().filter(|m| m.held_out).collect();
@@ -438,8 +438,8 @@ fn targets(setup: &Setup, machines: &[&MachineRow], evals: &[Measured]) -> Resul
     writeln!(
         s,
         "## Targets (smoothed features; worst machine, seed and cylinder)\n\n\
-         Decided on the tuning machines ({}); confirmed on the machines held out of every tuning \
-         decision ({}).\n",
+         Decided on the tuning machines ({}); confirmed on the machines never tuned on ({}; the \
+         Machines table says how each was used).\n",
         names(&tuning),
         if held_out.is_empty() {
             "none".to_string()
