@@ -78,8 +78,9 @@ fn command_services_admit_exactly_one_publisher() {
 
 #[test]
 fn domains_are_isolated() {
-    let a = Runtime::with_shutdown(&domain("iso_a"), "a", Shutdown::manual()).expect("node a");
-    let b = Runtime::with_shutdown(&domain("iso_b"), "b", Shutdown::manual()).expect("node b");
+    let (da, db) = (domain("iso_a"), domain("iso_b"));
+    let a = Runtime::with_shutdown(&da, "a", Shutdown::manual()).expect("node a");
+    let b = Runtime::with_shutdown(&db, "b", Shutdown::manual()).expect("node b");
     let mut pa = a
         .publisher::<PlantState>("xcav/plant/state", ServiceQos::SINGLE)
         .expect("pub a");
