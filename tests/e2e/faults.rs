@@ -49,19 +49,30 @@ fn assert_recorded_until(rec: &Recording, killed_ns: u64) {
     );
 }
 
-/// A leveling stack on the realtime clock, time-shared (what is under test is supervision,
-/// not scheduling: no realtime turn), of `duration_s` in its own domain, started, with every
-/// process up; `signal` goes to process `name` `after` the stack runs (the plant publishes and every
-/// reader subscribes: `common::wait_until_running`).
+/// How a fault test's stack is scheduled: with its processes' realtime settings (the test holds
+/// its realtime turn and asserts timing) or time-shared (supervision alone is under test).
+enum Scheduling {
+    Realtime,
+    TimeShared,
+}
+
+/// A leveling stack on the realtime clock, scheduled as `scheduling` says, of `duration_s` in
+/// its own domain, started, with every process up; `signal` goes to process `name` `after`
+/// the stack runs (the plant publishes and every reader subscribes:
+/// `common::wait_until_running`).
 fn realtime_run_with(
     tag: &str,
+    scheduling: Scheduling,
     duration_s: f64,
     name: &str,
     after: Duration,
     signal: i32,
 ) -> (TempDir, String, Launcher) {
     let dir = TempDir::new(tag);
-    let stack = time_shared_stack(&dir, duration_s);
+    let stack = match scheduling {
+        Scheduling::Realtime => leveling_stack(&dir, "realtime", duration_s),
+        Scheduling::TimeShared => time_shared_stack(&dir, duration_s),
+    };
     let d = domain(tag);
     let run = Launcher::start(&["run", stack.to_str().expect("utf8"), "--domain", &d]);
     wait_for_process(&d, "learner");
@@ -75,8 +86,11 @@ fn realtime_run_with(
 
 #[test]
 fn a_stopped_controller_is_named_while_the_plant_holds_its_cylinder_safe() {
+    // Its own turn and realtime settings: it counts the other cylinders' on-time commands.
+    let _turn = crate::common::realtime_turn();
     let (dir, d, run) = realtime_run_with(
         "sigstop_ctrl",
+        Scheduling::Realtime,
         60.0,
         "ctrl-boom",
         Duration::from_secs(3),
@@ -165,6 +179,7 @@ fn a_stopped_learner_is_reported_and_the_run_goes_on() {
     // hang timeout (2 s).
     let (dir, d, run) = realtime_run_with(
         "sigstop_learner",
+        Scheduling::TimeShared,
         8.0,
         "learner",
         Duration::from_secs(3),
@@ -221,6 +236,7 @@ fn a_stopped_learner_is_reported_and_the_run_goes_on() {
 fn a_stopped_plant_is_named() {
     let (dir, d, run) = realtime_run_with(
         "sigstop_plant",
+        Scheduling::TimeShared,
         60.0,
         "plant",
         Duration::from_secs(3),
@@ -277,6 +293,7 @@ fn sigkill_of_the_plant_planner_or_recorder_stops_the_stack_naming_it() {
     for name in ["plant", "planner", "recorder"] {
         let (dir, d, run) = realtime_run_with(
             &format!("kill_{name}"),
+            Scheduling::TimeShared,
             60.0,
             name,
             Duration::from_secs(2),
@@ -408,8 +425,9 @@ fn a_stack_killed_all_at_once_leaves_nothing_a_new_stack_trips_over() {
         "SIGKILL leaves the dead nodes' resources behind"
     );
 
-    // Same domain: the launcher removes the dead nodes' resources and the stack runs.
-    let stack = time_shared_stack(&dir, 2.0);
+    // Same domain: the launcher removes the dead nodes' resources and the stack runs (in
+    // lockstep: the clock is not under test, and a loaded machine cannot fail it).
+    let stack = leveling_stack(&dir, "lockstep", 2.0);
     let out = run_xcav(
         &["run", stack.to_str().expect("utf8"), "--domain", &d],
         LONG,
