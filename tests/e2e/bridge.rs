@@ -802,8 +802,8 @@ fn a_bridge_without_the_password_is_not_let_in() {
     }
 }
 
-/// One monitor deployment (`monitor-machine.toml` in a time-shared stack on the realtime clock, `monitor-office.toml`
-/// with a recorder in another domain) over a fresh port, each bridge with its Zenoh file
+/// One monitor deployment (`monitor-machine.toml` in a time-shared stack on the realtime
+/// clock, `monitor-office.toml` with a recorder in another domain) over a fresh port, each bridge with its Zenoh file
 /// (`machine.json5`, `office.json5` in `dir`) and its shipped file edited by `edit(text,
 /// port)`; domains tagged `tag`. Returns the states the office recorded and those the machine
 /// recorded.

@@ -365,9 +365,9 @@ enum Target {
 }
 
 /// Starts a leveling stack on the realtime clock, time-shared (signals and supervision are
-/// under test, not scheduling: no realtime turn), of `duration_s` in its own domain, waits until `target`
-/// (for the launcher: the learner, the last process up) runs, lets `after` pass, sends `signal`
-/// and waits for the launcher to end. Returns the test dir (with `run.mcap`), the domain and
+/// under test, not scheduling: no realtime turn), of `duration_s` in its own domain, waits
+/// until `target` (for the launcher: the learner, the last process up) runs, lets `after`
+/// pass, sends `signal` and waits for the launcher to end. Returns the test dir (with `run.mcap`), the domain and
 /// the launcher's output.
 fn signal_during_run(
     tag: &str,

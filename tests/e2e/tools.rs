@@ -75,7 +75,7 @@ fn domains_topics_echo_and_hz_see_a_running_stack() {
 
     // Joining mid-run, a tool still sees every process's READY: each running process hands
     // its life cycle's history to new subscribers once a second (iceoryx2 delivers history
-    // only when the publisher sends, and a running process reports nothing until it ends).
+    // only when the publisher sends, and a running process reports nothing until it ends):
     // STARTING and READY of each.
     let count = (2 * common::DEFAULT_PROCESSES.len()).to_string();
     let out = run_xcav(

@@ -192,8 +192,7 @@ impl Domain {
 /// Removes what iceoryx2 keeps of a domain — its management segment and whatever killed
 /// processes left — when dropped, once none of the domain's nodes is alive (waiting up to a
 /// few seconds for them to go; with a node still alive it removes nothing). The launcher's
-/// cleanup, for a domain whose processes were started some other way: tests, or a bridge's
-/// host without a stack.
+/// cleanup, for a domain whose processes a test started itself.
 #[derive(Debug)]
 pub struct RemovedOnDrop(pub Domain);
 
